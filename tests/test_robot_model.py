@@ -1,0 +1,37 @@
+"""The URDF is the one source of the robot's geometry and limits."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from turnpath_hil.errors import RobotModelError
+from turnpath_hil.robot_model import DEFAULT_URDF, load_robot_model
+
+
+def test_bundled_urdf_is_turtlebot3_class() -> None:
+    m = load_robot_model()
+    assert m.urdf_path == DEFAULT_URDF
+    assert m.wheel_radius_m == pytest.approx(0.033)
+    assert 0.16 <= m.wheel_separation_m <= 0.29
+    assert 0.0 < m.footprint_radius_m <= 0.17
+    assert m.max_wheel_speed_rad_s > 0 and m.max_wheel_torque_nm > 0
+    assert m.half_track_m == pytest.approx(m.wheel_separation_m / 2)
+
+
+def test_values_follow_the_file(tmp_path: Path) -> None:
+    text = DEFAULT_URDF.read_text().replace('xyz="0 0.08 0.033"', 'xyz="0 0.12 0.033"')
+    text = text.replace('xyz="0 -0.08 0.033"', 'xyz="0 -0.12 0.033"')
+    f = tmp_path / "wide.urdf"
+    f.write_text(text)
+    m = load_robot_model(f)
+    assert m.wheel_separation_m == pytest.approx(0.24)
+    assert m.footprint_radius_m == pytest.approx(((0.12 + 0.009) ** 2 + 0.033**2) ** 0.5)
+
+
+def test_missing_wheel_joint_is_a_clear_error(tmp_path: Path) -> None:
+    f = tmp_path / "nowheel.urdf"
+    f.write_text(DEFAULT_URDF.read_text().replace('name="left_wheel_joint"', 'name="lw"'))
+    with pytest.raises(RobotModelError, match="needs a continuous joint named 'left_wheel_joint'"):
+        load_robot_model(f)

@@ -1,0 +1,75 @@
+"""The scenario loader: good files become SI objects, bad ones one exact message naming file, field, value."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import FIXTURES
+from turnpath_hil.errors import ScenarioError
+from turnpath_hil.scenario import load_scenario
+from turnpath_hil.world import CircleObstacle, PolygonObstacle
+
+BAD = sorted((FIXTURES / "bad_scenarios").glob("*.yaml"))
+
+
+def expected_message(path: Path) -> str:
+    first = path.read_text().splitlines()[0]
+    assert first.startswith("# expect: "), f"{path.name} must start with '# expect: <message>'"
+    return first[len("# expect: ") :]
+
+
+def test_there_are_at_least_twenty_bad_fixtures() -> None:
+    assert len(BAD) >= 20
+
+
+@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+def test_bad_scenario_fails_with_its_exact_message(path: Path) -> None:
+    with pytest.raises(ScenarioError, match=f"^{re.escape(expected_message(path))}$"):
+        load_scenario(path)
+
+
+def test_units_are_converted_to_si(tmp_path: Path) -> None:
+    f = tmp_path / "cm.yaml"
+    f.write_text(
+        "name: cm\nunits: cm\nbounds: [0, 0, 500, 400]\n"
+        "obstacles:\n  - polygon: [[110, 110], [190, 110], [190, 190], [110, 190]]\n    height: 30\n"
+        "  - circle: [300, 300, 20]\n"
+        "robot:\n  start: [50, 50, 1.5]\nsafety_radius: 22\ngoal: [150, 250]\n"
+    )
+    s = load_scenario(f)
+    assert s.world.bounds.xmax == pytest.approx(5.0) and s.world.bounds.ymax == pytest.approx(4.0)
+    poly, circle = s.world.obstacles
+    assert isinstance(poly, PolygonObstacle) and poly.points[1] == pytest.approx((1.9, 1.1))
+    assert poly.height == pytest.approx(0.3)
+    assert isinstance(circle, CircleObstacle) and circle.radius == pytest.approx(0.2)
+    assert s.safety_radius == pytest.approx(0.22)
+    assert (s.start.x, s.start.y, s.start.yaw) == pytest.approx((0.5, 0.5, 1.5))  # yaw is never scaled
+    assert s.goal == pytest.approx((1.5, 2.5))
+    assert s.source == f.resolve()
+
+
+def test_closed_ring_and_missing_goal_are_accepted(tmp_path: Path) -> None:
+    f = tmp_path / "ring.yaml"
+    f.write_text(
+        "bounds: [0, 0, 4, 4]\nobstacles:\n  - polygon: [[1, 1], [2, 1], [2, 2], [1, 1]]\n"
+        "robot:\n  start: [0.5, 3.5, 0]\nsafety_radius: 0.2\n"
+    )
+    s = load_scenario(f)
+    assert len(s.world.obstacles[0].points) == 3  # type: ignore[union-attr]
+    assert s.goal is None and s.name == "ring"
+
+
+def test_yaml_1_2_exponent_floats_are_numbers(tmp_path: Path) -> None:
+    f = tmp_path / "exp.yaml"
+    f.write_text("bounds: [0, 0, 4e0, 4E0]\nrobot:\n  start: [5e-1, 0.5, 0]\nsafety_radius: 2.2e-1\n")
+    s = load_scenario(f)
+    assert s.world.bounds.xmax == 4.0 and math.isclose(s.safety_radius, 0.22)
+
+
+def test_missing_file_names_it(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="nope.yaml: no such file"):
+        load_scenario(tmp_path / "nope.yaml")

@@ -1,0 +1,270 @@
+"""Strict JSON encoding of frozen message dataclasses: one encode and one decode for every type.
+
+Every payload is a JSON object ``{"v": SCHEMA_VERSION, <fields>}``. Decoding is strict: the payload
+must be UTF-8 JSON no larger than the type's limit, with exactly the declared fields, each of the
+declared type; numbers must be finite and within range (NaN, Infinity and 1e308 are rejected), and
+an unknown schema version is rejected. Failures raise :class:`~turnpath_hil.errors.MessageError`
+whose ``reason`` is a short stable tag (``too_large``, ``not_json``, ``bad_version``,
+``missing_field``, ``unknown_field``, ``bad_type``, ``not_finite``, ``out_of_range``,
+``bad_value``) used by :class:`RejectCounter`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import threading
+import types
+import typing
+from collections import Counter
+from collections.abc import Callable
+from functools import lru_cache
+from typing import Any, Literal, TypeVar, Union, get_args, get_origin
+
+from turnpath_hil.errors import MessageError
+
+__all__ = ["SCHEMA_VERSION", "RejectCounter", "decode", "encode", "to_wire", "from_wire"]
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+DEFAULT_MAX_BYTES = 64 * 1024
+#: Any float on the wire beyond this magnitude is rejected (a typo or an attack, never a robot).
+MAX_ABS_FLOAT = 1.0e9
+MAX_INT = 2**53
+MAX_STR = 4096
+MAX_ITEMS = 100_000
+
+T = TypeVar("T")
+
+
+def _reject(reason: str, detail: str) -> MessageError:
+    return MessageError(reason, detail)
+
+
+@lru_cache(maxsize=None)
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:
+    return tuple(f for f in dataclasses.fields(cls) if f.init)
+
+
+def to_wire(msg: Any) -> Any:
+    """The JSON-ready form of a message (dataclass -> dict, tuple -> list)."""
+    if dataclasses.is_dataclass(msg) and not isinstance(msg, type):
+        out: dict[str, Any] = {}
+        kind = getattr(type(msg), "KIND", None)
+        if kind is not None:
+            out["kind"] = kind
+        for f in _fields(type(msg)):
+            out[f.name] = to_wire(getattr(msg, f.name))
+        return out
+    if isinstance(msg, (tuple, list)):
+        return [to_wire(v) for v in msg]
+    if isinstance(msg, dict):
+        return {k: to_wire(v) for k, v in msg.items()}
+    return msg
+
+
+def encode(msg: Any) -> bytes:
+    """Serialise a message dataclass to its wire bytes (compact JSON with the schema version)."""
+    body = to_wire(msg)
+    return json.dumps({"v": SCHEMA_VERSION, **body}, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _no_constants(name: str) -> Any:
+    raise _reject("not_finite", f"JSON constant {name} is not allowed")
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _reject("bad_value", f"duplicate field {key!r}")
+        out[key] = value
+    return out
+
+
+def decode(cls: type[T], payload: bytes | bytearray | memoryview | str) -> T:
+    """Strictly decode ``payload`` into ``cls`` or raise :class:`MessageError`.
+
+    >>> from turnpath_hil.bus.messages import WheelCommand
+    >>> decode(WheelCommand, b'{"v":1,"tick":3,"left_rad_s":1.5,"right_rad_s":2}')
+    WheelCommand(tick=3, left_rad_s=1.5, right_rad_s=2.0)
+    >>> decode(WheelCommand, b'{"v":1,"tick":3,"left_rad_s":NaN,"right_rad_s":2}')
+    Traceback (most recent call last):
+    ...
+    turnpath_hil.errors.MessageError: not_finite: JSON constant NaN is not allowed
+    """
+    limit = getattr(cls, "MAX_BYTES", DEFAULT_MAX_BYTES)
+    raw = payload.encode() if isinstance(payload, str) else bytes(payload)
+    if len(raw) > limit:
+        raise _reject("too_large", f"{len(raw)} bytes > {limit}")
+    try:
+        data = json.loads(raw.decode("utf-8"), parse_constant=_no_constants, object_pairs_hook=_no_duplicates)
+    except MessageError:
+        raise
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise _reject("not_json", str(exc)[:120]) from None
+    if not isinstance(data, dict):
+        raise _reject("bad_type", f"payload must be a JSON object, got {type(data).__name__}")
+    version = data.pop("v", None)
+    if version is None:
+        raise _reject("missing_field", "v (schema version)")
+    if type(version) is not int or version != SCHEMA_VERSION:
+        raise _reject("bad_version", f"schema version {version!r} is not {SCHEMA_VERSION}")
+    return _build(cls, data, "")
+
+
+def from_wire(cls: type[T], data: Any) -> T:
+    """Decode an already-parsed JSON value (no version field) into ``cls``; strict like :func:`decode`."""
+    return _build(cls, data, "")
+
+
+def _build(cls: type[T], data: Any, path: str) -> T:
+    if not isinstance(data, dict):
+        raise _reject("bad_type", f"{path or 'payload'} must be an object, got {type(data).__name__}")
+    kind = getattr(cls, "KIND", None)
+    data = dict(data)
+    if kind is not None:
+        got = data.pop("kind", None)
+        if got != kind:
+            raise _reject("bad_value", f"{path}kind must be {kind!r}, got {got!r}")
+    hints = _hints(cls)
+    fields = _fields(cls)
+    names = {f.name for f in fields}
+    extra = sorted(set(data) - names)
+    if extra:
+        raise _reject("unknown_field", f"{path}{extra[0]}")
+    values: dict[str, Any] = {}
+    for f in fields:
+        where = f"{path}{f.name}"
+        if f.name not in data:
+            if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
+                continue
+            raise _reject("missing_field", where)
+        values[f.name] = _value(hints[f.name], data[f.name], where, f.metadata)
+    obj = cls(**values)
+    check = getattr(obj, "validate", None)
+    if check is not None:
+        problem = check()
+        if problem:
+            raise _reject("bad_value", f"{path}{problem}")
+    return obj
+
+
+def _value(tp: Any, value: Any, where: str, meta: Any = None) -> Any:
+    origin = get_origin(tp)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _reject("bad_type", f"{where} must be a number, got {type(value).__name__}")
+        number = float(value)
+        if not math.isfinite(number):
+            raise _reject("not_finite", where)
+        lo, hi = (meta or {}).get("range", (-MAX_ABS_FLOAT, MAX_ABS_FLOAT))
+        if not lo <= number <= hi:
+            raise _reject("out_of_range", f"{where}={number:g} not in [{lo:g}, {hi:g}]")
+        return number
+    if tp is int:
+        if type(value) is not int:
+            raise _reject("bad_type", f"{where} must be an integer, got {type(value).__name__}")
+        lo, hi = (meta or {}).get("range", (0, MAX_INT))
+        if not lo <= value <= hi:
+            raise _reject("out_of_range", f"{where}={value} not in [{lo}, {hi}]")
+        return value
+    if tp is bool:
+        if type(value) is not bool:
+            raise _reject("bad_type", f"{where} must be true or false, got {type(value).__name__}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise _reject("bad_type", f"{where} must be a string, got {type(value).__name__}")
+        if len(value) > MAX_STR:
+            raise _reject("too_large", f"{where} longer than {MAX_STR} characters")
+        return value
+    if origin is Literal:
+        if value not in get_args(tp) or isinstance(value, bool):
+            raise _reject("bad_value", f"{where} must be one of {list(get_args(tp))}, got {value!r}")
+        return value
+    if origin in (Union, types.UnionType):
+        options = get_args(tp)
+        if value is None and type(None) in options:
+            return None
+        classes = [o for o in options if o is not type(None)]
+        if len(classes) == 1:
+            return _value(classes[0], value, where, meta)
+        if isinstance(value, dict):
+            for option in classes:
+                if getattr(option, "KIND", None) == value.get("kind"):
+                    return _build(option, value, f"{where}.")
+        kinds = [getattr(o, "KIND", o) for o in classes]
+        raise _reject("bad_value", f"{where} must be one of kinds {kinds}")
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, list):
+            raise _reject("bad_type", f"{where} must be a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            if len(value) > MAX_ITEMS:
+                raise _reject("too_large", f"{where} has more than {MAX_ITEMS} items")
+            return tuple(_value(args[0], v, f"{where}[{i}]", meta) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise _reject("bad_value", f"{where} must have {len(args)} items, got {len(value)}")
+        return tuple(_value(a, v, f"{where}[{i}]", meta) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if origin is dict:
+        key_tp, val_tp = get_args(tp)
+        if not isinstance(value, dict):
+            raise _reject("bad_type", f"{where} must be an object, got {type(value).__name__}")
+        if len(value) > MAX_ITEMS:
+            raise _reject("too_large", f"{where} has more than {MAX_ITEMS} items")
+        return {_value(key_tp, k, where): _value(val_tp, v, f"{where}.{k}", meta) for k, v in value.items()}
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, f"{where}.")
+    raise TypeError(f"codec does not support field type {tp!r} at {where}")  # a bug in a message type
+
+
+class RejectCounter:
+    """Counts rejected payloads by ``key/reason`` and logs each kind once (thread-safe).
+
+    >>> rc = RejectCounter("test")
+    >>> rc.add("a/b", "not_json", "x"); rc.add("a/b", "not_json", "y"); rc.total
+    2
+    """
+
+    def __init__(self, owner: str) -> None:
+        self.owner = owner
+        self._counts: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def add(self, key: str, reason: str, detail: str = "") -> None:
+        tag = f"{key}:{reason}"
+        with self._lock:
+            self._counts[tag] += 1
+            first = self._counts[tag] == 1
+        if first:
+            log.warning("%s rejected a message on %s (%s): %s (logged once per kind)", self.owner, key, reason, detail)
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(self._counts.values())
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._counts)
+
+    def decoder(self, cls: type[T], key: str) -> Callable[[bytes], T | None]:
+        """A function decoding payloads of ``cls`` received on ``key``; None (counted) on rejection."""
+
+        def run(payload: bytes) -> T | None:
+            try:
+                return decode(cls, payload)
+            except MessageError as exc:
+                self.add(key, exc.reason, exc.detail)
+                return None
+
+        return run
+

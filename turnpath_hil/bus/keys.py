@@ -1,0 +1,118 @@
+"""Every Zenoh key expression, in one place. ``docs/protocol.md`` lists them with rates and QoS.
+
+Robot-specific keys carry the robot's namespace so several robots can share one network::
+
+    <prefix>/<robot>/cmd/wheels       <prefix>/sim/clock
+    <prefix>/<robot>/odom             <prefix>/sim/srv/<service>
+    ...                               <prefix>/alive/sim
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+__all__ = ["DEFAULT_PREFIX", "DEFAULT_ROBOT", "Keys"]
+
+DEFAULT_PREFIX = "turnpath"
+DEFAULT_ROBOT = "robot"
+_CHUNK = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key names for one robot under one prefix.
+
+    >>> Keys("t1", "r2").odom
+    't1/r2/odom'
+    """
+
+    prefix: str = DEFAULT_PREFIX
+    robot: str = DEFAULT_ROBOT
+
+    def __post_init__(self) -> None:
+        for name, value in (("prefix", self.prefix), ("robot", self.robot)):
+            if not _CHUNK.match(value):
+                raise ValueError(f"{name} must be letters, digits, '_', '-' separated by '/', got {value!r}")
+
+    def _r(self, leaf: str) -> str:
+        return f"{self.prefix}/{self.robot}/{leaf}"
+
+    def for_robot(self, robot: str) -> Keys:
+        return Keys(self.prefix, robot)
+
+    # controller -> simulator
+    @property
+    def cmd_wheels(self) -> str:
+        return self._r("cmd/wheels")
+
+    @property
+    def cmd_twist(self) -> str:
+        return self._r("cmd/twist")
+
+    # simulator -> all
+    @property
+    def odom(self) -> str:
+        return self._r("odom")
+
+    @property
+    def ground_truth(self) -> str:
+        return self._r("ground_truth")
+
+    @property
+    def contacts(self) -> str:
+        return self._r("contacts")
+
+    @property
+    def scan(self) -> str:
+        return self._r("scan")
+
+    @property
+    def watchdog(self) -> str:
+        return self._r("watchdog")
+
+    @property
+    def teleport(self) -> str:
+        return self._r("srv/teleport")
+
+    @property
+    def clock(self) -> str:
+        return f"{self.prefix}/sim/clock"
+
+    def sim_service(self, name: str) -> str:
+        """reset, pause, resume, step, load, status, world."""
+        return f"{self.prefix}/sim/srv/{name}"
+
+    @property
+    def alive_sim(self) -> str:
+        return f"{self.prefix}/alive/sim"
+
+    # planner
+    @property
+    def goal(self) -> str:
+        return self._r("goal")
+
+    @property
+    def path(self) -> str:
+        return self._r("path")
+
+    @property
+    def plan_service(self) -> str:
+        return f"{self.prefix}/planner/srv/plan"
+
+    @property
+    def planner_status(self) -> str:
+        return f"{self.prefix}/planner/status"
+
+    @property
+    def alive_planner(self) -> str:
+        return f"{self.prefix}/alive/planner"
+
+    # controller
+    @property
+    def controller_status(self) -> str:
+        return self._r("controller/status")
+
+    @property
+    def alive_controller(self) -> str:
+        return self._r("alive/controller")

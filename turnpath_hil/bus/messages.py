@@ -1,0 +1,290 @@
+"""Every payload on the wire: frozen typed structs, SI units, one strict codec (:mod:`.codec`).
+
+Frames: the world frame is right-handed, x east, y north, yaw counter-clockwise from +x. Times
+are simulation seconds unless a field says wall. ``tick`` counts control ticks since the last
+reset. Documented field by field, with examples, in ``docs/protocol.md``; a test decodes every
+documented example through these types so the two cannot drift.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar, Literal
+
+__all__ = [
+    "ArcSegmentMsg",
+    "CircleMsg",
+    "Clock",
+    "ContactEvent",
+    "ControllerStatus",
+    "GoalRequest",
+    "GroundTruth",
+    "LaserScan",
+    "LineSegmentMsg",
+    "LoadRequest",
+    "Odometry",
+    "PathMessage",
+    "PlanRequest",
+    "PlannerStatus",
+    "PolygonMsg",
+    "PoseMsg",
+    "ResetRequest",
+    "ServiceReply",
+    "SimStatus",
+    "StepRequest",
+    "TwistCommand",
+    "WatchdogEvent",
+    "WheelCommand",
+    "WorldMessage",
+]
+
+_SPEED = {"range": (-1.0e3, 1.0e3)}  # any wheel speed [rad/s] or body rate beyond this is garbage
+
+
+# ---- commands: controller -> simulator -------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WheelCommand:
+    """Wheel angular velocity set-points; saturated by the simulator at the motor limits."""
+
+    tick: int  # the odometry tick this command answers (lockstep); any value in realtime mode
+    left_rad_s: float = field(metadata=_SPEED)  # [rad/s], positive drives forward
+    right_rad_s: float = field(metadata=_SPEED)  # [rad/s]
+
+
+@dataclass(frozen=True)
+class TwistCommand:
+    """Body velocity set-point, turned into wheel speeds by the kinematics of §2 (eq. 8-12)."""
+
+    tick: int
+    v_m_s: float = field(metadata=_SPEED)  # [m/s] forward
+    w_rad_s: float = field(metadata=_SPEED)  # [rad/s] counter-clockwise
+
+
+# ---- simulator -> everyone ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Dead reckoning from the wheel encoders (what a real robot reports), plus wheel speeds."""
+
+    tick: int
+    t: float  # [s] simulation time
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad]
+    v_m_s: float  # [m/s] forward speed from the encoders
+    w_rad_s: float  # [rad/s] yaw rate from the encoders
+    left_rad_s: float  # [rad/s] measured wheel speed
+    right_rad_s: float  # [rad/s]
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """The simulator's true pose and twist of base_link (not available on a real robot)."""
+
+    tick: int
+    t: float  # [s]
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad]
+    vx: float  # [m/s] world frame
+    vy: float  # [m/s] world frame
+    w_rad_s: float  # [rad/s]
+
+
+@dataclass(frozen=True)
+class Clock:
+    tick: int
+    t: float  # [s] simulation time
+    wall: float  # [s] wall-clock time of the simulator host (time.time())
+
+
+@dataclass(frozen=True)
+class ContactEvent:
+    """The robot touched something; published once per tick while touching."""
+
+    tick: int
+    t: float  # [s]
+    x: float  # [m] contact point, world frame
+    y: float  # [m]
+    other: str  # "wall" or "obstacle:<index in the scenario>"
+    normal_force_n: float  # [N]
+
+
+@dataclass(frozen=True)
+class LaserScan:
+    """A planar scan from the robot's lidar, counter-clockwise from ``angle_min`` (robot frame)."""
+
+    MAX_BYTES: ClassVar[int] = 256 * 1024
+    tick: int
+    t: float  # [s]
+    angle_min: float  # [rad] relative to the robot's heading
+    angle_increment: float  # [rad]
+    range_max: float  # [m]; a ray that hits nothing reports range_max
+    ranges: tuple[float, ...]  # [m]
+
+
+@dataclass(frozen=True)
+class WatchdogEvent:
+    """No valid command arrived for ``idle_s`` of sim time: the wheels were commanded to zero."""
+
+    tick: int
+    t: float  # [s]
+    idle_s: float  # [s] sim time since the last valid command
+    reason: str
+
+
+@dataclass(frozen=True)
+class SimStatus:
+    mode: Literal["lockstep", "realtime"]
+    paused: bool
+    tick: int
+    t: float  # [s]
+    scenario: str
+    counters: dict[str, int]  # commands, missed_deadlines, watchdog_events, contacts, rejected:<key>:<reason>
+
+
+# ---- world description (the simulator's world service) -----------------------------------------
+
+
+@dataclass(frozen=True)
+class PolygonMsg:
+    KIND: ClassVar[str] = "polygon"
+    points: tuple[tuple[float, float], ...]  # [m]
+    height: float  # [m]
+
+
+@dataclass(frozen=True)
+class CircleMsg:
+    KIND: ClassVar[str] = "circle"
+    center: tuple[float, float]  # [m]
+    radius: float  # [m]
+    height: float  # [m]
+
+
+@dataclass(frozen=True)
+class PoseMsg:
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad]
+
+
+@dataclass(frozen=True)
+class WorldMessage:
+    """Everything a planner needs, so it needs no file: bounds, obstacles, R, start and goal."""
+
+    MAX_BYTES: ClassVar[int] = 4 * 1024 * 1024
+    name: str
+    bounds: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax [m]
+    obstacles: tuple[PolygonMsg | CircleMsg, ...]
+    safety_radius: float  # [m]
+    start: PoseMsg
+    goal: tuple[float, float] | None  # [m]
+
+
+# ---- planning ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GoalRequest:
+    """Ask the planner for a path from the robot's current pose to (x, y)."""
+
+    x: float  # [m]
+    y: float  # [m]
+    seq: int = 0  # echoed in the path that answers it
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """Query to the planner's plan service."""
+
+    start: tuple[float, float]  # [m]
+    goal: tuple[float, float]  # [m]
+
+
+@dataclass(frozen=True)
+class LineSegmentMsg:
+    KIND: ClassVar[str] = "line"
+    start: tuple[float, float]  # [m]
+    end: tuple[float, float]  # [m]
+
+
+@dataclass(frozen=True)
+class ArcSegmentMsg:
+    KIND: ClassVar[str] = "arc"
+    center: tuple[float, float]  # [m]
+    radius: float  # [m]
+    start_angle: float  # [rad] of the arc's first point as seen from the centre
+    sweep: float  # [rad], positive = counter-clockwise
+
+
+@dataclass(frozen=True)
+class PathMessage:
+    """A planned path (``status == "ok"``) or a typed refusal (``"no_path"`` with ``reason``)."""
+
+    MAX_BYTES: ClassVar[int] = 1024 * 1024
+    seq: int  # increases with every plan the planner publishes
+    goal_seq: int  # the GoalRequest.seq it answers
+    status: Literal["ok", "no_path"]
+    reason: str  # "" when ok; goal_enclosed | gap_too_narrow | start_blocked | goal_blocked
+    start: tuple[float, float]  # [m]
+    goal: tuple[float, float]  # [m]
+    safety_radius: float  # [m]
+    length: float  # [m], 0 when no path
+    min_clearance: float  # [m] from the raw obstacles and walls
+    planning_ms: float  # [ms]
+    turning_points: tuple[tuple[float, float], ...]  # [m]
+    segments: tuple[LineSegmentMsg | ArcSegmentMsg, ...]
+
+
+@dataclass(frozen=True)
+class PlannerStatus:
+    state: Literal["waiting_world", "ready", "planning"]
+    world: str
+    plans: int
+    last_planning_ms: float
+    counters: dict[str, int]
+
+
+@dataclass(frozen=True)
+class ControllerStatus:
+    tick: int
+    mode: Literal["idle", "line", "arc", "done", "no_path"]
+    segment_index: int = field(metadata={"range": (-1, 2**31)})
+    cross_track_m: float
+    heading_error_rad: float
+    distance_to_goal_m: float
+    path_seq: int = field(metadata={"range": (-1, 2**53)})
+
+
+# ---- services ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ResetRequest:
+    pose: PoseMsg | None = None  # None: the scenario's start pose
+
+
+@dataclass(frozen=True)
+class StepRequest:
+    n: int = field(default=1, metadata={"range": (1, 1_000_000)})  # control ticks to advance while paused
+
+
+@dataclass(frozen=True)
+class TeleportRequest:
+    pose: PoseMsg
+
+
+@dataclass(frozen=True)
+class LoadRequest:
+    path: str  # scenario file path on the simulator's host
+
+
+@dataclass(frozen=True)
+class ServiceReply:
+    ok: bool
+    error: str  # "" when ok
+    tick: int
+    t: float  # [s]

@@ -1,0 +1,137 @@
+"""Opening and closing Zenoh sessions with the product's safe defaults.
+
+Safe default: loopback only, multicast and gossip scouting off. A process that is given
+``--listen`` endpoints runs in peer mode and accepts connections there; one that is not runs in
+client mode and only connects out (so it opens no listening socket at all). ``--zenoh-config FILE``
+replaces all of this with Zenoh's own JSON5 configuration, for TLS, access control or other networks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from turnpath_hil.bus.keys import DEFAULT_PREFIX, DEFAULT_ROBOT, Keys
+from turnpath_hil.errors import NodeError
+
+__all__ = [
+    "DEFAULT_ENDPOINT",
+    "BusConfig",
+    "add_bus_arguments",
+    "bus_config_from_args",
+    "close_bounded",
+    "keys_from_args",
+    "open_session",
+    "zenoh_config",
+]
+
+log = logging.getLogger(__name__)
+
+#: Where the simulator listens and the other parts connect when nobody says otherwise.
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+_log_ready = False
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a process joins the bus."""
+
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: Path | None = None
+
+    @property
+    def mode(self) -> str:
+        return "peer" if self.listen else "client"
+
+
+def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    """The zenoh.Config for ``cfg``: the user's file, or loopback endpoints with scouting off."""
+    if cfg.config_file is not None:
+        try:
+            return zenoh.Config.from_file(str(cfg.config_file))
+        except Exception as exc:  # zenoh raises its own ZError for any bad file
+            raise NodeError(f"{cfg.config_file}: cannot use Zenoh config: {exc}") from None
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(cfg.mode))
+    conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    # A client retries its router for ever instead of failing at start: peers may start in any order.
+    if cfg.mode == "client":
+        conf.insert_json5("connect/timeout_ms", "-1")
+        conf.insert_json5("connect/exit_on_failure", "false")
+    return conf
+
+
+def close_bounded(session: zenoh.Session, timeout_s: float = 1.0) -> bool:
+    """Close ``session`` but never wait longer than ``timeout_s`` (a hung peer can block close)."""
+    done = threading.Event()
+
+    def run() -> None:
+        try:
+            session.close()
+        except Exception as exc:  # closing twice or after a crash of the runtime: nothing left to do
+            log.debug("zenoh close: %s", exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name="zenoh-close", daemon=True).start()
+    if not done.wait(timeout_s):
+        log.warning("zenoh session did not close within %.1f s; leaving it to process exit", timeout_s)
+        return False
+    return True
+
+
+@contextmanager
+def open_session(cfg: BusConfig, close_timeout_s: float = 1.0) -> Iterator[zenoh.Session]:
+    """Open a Zenoh session for ``cfg`` and close it (bounded) on every way out."""
+    global _log_ready
+    if not _log_ready:
+        zenoh.init_log_from_env_or("error")
+        _log_ready = True
+    try:
+        session = zenoh.open(zenoh_config(cfg))
+    except NodeError:
+        raise
+    except Exception as exc:
+        raise NodeError(f"cannot open Zenoh session (listen={list(cfg.listen)}, connect={list(cfg.connect)}): {exc}") from None
+    try:
+        yield session
+    finally:
+        close_bounded(session, close_timeout_s)
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_by_default: bool) -> None:
+    """The flags every node shares: endpoints, config file, key prefix and robot namespace."""
+    g = parser.add_argument_group("bus (Eclipse Zenoh)")
+    default = "listens on" if listen_by_default else "connects to"
+    g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
+                   help=f"endpoint to listen on (repeatable); by default this process {default} {DEFAULT_ENDPOINT}")
+    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
+                   help="endpoint to connect to (repeatable)")
+    g.add_argument("--zenoh-config", type=Path, metavar="FILE", default=None,
+                   help="Zenoh JSON5 config file; replaces --listen/--connect and the loopback defaults")
+    g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
+    g.add_argument("--robot", default=DEFAULT_ROBOT, help=f"robot namespace (default {DEFAULT_ROBOT})")
+
+
+def bus_config_from_args(args: argparse.Namespace, *, listen_by_default: bool) -> BusConfig:
+    listen: Sequence[str] = args.listen or ()
+    connect: Sequence[str] = args.connect or ()
+    if not listen and not connect:
+        listen, connect = ((DEFAULT_ENDPOINT,), ()) if listen_by_default else ((), (DEFAULT_ENDPOINT,))
+    return BusConfig(listen=tuple(listen), connect=tuple(connect), config_file=args.zenoh_config)
+
+
+def keys_from_args(args: argparse.Namespace) -> Keys:
+    return Keys(args.prefix, args.robot)

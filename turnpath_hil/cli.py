@@ -1,0 +1,64 @@
+"""The ``turnpath-hil`` command: one sub-command per process or job.
+
+    turnpath-hil run SCENARIO        the closed loop: simulator + planner + controller
+    turnpath-hil plan SCENARIO       plan once and print / draw the path (no simulator)
+    turnpath-hil sim SCENARIO        the PyBullet simulator process alone
+    turnpath-hil planner [SCENARIO]  the planner service alone
+    turnpath-hil controller          the controller process alone
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+__all__ = ["main"]
+
+#: sub-command -> module with ``add_parser(subparsers)``; imported lazily so ``plan`` loads no pybullet.
+COMMANDS = {
+    "run": "turnpath_hil.nodes.launcher",
+    "plan": "turnpath_hil.commands.plan",
+    "sim": "turnpath_hil.nodes.sim_node",
+    "planner": "turnpath_hil.nodes.planner_node",
+    "controller": "turnpath_hil.nodes.controller_node",
+}
+
+
+def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="turnpath-hil", description=__doc__.splitlines()[0])
+    parser.add_argument("--log-level", default="WARNING", help="DEBUG, INFO, WARNING (default), ERROR")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    wanted = next((a for a in argv if a in COMMANDS), None)
+    for name, module in COMMANDS.items():
+        if wanted is not None and name != wanted:
+            sub.add_parser(name)  # listed in help, parsed only when chosen
+            continue
+        try:
+            importlib.import_module(module).add_parser(sub)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            sub.add_parser(name, help="(not available in this build)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(args_list)
+    args = parser.parse_args(args_list)
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    # Each command module either sets a ``handler`` default or exposes ``run_<command>(args)``.
+    handler = getattr(args, "handler", None)
+    if handler is None:
+        module = importlib.import_module(COMMANDS[args.command])
+        handler = getattr(module, f"run_{args.command}", None)
+    if handler is None:
+        parser.error(f"{args.command} is not available in this build")
+    return int(handler(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,42 @@
+"""The one error tree of turnpath-hil.
+
+::
+
+    TurnpathError
+    ├── ScenarioError (also ValueError)   a scenario file is unreadable or invalid
+    ├── RobotModelError (also ValueError) the URDF lacks what the parts need
+    ├── MessageError (also ValueError)    a payload on the bus failed strict decoding
+    └── NodeError                         a process could not start or talk to its peers
+
+Every message names where the problem is (file, field path, value) so a user can fix it
+without reading a traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = ["MessageError", "NodeError", "RobotModelError", "ScenarioError", "TurnpathError"]
+
+
+class TurnpathError(Exception):
+    """Root of every error raised on purpose by turnpath-hil."""
+
+
+class ScenarioError(TurnpathError, ValueError):
+    """A scenario file is unreadable or invalid: ``file: field.path: what is wrong, got value``."""
+
+
+class RobotModelError(TurnpathError, ValueError):
+    """The robot description (URDF) lacks a link, joint or geometry the parts need."""
+
+
+class MessageError(TurnpathError, ValueError):
+    """A bus payload failed strict decoding. ``reason`` is a short stable tag used for counting."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+class NodeError(TurnpathError):
+    """A node (simulator, planner, controller) could not start or reach its peers."""

@@ -1,0 +1,95 @@
+<?xml version="1.0"?>
+<!--
+  turnpath-hil differential-drive robot, TurtleBot3-Burger class.
+  One source of truth: wheel radius, wheel separation and footprint radius are read from this
+  file by every part (turnpath_hil/robot_model.py). Masses and inertias: docs/robot.md.
+  Frames: base_link at the wheel axle midpoint (point P of the seed paper's Fig. 1), x forward,
+  z up. The mass centre C sits d = 0.02 m behind the axle (seed §2, parameter d).
+-->
+<robot name="diffbot">
+  <link name="base_link">
+    <inertial>
+      <origin xyz="-0.02 0 0.06" rpy="0 0 0"/>
+      <mass value="1.0"/>
+      <!-- I_c about z: solid cylinder r=0.1, h=0.08: m r^2 / 2 -->
+      <inertia ixx="0.003033" ixy="0" ixz="0" iyy="0.003033" iyz="0" izz="0.005"/>
+    </inertial>
+    <visual>
+      <origin xyz="0 0 0.06" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.1" length="0.08"/></geometry>
+      <material name="body"><color rgba="0.2 0.3 0.8 1"/></material>
+    </visual>
+    <collision>
+      <origin xyz="0 0 0.06" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.1" length="0.08"/></geometry>
+    </collision>
+  </link>
+
+  <link name="left_wheel">
+    <inertial>
+      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
+      <mass value="0.1"/>
+      <!-- I_w about the axle: m r^2 / 2; I_m about the vertical: m (3 r^2 + w^2) / 12 -->
+      <inertia ixx="0.0000299" ixy="0" ixz="0" iyy="0.0000299" iyz="0" izz="0.00005445"/>
+    </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
+      <geometry><cylinder radius="0.033" length="0.018"/></geometry>
+      <material name="wheel"><color rgba="0.1 0.1 0.1 1"/></material>
+    </visual>
+    <collision>
+      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
+      <geometry><cylinder radius="0.033" length="0.018"/></geometry>
+    </collision>
+  </link>
+  <joint name="left_wheel_joint" type="continuous">
+    <parent link="base_link"/>
+    <child link="left_wheel"/>
+    <origin xyz="0 0.08 0.033" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit effort="1.5" velocity="10.0"/>
+  </joint>
+
+  <link name="right_wheel">
+    <inertial>
+      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
+      <mass value="0.1"/>
+      <inertia ixx="0.0000299" ixy="0" ixz="0" iyy="0.0000299" iyz="0" izz="0.00005445"/>
+    </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
+      <geometry><cylinder radius="0.033" length="0.018"/></geometry>
+      <material name="wheel"><color rgba="0.1 0.1 0.1 1"/></material>
+    </visual>
+    <collision>
+      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
+      <geometry><cylinder radius="0.033" length="0.018"/></geometry>
+    </collision>
+  </link>
+  <joint name="right_wheel_joint" type="continuous">
+    <parent link="base_link"/>
+    <child link="right_wheel"/>
+    <origin xyz="0 -0.08 0.033" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit effort="1.5" velocity="10.0"/>
+  </joint>
+
+  <link name="caster">
+    <inertial>
+      <origin xyz="0 0 0"/>
+      <mass value="0.02"/>
+      <inertia ixx="0.0000008" ixy="0" ixz="0" iyy="0.0000008" iyz="0" izz="0.0000008"/>
+    </inertial>
+    <visual>
+      <geometry><sphere radius="0.01"/></geometry>
+    </visual>
+    <collision>
+      <geometry><sphere radius="0.01"/></geometry>
+    </collision>
+  </link>
+  <joint name="caster_joint" type="fixed">
+    <parent link="base_link"/>
+    <child link="caster"/>
+    <origin xyz="-0.08 0 0.01" rpy="0 0 0"/>
+  </joint>
+</robot>
