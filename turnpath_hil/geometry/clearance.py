@@ -1,0 +1,238 @@
+"""Clearance of points and segments from the raw obstacles and the walls, vectorised.
+
+Polygons go through a shapely ``STRtree`` (exact GEOS distances); circle obstacles are handled
+analytically; the walls are the bounds of the world (a convex box, so a segment is inside the box
+shrunk by R exactly when both of its ends are).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike, NDArray
+from shapely.geometry import Polygon
+
+from turnpath_hil.world import Bounds
+
+__all__ = ["ClearanceField", "point_segment_distance"]
+
+
+def point_segment_distance(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Distance from points ``p`` to segments ``a``-``b`` (broadcasting over leading axes).
+
+    >>> float(point_segment_distance([0.0, 1.0], [-1.0, 0.0], [1.0, 0.0]))
+    1.0
+    >>> float(point_segment_distance([3.0, 0.0], [-1.0, 0.0], [1.0, 0.0]))
+    2.0
+    """
+    p = np.asarray(p, dtype=float)
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    ab = b - a
+    ap = p - a
+    den = np.sum(ab * ab, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(den > 0, np.sum(ap * ab, axis=-1) / np.where(den > 0, den, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    foot = a + t[..., None] * ab
+    d = p - foot
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+class ClearanceField:
+    """Distances to raw obstacles (polygons, circles) and walls for one world.
+
+    >>> from shapely.geometry import box
+    >>> f = ClearanceField(Bounds(0, 0, 4, 4), (box(1, 1, 2, 2),), np.zeros((0, 2)), np.zeros(0))
+    >>> f.segments_clear(np.array([[0.5, 3.0]]), np.array([[3.5, 3.0]]), 0.5).tolist()
+    [True]
+    >>> [round(v, 6) for v in f.point_clearance(np.array([[3.0, 1.5]])).tolist()]
+    [1.0]
+    """
+
+    def __init__(
+        self,
+        bounds: Bounds,
+        polygons: tuple[Polygon, ...],
+        circle_centers: NDArray[np.float64],
+        circle_radii: NDArray[np.float64],
+    ) -> None:
+        self.bounds = bounds
+        self.polygons = tuple(polygons)
+        self.tree = shapely.STRtree(list(self.polygons)) if self.polygons else None
+        self.circle_centers = np.asarray(circle_centers, dtype=float).reshape(-1, 2)
+        self.circle_radii = np.asarray(circle_radii, dtype=float).reshape(-1)
+        starts, ends = [], []
+        for poly in self.polygons:
+            for ring in [poly.exterior, *poly.interiors]:
+                c = np.asarray(ring.coords, dtype=float)
+                starts.append(c[:-1])
+                ends.append(c[1:])
+        self.edge_a = np.concatenate(starts) if starts else np.zeros((0, 2))
+        self.edge_b = np.concatenate(ends) if ends else np.zeros((0, 2))
+
+    # -- walls ---------------------------------------------------------------------------------
+    def wall_clearance(self, pts: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Distance of points to the nearest wall (negative outside the bounds)."""
+        b = self.bounds
+        return np.minimum.reduce(
+            [pts[:, 0] - b.xmin, b.xmax - pts[:, 0], pts[:, 1] - b.ymin, b.ymax - pts[:, 1]]
+        )
+
+    # -- points --------------------------------------------------------------------------------
+    def point_clearance(self, pts: ArrayLike) -> NDArray[np.float64]:
+        """Distance of each point to the nearest obstacle or wall [m] (0 inside an obstacle)."""
+        pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+        best = self.wall_clearance(pts)
+        if self.tree is not None and len(pts):
+            geoms = shapely.points(pts)
+            idx, dist = self.tree.query_nearest(geoms, return_distance=True, all_matches=False)
+            d = np.full(len(pts), np.inf)
+            d[idx[0]] = dist
+            best = np.minimum(best, d)
+        if len(self.circle_radii) and len(pts):
+            diff = pts[:, None, :] - self.circle_centers[None, :, :]
+            dc = np.hypot(diff[..., 0], diff[..., 1]) - self.circle_radii[None, :]
+            best = np.minimum(best, np.maximum(dc.min(axis=1), 0.0))
+        return best
+
+    # -- segments ------------------------------------------------------------------------------
+    def segment_clearance(self, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+        """Exact distance of each segment ``a[i]``-``b[i]`` to the nearest obstacle or wall [m]."""
+        a = np.asarray(a, dtype=float).reshape(-1, 2)
+        b = np.asarray(b, dtype=float).reshape(-1, 2)
+        best = np.minimum(self.wall_clearance(a), self.wall_clearance(b))
+        if self.tree is not None and len(a):
+            lines = shapely.linestrings(np.stack([a, b], axis=1))
+            idx, dist = self.tree.query_nearest(lines, return_distance=True, all_matches=False)
+            d = np.full(len(a), np.inf)
+            d[idx[0]] = dist
+            best = np.minimum(best, d)
+        if len(self.circle_radii) and len(a):
+            dc = point_segment_distance(self.circle_centers[None, :, :], a[:, None, :], b[:, None, :])
+            best = np.minimum(best, np.maximum((dc - self.circle_radii[None, :]).min(axis=1), 0.0))
+        return best
+
+    def segments_clear(self, a: ArrayLike, b: ArrayLike, R: float, tol: float = 1e-9) -> NDArray[np.bool_]:
+        """True where segment ``a[i]``-``b[i]`` keeps at least ``R - tol`` from obstacles and walls."""
+        a = np.asarray(a, dtype=float).reshape(-1, 2)
+        b = np.asarray(b, dtype=float).reshape(-1, 2)
+        limit = R - tol
+        ok = (self.wall_clearance(a) >= limit) & (self.wall_clearance(b) >= limit)
+        if self.tree is not None and ok.any():
+            cand = np.flatnonzero(ok)
+            lines = shapely.linestrings(np.stack([a[cand], b[cand]], axis=1))
+            hits = self.tree.query(lines, predicate="dwithin", distance=limit * (1 - 1e-12))
+            # dwithin is "distance <= d"; scale down so that exactly-tangent lines stay free.
+            ok[cand[np.unique(hits[0])]] = False
+        if len(self.circle_radii) and ok.any():
+            cand = np.flatnonzero(ok)
+            dc = point_segment_distance(
+                self.circle_centers[None, :, :], a[cand, None, :], b[cand, None, :]
+            )
+            bad = ((dc - self.circle_radii[None, :]) < limit).any(axis=1)
+            ok[cand[bad]] = False
+        return ok
+
+    # -- arcs ----------------------------------------------------------------------------------
+    def free_arcs(self, center: ArrayLike, rho: float, R: float, tol: float = 1e-9) -> NDArray[np.float64]:
+        """Counter-clockwise angle intervals ``[lo, hi]`` of the circle (center, rho) with clearance >= R.
+
+        Exact up to rounding: the clearance of a point on the circle can only change sign where the
+        circle crosses the boundary of an inflated feature (an offset edge line, a disc of radius R
+        around an edge end, a disc of radius r + R around a circle obstacle, a wall moved in by R),
+        so every such crossing is a breakpoint and one midpoint test per piece decides it.
+        Returns an array ``(k, 2)`` with ``0 <= lo < 2π`` and ``hi > lo``; ``[[0, 2π]]`` if all free.
+
+        >>> f = ClearanceField(Bounds(-5, -5, 5, 5), (), np.array([[1.0, 0.0]]), np.array([0.5]))
+        >>> np.round(f.free_arcs((0.0, 0.0), 1.0, 0.5), 4).tolist()
+        [[1.0472, 5.236]]
+        """
+        c = np.asarray(center, dtype=float)
+        reach = rho + R + tol
+        angles: list[NDArray[np.float64]] = []
+        if len(self.edge_a):
+            d = point_segment_distance(c[None, :], self.edge_a, self.edge_b)
+            near = d < reach
+            a, b = self.edge_a[near], self.edge_b[near]
+            if len(a):
+                e = b - a
+                L = np.hypot(e[:, 0], e[:, 1])
+                u = e / L[:, None]
+                n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+                for base in (a + R * n, a - R * n):
+                    angles.append(_circle_line_angles(c, rho, base, u))
+                # The end lines of each edge's rectangle: where a corner's own circle leaves the
+                # boundary of the inflated edge (the offset line only touches it there).
+                for base in (a, b):
+                    angles.append(_circle_line_angles(c, rho, base, n))
+                angles.append(_circle_circle_angles(c, rho, a, np.full(len(a), R)))
+                angles.append(_circle_circle_angles(c, rho, b, np.full(len(b), R)))
+        if len(self.circle_radii):
+            angles.append(_circle_circle_angles(c, rho, self.circle_centers, self.circle_radii + R))
+        bd = self.bounds
+        wall_base = np.array([[bd.xmin + R, 0], [bd.xmax - R, 0], [0, bd.ymin + R], [0, bd.ymax - R]], float)
+        wall_dir = np.array([[0, 1], [0, 1], [1, 0], [1, 0]], float)
+        angles.append(_circle_line_angles(c, rho, wall_base, wall_dir))
+        brk = np.unique(np.mod(np.concatenate(angles), 2 * np.pi)) if angles else np.zeros(0)
+        if len(brk) == 0:
+            free = self.point_clearance(c[None, :] + rho * np.array([[1.0, 0.0]]))[0] >= R - tol
+            return np.array([[0.0, 2 * np.pi]]) if free else np.zeros((0, 2))
+        lo = brk
+        hi = np.append(brk[1:], brk[0] + 2 * np.pi)
+        mid = 0.5 * (lo + hi)
+        pts = c[None, :] + rho * np.stack([np.cos(mid), np.sin(mid)], axis=1)
+        free = self.point_clearance(pts) >= R - tol
+        if free.all():
+            return np.array([[0.0, 2 * np.pi]])
+        # Merge runs of free pieces, cyclically, starting after a blocked piece.
+        k0 = int(np.flatnonzero(~free)[0])
+        order = [(k0 + 1 + k) % len(lo) for k in range(len(lo))]
+        out: list[list[float]] = []
+        offset = 0.0
+        prev = None
+        for k in order:
+            if prev is not None and k < prev:
+                offset = 2 * np.pi
+            prev = k
+            if not free[k]:
+                continue
+            s, e = lo[k] + offset, hi[k] + offset
+            if out and abs(out[-1][1] - s) < 1e-15 + 1e-12 * abs(s):
+                out[-1][1] = e
+            else:
+                out.append([s, e])
+        res = np.asarray(out, dtype=float).reshape(-1, 2)
+        shift = np.floor(res[:, 0] / (2 * np.pi)) * 2 * np.pi
+        return res - shift[:, None]
+
+
+def _circle_line_angles(
+    c: NDArray[np.float64], rho: float, base: NDArray[np.float64], u: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Angles (around c) where the circle (c, rho) meets the lines base + t*u (u unit)."""
+    w = base - c[None, :]
+    wu = np.sum(w * u, axis=1)
+    disc = wu * wu - (np.sum(w * w, axis=1) - rho * rho)
+    ok = disc >= -1e-12 * rho * rho  # keep tangencies lost to rounding
+    root = np.sqrt(np.where(ok, np.maximum(disc, 0.0), 0.0))
+    out = []
+    for t in (-wu + root, -wu - root):
+        p = w + t[:, None] * u
+        out.append(np.arctan2(p[ok, 1], p[ok, 0]))
+    return np.concatenate(out)
+
+
+def _circle_circle_angles(
+    c: NDArray[np.float64], rho: float, q: NDArray[np.float64], r: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Angles (around c) where the circle (c, rho) meets the circles (q, r)."""
+    dv = q - c[None, :]
+    d = np.hypot(dv[:, 0], dv[:, 1])
+    ok = (d > 0) & (d <= rho + r) & (d >= np.abs(rho - r))
+    if not ok.any():
+        return np.zeros(0)
+    phi = np.arctan2(dv[ok, 1], dv[ok, 0])
+    cosv = np.clip((rho * rho + d[ok] ** 2 - r[ok] ** 2) / (2 * rho * d[ok]), -1.0, 1.0)
+    half = np.arccos(cosv)
+    return np.concatenate([phi + half, phi - half])

@@ -1,0 +1,493 @@
+"""The turning-point planner of the seed paper (§4), made exact by a best-first search.
+
+Paper → code:
+
+* §4.1/§4.3 obstacles as chains of segments, merged where they touch or overlap (Algorithm 3):
+  :func:`turnpath_hil.geometry.merge_polygons`.
+* §4.2 danger circles of radius R at the obstacle ends (here: every convex corner; r + R around a
+  circle obstacle); free segments vs dangerous gaps: a gap narrower than 2R is closed because the two
+  inflated obstacles overlap, so no tangent line passes through it.
+* §4.4.2 turning points: where a leg meets a danger circle tangentially (:func:`directed_tangents`).
+* §4.5 left/right lists around the obstacle that blocks P_s P_T, the cheaper wins; Remark 4.4: a leg
+  that is blocked again is extended by further turning points. Here both sides and all recursive
+  extensions are one A* search over turning-point candidates, ordered by ``g`` (path so far, lines
+  and arcs) + straight line to the goal, an admissible and consistent bound, so the first time the
+  goal is taken from the queue the path is the shortest one with clearance >= R (on the tangent
+  graph, which contains a shortest path whenever one exists). :func:`plan_sides` keeps the paper's
+  view: the best path whose first turning point is left of P_s P_T, and the best on the right.
+* §4.6 local minima (cups, C shapes, traps): a global search with a closed set cannot get stuck; it
+  leaves a cup over its rim when that is the only way, and reports :class:`NoPath` when none exists.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry import box
+
+from turnpath_hil.geometry import (
+    ClearanceField,
+    DangerCircles,
+    ccw_delta,
+    danger_circles,
+    directed_tangents,
+    merge_polygons,
+    raw_obstacle_geometry,
+)
+from turnpath_hil.geometry.obstacles import free_component_of
+from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath, Segment
+from turnpath_hil.world import CircleObstacle, World
+
+__all__ = ["PreparedWorld", "SidePlans", "plan", "plan_sides", "prepare"]
+
+log = logging.getLogger(__name__)
+
+#: Absolute clearance tolerance [m]: a leg at distance R - TOL from an obstacle still counts as safe
+#: (tangent legs are at exactly R up to rounding).
+TOL = 1e-9
+#: Angular tolerance [rad] for cone and free-arc membership.
+ANG_TOL = 1e-9
+
+Point = tuple[float, float]
+
+
+@dataclass
+class _OutEdges:
+    """Cached legs leaving one danger circle with one orientation towards every other circle."""
+
+    target: NDArray[np.int64]
+    target_orient: NDArray[np.int64]
+    depart_angle: NDArray[np.float64]
+    arrive_angle: NDArray[np.float64]
+    arrive_point: NDArray[np.float64]
+    length: NDArray[np.float64]
+
+
+def _in_cone(angle: NDArray[np.float64], start: NDArray[np.float64], sweep: NDArray[np.float64]) -> NDArray[np.bool_]:
+    d = np.mod(angle - start + ANG_TOL, 2 * np.pi)
+    return d <= sweep + 2 * ANG_TOL
+
+
+class PreparedWorld:
+    """Everything about (world, R) that does not depend on start and goal, built once and reused.
+
+    Caches (filled lazily, shared by all queries): the free arcs of each danger circle and the legs
+    leaving each (circle, orientation). A planner service keeps one per world.
+    """
+
+    def __init__(self, world: World, R: float) -> None:
+        if not R > 0:
+            raise ValueError(f"safety_radius must be > 0, got {R}")
+        t0 = time.perf_counter()
+        self.world = world
+        self.R = float(R)
+        self.merged = merge_polygons(world)
+        self.circle_obstacles = tuple(o for o in world.obstacles if isinstance(o, CircleObstacle))
+        self.circles: DangerCircles = danger_circles(self.merged, self.circle_obstacles, self.R)
+        self.field = ClearanceField(
+            world.bounds,
+            self.merged,
+            np.array([c.center for c in self.circle_obstacles], dtype=float).reshape(-1, 2),
+            np.array([c.radius for c in self.circle_obstacles], dtype=float),
+        )
+        self._free: dict[int, NDArray[np.float64]] = {}
+        self._out: dict[tuple[int, int], _OutEdges] = {}
+        self._raw_free: shapely.Geometry | None = None
+        self.prepare_ms = (time.perf_counter() - t0) * 1e3
+
+    # -- §4.2: free parts of the danger circles ------------------------------------------------
+    def free_arcs(self, i: int) -> NDArray[np.float64]:
+        arcs = self._free.get(i)
+        if arcs is None:
+            arcs = self.field.free_arcs(self.circles.centers[i], float(self.circles.radii[i]), self.R, TOL)
+            self._free[i] = arcs
+        return arcs
+
+    def arc_budget(self, i: int, angle: float, orient: int) -> float:
+        """How far [rad] one may turn on circle i from ``angle`` in direction ``orient`` and stay free."""
+        arcs = self.free_arcs(i)
+        best = -1.0
+        for lo, hi in arcs:
+            if hi - lo >= 2 * np.pi - 1e-12:
+                return 2 * np.pi
+            a = lo + float(ccw_delta(lo, angle, 0.0))
+            if a > hi + ANG_TOL:
+                a -= 2 * np.pi  # angle just below lo
+                if a < lo - ANG_TOL:
+                    continue
+            best = max(best, (hi - a) if orient > 0 else (a - lo))
+        return best
+
+    # -- §4.4.2: legs between turning points -------------------------------------------------
+    def out_edges(self, i: int, orient: int) -> _OutEdges:
+        key = (i, orient)
+        cached = self._out.get(key)
+        if cached is not None:
+            return cached
+        dc = self.circles
+        n = len(dc)
+        j = np.concatenate([np.arange(n), np.arange(n)])
+        o2 = np.concatenate([np.ones(n, dtype=np.int64), -np.ones(n, dtype=np.int64)])
+        keep = j != i
+        j, o2 = j[keep], o2[keep]
+        ci = dc.centers[i]
+        t1, t2, ok = directed_tangents(ci[None, :], orient * dc.radii[i], dc.centers[j], o2 * dc.radii[j])
+        dep = np.arctan2(t1[:, 1] - ci[1], t1[:, 0] - ci[0])
+        arr = np.arctan2(t2[:, 1] - dc.centers[j, 1], t2[:, 0] - dc.centers[j, 0])
+        ok &= _in_cone(dep, dc.cone_start[i], dc.cone_sweep[i])
+        ok &= _in_cone(arr, dc.cone_start[j], dc.cone_sweep[j])
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            clear = self.field.segments_clear(t1[idx], t2[idx], self.R, TOL)
+            idx = idx[clear]
+        seg = t2[idx] - t1[idx]
+        edges = _OutEdges(
+            target=j[idx],
+            target_orient=o2[idx],
+            depart_angle=dep[idx],
+            arrive_angle=arr[idx],
+            arrive_point=t2[idx],
+            length=np.hypot(seg[:, 0], seg[:, 1]),
+        )
+        self._out[key] = edges
+        return edges
+
+    def point_legs(self, p: NDArray[np.float64], towards: bool) -> tuple[NDArray[np.float64], ...]:
+        """Legs between the point ``p`` and every danger circle (both orientations).
+
+        ``towards=True``: from p to the circles (start legs); False: from the circles to p (goal legs).
+        Returns (circle, orientation, angle on circle, tangent point, length) arrays of the clear legs.
+        """
+        dc = self.circles
+        n = len(dc)
+        j = np.concatenate([np.arange(n), np.arange(n)])
+        o = np.concatenate([np.ones(n, dtype=np.int64), -np.ones(n, dtype=np.int64)])
+        if n == 0:
+            empty = np.zeros(0)
+            return empty.astype(np.int64), empty.astype(np.int64), empty, np.zeros((0, 2)), empty
+        if towards:
+            _, t, ok = directed_tangents(p[None, :], 0.0, dc.centers[j], o * dc.radii[j])
+        else:
+            t, _, ok = directed_tangents(dc.centers[j], o * dc.radii[j], p[None, :], 0.0)
+        ang = np.arctan2(t[:, 1] - dc.centers[j, 1], t[:, 0] - dc.centers[j, 0])
+        ok &= _in_cone(ang, dc.cone_start[j], dc.cone_sweep[j])
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            idx = idx[self.field.segments_clear(np.broadcast_to(p, (len(idx), 2)), t[idx], self.R, TOL)]
+        seg = t[idx] - p[None, :]
+        return j[idx], o[idx], ang[idx], t[idx], np.hypot(seg[:, 0], seg[:, 1])
+
+    # -- "no path": why -------------------------------------------------------------------------
+    def raw_free_space(self) -> shapely.Geometry:
+        if self._raw_free is None:
+            b = self.world.bounds
+            obstacles = shapely.unary_union(raw_obstacle_geometry(self.world))
+            self._raw_free = box(b.xmin, b.ymin, b.xmax, b.ymax).difference(obstacles)
+        return self._raw_free
+
+
+@lru_cache(maxsize=16)
+def prepare(world: World, safety_radius: float) -> PreparedWorld:
+    """The per-world, per-R structures, cached (World is frozen and hashable).
+
+    >>> from turnpath_hil.world import Bounds
+    >>> prepare(World(Bounds(0, 0, 3, 3)), 0.2) is prepare(World(Bounds(0, 0, 3, 3)), 0.2)
+    True
+    """
+    return PreparedWorld(world, safety_radius)
+
+
+@dataclass(order=True)
+class _Entry:
+    f: float
+    tie: int
+    key: tuple[int, int, int, int] = field(compare=False)
+    g: float = field(compare=False)
+
+
+# Node keys: (pred circle, pred orient, circle, orient); pred circle -1 = the start; circle -2 = goal.
+_GOAL = (-2, 0, -2, 0)
+
+
+@dataclass(frozen=True)
+class _Node:
+    circle: int
+    orient: int
+    arrive_angle: float
+    arrive_point: Point
+    parent: tuple[int, int, int, int] | None
+    depart_angle: float  # on the parent's circle (unused for start legs)
+    g: float
+
+
+def _search(
+    pw: PreparedWorld, s: NDArray[np.float64], t: NDArray[np.float64], first_side: int = 0
+) -> dict[tuple[int, int, int, int], _Node] | None:
+    """A* over turning points. ``first_side`` = +1/-1 restricts the first turning point to the
+    left/right of the line start→goal (the paper's two lists); 0 searches both."""
+    dc = pw.circles
+    nodes: dict[tuple[int, int, int, int], _Node] = {}
+    closed: set[tuple[int, int, int, int]] = set()
+    heap: list[tuple[float, int, tuple[int, int, int, int]]] = []
+    tie = itertools.count()
+    best_goal = math.inf
+
+    def h(p: NDArray[np.float64]) -> NDArray[np.float64]:
+        d = p - t
+        return np.hypot(d[..., 0], d[..., 1])
+
+    if first_side == 0 and pw.field.segments_clear(s[None, :], t[None, :], pw.R, TOL)[0]:
+        # §4.5, Fig. 6: P_s sees P_T, the straight line is optimal.
+        best_goal = float(np.hypot(*(t - s)))
+        nodes[_GOAL] = _Node(-2, 0, 0.0, (float(t[0]), float(t[1])), None, 0.0, best_goal)
+        return nodes
+
+    j, o, ang, pts, length = pw.point_legs(s, towards=True)
+    if first_side:
+        d = t - s
+        side = np.sign(d[0] * (pts[:, 1] - s[1]) - d[1] * (pts[:, 0] - s[0]))
+        keep = side == first_side
+        j, o, ang, pts, length = j[keep], o[keep], ang[keep], pts[keep], length[keep]
+    f = length + h(pts)
+    for k in range(len(j)):
+        key = (-1, 0, int(j[k]), int(o[k]))
+        nodes[key] = _Node(
+            int(j[k]), int(o[k]), float(ang[k]), (float(pts[k, 0]), float(pts[k, 1])), None, 0.0, float(length[k])
+        )
+        heapq.heappush(heap, (float(f[k]), next(tie), key))
+
+    goal_legs: dict[tuple[int, int], tuple[float, float]] = {}
+    gj, go, gang, _, glen = pw.point_legs(t, towards=False)
+    for k in range(len(gj)):
+        goal_legs[(int(gj[k]), int(go[k]))] = (float(gang[k]), float(glen[k]))
+
+    expansions = 0
+    while heap:
+        fk, _, key = heapq.heappop(heap)
+        if key in closed:
+            continue
+        if fk >= best_goal and key != _GOAL:
+            break
+        closed.add(key)
+        if key == _GOAL:
+            log.debug("A*: goal after %d expansions", expansions)
+            return nodes
+        node = nodes[key]
+        expansions += 1
+        i, oi = node.circle, node.orient
+        budget = pw.arc_budget(i, node.arrive_angle, oi)
+        if budget < -ANG_TOL:
+            continue
+        rho = float(dc.radii[i])
+        # Leg to the goal (Remark 4.4: the goal is seen from this circle).
+        leg = goal_legs.get((i, oi))
+        if leg is not None:
+            sweep = float(ccw_delta(node.arrive_angle, leg[0]) if oi > 0 else ccw_delta(leg[0], node.arrive_angle))
+            if sweep <= budget + ANG_TOL:
+                g_goal = node.g + rho * sweep + leg[1]
+                if g_goal < best_goal:
+                    best_goal = g_goal
+                    nodes[_GOAL] = _Node(-2, 0, 0.0, (float(t[0]), float(t[1])), key, leg[0], g_goal)
+                    heapq.heappush(heap, (g_goal, next(tie), _GOAL))
+        # Legs to further turning points.
+        e = pw.out_edges(i, oi)
+        if len(e.target) == 0:
+            continue
+        sweep = ccw_delta(node.arrive_angle, e.depart_angle) if oi > 0 else ccw_delta(e.depart_angle, node.arrive_angle)
+        g_new = node.g + rho * sweep + e.length
+        f_new = g_new + h(e.arrive_point)
+        ok = np.flatnonzero((sweep <= budget + ANG_TOL) & (f_new < best_goal))
+        for k in ok.tolist():
+            nkey = (i, oi, int(e.target[k]), int(e.target_orient[k]))
+            if nkey in closed:
+                continue
+            gk = float(g_new[k])
+            old = nodes.get(nkey)
+            if old is not None and old.g <= gk:
+                continue
+            nodes[nkey] = _Node(
+                int(e.target[k]),
+                int(e.target_orient[k]),
+                float(e.arrive_angle[k]),
+                (float(e.arrive_point[k, 0]), float(e.arrive_point[k, 1])),
+                key,
+                float(e.depart_angle[k]),
+                gk,
+            )
+            heapq.heappush(heap, (float(f_new[k]), next(tie), nkey))
+    if _GOAL in nodes:
+        return nodes
+    return None
+
+
+def _build_path(
+    pw: PreparedWorld, nodes: dict[tuple[int, int, int, int], _Node], s: Point, t: Point, t0: float
+) -> PlannedPath:
+    chain: list[_Node] = []
+    key: tuple[int, int, int, int] | None = _GOAL
+    while key is not None:
+        chain.append(nodes[key])
+        key = nodes[key].parent
+    chain.reverse()  # circles ..., goal
+    segments: list[Segment] = []
+    turning: list[Point] = []
+    pos = s
+    dc = pw.circles
+    for k, node in enumerate(chain):
+        if node.circle == -2:
+            break
+        segments.append(LineSegment(pos, node.arrive_point))
+        turning.append(node.arrive_point)
+        nxt = chain[k + 1]
+        depart = nxt.depart_angle
+        sweep_abs = float(ccw_delta(node.arrive_angle, depart) if node.orient > 0 else ccw_delta(depart, node.arrive_angle))
+        c = (float(dc.centers[node.circle, 0]), float(dc.centers[node.circle, 1]))
+        rho = float(dc.radii[node.circle])
+        if sweep_abs * rho > 1e-12:
+            arc = ArcSegment(c, rho, node.arrive_angle, node.orient * sweep_abs)
+            segments.append(arc)
+            pos = arc.end_point
+            turning.append(pos)
+        else:
+            pos = node.arrive_point
+    segments.append(LineSegment(pos, t))
+    segments = [sg for sg in segments if sg.length > 1e-12]
+    # Turning points: distinct, in order.
+    tp: list[Point] = []
+    for p in turning:
+        if not tp or math.hypot(p[0] - tp[-1][0], p[1] - tp[-1][1]) > 1e-12:
+            tp.append(p)
+    return PlannedPath(
+        segments=tuple(segments),
+        turning_points=tuple(tp),
+        length=float(sum(sg.length for sg in segments)),
+        min_clearance=path_clearance(pw, segments, s),
+        planning_ms=(time.perf_counter() - t0) * 1e3,
+        safety_radius=pw.R,
+        start=s,
+        goal=t,
+    )
+
+
+def path_clearance(pw: PreparedWorld, segments: list[Segment], start: Point) -> float:
+    """Minimum clearance of a path [m]: exact on lines; arcs lie on danger circles at exactly R from
+    their own corner (or circle) and, being on free arcs, at >= R from the rest."""
+    lines = [sg for sg in segments if isinstance(sg, LineSegment)]
+    best = math.inf
+    if lines:
+        a = np.array([sg.start for sg in lines])
+        b = np.array([sg.end for sg in lines])
+        best = float(pw.field.segment_clearance(a, b).min())
+    if any(isinstance(sg, ArcSegment) for sg in segments):
+        best = min(best, pw.R)
+    if not segments:
+        best = float(pw.field.point_clearance(np.array([start]))[0])
+    return best
+
+
+def _classify_no_path(pw: PreparedWorld, s: Point, t: Point) -> tuple[str, str]:
+    free = pw.raw_free_space()
+    cs = free_component_of(free, *s)
+    ct = free_component_of(free, *t)
+    if cs is None or ct is None or cs != ct:
+        return "goal_enclosed", "the obstacles and walls enclose the goal: no opening at all"
+    return (
+        "gap_too_narrow",
+        f"every opening towards the goal is narrower than 2R = {2 * pw.R:.3f} m (dangerous gaps, §4.3)",
+    )
+
+
+def _check_endpoints(pw: PreparedWorld, s: NDArray[np.float64], t: NDArray[np.float64], t0: float) -> NoPath | None:
+    cl = pw.field.point_clearance(np.stack([s, t]))
+    if cl[0] < pw.R - TOL:
+        return NoPath(
+            "start_blocked",
+            f"start ({s[0]:.3f}, {s[1]:.3f}) is {cl[0]:.3f} m from an obstacle or wall, needs R = {pw.R:.3f} m",
+            (time.perf_counter() - t0) * 1e3,
+        )
+    if cl[1] < pw.R - TOL:
+        return NoPath(
+            "goal_blocked",
+            f"goal ({t[0]:.3f}, {t[1]:.3f}) is {cl[1]:.3f} m from an obstacle or wall, needs R = {pw.R:.3f} m",
+            (time.perf_counter() - t0) * 1e3,
+        )
+    return None
+
+
+def _as_point(p: tuple[float, float]) -> Point:
+    x, y = float(p[0]), float(p[1])
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise ValueError(f"point must be finite, got {p!r}")
+    return (x, y)
+
+
+def plan(
+    world: World,
+    start: tuple[float, float],
+    goal: tuple[float, float],
+    safety_radius: float,
+    prepared: PreparedWorld | None = None,
+) -> PlannedPath | NoPath:
+    """Shortest G1 path of lines and danger-circle arcs with clearance >= ``safety_radius``.
+
+    ``planning_ms`` includes building the per-world structures when they were not cached (cold);
+    pass ``prepared`` (or call twice) to measure a warm query.
+
+    >>> from turnpath_hil.world import Bounds, PolygonObstacle
+    >>> w = World(Bounds(0, 0, 4, 4), (PolygonObstacle(((1.5, 1.0), (2.5, 1.0), (2.5, 3.0), (1.5, 3.0))),))
+    >>> p = plan(w, (0.5, 2.0), (3.5, 2.0), 0.25)
+    >>> round(p.length, 4), len(p.turning_points)
+    (4.2654, 4)
+    """
+    t0 = time.perf_counter()
+    s, t = _as_point(start), _as_point(goal)
+    pw = prepared if prepared is not None else prepare(world, float(safety_radius))
+    sa, ta = np.array(s), np.array(t)
+    blocked = _check_endpoints(pw, sa, ta, t0)
+    if blocked is not None:
+        return blocked
+    nodes = _search(pw, sa, ta)
+    if nodes is None:
+        reason, detail = _classify_no_path(pw, s, t)
+        return NoPath(reason, detail, (time.perf_counter() - t0) * 1e3)
+    return _build_path(pw, nodes, s, t, t0)
+
+
+@dataclass(frozen=True)
+class SidePlans:
+    """§4.5: the best path passing left of P_s P_T first and the best passing right (for drawing)."""
+
+    left: PlannedPath | NoPath
+    right: PlannedPath | NoPath
+
+
+def plan_sides(
+    world: World, start: tuple[float, float], goal: tuple[float, float], safety_radius: float
+) -> SidePlans | None:
+    """Both candidate sides of §4.5, or None when P_s sees P_T (no left/right choice applies)."""
+    t0 = time.perf_counter()
+    s, t = _as_point(start), _as_point(goal)
+    pw = prepare(world, float(safety_radius))
+    sa, ta = np.array(s), np.array(t)
+    if _check_endpoints(pw, sa, ta, t0) is not None:
+        return None
+    if pw.field.segments_clear(sa[None, :], ta[None, :], pw.R, TOL)[0]:
+        return None
+    out = []
+    for side in (1, -1):
+        t1 = time.perf_counter()
+        nodes = _search(pw, sa, ta, first_side=side)
+        if nodes is None:
+            out.append(NoPath("gap_too_narrow", "no path on this side", (time.perf_counter() - t1) * 1e3))
+        else:
+            out.append(_build_path(pw, nodes, s, t, t1))
+    return SidePlans(left=out[0], right=out[1])

@@ -1,0 +1,113 @@
+"""Seeded random scenes: fields of N polygon obstacles, and writing them as scenario YAML.
+
+Every draw goes through the ``numpy.random.Generator`` passed in, so one seed gives one scene.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from turnpath_hil.world import Bounds, CircleObstacle, Obstacle, PolygonObstacle, World
+
+__all__ = ["random_polygon", "random_world", "scenario_dict", "write_scenario"]
+
+
+def random_polygon(
+    rng: np.random.Generator, center: tuple[float, float], radius: float, convex: bool = False
+) -> PolygonObstacle:
+    """A simple polygon of 3-7 vertices around ``center``, star-shaped (so never self-intersecting).
+
+    >>> p = random_polygon(np.random.default_rng(1), (0.0, 0.0), 1.0)
+    >>> 3 <= len(p.points) <= 7
+    True
+    """
+    n = int(rng.integers(3, 8))
+    angles = np.sort(rng.uniform(0, 2 * math.pi, n))
+    # Keep the angular gaps below π so the centre stays inside (a proper star polygon).
+    angles = np.linspace(0, 2 * math.pi, n, endpoint=False) + rng.uniform(0, 2 * math.pi / n * 0.6, n)
+    radii = np.full(n, radius) if convex else radius * rng.uniform(0.45, 1.0, n)
+    pts = tuple(
+        (round(center[0] + r * math.cos(a), 6), round(center[1] + r * math.sin(a), 6))
+        for a, r in zip(angles, radii, strict=True)
+    )
+    return PolygonObstacle(pts)
+
+
+def random_world(
+    rng: np.random.Generator,
+    n_obstacles: int,
+    size_m: float = 6.0,
+    obstacle_radius_m: tuple[float, float] = (0.08, 0.3),
+    circle_fraction: float = 0.0,
+    keep_free: tuple[tuple[float, float], ...] = (),
+    keep_free_radius_m: float = 0.5,
+) -> World:
+    """A square world of side ``size_m`` with ``n_obstacles`` random polygons (some circles).
+
+    Obstacles never cover the points in ``keep_free`` (within ``keep_free_radius_m``), so a start
+    and a goal placed there are valid. Obstacles may touch or overlap each other.
+
+    >>> a = random_world(np.random.default_rng(7), 10)
+    >>> a == random_world(np.random.default_rng(7), 10), len(a.obstacles)
+    (True, 10)
+    """
+    obstacles: list[Obstacle] = []
+    lo, hi = obstacle_radius_m
+    margin = hi + 0.05
+    while len(obstacles) < n_obstacles:
+        c = rng.uniform(margin, size_m - margin, 2)
+        r = float(rng.uniform(lo, hi))
+        if any(math.hypot(c[0] - k[0], c[1] - k[1]) < r + keep_free_radius_m for k in keep_free):
+            continue
+        center = (float(c[0]), float(c[1]))
+        if rng.uniform() < circle_fraction:
+            obstacles.append(CircleObstacle((round(center[0], 6), round(center[1], 6)), round(r * 0.7, 6)))
+        else:
+            obstacles.append(random_polygon(rng, center, r))
+    return World(Bounds(0.0, 0.0, size_m, size_m), tuple(obstacles))
+
+
+def scenario_dict(
+    name: str,
+    world: World,
+    start: tuple[float, float, float],
+    goal: tuple[float, float] | None,
+    safety_radius: float,
+    description: str = "",
+) -> dict[str, object]:
+    """The scenario-file mapping (units m) for a world."""
+    b = world.bounds
+    obs: list[dict[str, object]] = []
+    for o in world.obstacles:
+        if isinstance(o, CircleObstacle):
+            obs.append({"circle": [o.center[0], o.center[1], o.radius]})
+        else:
+            obs.append({"polygon": [[x, y] for x, y in o.points]})
+    out: dict[str, object] = {"name": name}
+    if description:
+        out["description"] = description
+    out.update(
+        {
+            "units": "m",
+            "bounds": [b.xmin, b.ymin, b.xmax, b.ymax],
+            "obstacles": obs,
+            "robot": {"start": list(start)},
+            "safety_radius": safety_radius,
+        }
+    )
+    if goal is not None:
+        out["goal"] = list(goal)
+    return out
+
+
+def write_scenario(path: str | Path, data: dict[str, object]) -> Path:
+    """Write a scenario mapping as YAML (flow style for coordinate lists)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=110)
+    p.write_text(text, encoding="utf-8")
+    return p
