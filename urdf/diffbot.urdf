@@ -10,9 +10,10 @@
   <link name="base_link">
     <inertial>
       <origin xyz="-0.02 0 0.06" rpy="0 0 0"/>
-      <mass value="1.0"/>
-      <!-- I_c about z: solid cylinder r=0.1, h=0.08: m r^2 / 2 -->
-      <inertia ixx="0.003033" ixy="0" ixz="0" iyy="0.003033" iyz="0" izz="0.005"/>
+      <!-- m_c (chassis without wheels and motors); m_t = m_c + 2 m_w = 1.0 kg like a TurtleBot3 Burger -->
+      <mass value="0.8"/>
+      <!-- I_c about z: solid cylinder r=0.1, h=0.08: m r^2 / 2; about x, y: m (3 r^2 + h^2) / 12 -->
+      <inertia ixx="0.002427" ixy="0" ixz="0" iyy="0.002427" iyz="0" izz="0.004"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.06" rpy="0 0 0"/>
@@ -26,10 +27,21 @@
   </link>
 
   <link name="left_wheel">
+    <contact>
+      <!-- rubber tyre: PyBullet multiplies the two bodies' coefficients (floor: 1.0) -->
+      <lateral_friction value="1.0"/>
+      <rolling_friction value="0.0"/>
+      <spinning_friction value="0.0"/>
+      <!-- a slightly compliant tyre (0.05 mm sag) shares the load between both rim edges of
+           Bullet's cylinder, which keeps the turning centre on the axle midpoint -->
+      <stiffness value="100000"/>
+      <damping value="1000"/>
+    </contact>
     <inertial>
       <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
       <mass value="0.1"/>
-      <!-- I_w about the axle: m r^2 / 2; I_m about the vertical: m (3 r^2 + w^2) / 12 -->
+      <!-- m_w: wheel + motor assembly. I_w about the axle (inertial z here): m r^2 / 2;
+           I_m about a diameter (the vertical axis): m (3 r^2 + w^2) / 12 -->
       <inertia ixx="0.0000299" ixy="0" ixz="0" iyy="0.0000299" iyz="0" izz="0.00005445"/>
     </inertial>
     <visual>
@@ -51,6 +63,16 @@
   </joint>
 
   <link name="right_wheel">
+    <contact>
+      <!-- rubber tyre: PyBullet multiplies the two bodies' coefficients (floor: 1.0) -->
+      <lateral_friction value="1.0"/>
+      <rolling_friction value="0.0"/>
+      <spinning_friction value="0.0"/>
+      <!-- a slightly compliant tyre (0.05 mm sag) shares the load between both rim edges of
+           Bullet's cylinder, which keeps the turning centre on the axle midpoint -->
+      <stiffness value="100000"/>
+      <damping value="1000"/>
+    </contact>
     <inertial>
       <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
       <mass value="0.1"/>
@@ -75,6 +97,12 @@
   </joint>
 
   <link name="caster">
+    <contact>
+      <!-- a ball caster rolls, so it barely resists sliding in any direction -->
+      <lateral_friction value="0.01"/>
+      <rolling_friction value="0.0"/>
+      <spinning_friction value="0.0"/>
+    </contact>
     <inertial>
       <origin xyz="0 0 0"/>
       <mass value="0.02"/>

@@ -1,0 +1,239 @@
+"""The pure stepping engine through the real wheel joints: kinematics, encoders, contacts, lidar."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from turnpath_hil.robot_model import load_robot_model
+from turnpath_hil.sim.engine import SimEngine, steps_for_tick
+from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels, wheels_to_twist, wrap_angle
+from turnpath_hil.sim.lidar import LidarConfig
+from turnpath_hil.sim.robot import EncoderModel
+from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
+
+MODEL = load_robot_model()
+OPEN = World(Bounds(-3.0, -3.0, 3.0, 3.0))
+
+
+def run_ticks(sim: SimEngine, n: int) -> None:
+    for _ in range(n):
+        sim.step_tick()
+
+
+def test_tick_schedule_is_5_5_5_5_4_and_exact_over_a_period() -> None:
+    assert [steps_for_tick(k, 240, 50) for k in range(10)] == [5, 5, 5, 5, 4] * 2
+    assert sum(steps_for_tick(k, 240, 50) for k in range(50)) == 240
+    assert [steps_for_tick(k, 240, 60) for k in range(3)] == [4, 4, 4]
+
+
+def test_drive_straight_one_metre_odometry_matches_ground_truth() -> None:
+    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+        sim.apply_wheel_command(6.0, 6.0)
+        while sim.odometry().x < 1.0:
+            sim.step_tick()
+            assert sim.tick < 400
+        sim.apply_wheel_command(0.0, 0.0)
+        run_ticks(sim, 25)
+        odo, truth = sim.odometry(), sim.ground_truth()
+        # Quantised encoders (4096 ticks/rev) and tyre slip: within 1 % of the distance.
+        assert truth.x == pytest.approx(odo.x, abs=0.01)
+        assert abs(truth.y) < 0.005 and abs(odo.y) < 0.005
+        assert abs(wrap_angle(truth.yaw - odo.yaw)) < 0.01
+        assert abs(truth.forward_speed_m_s) < 1e-3  # stopped
+
+
+def test_spin_360_degrees_in_place() -> None:
+    with SimEngine(OPEN, PlanarPose(0.5, -0.5, 0.3)) as sim:
+        sim.apply_wheel_command(-4.0, 4.0)
+        turned, prev = 0.0, sim.odometry().yaw
+        while turned < 2.0 * math.pi:
+            sim.step_tick()
+            yaw = sim.odometry().yaw
+            turned += wrap_angle(yaw - prev)
+            prev = yaw
+            assert sim.tick < 500
+        sim.apply_wheel_command(0.0, 0.0)
+        run_ticks(sim, 25)
+        odo, truth = sim.odometry(), sim.ground_truth()
+        assert abs(wrap_angle(truth.yaw - odo.yaw)) < 0.02  # 0.3 % of a turn
+        assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.005  # turned on the spot
+        assert math.hypot(odo.x - 0.5, odo.y + 0.5) < 0.005
+
+
+# Tyre scrub grows as turns tighten: measured 0 % straight, 1.7 % at R = 0.24 m, 3.6 % at R = 0.16 m.
+@pytest.mark.parametrize(
+    ("left", "right", "rel"),
+    [(6.0, 6.0, 0.01), (3.0, 6.0, 0.025), (6.0, 2.0, 0.045), (-4.0, 4.0, 0.01)],
+    ids=["straight", "R0.24-left", "R0.16-right", "spin"],
+)
+def test_steady_twist_matches_eq_8_to_12(left: float, right: float, rel: float) -> None:
+    v, w = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
+    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+        sim.apply_wheel_command(left, right)
+        run_ticks(sim, 25)  # past the spin-up
+        path, turned, odo_path, odo_turned = 0.0, 0.0, 0.0, 0.0
+        prev, prev_odo = sim.ground_truth(), sim.odometry()
+        for _ in range(50):
+            sim.step_tick()
+            now, odo = sim.ground_truth(), sim.odometry()
+            step = math.hypot(now.x - prev.x, now.y - prev.y)
+            heading = math.cos(math.atan2(now.y - prev.y, now.x - prev.x) - prev.yaw) if step > 0 else 1.0
+            path += math.copysign(step, heading)
+            turned += wrap_angle(now.yaw - prev.yaw)
+            odo_path += math.hypot(odo.x - prev_odo.x, odo.y - prev_odo.y) * (1 if v >= 0 else -1)
+            odo_turned += wrap_angle(odo.yaw - prev_odo.yaw)
+            prev, prev_odo = now, odo
+        duration = 50 * sim.control_dt_s
+        # Ground truth over 1 s: eq. 8 (v) and eq. 12 (θ̇) within the scrub, plus a small floor.
+        assert path / duration == pytest.approx(v, abs=rel * abs(v) + 2e-3)
+        assert turned / duration == pytest.approx(w, abs=rel * abs(w) + 5e-3)
+        # Odometry integrates the same equations from the encoders.
+        assert odo_path / duration == pytest.approx(v, abs=0.01 * abs(v) + 2e-3)
+        assert odo_turned / duration == pytest.approx(w, abs=0.01 * abs(w) + 5e-3)
+        assert sim.odometry().w == pytest.approx(w, abs=0.02 * abs(w) + 1e-2)
+
+
+@given(v=st.floats(-1.0, 1.0), w=st.floats(-5.0, 5.0))
+def test_twist_wheel_round_trip(v: float, w: float) -> None:
+    left, right = twist_to_wheels(v, w, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
+    v2, w2 = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
+    assert v2 == pytest.approx(v, abs=1e-9) and w2 == pytest.approx(w, abs=1e-9)
+    # θ̇ = (v_R − v_L) / (2a): the wheel rim speed difference over the separation.
+    assert (right - left) * MODEL.wheel_radius_m / MODEL.wheel_separation_m == pytest.approx(w, abs=1e-9)
+
+
+def test_commands_saturate_at_the_motor_limit() -> None:
+    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+        assert sim.apply_wheel_command(100.0, -100.0) == (
+            MODEL.max_wheel_speed_rad_s,
+            -MODEL.max_wheel_speed_rad_s,
+        )
+        run_ticks(sim, 50)
+        wheels = sim.wheels()
+        assert abs(wheels.left_speed_rad_s) <= MODEL.max_wheel_speed_rad_s * 1.01
+        assert abs(wheels.right_speed_rad_s) <= MODEL.max_wheel_speed_rad_s * 1.01
+        with pytest.raises(ValueError, match="finite"):
+            sim.apply_wheel_command(math.nan, 0.0)
+
+
+def _drive(seed: int, encoder: EncoderModel) -> list[tuple[float, ...]]:
+    commands = [(5.0, 5.0)] * 40 + [(2.0, 6.0)] * 40 + [(-3.0, 3.0)] * 20
+    out = []
+    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0), encoder=encoder, rng=np.random.default_rng(seed)) as sim:
+        for left, right in commands:
+            sim.apply_wheel_command(left, right)
+            sim.step_tick()
+            o = sim.odometry()
+            out.append((o.x, o.y, o.yaw, o.v, o.w))
+    return out
+
+
+def test_same_commands_give_identical_odometry() -> None:
+    assert _drive(0, EncoderModel()) == _drive(0, EncoderModel())
+
+
+def test_seeded_encoder_noise_is_reproducible_and_seed_dependent() -> None:
+    noisy = EncoderModel(noise_std_rad=0.002, slip_std=0.01)
+    a, b, c = _drive(7, noisy), _drive(7, noisy), _drive(8, noisy)
+    assert a == b
+    assert a != c
+    assert a != _drive(7, EncoderModel())
+
+
+def test_bumping_an_obstacle_reports_one_contact_event() -> None:
+    world = World(
+        Bounds(-1.0, -1.0, 3.0, 1.0), (PolygonObstacle(((1.0, -0.5), (1.4, -0.5), (1.4, 0.5), (1.0, 0.5))),)
+    )
+    with SimEngine(world, PlanarPose(0.0, 0.0, 0.0)) as sim:
+        sim.apply_wheel_command(8.0, 8.0)
+        begun = []
+        for _ in range(200):
+            begun += sim.step_tick()
+            if begun:
+                break
+        assert len(begun) == 1 and begun[0].label == 0
+        assert begun[0].x == pytest.approx(1.0, abs=0.01)
+        assert abs(begun[0].y) < 0.05
+        # Pushing on: still touching, but no new event.
+        for _ in range(10):
+            assert sim.step_tick() == ()
+        assert [c.label for c in sim.contacts()][:1] == [0]
+        assert sim.ground_truth().x < 1.0 - MODEL.footprint_radius_m + 0.01
+
+
+def test_lidar_sees_the_walls_at_the_right_range() -> None:
+    world = World(Bounds(0.0, 0.0, 3.0, 2.0))
+    with SimEngine(world, PlanarPose(1.0, 0.5, 0.0), lidar=LidarConfig(beams=360, range_max_m=3.5)) as sim:
+        scan = sim.scan()
+        ahead = round((0.0 - scan.angle_min_rad) / scan.angle_increment_rad)
+        left = round((math.pi / 2 - scan.angle_min_rad) / scan.angle_increment_rad)
+        behind = 0  # angle_min = -pi
+        assert scan.hit[ahead] and scan.ranges[ahead] == pytest.approx(2.0, abs=0.005)
+        assert scan.ranges[left] == pytest.approx(1.5, abs=0.005)
+        assert scan.ranges[behind] == pytest.approx(1.0, abs=0.005)
+        sim.teleport(PlanarPose(1.0, 0.5, math.pi / 2))
+        scan = sim.scan()
+        assert scan.ranges[ahead] == pytest.approx(1.5, abs=0.005)
+
+
+def test_lidar_sees_a_cylinder_and_reports_range_max_for_no_hit() -> None:
+    world = World(Bounds(-10.0, -10.0, 10.0, 10.0), (CircleObstacle((1.5, 0.0), 0.25),))
+    with SimEngine(world, PlanarPose(0.0, 0.0, 0.0), lidar=LidarConfig(beams=4, range_max_m=3.0)) as sim:
+        scan = sim.scan()  # beams at -pi, -pi/2, 0, pi/2
+        assert scan.ranges[2] == pytest.approx(1.25, abs=0.005) and scan.hit[2]
+        assert scan.ranges[0] == 3.0 and not scan.hit[0]
+
+
+U_SHAPE = PolygonObstacle(
+    ((0.0, 0.0), (1.5, 0.0), (1.5, 1.5), (1.0, 1.5), (1.0, 0.5), (0.5, 0.5), (0.5, 1.5), (0.0, 1.5))
+)
+
+
+def test_concave_polygon_is_not_filled_in() -> None:
+    world = World(Bounds(-1.0, -1.0, 2.5, 2.5), (U_SHAPE,))
+    # The robot (footprint 0.10 m) parks in the notch (0.5 m wide) and touches nothing.
+    with SimEngine(world, PlanarPose(0.75, 1.1, math.pi / 2)) as sim:
+        assert len([b for b, label in sim.world_bodies.labels.items() if label == 0]) >= 2
+        run_ticks(sim, 25)
+        assert sim.contacts() == ()
+        scan = sim.scan()
+        ahead = round((0.0 - scan.angle_min_rad) / scan.angle_increment_rad)
+        right = round((-math.pi / 2 - scan.angle_min_rad) / scan.angle_increment_rad)
+        behind = 0
+        assert scan.ranges[right] == pytest.approx(0.25, abs=0.005)  # the notch's side at x = 1.0
+        assert scan.ranges[behind] == pytest.approx(0.6, abs=0.005)  # the notch's floor at y = 0.5
+        assert scan.ranges[ahead] == pytest.approx(1.4, abs=0.005)  # out of the notch to the wall
+        # Driving down into the notch ends on its floor, not at its mouth.
+        sim.teleport(PlanarPose(0.75, 1.3, -math.pi / 2))
+        sim.apply_wheel_command(6.0, 6.0)
+        begun = []
+        for _ in range(300):
+            begun += sim.step_tick()
+            if begun:
+                break
+        assert begun and begun[0].label == 0 and begun[0].y == pytest.approx(0.5, abs=0.01)
+
+
+def test_reset_restarts_time_pose_and_odometry_teleport_keeps_odometry() -> None:
+    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+        sim.apply_wheel_command(5.0, 5.0)
+        run_ticks(sim, 30)
+        before = sim.odometry()
+        sim.teleport(PlanarPose(-1.0, 1.0, 1.0))
+        assert sim.odometry() == before  # the encoders cannot see a teleport
+        truth = sim.ground_truth()
+        assert (truth.x, truth.y, truth.yaw) == pytest.approx((-1.0, 1.0, 1.0), abs=1e-6)
+        assert sim.wheel_target == (5.0, 5.0)
+        sim.reset()
+        assert sim.tick == 0 and sim.physics_steps == 0 and sim.sim_time_s == 0.0
+        assert sim.wheel_target == (0.0, 0.0)
+        odo = sim.odometry()
+        assert (odo.x, odo.y, odo.yaw) == (0.0, 0.0, 0.0)
+        sim.reset(PlanarPose(1.0, 2.0, -0.5))
+        odo = sim.odometry()
+        assert (odo.x, odo.y, odo.yaw) == (1.0, 2.0, -0.5)

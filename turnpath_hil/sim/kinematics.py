@@ -1,0 +1,83 @@
+"""Differential-drive kinematics of the seed paper §2 (eq. 8-12) and encoder dead reckoning.
+
+Pure numpy-free math so that the controller, the simulator and tests share one definition.
+Notation: r is the wheel radius, 2a the wheel separation, v_R = r φ̇_R and v_L = r φ̇_L.
+
+    v = (v_R + v_L) / 2          (eq. 8)
+    ẋ = v cos θ,  ẏ = v sin θ    (eq. 9-11)
+    θ̇ = (v_R − v_L) / (2a)       (eq. 12, with the seed's typo fixed: 2a, not 2)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["PlanarPose", "integrate_wheel_deltas", "twist_to_wheels", "wheels_to_twist", "wrap_angle"]
+
+
+@dataclass(frozen=True)
+class PlanarPose:
+    """A pose in the plane: position of point P (wheel axle midpoint) and heading."""
+
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad], in [-pi, pi)
+
+
+def wrap_angle(angle: float) -> float:
+    """Wrap ``angle`` to [-pi, pi).
+
+    >>> round(wrap_angle(3 * math.pi / 2), 6)
+    -1.570796
+    """
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def wheels_to_twist(
+    left_rad_s: float, right_rad_s: float, wheel_radius_m: float, separation_m: float
+) -> tuple[float, float]:
+    """(v [m/s], w [rad/s]) from wheel speeds, eq. 8 and 12.
+
+    >>> wheels_to_twist(1.0, 1.0, 0.033, 0.16)
+    (0.033, 0.0)
+    """
+    v_left, v_right = wheel_radius_m * left_rad_s, wheel_radius_m * right_rad_s
+    return (v_right + v_left) / 2.0, (v_right - v_left) / separation_m
+
+
+def twist_to_wheels(
+    v_m_s: float, w_rad_s: float, wheel_radius_m: float, separation_m: float
+) -> tuple[float, float]:
+    """(left, right) wheel speeds [rad/s] for a body twist, the inverse of :func:`wheels_to_twist`.
+
+    >>> twist_to_wheels(0.0, 1.0, 0.04, 0.16)
+    (-2.0, 2.0)
+    """
+    half = separation_m / 2.0
+    return (v_m_s - w_rad_s * half) / wheel_radius_m, (v_m_s + w_rad_s * half) / wheel_radius_m
+
+
+def integrate_wheel_deltas(
+    pose: PlanarPose, d_left_rad: float, d_right_rad: float, wheel_radius_m: float, separation_m: float
+) -> PlanarPose:
+    """Dead-reckon ``pose`` over one interval in which the wheels turned by the given angles.
+
+    Integrates eq. 9-12 exactly under the assumption of constant wheel speeds over the interval
+    (the robot moves on an arc), so the result does not depend on how the interval was sampled.
+
+    >>> p = integrate_wheel_deltas(PlanarPose(0, 0, 0), 10.0, 10.0, 0.033, 0.16)
+    >>> round(p.x, 6), p.y, p.yaw
+    (0.33, 0.0, 0.0)
+    """
+    ds = wheel_radius_m * (d_right_rad + d_left_rad) / 2.0
+    dtheta = wheel_radius_m * (d_right_rad - d_left_rad) / separation_m
+    if abs(dtheta) < 1e-9:
+        # Straight line (second-order term keeps it consistent with the arc formula).
+        heading = pose.yaw + dtheta / 2.0
+        dx, dy = ds * math.cos(heading), ds * math.sin(heading)
+    else:
+        radius = ds / dtheta
+        dx = radius * (math.sin(pose.yaw + dtheta) - math.sin(pose.yaw))
+        dy = -radius * (math.cos(pose.yaw + dtheta) - math.cos(pose.yaw))
+    return PlanarPose(pose.x + dx, pose.y + dy, wrap_angle(pose.yaw + dtheta))

@@ -1,0 +1,88 @@
+"""A 2-D scanning lidar from ``rayTestBatch`` (CPU only), LDS-01 class by default.
+
+Rays are cast in the horizontal plane at ``height_m`` above the ground, which sits above the
+robot's own body (base top at 0.10 m), so the robot never sees itself. Beam ``i`` points at
+``angle_min_rad + i * angle_increment`` in the robot frame, counter-clockwise from the heading.
+A beam that hits nothing within ``range_max_m`` reads ``range_max_m`` (finite on purpose: JSON
+payloads carry no infinities); ``hit`` tells real returns apart.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from turnpath_hil.sim.kinematics import PlanarPose
+
+__all__ = ["Lidar", "LidarConfig", "Scan"]
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """Beam count, range and rate of the scanner."""
+
+    beams: int = 360
+    range_min_m: float = 0.12
+    range_max_m: float = 3.5
+    rate_hz: float = 5.0
+    height_m: float = 0.15  # above the ground, over the robot body
+    angle_min_rad: float = -math.pi
+
+    def __post_init__(self) -> None:
+        if not (self.beams >= 1 and 0.0 <= self.range_min_m < self.range_max_m and self.rate_hz > 0.0):
+            raise ValueError(f"invalid lidar config {self}")
+
+    @property
+    def angle_increment_rad(self) -> float:
+        return 2.0 * math.pi / self.beams
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One sweep; ``ranges`` [m] per beam, clipped to [range_min, range_max]."""
+
+    angle_min_rad: float
+    angle_increment_rad: float
+    range_min_m: float
+    range_max_m: float
+    ranges: tuple[float, ...]
+    hit: tuple[bool, ...]
+
+
+class Lidar:
+    """Casts the beams of ``config`` from a planar pose in client ``cid`` (directions precomputed)."""
+
+    def __init__(self, cid: int, config: LidarConfig) -> None:
+        self._cid = cid
+        self.config = config
+        angles = config.angle_min_rad + config.angle_increment_rad * np.arange(config.beams)
+        self._cos, self._sin = np.cos(angles), np.sin(angles)
+
+    def scan(self, pose: PlanarPose) -> Scan:
+        c = self.config
+        heading_cos, heading_sin = math.cos(pose.yaw), math.sin(pose.yaw)
+        # Beam direction in the world frame: rotate the robot-frame unit vectors by yaw.
+        dx = heading_cos * self._cos - heading_sin * self._sin
+        dy = heading_sin * self._cos + heading_cos * self._sin
+        n = c.beams
+        start = np.empty((n, 3))
+        start[:, 0], start[:, 1], start[:, 2] = pose.x, pose.y, c.height_m
+        end = start.copy()
+        end[:, 0] += c.range_max_m * dx
+        end[:, 1] += c.range_max_m * dy
+        results = p.rayTestBatch(start.tolist(), end.tolist(), physicsClientId=self._cid)
+        ranges = []
+        hits = []
+        for body, _link, fraction, *_rest in results:
+            if body < 0:
+                ranges.append(c.range_max_m)
+                hits.append(False)
+            else:
+                ranges.append(max(c.range_min_m, fraction * c.range_max_m))
+                hits.append(True)
+        return Scan(
+            c.angle_min_rad, c.angle_increment_rad, c.range_min_m, c.range_max_m, tuple(ranges), tuple(hits)
+        )

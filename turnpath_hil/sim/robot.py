@@ -1,0 +1,225 @@
+"""The simulated robot: the URDF in one PyBullet client, wheel motors and wheel encoders.
+
+Wheel joints and the caster link are found by their URDF names (:mod:`turnpath_hil.robot_model`).
+Wheels are velocity-controlled with the URDF torque limit as the motor's maximum force, and
+targets are clipped to the URDF velocity limit, so a command beyond either saturates like a real
+motor. Odometry is dead reckoning from encoder readings of the wheel joint angles (seed §2,
+eq. 8-12), with an optional encoder model: quantisation to ``ticks_per_rev``, white noise per
+reading interval and multiplicative slip, all drawn from an explicit ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from turnpath_hil.errors import RobotModelError
+from turnpath_hil.robot_model import RobotModel
+from turnpath_hil.sim.kinematics import PlanarPose, integrate_wheel_deltas
+
+__all__ = ["BodyState", "EncoderModel", "Odometer", "SimRobot", "WheelState"]
+
+CASTER_LINK = "caster"
+
+
+@dataclass(frozen=True)
+class EncoderModel:
+    """How the wheel encoders err. The default is a perfect-but-quantised XL430-class encoder.
+
+    ``ticks_per_rev`` quantises each wheel's absolute angle (0 = continuous). ``noise_std_rad`` is
+    the standard deviation of white noise added to each wheel's angle increment per reading.
+    ``slip_std`` scales each increment by ``1 + N(0, slip_std)`` (wheel slip the encoder cannot see).
+    """
+
+    ticks_per_rev: int = 4096
+    noise_std_rad: float = 0.0  # [rad] per reading
+    slip_std: float = 0.0  # [-], relative
+
+    def __post_init__(self) -> None:
+        if self.ticks_per_rev < 0 or not (self.noise_std_rad >= 0.0 and self.slip_std >= 0.0):
+            raise ValueError(f"encoder model needs non-negative parameters, got {self}")
+
+    @property
+    def noisy(self) -> bool:
+        return self.noise_std_rad > 0.0 or self.slip_std > 0.0
+
+
+@dataclass(frozen=True)
+class WheelState:
+    """Joint angles and speeds of the two wheels, as the physics engine has them."""
+
+    left_angle_rad: float
+    right_angle_rad: float
+    left_speed_rad_s: float
+    right_speed_rad_s: float
+
+
+@dataclass(frozen=True)
+class BodyState:
+    """Ground truth of point P (the axle midpoint, ``base_link`` origin) in the world frame."""
+
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad]
+    vx: float  # [m/s], world frame
+    vy: float  # [m/s], world frame
+    wz: float  # [rad/s]
+
+    @property
+    def pose(self) -> PlanarPose:
+        return PlanarPose(self.x, self.y, self.yaw)
+
+    @property
+    def forward_speed_m_s(self) -> float:
+        """Speed along the heading (v of eq. 4)."""
+        return self.vx * math.cos(self.yaw) + self.vy * math.sin(self.yaw)
+
+
+class Odometer:
+    """Dead reckoning from successive encoder readings (pure: no PyBullet).
+
+    ``read(left_angle, right_angle, dt)`` takes the true wheel joint angles, applies the encoder
+    model and integrates eq. 9-12 over the increments since the previous reading.
+    """
+
+    def __init__(
+        self,
+        pose: PlanarPose,
+        wheel_radius_m: float,
+        separation_m: float,
+        encoder: EncoderModel,
+        rng: np.random.Generator,
+        angles: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        self._r = wheel_radius_m
+        self._sep = separation_m
+        self._encoder = encoder
+        self._rng = rng
+        self._rad_per_tick = 2.0 * math.pi / encoder.ticks_per_rev if encoder.ticks_per_rev else 0.0
+        self.reset(pose, angles)
+
+    def reset(self, pose: PlanarPose, angles: tuple[float, float]) -> None:
+        """Restart dead reckoning at ``pose`` with the wheels currently at ``angles``."""
+        self.pose = pose
+        self.v_m_s = 0.0
+        self.w_rad_s = 0.0
+        self._last = (self._quantise(angles[0]), self._quantise(angles[1]))
+
+    def _quantise(self, angle: float) -> float:
+        if not self._rad_per_tick:
+            return angle
+        return math.floor(angle / self._rad_per_tick) * self._rad_per_tick
+
+    def read(self, left_angle_rad: float, right_angle_rad: float, dt_s: float) -> PlanarPose:
+        """Integrate the increments since the last reading; returns the new odometry pose."""
+        left, right = self._quantise(left_angle_rad), self._quantise(right_angle_rad)
+        d_left, d_right = left - self._last[0], right - self._last[1]
+        self._last = (left, right)
+        if self._encoder.noisy:
+            e = self._encoder
+            slip = 1.0 + e.slip_std * self._rng.standard_normal(2)
+            noise = e.noise_std_rad * self._rng.standard_normal(2)
+            d_left = d_left * float(slip[0]) + float(noise[0])
+            d_right = d_right * float(slip[1]) + float(noise[1])
+        self.pose = integrate_wheel_deltas(self.pose, d_left, d_right, self._r, self._sep)
+        self.v_m_s = self._r * (d_right + d_left) / 2.0 / dt_s
+        self.w_rad_s = self._r * (d_right - d_left) / self._sep / dt_s
+        return self.pose
+
+
+class SimRobot:
+    """The URDF loaded into client ``cid`` at a planar pose, with its wheel motors.
+
+    Not a resource of its own: the client owns it (removed with the client or by :meth:`remove`).
+    """
+
+    def __init__(self, cid: int, model: RobotModel, pose: PlanarPose) -> None:
+        self._cid = cid
+        self.model = model
+        self.body = p.loadURDF(
+            str(model.urdf_path),
+            basePosition=(pose.x, pose.y, 0.0),
+            baseOrientation=p.getQuaternionFromEuler((0.0, 0.0, pose.yaw)),
+            flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
+            physicsClientId=cid,
+        )
+        joints: dict[str, int] = {}
+        links: dict[str, int] = {}
+        for j in range(p.getNumJoints(self.body, physicsClientId=cid)):
+            info = p.getJointInfo(self.body, j, physicsClientId=cid)
+            joints[info[1].decode()] = j
+            links[info[12].decode()] = j  # a child link's index equals its joint's index
+        try:
+            self.wheel_joints = (joints[model.left_wheel_joint], joints[model.right_wheel_joint])
+        except KeyError as exc:
+            raise RobotModelError(f"{model.urdf_path}: no joint named {exc.args[0]!r}") from None
+        self.caster_link = links.get(CASTER_LINK)
+        # base_link's URDF frame is P; PyBullet reports the base's inertial frame, so keep the offset.
+        info = p.getDynamicsInfo(self.body, -1, physicsClientId=cid)
+        self._inertial_pos, self._inertial_orn = info[3], info[4]
+        self._inv_inertial = p.invertTransform(self._inertial_pos, self._inertial_orn)
+        self._max_speed = model.max_wheel_speed_rad_s
+        self._forces = (model.max_wheel_torque_nm, model.max_wheel_torque_nm)
+        self._target = (math.nan, math.nan)
+        self.command(0.0, 0.0)
+
+    # -- motors -----------------------------------------------------------------------------
+    def command(self, left_rad_s: float, right_rad_s: float) -> tuple[float, float]:
+        """Set the wheel speed targets, clipped to the motor limit; returns what was applied."""
+        lim = self._max_speed
+        target = (min(max(left_rad_s, -lim), lim), min(max(right_rad_s, -lim), lim))
+        if target != self._target:
+            p.setJointMotorControlArray(
+                self.body,
+                self.wheel_joints,
+                p.VELOCITY_CONTROL,
+                targetVelocities=target,
+                forces=self._forces,
+                physicsClientId=self._cid,
+            )
+            self._target = target
+        return target
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """The wheel speed targets [rad/s] the motors currently track."""
+        return self._target
+
+    # -- sensing ----------------------------------------------------------------------------
+    def wheels(self) -> WheelState:
+        (pl, vl, *_), (pr, vr, *_) = p.getJointStates(self.body, self.wheel_joints, physicsClientId=self._cid)
+        return WheelState(pl, pr, vl, vr)
+
+    def state(self) -> BodyState:
+        """Ground-truth pose and twist of point P."""
+        cid = self._cid
+        com_pos, com_orn = p.getBasePositionAndOrientation(self.body, physicsClientId=cid)
+        (vx, vy, _vz), (wx, wy, wz) = p.getBaseVelocity(self.body, physicsClientId=cid)
+        pos, orn = p.multiplyTransforms(com_pos, com_orn, *self._inv_inertial)
+        # Velocity of P = v_com + ω × (P − C).
+        rx, ry, rz = pos[0] - com_pos[0], pos[1] - com_pos[1], pos[2] - com_pos[2]
+        vpx = vx + wy * rz - wz * ry
+        vpy = vy + wz * rx - wx * rz
+        qx, qy, qz, qw = orn
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        return BodyState(pos[0], pos[1], yaw, vpx, vpy, wz)
+
+    # -- placement --------------------------------------------------------------------------
+    def place(self, pose: PlanarPose) -> None:
+        """Put the robot at ``pose`` on the ground, at rest. Wheel angles are kept."""
+        cid = self._cid
+        orn = p.getQuaternionFromEuler((0.0, 0.0, pose.yaw))
+        com_pos, com_orn = p.multiplyTransforms(
+            (pose.x, pose.y, 0.0), orn, self._inertial_pos, self._inertial_orn
+        )
+        p.resetBasePositionAndOrientation(self.body, com_pos, com_orn, physicsClientId=cid)
+        p.resetBaseVelocity(self.body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
+        for joint in self.wheel_joints:
+            state = p.getJointState(self.body, joint, physicsClientId=cid)
+            p.resetJointState(self.body, joint, state[0], 0.0, physicsClientId=cid)
+
+    def remove(self) -> None:
+        p.removeBody(self.body, physicsClientId=self._cid)
