@@ -251,7 +251,7 @@ class PlannerStatus:
 @dataclass(frozen=True)
 class ControllerStatus:
     tick: int
-    mode: Literal["idle", "line", "arc", "done", "no_path"]
+    mode: Literal["idle", "align", "line", "arc", "done", "no_path"]
     segment_index: int = field(metadata={"range": (-1, 2**31)})
     cross_track_m: float
     heading_error_rad: float

@@ -1,0 +1,120 @@
+"""The main job end to end: `turnpath-hil run` with three real processes on real Zenoh (loopback).
+
+Nothing here is faked: the launcher starts the PyBullet simulator, the planner service and the
+controller as separate OS processes; the checks read the JSON summary computed from the
+simulator's ground truth.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SCENARIOS, free_port
+from turnpath_hil.bus import BusConfig, Keys, open_session
+from turnpath_hil.nodes.common import wait_for_liveliness
+
+pytestmark = pytest.mark.slow
+
+PAPER = sorted((SCENARIOS / "paper").glob("fig*.yaml"))
+LOCAL_MINIMUM = sorted(p for p in (SCENARIOS / "families").glob("*.yaml")
+                       if any(tag in p.stem for tag in ("cup", "c_shape", "trap")))
+
+
+def run_cli(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "turnpath_hil.cli", *args],
+        capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL,
+    )
+
+
+def children_of(pid: int) -> list[int]:
+    """PIDs whose parent is ``pid`` (from /proc: no psutil needed)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return Path(f"/proc/{pid}/stat").exists() and " Z " not in Path(f"/proc/{pid}/stat").read_text()
+
+
+def test_scenario_lists_are_not_empty() -> None:
+    assert len(PAPER) >= 12, PAPER
+    assert len(LOCAL_MINIMUM) >= 3, LOCAL_MINIMUM
+
+
+@pytest.mark.parametrize("scenario", PAPER + LOCAL_MINIMUM, ids=[p.stem for p in PAPER + LOCAL_MINIMUM])
+def test_robot_reaches_the_goal_without_contact(scenario: Path) -> None:
+    done = run_cli("run", str(scenario), "--json", "--quiet", "--prefix", f"t{uuid.uuid4().hex[:8]}")
+    assert done.stdout.strip(), done.stderr
+    summary = json.loads(done.stdout)
+    assert done.returncode == 0, (summary, done.stderr[-2000:])
+    R = summary["safety_radius_m"]
+    assert summary["reached"] is True and summary["outcome"] == "reached"
+    assert summary["contacts"] == 0
+    assert summary["min_clearance_m"] >= R - 0.02
+    assert summary["max_cross_track_m"] <= 0.03
+    assert summary["goal_error_m"] <= 0.03
+    assert summary["driven_length_m"] >= summary["planned_length_m"] * 0.98
+
+
+def test_no_path_exits_1_with_the_planners_reason_and_the_robot_never_moves() -> None:
+    scenario = SCENARIOS / "families" / "enclosed_goal.yaml"
+    done = run_cli("run", str(scenario), "--json", "--quiet", "--prefix", f"t{uuid.uuid4().hex[:8]}")
+    assert done.returncode == 1, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["outcome"] == "no_path" and summary["reason"] == "goal_enclosed"
+    assert summary["driven_length_m"] < 1e-3
+
+
+def test_bad_scenario_exits_2_with_the_message() -> None:
+    bad = Path(__file__).resolve().parent.parent / "fixtures" / "bad_scenarios" / "unknown_top_key.yaml"
+    done = run_cli("run", str(bad))
+    assert done.returncode == 2
+    assert "unknown_top_key.yaml: safety_raduis: unknown key, did you mean 'safety_radius'?" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_interrupting_a_run_leaves_nothing_running(sig: signal.Signals) -> None:
+    port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "turnpath_hil.cli", "run", str(PAPER[0]), "--quiet", "--json",
+         "--port", str(port), "--prefix", prefix, "--speed", "0.05"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+    )
+    try:
+        keys = Keys(prefix)
+        with open_session(BusConfig(connect=(f"tcp/127.0.0.1:{port}",))) as session:
+            assert wait_for_liveliness(session, keys.alive_controller, 60.0), "controller never came up"
+        kids = children_of(proc.pid)
+        assert len(kids) == 3, kids
+        proc.send_signal(sig)
+        proc.wait(10)
+        assert [k for k in kids if alive(k)] == []
+        assert proc.returncode == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()  # type: ignore[union-attr]
+        proc.stderr.close()  # type: ignore[union-attr]

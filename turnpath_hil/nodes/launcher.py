@@ -1,0 +1,365 @@
+"""The main job: ``turnpath-hil run SCENARIO`` starts simulator, planner and controller as three
+OS processes on a private loopback Zenoh network, sends the goal, and ends when the goal is
+reached, on a collision, or on a timeout. Lockstep by default.
+
+The launcher's own session is the hub: it listens on a free 127.0.0.1 port and every part
+connects to it as a client, so nothing else opens a listening socket.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import zenoh
+from shapely.geometry import LineString, Point
+
+from turnpath_hil.bus import BusConfig, Keys, RejectCounter, encode, open_session
+from turnpath_hil.bus.convert import segments_of
+from turnpath_hil.bus.keys import DEFAULT_PREFIX, DEFAULT_ROBOT
+from turnpath_hil.bus.messages import (
+    ContactEvent,
+    ControllerStatus,
+    GoalRequest,
+    GroundTruth,
+    PathMessage,
+    ServiceReply,
+    WatchdogEvent,
+)
+from turnpath_hil.errors import TurnpathError
+from turnpath_hil.nodes.common import call_service, declare_publisher, wait_for_liveliness
+from turnpath_hil.planner.path import PlannedPath
+from turnpath_hil.scenario import Scenario, load_scenario, world_clearance
+
+__all__ = ["RunSummary", "add_parser", "run_run"]
+
+log = logging.getLogger(__name__)
+
+STOP_GRACE_S = 1.5  # SIGTERM, then SIGKILL after this: all children are gone within 2 s
+
+
+@dataclass
+class RunSummary:
+    """What ``run --json`` prints."""
+
+    scenario: str
+    reached: bool
+    outcome: str  # reached | no_path | collision | timeout | interrupted | failed
+    reason: str
+    sim_time_s: float
+    wall_time_s: float
+    planned_length_m: float
+    driven_length_m: float
+    min_clearance_m: float
+    max_cross_track_m: float
+    goal_error_m: float
+    contacts: int
+    watchdog_events: int
+    safety_radius_m: float
+    ticks: int
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Children:
+    """The child processes of one run; :meth:`stop` ends them all within 2 s, on every path."""
+
+    def __init__(self) -> None:
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, argv: list[str], log_file: Path | None) -> None:
+        out = open(log_file, "wb") if log_file is not None else subprocess.DEVNULL  # noqa: SIM115
+        try:
+            self.procs[name] = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+        finally:
+            if log_file is not None:
+                out.close()  # type: ignore[union-attr]
+
+    def dead(self) -> list[str]:
+        return [name for name, p in self.procs.items() if p.poll() is not None]
+
+    def stop(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for p in self.procs.values():
+            try:
+                p.wait(max(deadline - time.monotonic(), 0.01))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(1.0)
+
+
+class Monitor:
+    """Collects what the launcher watches; callbacks only append under a lock."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys) -> None:
+        self.lock = threading.Lock()
+        self.rejects = RejectCounter("launcher")
+        self.truth: list[GroundTruth] = []
+        self.contacts: list[ContactEvent] = []
+        self.watchdogs: list[WatchdogEvent] = []
+        self.status: ControllerStatus | None = None
+        self.path: PathMessage | None = None
+        self.changed = threading.Event()
+        decoders = {
+            keys.ground_truth: (GroundTruth, self.truth.append),
+            keys.contacts: (ContactEvent, self.contacts.append),
+            keys.watchdog: (WatchdogEvent, self.watchdogs.append),
+            keys.controller_status: (ControllerStatus, lambda m: setattr(self, "status", m)),
+            keys.path: (PathMessage, lambda m: setattr(self, "path", m)),
+        }
+        self.subs = [session.declare_subscriber(key, self._handler(key, cls, sink)) for key, (cls, sink) in decoders.items()]
+
+    def _handler(self, key: str, cls: type, sink):  # type: ignore[no-untyped-def]
+        decode = self.rejects.decoder(cls, key)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            msg = decode(sample.payload.to_bytes())
+            if msg is not None:
+                with self.lock:
+                    sink(msg)
+                self.changed.set()
+
+        return on_sample
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
+
+
+def _child_argv(role: str, args: argparse.Namespace, endpoint: str, keys: Keys) -> list[str]:
+    base = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", args.child_log_level, role]
+    bus = ["--connect", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
+    if role == "sim":
+        argv = [*base, str(args.scenario), *bus, "--mode", "realtime" if args.realtime else "lockstep"]
+        if args.gui:
+            argv.append("--gui")
+        if args.start_paused:
+            argv.append("--start-paused")
+        return argv
+    if role == "controller":
+        return [*base, *bus, "--speed", str(args.speed)]
+    return [*base, *bus]
+
+
+def _measure(sc: Scenario, path: PathMessage | None, truth: list[GroundTruth]) -> dict[str, float]:
+    out = {"driven_length_m": 0.0, "min_clearance_m": math.nan, "max_cross_track_m": math.nan, "goal_error_m": math.nan}
+    if not truth:
+        return out
+    xy = [(g.x, g.y) for g in truth]
+    out["driven_length_m"] = sum(math.dist(a, b) for a, b in zip(xy, xy[1:]))
+    out["min_clearance_m"] = min(world_clearance(sc.world, x, y) for x, y in xy[:: max(1, len(xy) // 4000)] + [xy[-1]])
+    if path is not None and path.status == "ok" and path.segments:
+        planned = PlannedPath(segments_of(path), path.turning_points, path.length, path.min_clearance,
+                              path.planning_ms, path.safety_radius, path.start, path.goal)
+        line = LineString(planned.sample(0.005))
+        out["max_cross_track_m"] = max(line.distance(Point(x, y)) for x, y in xy)
+        out["goal_error_m"] = math.dist(xy[-1], path.goal)
+    elif sc.goal is not None:
+        out["goal_error_m"] = math.dist(xy[-1], sc.goal)
+    return out
+
+
+def _progress(text: str, enabled: bool) -> None:
+    if enabled:
+        sys.stderr.write("\r" + text.ljust(78)[:78])
+        sys.stderr.flush()
+
+
+def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Event) -> tuple[RunSummary, PathMessage | None, list[GroundTruth]]:
+    keys = Keys(args.prefix, args.robot)
+    port = args.port or free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    goal = tuple(args.goal) if args.goal else sc.goal
+    if goal is None:
+        raise TurnpathError(f"{sc.source}: goal: the scenario names no goal; pass --goal X Y")
+    show = not args.quiet and not args.json and sys.stderr.isatty()
+    t_wall = time.monotonic()
+    children = Children()
+    outcome, reason = "failed", ""
+    with open_session(BusConfig(listen=(endpoint,))) as session:
+        monitor = Monitor(session, keys)
+        put_goal = declare_publisher(session, keys.goal)
+        try:
+            roles = ["sim"] + [r for r in ("planner", "controller") if getattr(args, r) == "internal"]
+            logs = Path(args.log_dir) if args.log_dir else None
+            if logs is not None:
+                logs.mkdir(parents=True, exist_ok=True)
+            for role in roles:
+                children.start(role, _child_argv(role, args, endpoint, keys), logs / f"{role}.log" if logs else None)
+            external = [r for r in ("planner", "controller") if getattr(args, r) == "external"]
+            if external:
+                print(f"waiting for external {' and '.join(external)}: connect to {endpoint}, "
+                      f"prefix {keys.prefix!r}, robot {keys.robot!r} (keys in docs/protocol.md)", file=sys.stderr, flush=True)
+            alive = {"sim": keys.alive_sim, "planner": keys.alive_planner, "controller": keys.alive_controller}
+            for role, key in alive.items():
+                limit = args.wall_timeout if role in external else args.start_timeout
+                if not wait_for_liveliness(session, key, limit, stop):
+                    dead = children.dead()
+                    raise TurnpathError(f"{role} did not come up within {limit:.0f} s" + (f" ({', '.join(dead)} exited)" if dead else ""))
+            if args.start_paused:
+                call_service(session, keys.sim_service("resume"), timeout_s=2.0)
+            goal_sent_wall = 0.0
+            path: PathMessage | None = None
+            reached = False
+            deadline_wall = t_wall + args.wall_timeout
+            while not stop.is_set():
+                now = time.monotonic()
+                with monitor.lock:
+                    path = monitor.path if monitor.path is not None and monitor.path.goal_seq == 1 else None
+                    status = monitor.status
+                    contacts = len(monitor.contacts)
+                    last = monitor.truth[-1] if monitor.truth else None
+                if path is None and now - goal_sent_wall > 1.0:
+                    put_goal(encode(GoalRequest(goal[0], goal[1], seq=1)))  # resent until answered
+                    goal_sent_wall = now
+                if path is not None and path.status == "no_path":
+                    outcome, reason = "no_path", path.reason
+                    break
+                if contacts:
+                    outcome, reason = "collision", monitor.contacts[0].other
+                    break
+                if path is not None and status is not None and status.path_seq == path.seq and status.mode == "done":
+                    outcome, reached = "reached", True
+                    break
+                t_sim = last.t if last is not None else 0.0
+                if t_sim > args.timeout:
+                    outcome, reason = "timeout", f"goal not reached after {args.timeout:g} s of sim time"
+                    break
+                if now > deadline_wall:
+                    outcome, reason = "timeout", f"goal not reached after {args.wall_timeout:g} s of wall time"
+                    break
+                dead = children.dead()
+                if dead:
+                    outcome, reason = "failed", f"{', '.join(dead)} exited early"
+                    break
+                if last is not None:
+                    togo = math.dist((last.x, last.y), goal)
+                    _progress(f"sim {t_sim:6.2f} s  |  {togo:5.2f} m to goal  |  wall {now - t_wall:5.1f} s", show)
+                monitor.changed.wait(0.05)
+                monitor.changed.clear()
+            else:
+                outcome, reason = "interrupted", "stopped by a signal"
+        finally:
+            children.stop()
+            monitor.close()
+    _progress("", show)
+    if show:
+        sys.stderr.write("\r")
+    with monitor.lock:
+        truth = list(monitor.truth)
+        n_contacts, n_watchdog = len(monitor.contacts), len(monitor.watchdogs)
+        path = monitor.path
+    metrics = _measure(sc, path, truth)
+    summary = RunSummary(
+        scenario=sc.name,
+        reached=outcome == "reached",
+        outcome=outcome,
+        reason=reason,
+        sim_time_s=truth[-1].t if truth else 0.0,
+        wall_time_s=time.monotonic() - t_wall,
+        planned_length_m=path.length if path is not None else 0.0,
+        contacts=n_contacts,
+        watchdog_events=n_watchdog,
+        safety_radius_m=sc.safety_radius,
+        ticks=truth[-1].tick if truth else 0,
+        **metrics,
+    )
+    return summary, path, truth
+
+
+def _print_summary(s: RunSummary) -> None:
+    rt = s.sim_time_s / s.wall_time_s if s.wall_time_s > 0 else math.nan
+    lines = [
+        f"{s.scenario}: {s.outcome.upper()}" + (f" ({s.reason})" if s.reason else ""),
+        f"  sim time {s.sim_time_s:.2f} s in {s.wall_time_s:.2f} s wall ({rt:.1f}x real time), {s.ticks} ticks",
+        f"  planned {s.planned_length_m:.3f} m, driven {s.driven_length_m:.3f} m",
+        f"  min clearance {s.min_clearance_m:.3f} m (R = {s.safety_radius_m:.3f} m), max cross-track {s.max_cross_track_m:.4f} m",
+        f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
+    ]
+    print("\n".join(lines))
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+    p = subparsers.add_parser("run", help="the closed loop: simulator + planner + controller, to the goal",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("scenario", type=Path)
+    p.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="override the scenario's goal [m]")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    p.add_argument("--png", type=Path, metavar="FILE", help="draw the scene, planned path and driven trajectory")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
+    p.add_argument("--gui", action="store_true", help="open the PyBullet window")
+    p.add_argument("--controller", choices=("internal", "external"), default="internal",
+                   help="external: leave the controller role to outside code")
+    p.add_argument("--planner", choices=("internal", "external"), default="internal",
+                   help="external: leave the planner role to outside code")
+    p.add_argument("--speed", type=float, default=0.25, help="controller cruise speed [m/s]")
+    p.add_argument("--timeout", type=float, default=120.0, help="give up after this much sim time [s]")
+    p.add_argument("--wall-timeout", type=float, default=300.0, help="give up after this much wall time [s]")
+    p.add_argument("--start-timeout", type=float, default=30.0, help="wall seconds for the parts to come up")
+    p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--prefix", default=DEFAULT_PREFIX, help="key prefix")
+    p.add_argument("--robot", default=DEFAULT_ROBOT, help="robot namespace")
+    p.add_argument("--log-dir", default=None, help="write each child's log to DIR/<role>.log")
+    p.add_argument("--child-log-level", default="WARNING", help="log level of the child processes")
+    p.set_defaults(handler=run_run, start_paused=False)
+    return p
+
+
+def run_run(args: argparse.Namespace) -> int:
+    try:
+        sc = load_scenario(args.scenario)
+    except TurnpathError as exc:
+        print(f"turnpath-hil run: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        summary, path, truth = run_closed_loop(sc, args, stop)
+    except TurnpathError as exc:
+        print(f"turnpath-hil run: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if args.json:
+        print(json.dumps(asdict(summary), allow_nan=True))
+    else:
+        _print_summary(summary)
+    if args.png is not None:
+        _draw(sc, path, truth, args.png)
+    if summary.outcome == "interrupted":
+        return 130
+    return 0 if summary.reached and summary.contacts == 0 else 1
+
+
+def _draw(sc: Scenario, path: PathMessage | None, truth: list[GroundTruth], out: Path) -> None:
+    import numpy as np
+
+    from turnpath_hil import viz
+
+    planned = None
+    if path is not None and path.status == "ok":
+        planned = PlannedPath(segments_of(path), path.turning_points, path.length, path.min_clearance,
+                              path.planning_ms, path.safety_radius, path.start, path.goal)
+    trajectory = np.array([(g.x, g.y) for g in truth]) if truth else None
+    viz.draw_scene(sc.world, sc.safety_radius, out, path=planned, trajectory=trajectory,
+                   start=(sc.start.x, sc.start.y), goal=sc.goal, title=f"{sc.name}: planned vs driven")
