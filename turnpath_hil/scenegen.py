@@ -31,7 +31,7 @@ def random_polygon(
     angles = np.linspace(0, 2 * math.pi, n, endpoint=False) + rng.uniform(0, 2 * math.pi / n * 0.6, n)
     radii = np.full(n, radius) if convex else radius * rng.uniform(0.45, 1.0, n)
     pts = tuple(
-        (round(center[0] + r * math.cos(a), 6), round(center[1] + r * math.sin(a), 6))
+        (round(float(center[0] + r * math.cos(a)), 6), round(float(center[1] + r * math.sin(a)), 6))
         for a, r in zip(angles, radii, strict=True)
     )
     return PolygonObstacle(pts)

@@ -134,6 +134,42 @@ class ClearanceField:
             ok[cand[bad]] = False
         return ok
 
+    def _local_clearance(self, pts: NDArray[np.float64], c: NDArray[np.float64], reach: float) -> NDArray[np.float64]:
+        """Clearance of points on a circle around ``c``, looking only at features within ``reach``
+        of ``c`` (enough to decide "< R"): edges, circles and walls by numpy, inside-ness by shapely."""
+        best = self.wall_clearance(pts)
+        if len(self.edge_a):
+            near = point_segment_distance(c[None, :], self.edge_a, self.edge_b) < reach
+            if near.any():
+                d = point_segment_distance(pts[:, None, :], self.edge_a[None, near], self.edge_b[None, near])
+                best = np.minimum(best, d.min(axis=1))
+            if self.tree is not None:
+                for k in self.tree.query(shapely.points(c), predicate="dwithin", distance=reach).tolist():
+                    inside = shapely.contains_xy(self.polygons[k], pts[:, 0], pts[:, 1])
+                    best = np.where(inside, 0.0, best)
+        if len(self.circle_radii):
+            diff = pts[:, None, :] - self.circle_centers[None, :, :]
+            dc = np.hypot(diff[..., 0], diff[..., 1]) - self.circle_radii[None, :]
+            best = np.minimum(best, np.maximum(dc.min(axis=1), 0.0))
+        return best
+
+    def segment_clear(self, a: tuple[float, float], b: tuple[float, float], R: float, tol: float = 1e-9) -> bool:
+        """Scalar fast path of :meth:`segments_clear` for one segment."""
+        limit = R - tol
+        bd = self.bounds
+        for x, y in (a, b):
+            if min(x - bd.xmin, bd.xmax - x, y - bd.ymin, bd.ymax - y) < limit:
+                return False
+        if len(self.circle_radii):
+            d = point_segment_distance(self.circle_centers, np.asarray(a), np.asarray(b))
+            if bool(((d - self.circle_radii) < limit).any()):
+                return False
+        if self.tree is not None:
+            line = shapely.LineString([a, b]) if a != b else shapely.Point(a)
+            if len(self.tree.query(line, predicate="dwithin", distance=limit * (1 - 1e-12))):
+                return False
+        return True
+
     # -- arcs ----------------------------------------------------------------------------------
     def free_arcs(self, center: ArrayLike, rho: float, R: float, tol: float = 1e-9) -> NDArray[np.float64]:
         """Counter-clockwise angle intervals ``[lo, hi]`` of the circle (center, rho) with clearance >= R.
@@ -176,13 +212,13 @@ class ClearanceField:
         angles.append(_circle_line_angles(c, rho, wall_base, wall_dir))
         brk = np.unique(np.mod(np.concatenate(angles), 2 * np.pi)) if angles else np.zeros(0)
         if len(brk) == 0:
-            free = self.point_clearance(c[None, :] + rho * np.array([[1.0, 0.0]]))[0] >= R - tol
+            free = self._local_clearance(c[None, :] + rho * np.array([[1.0, 0.0]]), c, reach)[0] >= R - tol
             return np.array([[0.0, 2 * np.pi]]) if free else np.zeros((0, 2))
         lo = brk
         hi = np.append(brk[1:], brk[0] + 2 * np.pi)
         mid = 0.5 * (lo + hi)
         pts = c[None, :] + rho * np.stack([np.cos(mid), np.sin(mid)], axis=1)
-        free = self.point_clearance(pts) >= R - tol
+        free = self._local_clearance(pts, c, reach) >= R - tol
         if free.all():
             return np.array([[0.0, 2 * np.pi]])
         # Merge runs of free pieces, cyclically, starting after a blocked piece.

@@ -26,7 +26,7 @@ import itertools
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -62,12 +62,13 @@ Point = tuple[float, float]
 
 @dataclass
 class _OutEdges:
-    """Cached legs leaving one danger circle with one orientation towards every other circle."""
+    """Candidate legs (not yet collision-checked) leaving one danger circle with one orientation."""
 
     target: NDArray[np.int64]
     target_orient: NDArray[np.int64]
     depart_angle: NDArray[np.float64]
     arrive_angle: NDArray[np.float64]
+    depart_point: NDArray[np.float64]
     arrive_point: NDArray[np.float64]
     length: NDArray[np.float64]
 
@@ -101,6 +102,7 @@ class PreparedWorld:
         )
         self._free: dict[int, NDArray[np.float64]] = {}
         self._out: dict[tuple[int, int], _OutEdges] = {}
+        self._clear: dict[tuple[int, int, int, int], bool] = {}
         self._raw_free: shapely.Geometry | None = None
         self.prepare_ms = (time.perf_counter() - t0) * 1e3
 
@@ -146,26 +148,33 @@ class PreparedWorld:
         ok &= _in_cone(dep, dc.cone_start[i], dc.cone_sweep[i])
         ok &= _in_cone(arr, dc.cone_start[j], dc.cone_sweep[j])
         idx = np.flatnonzero(ok)
-        if len(idx):
-            clear = self.field.segments_clear(t1[idx], t2[idx], self.R, TOL)
-            idx = idx[clear]
         seg = t2[idx] - t1[idx]
         edges = _OutEdges(
             target=j[idx],
             target_orient=o2[idx],
             depart_angle=dep[idx],
             arrive_angle=arr[idx],
+            depart_point=t1[idx],
             arrive_point=t2[idx],
             length=np.hypot(seg[:, 0], seg[:, 1]),
         )
         self._out[key] = edges
         return edges
 
+    def leg_clear(self, key: tuple[int, int, int, int], a: Point, b: Point) -> bool:
+        """Collision check of the circle-to-circle leg ``key``, cached (it depends on the world only)."""
+        ok = self._clear.get(key)
+        if ok is None:
+            ok = self.field.segment_clear(a, b, self.R, TOL)
+            self._clear[key] = ok
+        return ok
+
     def point_legs(self, p: NDArray[np.float64], towards: bool) -> tuple[NDArray[np.float64], ...]:
         """Legs between the point ``p`` and every danger circle (both orientations).
 
         ``towards=True``: from p to the circles (start legs); False: from the circles to p (goal legs).
-        Returns (circle, orientation, angle on circle, tangent point, length) arrays of the clear legs.
+        Returns (circle, orientation, angle on circle, tangent point, length) arrays of the candidate
+        legs (tangent and in the corner's cone; not yet collision-checked).
         """
         dc = self.circles
         n = len(dc)
@@ -181,8 +190,6 @@ class PreparedWorld:
         ang = np.arctan2(t[:, 1] - dc.centers[j, 1], t[:, 0] - dc.centers[j, 0])
         ok &= _in_cone(ang, dc.cone_start[j], dc.cone_sweep[j])
         idx = np.flatnonzero(ok)
-        if len(idx):
-            idx = idx[self.field.segments_clear(np.broadcast_to(p, (len(idx), 2)), t[idx], self.R, TOL)]
         seg = t[idx] - p[None, :]
         return j[idx], o[idx], ang[idx], t[idx], np.hypot(seg[:, 0], seg[:, 1])
 
@@ -206,16 +213,9 @@ def prepare(world: World, safety_radius: float) -> PreparedWorld:
     return PreparedWorld(world, safety_radius)
 
 
-@dataclass(order=True)
-class _Entry:
-    f: float
-    tie: int
-    key: tuple[int, int, int, int] = field(compare=False)
-    g: float = field(compare=False)
-
-
-# Node keys: (pred circle, pred orient, circle, orient); pred circle -1 = the start; circle -2 = goal.
-_GOAL = (-2, 0, -2, 0)
+# Node keys: (pred circle, pred orient, circle, orient) name the leg that arrives at the node;
+# pred circle -1 = a leg from the start, circle -2 = a leg into the goal.
+Key = tuple[int, int, int, int]
 
 
 @dataclass(frozen=True)
@@ -224,32 +224,34 @@ class _Node:
     orient: int
     arrive_angle: float
     arrive_point: Point
-    parent: tuple[int, int, int, int] | None
+    parent: Key | None
     depart_angle: float  # on the parent's circle (unused for start legs)
+    depart_point: Point
     g: float
 
 
 def _search(
     pw: PreparedWorld, s: NDArray[np.float64], t: NDArray[np.float64], first_side: int = 0
-) -> dict[tuple[int, int, int, int], _Node] | None:
-    """A* over turning points. ``first_side`` = +1/-1 restricts the first turning point to the
-    left/right of the line start→goal (the paper's two lists); 0 searches both."""
-    dc = pw.circles
-    nodes: dict[tuple[int, int, int, int], _Node] = {}
-    closed: set[tuple[int, int, int, int]] = set()
-    heap: list[tuple[float, int, tuple[int, int, int, int]]] = []
-    tie = itertools.count()
-    best_goal = math.inf
+) -> tuple[dict[Key, _Node], Key] | None:
+    """Lazy A* over turning points; returns the nodes and the key of the goal leg, or None.
 
-    def h(p: NDArray[np.float64]) -> NDArray[np.float64]:
-        d = p - t
-        return np.hypot(d[..., 0], d[..., 1])
+    Legs are pushed with their exact cost and collision-checked only when taken from the queue
+    (lazy evaluation: most candidates never get that far). ``first_side`` = +1/-1 restricts the
+    first turning point to the left/right of the line start→goal (the paper's two lists); 0 = both.
+    """
+    dc = pw.circles
+    sp = (float(s[0]), float(s[1]))
+    tp = (float(t[0]), float(t[1]))
+    nodes: dict[Key, _Node] = {}
+    closed: set[Key] = set()
+    heap: list[tuple[float, int, Key]] = []
+    tie = itertools.count()
 
     if first_side == 0 and pw.field.segments_clear(s[None, :], t[None, :], pw.R, TOL)[0]:
         # §4.5, Fig. 6: P_s sees P_T, the straight line is optimal.
-        best_goal = float(np.hypot(*(t - s)))
-        nodes[_GOAL] = _Node(-2, 0, 0.0, (float(t[0]), float(t[1])), None, 0.0, best_goal)
-        return nodes
+        key = (-1, 0, -2, 0)
+        nodes[key] = _Node(-2, 0, 0.0, tp, None, 0.0, sp, float(np.hypot(*(t - s))))
+        return nodes, key
 
     j, o, ang, pts, length = pw.point_legs(s, towards=True)
     if first_side:
@@ -257,31 +259,35 @@ def _search(
         side = np.sign(d[0] * (pts[:, 1] - s[1]) - d[1] * (pts[:, 0] - s[0]))
         keep = side == first_side
         j, o, ang, pts, length = j[keep], o[keep], ang[keep], pts[keep], length[keep]
-    f = length + h(pts)
+    f = length + np.hypot(pts[:, 0] - t[0], pts[:, 1] - t[1])
     for k in range(len(j)):
         key = (-1, 0, int(j[k]), int(o[k]))
-        nodes[key] = _Node(
-            int(j[k]), int(o[k]), float(ang[k]), (float(pts[k, 0]), float(pts[k, 1])), None, 0.0, float(length[k])
-        )
+        ap = (float(pts[k, 0]), float(pts[k, 1]))
+        nodes[key] = _Node(int(j[k]), int(o[k]), float(ang[k]), ap, None, 0.0, sp, float(length[k]))
         heapq.heappush(heap, (float(f[k]), next(tie), key))
 
-    goal_legs: dict[tuple[int, int], tuple[float, float]] = {}
-    gj, go, gang, _, glen = pw.point_legs(t, towards=False)
+    goal_legs: dict[tuple[int, int], tuple[float, float, Point]] = {}
+    gj, go, gang, gpts, glen = pw.point_legs(t, towards=False)
     for k in range(len(gj)):
-        goal_legs[(int(gj[k]), int(go[k]))] = (float(gang[k]), float(glen[k]))
+        goal_legs[(int(gj[k]), int(go[k]))] = (float(gang[k]), float(glen[k]), (float(gpts[k, 0]), float(gpts[k, 1])))
 
     expansions = 0
     while heap:
         fk, _, key = heapq.heappop(heap)
         if key in closed:
             continue
-        if fk >= best_goal and key != _GOAL:
-            break
-        closed.add(key)
-        if key == _GOAL:
-            log.debug("A*: goal after %d expansions", expansions)
-            return nodes
         node = nodes[key]
+        closed.add(key)
+        # Lazy collision check of the leg that reaches this node.
+        if key[0] >= 0 and key[2] >= 0:
+            ok = pw.leg_clear(key, node.depart_point, node.arrive_point)
+        else:
+            ok = pw.field.segment_clear(node.depart_point, node.arrive_point, pw.R, TOL)
+        if not ok:
+            continue
+        if key[2] == -2:
+            log.debug("A*: goal after %d expansions", expansions)
+            return nodes, key
         expansions += 1
         i, oi = node.circle, node.orient
         budget = pw.arc_budget(i, node.arrive_angle, oi)
@@ -292,21 +298,20 @@ def _search(
         leg = goal_legs.get((i, oi))
         if leg is not None:
             sweep = float(ccw_delta(node.arrive_angle, leg[0]) if oi > 0 else ccw_delta(leg[0], node.arrive_angle))
-            if sweep <= budget + ANG_TOL:
-                g_goal = node.g + rho * sweep + leg[1]
-                if g_goal < best_goal:
-                    best_goal = g_goal
-                    nodes[_GOAL] = _Node(-2, 0, 0.0, (float(t[0]), float(t[1])), key, leg[0], g_goal)
-                    heapq.heappush(heap, (g_goal, next(tie), _GOAL))
+            gkey = (i, oi, -2, 0)
+            g_goal = node.g + rho * sweep + leg[1]
+            old = nodes.get(gkey)
+            if sweep <= budget + ANG_TOL and gkey not in closed and (old is None or g_goal < old.g):
+                nodes[gkey] = _Node(-2, 0, 0.0, tp, key, leg[0], leg[2], g_goal)
+                heapq.heappush(heap, (g_goal, next(tie), gkey))
         # Legs to further turning points.
         e = pw.out_edges(i, oi)
         if len(e.target) == 0:
             continue
-        sweep = ccw_delta(node.arrive_angle, e.depart_angle) if oi > 0 else ccw_delta(e.depart_angle, node.arrive_angle)
-        g_new = node.g + rho * sweep + e.length
-        f_new = g_new + h(e.arrive_point)
-        ok = np.flatnonzero((sweep <= budget + ANG_TOL) & (f_new < best_goal))
-        for k in ok.tolist():
+        sweep_all = ccw_delta(node.arrive_angle, e.depart_angle) if oi > 0 else ccw_delta(e.depart_angle, node.arrive_angle)
+        g_new = node.g + rho * sweep_all + e.length
+        f_new = g_new + np.hypot(e.arrive_point[:, 0] - t[0], e.arrive_point[:, 1] - t[1])
+        for k in np.flatnonzero(sweep_all <= budget + ANG_TOL).tolist():
             nkey = (i, oi, int(e.target[k]), int(e.target_orient[k]))
             if nkey in closed:
                 continue
@@ -321,19 +326,17 @@ def _search(
                 (float(e.arrive_point[k, 0]), float(e.arrive_point[k, 1])),
                 key,
                 float(e.depart_angle[k]),
+                (float(e.depart_point[k, 0]), float(e.depart_point[k, 1])),
                 gk,
             )
             heapq.heappush(heap, (float(f_new[k]), next(tie), nkey))
-    if _GOAL in nodes:
-        return nodes
     return None
 
 
-def _build_path(
-    pw: PreparedWorld, nodes: dict[tuple[int, int, int, int], _Node], s: Point, t: Point, t0: float
-) -> PlannedPath:
+def _build_path(pw: PreparedWorld, found: tuple[dict[Key, _Node], Key], s: Point, t: Point, t0: float) -> PlannedPath:
+    nodes, goal_key = found
     chain: list[_Node] = []
-    key: tuple[int, int, int, int] | None = _GOAL
+    key: Key | None = goal_key
     while key is not None:
         chain.append(nodes[key])
         key = nodes[key].parent
@@ -455,11 +458,11 @@ def plan(
     blocked = _check_endpoints(pw, sa, ta, t0)
     if blocked is not None:
         return blocked
-    nodes = _search(pw, sa, ta)
-    if nodes is None:
+    found = _search(pw, sa, ta)
+    if found is None:
         reason, detail = _classify_no_path(pw, s, t)
         return NoPath(reason, detail, (time.perf_counter() - t0) * 1e3)
-    return _build_path(pw, nodes, s, t, t0)
+    return _build_path(pw, found, s, t, t0)
 
 
 @dataclass(frozen=True)
@@ -485,9 +488,9 @@ def plan_sides(
     out = []
     for side in (1, -1):
         t1 = time.perf_counter()
-        nodes = _search(pw, sa, ta, first_side=side)
-        if nodes is None:
+        found = _search(pw, sa, ta, first_side=side)
+        if found is None:
             out.append(NoPath("gap_too_narrow", "no path on this side", (time.perf_counter() - t1) * 1e3))
         else:
-            out.append(_build_path(pw, nodes, s, t, t1))
+            out.append(_build_path(pw, found, s, t, t1))
     return SidePlans(left=out[0], right=out[1])

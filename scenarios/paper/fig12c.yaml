@@ -1,0 +1,48 @@
+name: paper-fig12c
+description: 'Seed paper Table 2 world, Fig. 12c: start [350, 135], target [350, 250] (cm)'
+units: cm
+bounds: [0, 0, 500, 500]
+obstacles:
+- name: obstacle1
+  polygon:
+  - [115, 125]
+  - [185, 125]
+  - [185, 175]
+  - [115, 175]
+  height: 30
+- name: obstacle2
+  polygon:
+  - [40, 222]
+  - [93, 230]
+  - [86, 280]
+  - [46, 276]
+  height: 30
+- name: obstacle3
+  polygon:
+  - [305, 115]
+  - [325, 115]
+  - [325, 165]
+  - [375, 165]
+  - [375, 115]
+  - [395, 115]
+  - [395, 185]
+  - [305, 185]
+  height: 30
+- name: obstacle4
+  polygon:
+  - [250, 210]
+  - [290, 250]
+  - [250, 290]
+  - [210, 250]
+  height: 30
+- name: obstacle5
+  polygon:
+  - [285, 405]
+  - [365, 405]
+  - [365, 445]
+  - [285, 445]
+  height: 30
+robot:
+  start: [350, 135, 1.5708]
+safety_radius: 22
+goal: [350, 250]
