@@ -32,6 +32,7 @@ __all__ = [
     "ServiceReply",
     "SimStatus",
     "StepRequest",
+    "TeleportRequest",
     "TwistCommand",
     "WatchdogEvent",
     "WheelCommand",
@@ -98,7 +99,7 @@ class GroundTruth:
 class Clock:
     tick: int
     t: float  # [s] simulation time
-    wall: float  # [s] wall-clock time of the simulator host (time.time())
+    wall: float = field(metadata={"range": (0.0, 1.0e11)})  # [s] wall-clock time of the simulator host (Unix)
 
 
 @dataclass(frozen=True)

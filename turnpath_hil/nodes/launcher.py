@@ -156,6 +156,8 @@ def _child_argv(role: str, args: argparse.Namespace, endpoint: str, keys: Keys) 
         return argv
     if role == "controller":
         return [*base, *bus, "--speed", str(args.speed)]
+    if args.sim == "external":  # no world service to ask: the planner reads the scenario itself
+        return [*base, str(args.scenario), *bus]
     return [*base, *bus]
 
 
@@ -198,13 +200,13 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
         monitor = Monitor(session, keys)
         put_goal = declare_publisher(session, keys.goal)
         try:
-            roles = ["sim"] + [r for r in ("planner", "controller") if getattr(args, r) == "internal"]
+            roles = [r for r in ("sim", "planner", "controller") if getattr(args, r) == "internal"]
             logs = Path(args.log_dir) if args.log_dir else None
             if logs is not None:
                 logs.mkdir(parents=True, exist_ok=True)
             for role in roles:
                 children.start(role, _child_argv(role, args, endpoint, keys), logs / f"{role}.log" if logs else None)
-            external = [r for r in ("planner", "controller") if getattr(args, r) == "external"]
+            external = [r for r in ("sim", "planner", "controller") if getattr(args, r) == "external"]
             if external:
                 print(f"waiting for external {' and '.join(external)}: connect to {endpoint}, "
                       f"prefix {keys.prefix!r}, robot {keys.robot!r} (keys in docs/protocol.md)", file=sys.stderr, flush=True)
@@ -307,6 +309,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
     p.add_argument("--gui", action="store_true", help="open the PyBullet window")
+    p.add_argument("--sim", choices=("internal", "external"), default="internal",
+                   help="external: leave the simulator role to outside code (another simulator, a real robot)")
     p.add_argument("--controller", choices=("internal", "external"), default="internal",
                    help="external: leave the controller role to outside code")
     p.add_argument("--planner", choices=("internal", "external"), default="internal",
