@@ -25,7 +25,16 @@ PAPER_OBSTACLES = [
     # 3 at (350, 150): a cup open downwards (the local minimum of Fig. 12)
     {
         "name": "obstacle3",
-        "polygon": [[305, 115], [325, 115], [325, 165], [375, 165], [375, 115], [395, 115], [395, 185], [305, 185]],
+        "polygon": [
+            [305, 115],
+            [325, 115],
+            [325, 165],
+            [375, 165],
+            [375, 115],
+            [395, 115],
+            [395, 185],
+            [305, 185],
+        ],
         "height": 30,
     },
     # 4 at (250, 250): a diamond
@@ -59,7 +68,7 @@ def paper() -> None:
     for name, (s, g) in PAPER_CASES.items():
         data = {
             "name": f"paper-{name}",
-            "description": f"Seed paper Table 2 world, Fig. {name[3:]}: start {list(s)}, target {list(g)} (cm)",
+            "description": f"Seed paper Table 2 world, Fig. {name[3:]}: start {list(s)}, target {list(g)} cm",
             "units": "cm",
             "bounds": [0, 0, 500, 500],
             "obstacles": PAPER_OBSTACLES,
@@ -96,7 +105,20 @@ def families() -> None:
         "cup",
         "start inside a cup whose bottom faces the goal: the way out is back over the rim (§4.6)",
         [0, 0, 4, 4],
-        [{"polygon": [[1.2, 1.0], [1.4, 1.0], [1.4, 2.2], [2.6, 2.2], [2.6, 1.0], [2.8, 1.0], [2.8, 2.4], [1.2, 2.4]]}],
+        [
+            {
+                "polygon": [
+                    [1.2, 1.0],
+                    [1.4, 1.0],
+                    [1.4, 2.2],
+                    [2.6, 2.2],
+                    [2.6, 1.0],
+                    [2.8, 1.0],
+                    [2.8, 2.4],
+                    [1.2, 2.4],
+                ]
+            }
+        ],
         (2.0, 1.6),
         (2.0, 3.4),
     )
@@ -107,7 +129,16 @@ def families() -> None:
         [0, 0, 4, 4],
         [
             {
-                "polygon": [[1.0, 1.0], [3.0, 1.0], [3.0, 1.2], [1.2, 1.2], [1.2, 2.8], [3.0, 2.8], [3.0, 3.0], [1.0, 3.0]],
+                "polygon": [
+                    [1.0, 1.0],
+                    [3.0, 1.0],
+                    [3.0, 1.2],
+                    [1.2, 1.2],
+                    [1.2, 2.8],
+                    [3.0, 2.8],
+                    [3.0, 3.0],
+                    [1.0, 3.0],
+                ],
             }
         ],
         (0.5, 2.0),
@@ -152,7 +183,11 @@ def families() -> None:
     )
     # Gaps: a barrier across the whole world with one opening of width 2R -/+ eps.
     for label, width, goal_note in (
-        ("gap_narrow", 2 * R - eps, "no path: the opening is a dangerous gap (< 2R) and the barrier meets both walls"),
+        (
+            "gap_narrow",
+            2 * R - eps,
+            "no path: the opening is a dangerous gap (< 2R) and the barrier meets both walls",
+        ),
         ("gap_wide", 2 * R + eps, "the path goes through the opening (> 2R)"),
     ):
         x0 = 2.0 - width / 2
@@ -161,7 +196,10 @@ def families() -> None:
             label,
             f"barrier with one opening of 2R {'-' if width < 2 * R else '+'} {eps} m: {goal_note}",
             [0, 0, 4, 4],
-            [{"polygon": _rect(0.0, 1.9, round(x0, 6), 2.1)}, {"polygon": _rect(round(x1, 6), 1.9, 4.0, 2.1)}],
+            [
+                {"polygon": _rect(0.0, 1.9, round(x0, 6), 2.1)},
+                {"polygon": _rect(round(x1, 6), 1.9, 4.0, 2.1)},
+            ],
             (2.0, 0.8),
             (2.0, 3.2),
         )
@@ -203,22 +241,20 @@ def families() -> None:
         (0.5, 0.5),
         (2.2, 2.2),
     )
-    # Maze: 5 x 5 m, corridors 1 m wide, walls 0.1 m thick.
+    # Maze: 4 x 3.5 m, two long walls and a stub make a serpentine, corridors ~1.2 m wide.
     walls = [
-        _rect(1.0, 0.0, 1.1, 4.0),
-        _rect(2.0, 1.0, 2.1, 5.0),
-        _rect(3.0, 0.0, 3.1, 4.0),
-        _rect(4.0, 1.0, 4.1, 5.0),
-        _rect(1.1, 2.0, 1.4, 2.1),
-        _rect(3.7, 3.0, 4.0, 3.1),
+        _rect(1.3, 0.0, 1.4, 2.5),
+        _rect(2.6, 1.0, 2.7, 3.5),
+        _rect(1.4, 1.4, 1.8, 1.5),
+        _rect(3.3, 2.2, 4.0, 2.3),
     ]
     _family(
         "maze",
-        "a serpentine maze of thin walls, corridors 0.9 m wide",
-        [0, 0, 5, 5],
+        "a serpentine maze of thin walls: up, over, down and around",
+        [0, 0, 4, 3.5],
         [{"polygon": wl} for wl in walls],
         (0.5, 0.5),
-        (4.5, 4.5),
+        (3.5, 3.0),
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -16,7 +17,13 @@ def sampled_clearance(world: World, path: PlannedPath, step: float = 0.002) -> f
     """Minimum distance of densely sampled path points to raw obstacles (shapely) and walls."""
     pts = path.sample(step)
     b = world.bounds
-    best = float(np.min(np.minimum.reduce([pts[:, 0] - b.xmin, b.xmax - pts[:, 0], pts[:, 1] - b.ymin, b.ymax - pts[:, 1]])))
+    best = float(
+        np.min(
+            np.minimum.reduce(
+                [pts[:, 0] - b.xmin, b.xmax - pts[:, 0], pts[:, 1] - b.ymin, b.ymax - pts[:, 1]]
+            )
+        )
+    )
     geoms = shapely.points(pts)
     for o in world.obstacles:
         if isinstance(o, CircleObstacle):
@@ -31,7 +38,7 @@ def g1_defect(path: PlannedPath) -> tuple[float, float]:
     """Largest position gap and heading jump [rad] at the joints between consecutive segments."""
     pos, head = 0.0, 0.0
     segs = path.segments
-    for a, b in zip(segs, segs[1:]):
+    for a, b in itertools.pairwise(segs):
         pa, pb = a.end_point, b.start_point
         pos = max(pos, math.hypot(pa[0] - pb[0], pa[1] - pb[1]))
         ha, hb = a.heading_at(a.length), b.heading_at(0.0)

@@ -127,14 +127,14 @@ class ClearanceField:
             ok[cand[np.unique(hits[0])]] = False
         if len(self.circle_radii) and ok.any():
             cand = np.flatnonzero(ok)
-            dc = point_segment_distance(
-                self.circle_centers[None, :, :], a[cand, None, :], b[cand, None, :]
-            )
+            dc = point_segment_distance(self.circle_centers[None, :, :], a[cand, None, :], b[cand, None, :])
             bad = ((dc - self.circle_radii[None, :]) < limit).any(axis=1)
             ok[cand[bad]] = False
         return ok
 
-    def _local_clearance(self, pts: NDArray[np.float64], c: NDArray[np.float64], reach: float) -> NDArray[np.float64]:
+    def _local_clearance(
+        self, pts: NDArray[np.float64], c: NDArray[np.float64], reach: float
+    ) -> NDArray[np.float64]:
         """Clearance of points on a circle around ``c``, looking only at features within ``reach``
         of ``c`` (enough to decide "< R"): edges, circles and walls by numpy, inside-ness by shapely."""
         best = self.wall_clearance(pts)
@@ -153,7 +153,9 @@ class ClearanceField:
             best = np.minimum(best, np.maximum(dc.min(axis=1), 0.0))
         return best
 
-    def segment_clear(self, a: tuple[float, float], b: tuple[float, float], R: float, tol: float = 1e-9) -> bool:
+    def segment_clear(
+        self, a: tuple[float, float], b: tuple[float, float], R: float, tol: float = 1e-9
+    ) -> bool:
         """Scalar fast path of :meth:`segments_clear` for one segment."""
         limit = R - tol
         bd = self.bounds

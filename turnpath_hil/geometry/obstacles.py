@@ -94,7 +94,9 @@ def _ring_convex_corners(coords: NDArray[np.float64], eps: float) -> list[tuple[
     return out
 
 
-def danger_circles(merged: tuple[Polygon, ...], circles: tuple[CircleObstacle, ...], R: float) -> DangerCircles:
+def danger_circles(
+    merged: tuple[Polygon, ...], circles: tuple[CircleObstacle, ...], R: float
+) -> DangerCircles:
     """Danger circles of the merged polygons' convex corners and of the circle obstacles.
 
     >>> sq = orient(box(0, 0, 1, 1), 1.0)

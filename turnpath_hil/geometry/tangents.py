@@ -64,8 +64,8 @@ def directed_tangents(
     ds = s2 - s1
     valid = dist > np.abs(ds) * (1.0 + 1e-12)
     # Tangent exactly degenerate (point on a circle): keep it, the tangent point is the point itself.
-    valid |= (dist > 0) & (np.abs(dist - np.abs(ds)) <= 1e-12 * np.maximum(dist, 1.0)) & (
-        (s1 == 0) | (s2 == 0)
+    valid |= (
+        (dist > 0) & (np.abs(dist - np.abs(ds)) <= 1e-12 * np.maximum(dist, 1.0)) & ((s1 == 0) | (s2 == 0))
     )
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.clip(np.where(dist > 0, ds / np.where(dist > 0, dist, 1.0), 0.0), -1.0, 1.0)

@@ -86,7 +86,9 @@ class _Checker:
             if not isinstance(o, CircleObstacle):
                 pts = list(o.points)
                 self.edges += [(pts[k], pts[(k + 1) % len(pts)]) for k in range(len(pts))]
-        self.discs = [(o.center[0], o.center[1], o.radius) for o in world.obstacles if isinstance(o, CircleObstacle)]
+        self.discs = [
+            (o.center[0], o.center[1], o.radius) for o in world.obstacles if isinstance(o, CircleObstacle)
+        ]
 
     def point_ok(self, p: Pt) -> bool:
         return self.point_clearance(p) >= self.R - TOL
@@ -205,7 +207,9 @@ def plan_reference(
     # Danger circles: convex corners of the union of the polygons, and the circle obstacles.
     union = shapely.unary_union(chk.polys) if chk.polys else None
     parts = [] if union is None else (list(union.geoms) if hasattr(union, "geoms") else [union])
-    circles = [_Circle(x, y, R) for poly in parts if isinstance(poly, Polygon) for x, y in _convex_vertices(poly)]
+    circles = [
+        _Circle(x, y, R) for poly in parts if isinstance(poly, Polygon) for x, y in _convex_vertices(poly)
+    ]
     circles += [_Circle(cx, cy, r + R) for cx, cy, r in chk.discs]
     # Graph nodes: 0 = start, 1 = goal, then tangent points (circle, orient, angle).
     pos: list[Pt] = [s, t]
@@ -301,7 +305,11 @@ def plan_reference(
     segs = [sg for sg in segs if sg.length > 1e-12]
     clear = min(
         [chk.line_clearance(sg.start, sg.end) for sg in segs if isinstance(sg, LineSegment)]
-        + [chk.arc_clearance(sg.center, sg.radius, sg.start_angle, sg.sweep) for sg in segs if isinstance(sg, ArcSegment)]
+        + [
+            chk.arc_clearance(sg.center, sg.radius, sg.start_angle, sg.sweep)
+            for sg in segs
+            if isinstance(sg, ArcSegment)
+        ]
         or [chk.point_clearance(s)]
     )
     tps = tuple(sg.start_point for sg in segs[1:])

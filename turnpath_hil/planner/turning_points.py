@@ -73,7 +73,9 @@ class _OutEdges:
     length: NDArray[np.float64]
 
 
-def _in_cone(angle: NDArray[np.float64], start: NDArray[np.float64], sweep: NDArray[np.float64]) -> NDArray[np.bool_]:
+def _in_cone(
+    angle: NDArray[np.float64], start: NDArray[np.float64], sweep: NDArray[np.float64]
+) -> NDArray[np.bool_]:
     d = np.mod(angle - start + ANG_TOL, 2 * np.pi)
     return d <= sweep + 2 * ANG_TOL
 
@@ -236,8 +238,9 @@ def _search(
     """Lazy A* over turning points; returns the nodes and the key of the goal leg, or None.
 
     Legs are pushed with their exact cost and collision-checked only when taken from the queue
-    (lazy evaluation: most candidates never get that far). ``first_side`` = +1/-1 restricts the
-    first turning point to the left/right of the line start→goal (the paper's two lists); 0 = both.
+    (lazy evaluation: most candidates never get that far). ``first_side`` = +1/-1 keeps only paths
+    that pass their first obstacle on the left (turning clockwise around it) / on the right
+    (counter-clockwise): the paper's two lists (§4.5); 0 = both.
     """
     dc = pw.circles
     sp = (float(s[0]), float(s[1]))
@@ -255,9 +258,8 @@ def _search(
 
     j, o, ang, pts, length = pw.point_legs(s, towards=True)
     if first_side:
-        d = t - s
-        side = np.sign(d[0] * (pts[:, 1] - s[1]) - d[1] * (pts[:, 0] - s[0]))
-        keep = side == first_side
+        # Passing left of the first obstacle = keeping it on the right = turning clockwise (-1).
+        keep = o == -first_side
         j, o, ang, pts, length = j[keep], o[keep], ang[keep], pts[keep], length[keep]
     f = length + np.hypot(pts[:, 0] - t[0], pts[:, 1] - t[1])
     for k in range(len(j)):
@@ -269,11 +271,15 @@ def _search(
     goal_legs: dict[tuple[int, int], tuple[float, float, Point]] = {}
     gj, go, gang, gpts, glen = pw.point_legs(t, towards=False)
     for k in range(len(gj)):
-        goal_legs[(int(gj[k]), int(go[k]))] = (float(gang[k]), float(glen[k]), (float(gpts[k, 0]), float(gpts[k, 1])))
+        goal_legs[(int(gj[k]), int(go[k]))] = (
+            float(gang[k]),
+            float(glen[k]),
+            (float(gpts[k, 0]), float(gpts[k, 1])),
+        )
 
     expansions = 0
     while heap:
-        fk, _, key = heapq.heappop(heap)
+        _, _, key = heapq.heappop(heap)
         if key in closed:
             continue
         node = nodes[key]
@@ -297,7 +303,9 @@ def _search(
         # Leg to the goal (Remark 4.4: the goal is seen from this circle).
         leg = goal_legs.get((i, oi))
         if leg is not None:
-            sweep = float(ccw_delta(node.arrive_angle, leg[0]) if oi > 0 else ccw_delta(leg[0], node.arrive_angle))
+            sweep = float(
+                ccw_delta(node.arrive_angle, leg[0]) if oi > 0 else ccw_delta(leg[0], node.arrive_angle)
+            )
             gkey = (i, oi, -2, 0)
             g_goal = node.g + rho * sweep + leg[1]
             old = nodes.get(gkey)
@@ -308,7 +316,11 @@ def _search(
         e = pw.out_edges(i, oi)
         if len(e.target) == 0:
             continue
-        sweep_all = ccw_delta(node.arrive_angle, e.depart_angle) if oi > 0 else ccw_delta(e.depart_angle, node.arrive_angle)
+        sweep_all = (
+            ccw_delta(node.arrive_angle, e.depart_angle)
+            if oi > 0
+            else ccw_delta(e.depart_angle, node.arrive_angle)
+        )
         g_new = node.g + rho * sweep_all + e.length
         f_new = g_new + np.hypot(e.arrive_point[:, 0] - t[0], e.arrive_point[:, 1] - t[1])
         for k in np.flatnonzero(sweep_all <= budget + ANG_TOL).tolist():
@@ -333,7 +345,9 @@ def _search(
     return None
 
 
-def _build_path(pw: PreparedWorld, found: tuple[dict[Key, _Node], Key], s: Point, t: Point, t0: float) -> PlannedPath:
+def _build_path(
+    pw: PreparedWorld, found: tuple[dict[Key, _Node], Key], s: Point, t: Point, t0: float
+) -> PlannedPath:
     nodes, goal_key = found
     chain: list[_Node] = []
     key: Key | None = goal_key
@@ -352,7 +366,9 @@ def _build_path(pw: PreparedWorld, found: tuple[dict[Key, _Node], Key], s: Point
         turning.append(node.arrive_point)
         nxt = chain[k + 1]
         depart = nxt.depart_angle
-        sweep_abs = float(ccw_delta(node.arrive_angle, depart) if node.orient > 0 else ccw_delta(depart, node.arrive_angle))
+        sweep_abs = float(
+            ccw_delta(node.arrive_angle, depart) if node.orient > 0 else ccw_delta(depart, node.arrive_angle)
+        )
         c = (float(dc.centers[node.circle, 0]), float(dc.centers[node.circle, 1]))
         rho = float(dc.radii[node.circle])
         if sweep_abs * rho > 1e-12:
@@ -409,18 +425,20 @@ def _classify_no_path(pw: PreparedWorld, s: Point, t: Point) -> tuple[str, str]:
     )
 
 
-def _check_endpoints(pw: PreparedWorld, s: NDArray[np.float64], t: NDArray[np.float64], t0: float) -> NoPath | None:
+def _check_endpoints(
+    pw: PreparedWorld, s: NDArray[np.float64], t: NDArray[np.float64], t0: float
+) -> NoPath | None:
     cl = pw.field.point_clearance(np.stack([s, t]))
     if cl[0] < pw.R - TOL:
         return NoPath(
             "start_blocked",
-            f"start ({s[0]:.3f}, {s[1]:.3f}) is {cl[0]:.3f} m from an obstacle or wall, needs R = {pw.R:.3f} m",
+            f"start ({s[0]:.3f}, {s[1]:.3f}) is {cl[0]:.3f} m from an obstacle or wall, needs {pw.R:.3f} m",
             (time.perf_counter() - t0) * 1e3,
         )
     if cl[1] < pw.R - TOL:
         return NoPath(
             "goal_blocked",
-            f"goal ({t[0]:.3f}, {t[1]:.3f}) is {cl[1]:.3f} m from an obstacle or wall, needs R = {pw.R:.3f} m",
+            f"goal ({t[0]:.3f}, {t[1]:.3f}) is {cl[1]:.3f} m from an obstacle or wall, needs {pw.R:.3f} m",
             (time.perf_counter() - t0) * 1e3,
         )
     return None
@@ -467,7 +485,7 @@ def plan(
 
 @dataclass(frozen=True)
 class SidePlans:
-    """§4.5: the best path passing left of P_s P_T first and the best passing right (for drawing)."""
+    """§4.5: the best path passing its first obstacle on the left and the best passing it on the right."""
 
     left: PlannedPath | NoPath
     right: PlannedPath | NoPath
