@@ -68,6 +68,8 @@ class RunSummary:
     watchdog_events: int
     safety_radius_m: float
     ticks: int
+    drive_sim_s: float  # sim time from the goal being sent to the end
+    drive_wall_s: float  # wall time of the same span (the lockstep loop's own speed)
 
 
 def free_port() -> int:
@@ -194,6 +196,8 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
         raise TurnpathError(f"{sc.source}: goal: the scenario names no goal; pass --goal X Y")
     show = not args.quiet and not args.json and sys.stderr.isatty()
     t_wall = time.monotonic()
+    drive_started: tuple[float, float] | None = None  # (wall, sim) when the goal first went out
+    drive_ended = t_wall
     children = Children()
     outcome, reason = "failed", ""
     with open_session(BusConfig(listen=(endpoint,))) as session:
@@ -232,6 +236,8 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
                 if path is None and now - goal_sent_wall > 1.0:
                     put_goal(encode(GoalRequest(goal[0], goal[1], seq=1)))  # resent until answered
                     goal_sent_wall = now
+                    if drive_started is None:
+                        drive_started = (now, last.t if last is not None else 0.0)
                 if path is not None and path.status == "no_path":
                     outcome, reason = "no_path", path.reason
                     break
@@ -260,6 +266,7 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
             else:
                 outcome, reason = "interrupted", "stopped by a signal"
         finally:
+            drive_ended = time.monotonic()
             children.stop()
             monitor.close()
     _progress("", show)
@@ -282,6 +289,8 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
         watchdog_events=n_watchdog,
         safety_radius_m=sc.safety_radius,
         ticks=truth[-1].tick if truth else 0,
+        drive_sim_s=(truth[-1].t - drive_started[1]) if truth and drive_started else 0.0,
+        drive_wall_s=(drive_ended - drive_started[0]) if drive_started else 0.0,
         **metrics,
     )
     return summary, path, truth
