@@ -172,9 +172,12 @@ def _arc_seg(c: Pt, rho: float, lo: float, span: float, a: Pt, b: Pt) -> float:
     fx, fy = a[0] + t * ux, a[1] + t * uy  # foot of the centre on the line
     dperp = math.hypot(fx - c[0], fy - c[1])
     if 0 <= t <= L and dperp > 0:
+        # The two arc points on the normal from the centre to the line, paired with the foot.
         ang = math.atan2(fy - c[1], fx - c[0])
         if _in_arc(ang, lo, span):
-            best = min(best, max(0.0, dperp - rho))
+            best = min(best, abs(dperp - rho))
+        if _in_arc(ang + math.pi, lo, span):
+            best = min(best, dperp + rho)
     if dperp <= rho:  # line crosses the circle
         h = math.sqrt(max(0.0, rho * rho - dperp * dperp))
         for tt in (t - h, t + h):

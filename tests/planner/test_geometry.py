@@ -1,0 +1,157 @@
+"""Geometry helpers: tangents, merging (§4.3), danger circles, gaps, clearance, free arcs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import LineString, Point, box
+from shapely.geometry.polygon import orient
+
+from turnpath_hil.geometry import (
+    ClearanceField,
+    ccw_delta,
+    danger_circles,
+    dangerous_gaps,
+    directed_tangents,
+    merge_polygons,
+)
+from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
+
+BIG = Bounds(-10, -10, 10, 10)
+
+
+def rect(x0: float, y0: float, x1: float, y1: float) -> PolygonObstacle:
+    return PolygonObstacle(((x0, y0), (x1, y0), (x1, y1), (x0, y1)))
+
+
+coord = st.floats(-3, 3, allow_nan=False)
+radius = st.floats(0.0, 1.0, allow_nan=False)
+
+
+@settings(derandomize=True, max_examples=200, deadline=None)
+@given(coord, coord, radius, coord, coord, radius, st.sampled_from([1, -1]), st.sampled_from([1, -1]))
+def test_directed_tangents_touch_both_circles_with_the_right_winding(x1, y1, r1, x2, y2, r2, o1, o2):
+    c1, c2 = np.array([x1, y1]), np.array([x2, y2])
+    t1, t2, ok = directed_tangents(c1, o1 * r1, c2, o2 * r2)
+    if not ok:
+        assert math.dist(c1, c2) <= abs(o2 * r2 - o1 * r1) * (1 + 1e-9) + 1e-12
+        return
+    u = t2 - t1
+    L = math.hypot(*u)
+    if L < 1e-9:
+        return
+    u = u / L
+    for c, r, o, t in ((c1, r1, o1, t1), (c2, r2, o2, t2)):
+        assert math.dist(c, t) == pytest.approx(r, abs=1e-9)
+        # Centre on the left of travel for counter-clockwise, on the right for clockwise.
+        cross = u[0] * (c[1] - t[1]) - u[1] * (c[0] - t[0])
+        assert cross == pytest.approx(o * r, abs=1e-9)
+
+
+def test_ccw_delta_wraps_and_snaps_full_turns():
+    assert ccw_delta(0.1, 0.0) == pytest.approx(2 * math.pi - 0.1)
+    assert ccw_delta(2.0, 2.0 - 1e-12) == 0.0
+
+
+def test_touching_and_overlapping_polygons_merge_into_one():
+    sharing_an_edge = World(BIG, (rect(0, 0, 1, 1), rect(1, 0, 2, 1)))
+    (merged,) = merge_polygons(sharing_an_edge)
+    assert len(merged.exterior.coords) - 1 == 6  # the shared points stay on straight edges
+    assert len(danger_circles((merged,), (), 0.2)) == 4  # ... and carry no danger circle
+    # Touching at one corner: two polygons for shapely, one obstacle (gap 0) for the planner.
+    corner = World(BIG, (rect(0, 0, 1, 1), rect(1, 1, 2, 2)))
+    assert dangerous_gaps(corner, 0.2).groups == ((0, 1),)
+    overlapping = World(BIG, (rect(0, 0, 1, 1), rect(0.5, 0.5, 1.5, 1.5)))
+    (merged,) = merge_polygons(overlapping)
+    assert merged.area == pytest.approx(1.75)
+    apart = World(BIG, (rect(0, 0, 1, 1), rect(2, 0, 3, 1)))
+    assert len(merge_polygons(apart)) == 2
+
+
+def test_ring_of_touching_walls_keeps_its_hole():
+    ring = World(
+        BIG, (rect(0, 0, 3, 0.2), rect(2.8, 0.2, 3, 3), rect(0, 2.8, 2.8, 3), rect(0, 0.2, 0.2, 2.8))
+    )
+    (merged,) = merge_polygons(ring)
+    assert len(merged.interiors) == 1
+
+
+def test_only_convex_corners_carry_danger_circles():
+    # An L: six corners, one reflex.
+    ell = orient(shapely.Polygon([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)]), 1.0)
+    dc = danger_circles((ell,), (), 0.2)
+    assert len(dc) == 5
+    assert (1.0, 1.0) not in {tuple(c) for c in dc.centers.tolist()}
+    assert np.all(dc.radii == 0.2)
+
+
+def test_hole_corners_are_convex_towards_the_hole():
+    frame = orient(box(0, 0, 4, 4).difference(box(1, 1, 3, 3)), 1.0)
+    dc = danger_circles((frame,), (), 0.2)
+    # The four outer corners; the hole's corners are reflex for the material (the hole is convex).
+    assert len(dc) == 4
+    cup = orient(shapely.Polygon([(0, 0), (3, 0), (3, 3), (2, 3), (2, 1), (1, 1), (1, 3), (0, 3)]), 1.0)
+    assert len(danger_circles((cup,), (), 0.2)) == 6
+
+
+def test_circle_obstacles_get_radius_r_plus_R():
+    dc = danger_circles((), (CircleObstacle((1.0, 2.0), 0.5),), 0.2)
+    assert dc.radii.tolist() == [pytest.approx(0.7)]
+    assert dc.cone_sweep.tolist() == [pytest.approx(2 * math.pi)]
+
+
+def test_dangerous_gaps_group_obstacles_closer_than_2R():
+    world = World(BIG, (rect(0, 0, 1, 1), rect(1.39, 0, 2, 1), rect(2.45, 0, 3, 1)))
+    clusters = dangerous_gaps(world, 0.2)
+    assert sorted(clusters.groups) == [(0, 1), (2,)]
+    assert clusters.gaps[0][2] == pytest.approx(0.39)
+
+
+@settings(derandomize=True, max_examples=60, deadline=None)
+@given(st.integers(0, 10_000))
+def test_segment_checks_agree_with_shapely_distance(seed):
+    rng = np.random.default_rng(seed)
+    polys = tuple(
+        box(*(lambda x, y: (x, y, x + rng.uniform(0.2, 1), y + rng.uniform(0.2, 1)))(*rng.uniform(0, 3, 2)))
+        for _ in range(3)
+    )
+    centers, radii = rng.uniform(0, 4, (2, 2)), rng.uniform(0.1, 0.4, 2)
+    field = ClearanceField(Bounds(-1, -1, 5, 5), polys, centers, radii)
+    a, b = rng.uniform(-0.5, 4.5, (20, 2)), rng.uniform(-0.5, 4.5, (20, 2))
+    R = 0.25
+    got = field.segments_clear(a, b, R)
+    for k in range(20):
+        line = LineString([a[k], b[k]])
+        d = min(
+            [p.distance(line) for p in polys]
+            + [Point(c).distance(line) - r for c, r in zip(centers, radii, strict=True)]
+        )
+        d = min(d, *(min(p[0] + 1, 5 - p[0], p[1] + 1, 5 - p[1]) for p in (a[k], b[k])))
+        if abs(d - R) > 1e-6:
+            assert got[k] == (d >= R), (k, d)
+        assert field.segment_clear(tuple(a[k]), tuple(b[k]), R) == got[k]
+
+
+@settings(derandomize=True, max_examples=40, deadline=None)
+@given(st.integers(0, 10_000))
+def test_free_arcs_agree_with_dense_sampling(seed):
+    rng = np.random.default_rng(seed)
+    polys = tuple(orient(shapely.Polygon(rng.uniform(0, 3, (3, 2))).convex_hull, 1.0) for _ in range(3))
+    polys = tuple(p for p in polys if p.area > 1e-3)
+    centers, radii = rng.uniform(0, 3, (2, 2)), rng.uniform(0.1, 0.4, 2)
+    field = ClearanceField(Bounds(-0.5, -0.5, 3.5, 3.5), polys, centers, radii)
+    c, rho, R = rng.uniform(0, 3, 2), float(rng.uniform(0.15, 0.6)), 0.2
+    arcs = field.free_arcs(c, rho, R)
+    th = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+    pts = c + rho * np.stack([np.cos(th), np.sin(th)], axis=1)
+    clear = field.point_clearance(pts) - R
+    inside = np.zeros(len(th), dtype=bool)
+    for lo, hi in arcs:
+        inside |= np.mod(th - lo, 2 * np.pi) <= hi - lo
+    decided = np.abs(clear) > 1e-6
+    assert np.array_equal(inside[decided], (clear >= 0)[decided])
