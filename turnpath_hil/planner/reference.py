@@ -1,9 +1,10 @@
 """Exact reference planner: a plain tangent visibility graph with Dijkstra. Slow, simple, independent.
 
 It shares only the result types with the turning-point planner. Obstacles are the raw ones (no
-merging, no cones, no caching): every common tangent of every pair of danger circles is a candidate
-edge and is checked with shapely distances against each obstacle; arcs between consecutive tangent
-points on a circle are checked with an exact arc-to-segment distance. Used by tests and the
+merging for collision checks, no cones, no lazy evaluation, no caching): every common tangent of
+every pair of danger circles is a candidate edge and is checked with shapely (GEOS) distances against
+the raw obstacles; arcs between consecutive tangent points on a circle are checked with an exact
+arc-to-segment distance. The whole graph is built, then Dijkstra runs on it. Used by tests and the
 benchmark to measure the turning-point planner.
 """
 
@@ -89,9 +90,23 @@ class _Checker:
         self.discs = [
             (o.center[0], o.center[1], o.radius) for o in world.obstacles if isinstance(o, CircleObstacle)
         ]
+        self.tree = shapely.STRtree(self.polys) if self.polys else None
+
+    def _near_polygon(self, geom: shapely.Geometry) -> bool:
+        """True when some raw polygon is closer than R - TOL to ``geom`` (STRtree + GEOS distance)."""
+        if self.tree is None:
+            return False
+        return len(self.tree.query(geom, predicate="dwithin", distance=(self.R - TOL) * (1 - 1e-12))) > 0
+
+    def _near_disc(self, a: Pt, b: Pt) -> bool:
+        return any(_pt_seg((cx, cy), a, b) - r < self.R - TOL for cx, cy, r in self.discs)
+
+    def _inside_walls(self, p: Pt) -> bool:
+        bd = self.b
+        return min(p[0] - bd.xmin, bd.xmax - p[0], p[1] - bd.ymin, bd.ymax - p[1]) >= self.R - TOL
 
     def point_ok(self, p: Pt) -> bool:
-        return self.point_clearance(p) >= self.R - TOL
+        return self._inside_walls(p) and not self._near_disc(p, p) and not self._near_polygon(Point(p))
 
     def point_clearance(self, p: Pt) -> float:
         b = self.b
@@ -114,7 +129,9 @@ class _Checker:
         return best
 
     def line_ok(self, a: Pt, b: Pt) -> bool:
-        return self.line_clearance(a, b) >= self.R - TOL
+        if not (self._inside_walls(a) and self._inside_walls(b)) or self._near_disc(a, b):
+            return False
+        return not self._near_polygon(LineString([a, b]) if a != b else Point(a))
 
     def arc_clearance(self, c: Pt, rho: float, a0: float, sweep: float) -> float:
         """Exact minimum distance from the arc to obstacles and walls."""
