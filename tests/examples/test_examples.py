@@ -1,0 +1,287 @@
+"""Each example in ``examples/`` in the closed loop it claims: real processes, real Zenoh on loopback.
+
+``turnpath-hil run SCENARIO --<role> external`` leaves one role to the example (the launcher prints
+"waiting for external ..." once its hub listens); the example connects to the hub and the run must
+reach the goal without contact. The verdict comes from ``run --json``, which the launcher computes
+from the simulator's ground truth; the test's own session also listens on the hub and strictly
+decodes what the example publishes, with the product's decoders.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import threading
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+from shapely.geometry import LineString, Point, Polygon, box
+
+from tests.conftest import REPO, SCENARIOS, free_port
+from turnpath_hil.bus import BusConfig, Keys, RejectCounter, open_session
+from turnpath_hil.bus.messages import ControllerStatus, Odometry, PathMessage, PlannerStatus, WheelCommand
+
+pytestmark = pytest.mark.slow
+
+EXAMPLES = REPO / "examples"
+FIG9A = SCENARIOS / "paper" / "fig9a.yaml"
+FIG9A_START = ("0.5", "0.5", "1.1071")  # fig9a.yaml robot.start, in metres
+READY_TIMEOUT_S = 60.0
+RUN_TIMEOUT_S = 240.0
+
+
+@dataclass
+class Launch:
+    """A ``turnpath-hil run`` process, its hub endpoint and keys, and the examples started beside it."""
+
+    proc: subprocess.Popen[str]
+    endpoint: str
+    keys: Keys
+    logs: Path
+    stderr: list[str] = field(default_factory=list)
+    ready: threading.Event = field(default_factory=threading.Event)
+    extras: list[subprocess.Popen[bytes]] = field(default_factory=list)
+
+    def start_example(self, script: str, *args: str) -> None:
+        """Run ``examples/<script>`` against the hub, its output in ``<logs>/<script>.log``."""
+        argv = [
+            sys.executable,
+            str(EXAMPLES / script),
+            "--connect",
+            self.endpoint,
+            "--prefix",
+            self.keys.prefix,
+            "--robot",
+            self.keys.robot,
+            *args,
+        ]
+        with open(self.logs / f"{script}.log", "wb") as out:
+            self.extras.append(subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out))
+
+    def result(self) -> dict[str, Any]:
+        """Wait for the run to end; its ``--json`` summary (the assertion shows every log on failure)."""
+        out, _ = self.proc.communicate(timeout=RUN_TIMEOUT_S)
+        assert out.strip(), self.explain()
+        summary = json.loads(out)
+        summary["returncode"] = self.proc.returncode
+        return summary
+
+    def explain(self) -> str:
+        logs = {p.name: p.read_text(errors="replace")[-1500:] for p in sorted(self.logs.glob("*.log"))}
+        return f"launcher stderr: {''.join(self.stderr)[-1500:]}\n" + "\n".join(
+            f"{k}: {v}" for k, v in logs.items()
+        )
+
+
+@contextmanager
+def launch(scenario: Path, *run_args: str, logs: Path) -> Iterator[Launch]:
+    """Start ``run scenario run_args`` on a free port with a fresh prefix; stop everything on the way out."""
+    port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
+    argv = [
+        sys.executable,
+        "-m",
+        "turnpath_hil.cli",
+        "run",
+        str(scenario),
+        *run_args,
+        "--port",
+        str(port),
+        "--prefix",
+        prefix,
+        "--json",
+        "--quiet",
+        "--wall-timeout",
+        "180",
+    ]
+    proc = subprocess.Popen(
+        argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    run = Launch(proc, f"tcp/127.0.0.1:{port}", Keys(prefix), logs)
+
+    def read_stderr() -> None:
+        for line in proc.stderr:  # type: ignore[union-attr]
+            run.stderr.append(line)
+            if line.startswith("waiting for external"):
+                run.ready.set()
+        run.ready.set()  # the launcher ended: nobody waits for the line any more
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
+    try:
+        assert run.ready.wait(READY_TIMEOUT_S), "the launcher never said it was waiting"
+        assert proc.poll() is None, run.explain()
+        yield run
+    finally:
+        for p in [*run.extras, proc]:
+            if p.poll() is None:
+                p.terminate()
+        for p in [*run.extras, proc]:
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        reader.join(5)
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+class Tap:
+    """The test's own session on the hub: strictly decodes samples of given types into lists."""
+
+    def __init__(self, session: Any, wanted: dict[str, type]) -> None:
+        self.rejects = RejectCounter("test")
+        self.got: dict[str, list[Any]] = {key: [] for key in wanted}
+        self.lock = threading.Lock()
+        self._subs = [session.declare_subscriber(key, self._sink(key, cls)) for key, cls in wanted.items()]
+
+    def _sink(self, key: str, cls: type) -> Any:
+        decode = self.rejects.decoder(cls, key)
+
+        def on_sample(sample: Any) -> None:
+            msg = decode(sample.payload.to_bytes())
+            if msg is not None:
+                with self.lock:
+                    self.got[key].append(msg)
+
+        return on_sample
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+
+
+def assert_reached(summary: dict[str, Any], explain: str, *, cross_track_m: float = 0.03) -> None:
+    assert summary["returncode"] == 0 and summary["outcome"] == "reached", (summary, explain)
+    assert summary["reached"] is True
+    assert summary["contacts"] == 0
+    assert summary["goal_error_m"] <= 0.03, summary
+    assert summary["max_cross_track_m"] <= cross_track_m, summary
+    assert summary["min_clearance_m"] >= summary["safety_radius_m"] - 0.02, summary
+
+
+# ---- examples/external_controller.py: the controller role ---------------------------------------
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_external_controller_drives_fig9a_to_the_goal(mode: str, tmp_path: Path) -> None:
+    """The pure-pursuit example replaces the product's controller against the real PyBullet simulator.
+
+    In lockstep it must answer every odometry tick with exactly one command for that tick; its
+    statuses must decode with the product's ControllerStatus (the launcher ends the run on "done").
+    """
+    flags = ["--controller", "external"] + (["--realtime"] if mode == "realtime" else [])
+    with (
+        launch(FIG9A, *flags, logs=tmp_path) as run,
+        open_session(BusConfig(connect=(run.endpoint,))) as session,
+    ):
+        k = run.keys
+        tap = Tap(
+            session, {k.odom: Odometry, k.cmd_wheels: WheelCommand, k.controller_status: ControllerStatus}
+        )
+        try:
+            run.start_example("external_controller.py")
+            summary = run.result()
+        finally:
+            tap.close()
+    assert_reached(summary, run.explain())
+    with tap.lock:
+        odom, cmds, statuses = (list(tap.got[key]) for key in (k.odom, k.cmd_wheels, k.controller_status))
+    assert tap.rejects.snapshot() == {}  # every status and command decoded strictly
+    assert [s.mode for s in statuses if s.mode == "done"], statuses[-3:]
+    assert {s.path_seq for s in statuses if s.mode == "done"} == {1}
+    if mode == "lockstep":
+        answered = [c.tick for c in cmds]
+        first = answered[0]  # ticks before the controller came up went unanswered (deadline misses)
+        ticks = [o.tick for o in odom if first <= o.tick < odom[-1].tick]
+        assert len(ticks) > 200
+        assert sorted(answered[: len(ticks)]) == ticks  # one command per tick, for that tick, none missed
+
+
+# ---- examples/external_planner.py: the planner role ---------------------------------------------
+
+OPEN = """\
+name: open-straight
+units: m
+bounds: [0, 0, 3, 3]
+obstacles:
+  - circle: [2.2, 0.8, 0.25]
+  - polygon: [[0.6, 1.9], [1.1, 1.9], [1.1, 2.4], [0.6, 2.4]]
+robot:
+  start: [0.5, 0.5, 0.7580]   # facing the goal
+safety_radius: 0.22
+goal: [2.4, 2.3]
+"""
+OPEN_START, OPEN_GOAL = (0.5, 0.5), (2.4, 2.3)
+
+
+def open_line_clearance() -> float:
+    """The straight line's distance to the open scenario's walls and obstacles (shapely, independent)."""
+    line = LineString([OPEN_START, OPEN_GOAL])
+    walls = box(0, 0, 3, 3).exterior
+    square = Polygon([(0.6, 1.9), (1.1, 1.9), (1.1, 2.4), (0.6, 2.4)])
+    return min(line.distance(walls), line.distance(square), line.distance(Point(2.2, 0.8)) - 0.25)
+
+
+@pytest.mark.parametrize("sim", ["pybullet", "fake_robot"])
+def test_external_planner_answers_the_goal_with_a_straight_line(sim: str, tmp_path: Path) -> None:
+    """The straight-line example replaces the product's planner; the product's controller follows it.
+
+    With the PyBullet simulator it takes the world from the world service (its path reports the
+    line's true clearance); with the fake robot there is no world service and it plans from odometry.
+    """
+    scenario = tmp_path / "open.yaml"
+    scenario.write_text(OPEN)
+    flags = ["--planner", "external"] + (["--sim", "external"] if sim == "fake_robot" else [])
+    with (
+        launch(scenario, *flags, logs=tmp_path) as run,
+        open_session(BusConfig(connect=(run.endpoint,))) as session,
+    ):
+        k = run.keys
+        tap = Tap(session, {k.path: PathMessage, k.planner_status: PlannerStatus})
+        try:
+            if sim == "fake_robot":
+                run.start_example("fake_robot.py", "--start", "0.5", "0.5", "0.7580")
+            run.start_example("external_planner.py")
+            summary = run.result()
+        finally:
+            tap.close()
+    assert_reached(summary, run.explain())
+    assert tap.rejects.snapshot() == {}
+    with tap.lock:
+        paths, statuses = list(tap.got[k.path]), list(tap.got[k.planner_status])
+    path = paths[-1]
+    assert (path.status, path.goal_seq, path.turning_points) == ("ok", 1, ())
+    assert [seg.KIND for seg in path.segments] == ["line"]
+    assert path.segments[0].end == OPEN_GOAL and path.goal == OPEN_GOAL
+    assert math.dist(path.start, OPEN_START) < 0.01  # planned from the robot's odometry pose
+    assert path.length == pytest.approx(math.dist(path.start, OPEN_GOAL))
+    assert summary["planned_length_m"] == pytest.approx(path.length)
+    assert [p.seq for p in paths] == sorted({p.seq for p in paths})  # seq increases
+    if sim == "pybullet":
+        assert path.min_clearance == pytest.approx(
+            open_line_clearance(), abs=0.01
+        )  # it used the world service
+        assert statuses and statuses[-1].world == "open-straight"
+    else:
+        assert path.min_clearance == 0.0  # documented: no world, nothing checked
+
+
+# ---- examples/fake_robot.py: the simulator role -------------------------------------------------
+
+
+def test_fake_robot_stands_in_for_the_simulator(tmp_path: Path) -> None:
+    """The product's planner and controller drive the unicycle of examples/fake_robot.py to fig9a's goal."""
+    with launch(FIG9A, "--sim", "external", logs=tmp_path) as run:
+        run.start_example("fake_robot.py", "--start", *FIG9A_START)
+        summary = run.result()
+    assert_reached(summary, run.explain())
+    assert summary["driven_length_m"] >= 0.98 * summary["planned_length_m"]
+    assert summary["planned_length_m"] > 2.0  # the turning-point path around obstacle 1, not a straight line
