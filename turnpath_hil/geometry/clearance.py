@@ -7,6 +7,8 @@ shrunk by R exactly when both of its ends are).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
@@ -62,14 +64,27 @@ class ClearanceField:
         self.tree = shapely.STRtree(list(self.polygons)) if self.polygons else None
         self.circle_centers = np.asarray(circle_centers, dtype=float).reshape(-1, 2)
         self.circle_radii = np.asarray(circle_radii, dtype=float).reshape(-1)
-        starts, ends = [], []
-        for poly in self.polygons:
+        starts, ends, owner = [], [], []
+        for k, poly in enumerate(self.polygons):
             for ring in [poly.exterior, *poly.interiors]:
                 c = np.asarray(ring.coords, dtype=float)
                 starts.append(c[:-1])
                 ends.append(c[1:])
+                owner.append(np.full(len(c) - 1, k))
         self.edge_a = np.concatenate(starts) if starts else np.zeros((0, 2))
         self.edge_b = np.concatenate(ends) if ends else np.zeros((0, 2))
+        edge_owner = np.concatenate(owner) if owner else np.zeros(0, dtype=int)
+        # Edges of polygon k: self.edge_a[self._edge_slices[k]].
+        bounds = np.searchsorted(edge_owner, np.arange(len(self.polygons) + 1))
+        self._edge_slices = [slice(int(bounds[k]), int(bounds[k + 1])) for k in range(len(self.polygons))]
+        self._circle_tree = (
+            shapely.STRtree(shapely.points(self.circle_centers)) if len(self.circle_radii) else None
+        )
+        self._circle_list = [
+            (float(x), float(y), float(r))
+            for (x, y), r in zip(self.circle_centers.tolist(), self.circle_radii.tolist(), strict=True)
+        ]
+        self._r_max = float(self.circle_radii.max()) if len(self.circle_radii) else 0.0
 
     # -- walls ---------------------------------------------------------------------------------
     def wall_clearance(self, pts: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -132,21 +147,31 @@ class ClearanceField:
             ok[cand[bad]] = False
         return ok
 
+    def _near_edges(
+        self, c: NDArray[np.float64], reach: float
+    ) -> tuple[list[int], NDArray[np.float64], NDArray[np.float64]]:
+        """Polygons within ``reach`` of ``c`` (STRtree) and their edges."""
+        if self.tree is None:
+            return [], np.zeros((0, 2)), np.zeros((0, 2))
+        polys = self.tree.query(shapely.points(c), predicate="dwithin", distance=reach).tolist()
+        if not polys:
+            return [], np.zeros((0, 2)), np.zeros((0, 2))
+        a = np.concatenate([self.edge_a[self._edge_slices[k]] for k in polys])
+        b = np.concatenate([self.edge_b[self._edge_slices[k]] for k in polys])
+        return polys, a, b
+
     def _local_clearance(
-        self, pts: NDArray[np.float64], c: NDArray[np.float64], reach: float
+        self, pts: NDArray[np.float64], polys: list[int], a: NDArray[np.float64], b: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        """Clearance of points on a circle around ``c``, looking only at features within ``reach``
-        of ``c`` (enough to decide "< R"): edges, circles and walls by numpy, inside-ness by shapely."""
+        """Clearance of points on a circle, looking only at the nearby polygons (edges ``a``-``b``),
+        the circle obstacles and the walls: enough to decide "< R" (see :meth:`free_arcs`)."""
         best = self.wall_clearance(pts)
-        if len(self.edge_a):
-            near = point_segment_distance(c[None, :], self.edge_a, self.edge_b) < reach
-            if near.any():
-                d = point_segment_distance(pts[:, None, :], self.edge_a[None, near], self.edge_b[None, near])
-                best = np.minimum(best, d.min(axis=1))
-            if self.tree is not None:
-                for k in self.tree.query(shapely.points(c), predicate="dwithin", distance=reach).tolist():
-                    inside = shapely.contains_xy(self.polygons[k], pts[:, 0], pts[:, 1])
-                    best = np.where(inside, 0.0, best)
+        if len(a):
+            d = point_segment_distance(pts[:, None, :], a[None, :, :], b[None, :, :])
+            best = np.minimum(best, d.min(axis=1))
+            for k in polys:
+                inside = shapely.contains_xy(self.polygons[k], pts[:, 0], pts[:, 1])
+                best = np.where(inside, 0.0, best)
         if len(self.circle_radii):
             diff = pts[:, None, :] - self.circle_centers[None, :, :]
             dc = np.hypot(diff[..., 0], diff[..., 1]) - self.circle_radii[None, :]
@@ -162,15 +187,17 @@ class ClearanceField:
         for x, y in (a, b):
             if min(x - bd.xmin, bd.xmax - x, y - bd.ymin, bd.ymax - y) < limit:
                 return False
-        if len(self.circle_radii):
-            d = point_segment_distance(self.circle_centers, np.asarray(a), np.asarray(b))
-            if bool(((d - self.circle_radii) < limit).any()):
-                return False
-        if self.tree is not None:
-            line = shapely.LineString([a, b]) if a != b else shapely.Point(a)
-            if len(self.tree.query(line, predicate="dwithin", distance=limit * (1 - 1e-12))):
-                return False
-        return True
+        line = shapely.LineString([a, b]) if a != b else shapely.Point(a)
+        if self._circle_tree is not None:
+            near = self._circle_tree.query(line, predicate="dwithin", distance=limit + self._r_max)
+            for k in near.tolist():
+                cx, cy, r = self._circle_list[k]
+                if _scalar_point_segment((cx, cy), a, b) - r < limit:
+                    return False
+        near_polygon = self.tree is not None and len(
+            self.tree.query(line, predicate="dwithin", distance=limit * (1 - 1e-12))
+        )
+        return not near_polygon
 
     # -- arcs ----------------------------------------------------------------------------------
     def free_arcs(self, center: ArrayLike, rho: float, R: float, tol: float = 1e-9) -> NDArray[np.float64]:
@@ -189,10 +216,10 @@ class ClearanceField:
         c = np.asarray(center, dtype=float)
         reach = rho + R + tol
         angles: list[NDArray[np.float64]] = []
-        if len(self.edge_a):
-            d = point_segment_distance(c[None, :], self.edge_a, self.edge_b)
-            near = d < reach
-            a, b = self.edge_a[near], self.edge_b[near]
+        polys, a, b = self._near_edges(c, reach)
+        if len(a):
+            near = point_segment_distance(c[None, :], a, b) < reach
+            a, b = a[near], b[near]
             if len(a):
                 e = b - a
                 L = np.hypot(e[:, 0], e[:, 1])
@@ -214,13 +241,13 @@ class ClearanceField:
         angles.append(_circle_line_angles(c, rho, wall_base, wall_dir))
         brk = np.unique(np.mod(np.concatenate(angles), 2 * np.pi)) if angles else np.zeros(0)
         if len(brk) == 0:
-            free = self._local_clearance(c[None, :] + rho * np.array([[1.0, 0.0]]), c, reach)[0] >= R - tol
+            free = self._local_clearance(c[None, :] + rho * np.array([[1.0, 0.0]]), polys, a, b)[0] >= R - tol
             return np.array([[0.0, 2 * np.pi]]) if free else np.zeros((0, 2))
         lo = brk
         hi = np.append(brk[1:], brk[0] + 2 * np.pi)
         mid = 0.5 * (lo + hi)
         pts = c[None, :] + rho * np.stack([np.cos(mid), np.sin(mid)], axis=1)
-        free = self._local_clearance(pts, c, reach) >= R - tol
+        free = self._local_clearance(pts, polys, a, b) >= R - tol
         if free.all():
             return np.array([[0.0, 2 * np.pi]])
         # Merge runs of free pieces, cyclically, starting after a blocked piece.
@@ -243,6 +270,13 @@ class ClearanceField:
         res = np.asarray(out, dtype=float).reshape(-1, 2)
         shift = np.floor(res[:, 0] / (2 * np.pi)) * 2 * np.pi
         return res - shift[:, None]
+
+
+def _scalar_point_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    ax, ay = b[0] - a[0], b[1] - a[1]
+    den = ax * ax + ay * ay
+    t = 0.0 if den == 0 else min(1.0, max(0.0, ((p[0] - a[0]) * ax + (p[1] - a[1]) * ay) / den))
+    return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
 
 
 def _circle_line_angles(

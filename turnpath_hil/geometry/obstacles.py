@@ -16,7 +16,6 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 from shapely.geometry import MultiPolygon, Point, Polygon, box
-from shapely.geometry.polygon import orient
 
 from turnpath_hil.world import CircleObstacle, PolygonObstacle, World
 
@@ -44,13 +43,20 @@ def merge_polygons(world: World) -> tuple[Polygon, ...]:
     >>> [round(p.area, 6) for p in merge_polygons(World(Bounds(-5, -5, 5, 5), (a, b)))]
     [2.0]
     """
-    polys = [Polygon(o.points) for o in world.obstacles if isinstance(o, PolygonObstacle)]
-    if not polys:
+    shapes = [o.points for o in world.obstacles if isinstance(o, PolygonObstacle)]
+    if not shapes:
         return ()
-    union = shapely.unary_union([p if p.is_valid else shapely.make_valid(p) for p in polys])
-    parts = list(union.geoms) if hasattr(union, "geoms") else [union]
-    out = [orient(p, 1.0) for p in parts if isinstance(p, Polygon) and p.area > 0]
-    return tuple(out)
+    # Vectorised construction: one flat coordinate array with a ring index per point.
+    coords = np.concatenate([np.asarray(pts, dtype=float) for pts in shapes])
+    index = np.repeat(np.arange(len(shapes)), [len(pts) for pts in shapes])
+    polys = shapely.polygons(shapely.linearrings(coords, indices=index))
+    bad = ~shapely.is_valid(polys)
+    if bad.any():
+        polys[bad] = shapely.make_valid(polys[bad])
+    union = shapely.union_all(polys)
+    parts = np.asarray(shapely.get_parts(union))
+    parts = parts[(shapely.get_type_id(parts) == 3) & (shapely.area(parts) > 0)]
+    return tuple(shapely.orient_polygons(parts, exterior_cw=False).tolist())
 
 
 @dataclass(frozen=True)
@@ -73,25 +79,36 @@ class DangerCircles:
         return int(self.radii.shape[0])
 
 
-def _ring_convex_corners(coords: NDArray[np.float64], eps: float) -> list[tuple[float, ...]]:
-    """Convex corners of a ring with the material on its left: (x, y, cone_start, cone_sweep)."""
-    pts = coords[:-1] if np.allclose(coords[0], coords[-1]) else coords
-    n = len(pts)
-    out = []
-    for k in range(n):
-        prev, cur, nxt = pts[k - 1], pts[k], pts[(k + 1) % n]
-        e_in = cur - prev
-        e_out = nxt - cur
-        cross = e_in[0] * e_out[1] - e_in[1] * e_out[0]
-        norm = math.hypot(*e_in) * math.hypot(*e_out)
-        if norm == 0 or cross <= eps * norm:
-            continue  # reflex or straight: never a turning point
-        # Outward normals (material on the left, so outward is the right-hand normal).
-        a_in = math.atan2(-e_in[0], e_in[1])
-        a_out = math.atan2(-e_out[0], e_out[1])
-        sweep = (a_out - a_in) % (2 * math.pi)
-        out.append((float(cur[0]), float(cur[1]), a_in % (2 * math.pi), sweep))
-    return out
+def _convex_corners(polygons: tuple[Polygon, ...], eps: float) -> NDArray[np.float64]:
+    """Convex corners of oriented polygons (material on the left of every ring), all rings at once.
+
+    Rows ``(x, y, cone_start, cone_sweep)``: the cone is the counter-clockwise range between the
+    outward normals of the two edges that meet at the corner.
+    """
+    rings = shapely.get_rings(np.asarray(polygons, dtype=object))
+    coords, ring = shapely.get_coordinates(rings, return_index=True)
+    # Drop each ring's closing point.
+    last = np.append(ring[1:] != ring[:-1], True)
+    pts, ring = coords[~last], ring[~last]
+    if len(pts) == 0:
+        return np.zeros((0, 4))
+    first = np.flatnonzero(np.insert(ring[1:] != ring[:-1], 0, True))
+    counts = np.diff(np.append(first, len(pts)))
+    start_of = np.repeat(first, counts)
+    end_of = start_of + np.repeat(counts, counts) - 1
+    k = np.arange(len(pts))
+    prev = np.where(k == start_of, end_of, k - 1)
+    nxt = np.where(k == end_of, start_of, k + 1)
+    e_in = pts - pts[prev]
+    e_out = pts[nxt] - pts
+    cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
+    norm = np.hypot(e_in[:, 0], e_in[:, 1]) * np.hypot(e_out[:, 0], e_out[:, 1])
+    convex = (norm > 0) & (cross > eps * norm)  # reflex or straight corners are never turning points
+    # Outward normals (material on the left, so outward is the right-hand normal).
+    a_in = np.mod(np.arctan2(-e_in[:, 0], e_in[:, 1]), 2 * math.pi)
+    a_out = np.arctan2(-e_out[:, 0], e_out[:, 1])
+    sweep = np.mod(a_out - a_in, 2 * math.pi)
+    return np.column_stack([pts[:, 0], pts[:, 1], a_in, sweep])[convex]
 
 
 def danger_circles(
@@ -99,21 +116,18 @@ def danger_circles(
 ) -> DangerCircles:
     """Danger circles of the merged polygons' convex corners and of the circle obstacles.
 
-    >>> sq = orient(box(0, 0, 1, 1), 1.0)
+    Holes count too: oriented polygons have clockwise holes, so the material is on their left.
+
+    >>> sq = shapely.orient_polygons(box(0, 0, 1, 1))
     >>> dc = danger_circles((sq,), (), 0.2)
     >>> len(dc), round(float(dc.cone_sweep[0]), 6)
     (4, 1.570796)
     """
-    rows: list[tuple[float, ...]] = []
-    for poly in merged:
-        rings = [np.asarray(poly.exterior.coords)]
-        # Holes: orient() made them clockwise, so the material is on their left too.
-        rings += [np.asarray(r.coords) for r in poly.interiors]
-        for ring in rings:
-            rows += [(x, y, R, a, s, 1.0) for x, y, a, s in _ring_convex_corners(ring, 1e-12)]
-    for c in circles:
-        rows.append((c.center[0], c.center[1], c.radius + R, 0.0, 2 * math.pi, 0.0))
-    arr = np.asarray(rows, dtype=float).reshape(-1, 6)
+    c = _convex_corners(merged, 1e-12) if merged else np.zeros((0, 4))
+    blocks = [np.column_stack([c[:, :2], np.full(len(c), R), c[:, 2:], np.ones(len(c))])]
+    for disc in circles:
+        blocks.append(np.array([[disc.center[0], disc.center[1], disc.radius + R, 0.0, 2 * math.pi, 0.0]]))
+    arr = np.concatenate(blocks)
     return DangerCircles(
         centers=arr[:, :2].copy(),
         radii=arr[:, 2].copy(),

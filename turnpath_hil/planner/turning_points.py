@@ -21,11 +21,13 @@ Paper → code:
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -262,11 +264,19 @@ def _search(
         keep = o == -first_side
         j, o, ang, pts, length = j[keep], o[keep], ang[keep], pts[keep], length[keep]
     f = length + np.hypot(pts[:, 0] - t[0], pts[:, 1] - t[1])
-    for k in range(len(j)):
-        key = (-1, 0, int(j[k]), int(o[k]))
+    # Pending (pushed, not yet taken) legs: key -> (g, parent key, builder of the node).
+    pending: dict[Key, tuple[float, Key | None, Callable[[], _Node]]] = {}
+
+    def start_node(k: int) -> _Node:
         ap = (float(pts[k, 0]), float(pts[k, 1]))
-        nodes[key] = _Node(int(j[k]), int(o[k]), float(ang[k]), ap, None, 0.0, sp, float(length[k]))
-        heapq.heappush(heap, (float(f[k]), next(tie), key))
+        return _Node(int(j[k]), int(o[k]), float(ang[k]), ap, None, 0.0, sp, float(length[k]))
+
+    for k, (jk, ok_, fk, gk) in enumerate(
+        zip(j.tolist(), o.tolist(), f.tolist(), length.tolist(), strict=True)
+    ):
+        key = (-1, 0, jk, ok_)
+        pending[key] = (gk, None, functools.partial(start_node, k))
+        heapq.heappush(heap, (fk, next(tie), key))
 
     goal_legs: dict[tuple[int, int], tuple[float, float, Point]] = {}
     gj, go, gang, gpts, glen = pw.point_legs(t, towards=False)
@@ -276,24 +286,28 @@ def _search(
             float(glen[k]),
             (float(gpts[k, 0]), float(gpts[k, 1])),
         )
+    # Incumbent: the cheapest goal leg found so far, checked eagerly so it is a true upper bound
+    # that prunes every candidate with f >= it (branch and bound on top of A*).
+    best_goal = math.inf
 
     expansions = 0
     while heap:
         _, _, key = heapq.heappop(heap)
         if key in closed:
             continue
-        node = nodes[key]
         closed.add(key)
+        node = pending.pop(key)[2]()
+        nodes[key] = node
+        if key[2] == -2:
+            log.debug("A*: goal after %d expansions", expansions)
+            return nodes, key
         # Lazy collision check of the leg that reaches this node.
-        if key[0] >= 0 and key[2] >= 0:
+        if key[0] >= 0:
             ok = pw.leg_clear(key, node.depart_point, node.arrive_point)
         else:
             ok = pw.field.segment_clear(node.depart_point, node.arrive_point, pw.R, TOL)
         if not ok:
             continue
-        if key[2] == -2:
-            log.debug("A*: goal after %d expansions", expansions)
-            return nodes, key
         expansions += 1
         i, oi = node.circle, node.orient
         budget = pw.arc_budget(i, node.arrive_angle, oi)
@@ -308,9 +322,14 @@ def _search(
             )
             gkey = (i, oi, -2, 0)
             g_goal = node.g + rho * sweep + leg[1]
-            old = nodes.get(gkey)
-            if sweep <= budget + ANG_TOL and gkey not in closed and (old is None or g_goal < old.g):
-                nodes[gkey] = _Node(-2, 0, 0.0, tp, key, leg[0], leg[2], g_goal)
+            if (
+                sweep <= budget + ANG_TOL
+                and g_goal < best_goal
+                and pw.field.segment_clear(leg[2], tp, pw.R, TOL)
+            ):
+                best_goal = g_goal
+                goal_node = _Node(-2, 0, 0.0, tp, key, leg[0], leg[2], g_goal)
+                pending[gkey] = (g_goal, key, functools.partial(_given, goal_node))
                 heapq.heappush(heap, (g_goal, next(tie), gkey))
         # Legs to further turning points.
         e = pw.out_edges(i, oi)
@@ -323,26 +342,41 @@ def _search(
         )
         g_new = node.g + rho * sweep_all + e.length
         f_new = g_new + np.hypot(e.arrive_point[:, 0] - t[0], e.arrive_point[:, 1] - t[1])
-        for k in np.flatnonzero(sweep_all <= budget + ANG_TOL).tolist():
-            nkey = (i, oi, int(e.target[k]), int(e.target_orient[k]))
+        idx = np.flatnonzero((sweep_all <= budget + ANG_TOL) & (f_new < best_goal))
+        for k, tj, to, gk, fk in zip(
+            idx.tolist(),
+            e.target[idx].tolist(),
+            e.target_orient[idx].tolist(),
+            g_new[idx].tolist(),
+            f_new[idx].tolist(),
+            strict=True,
+        ):
+            nkey = (i, oi, tj, to)
             if nkey in closed:
                 continue
-            gk = float(g_new[k])
-            old = nodes.get(nkey)
-            if old is not None and old.g <= gk:
+            old = pending.get(nkey)
+            if old is not None and old[0] <= gk:
                 continue
-            nodes[nkey] = _Node(
-                int(e.target[k]),
-                int(e.target_orient[k]),
-                float(e.arrive_angle[k]),
-                (float(e.arrive_point[k, 0]), float(e.arrive_point[k, 1])),
-                key,
-                float(e.depart_angle[k]),
-                (float(e.depart_point[k, 0]), float(e.depart_point[k, 1])),
-                gk,
-            )
-            heapq.heappush(heap, (float(f_new[k]), next(tie), nkey))
+            pending[nkey] = (gk, key, functools.partial(_edge_node, e, k, key, gk))
+            heapq.heappush(heap, (fk, next(tie), nkey))
     return None
+
+
+def _given(node: _Node) -> _Node:
+    return node
+
+
+def _edge_node(e: _OutEdges, k: int, parent: Key, g: float) -> _Node:
+    return _Node(
+        int(e.target[k]),
+        int(e.target_orient[k]),
+        float(e.arrive_angle[k]),
+        (float(e.arrive_point[k, 0]), float(e.arrive_point[k, 1])),
+        parent,
+        float(e.depart_angle[k]),
+        (float(e.depart_point[k, 0]), float(e.depart_point[k, 1])),
+        g,
+    )
 
 
 def _build_path(

@@ -1,0 +1,333 @@
+"""Planner benchmark: turning-point planner vs the exact reference (vs OMPL RRT*/BIT* if installed).
+
+Run from the repository root::
+
+    PYTHONPATH=. python bench/planner.py              # everything (about 5 minutes on 2 cores)
+    PYTHONPATH=. python bench/planner.py --no-ompl    # skip OMPL
+
+Prints Markdown tables: one row per scenario family and planner, then planning time against
+obstacle count with the fitted growth exponent (log-log least squares). Timings are wall-clock on
+this machine; "cold" builds the per-world structures (PreparedWorld) inside the timed call, "warm"
+reuses them (the planner service keeps one per world). Clearances are measured independently by
+sampling each path every 2 mm against the raw obstacles and walls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from tests.planner._check import sampled_clearance  # noqa: E402
+from turnpath_hil.planner import NoPath, PlannedPath, plan, plan_reference  # noqa: E402
+from turnpath_hil.planner.turning_points import PreparedWorld  # noqa: E402
+from turnpath_hil.scenario import load_scenario  # noqa: E402
+from turnpath_hil.scenegen import random_world  # noqa: E402
+from turnpath_hil.world import CircleObstacle, World  # noqa: E402
+
+SC = REPO / "scenarios"
+FAMILIES = {
+    "paper (Table 2, Figs 9-12)": sorted((SC / "paper").glob("*.yaml")),
+    "local minimum (cup, C, trap)": [SC / "families" / f"{n}.yaml" for n in ("cup", "c_shape", "trap")],
+    "touching / overlapping": [SC / "families" / f"{n}.yaml" for n in ("touching", "overlapping")],
+    "gaps 2R±eps, enclosed goals": [
+        SC / "families" / f"{n}.yaml"
+        for n in ("gap_narrow", "gap_wide", "gap_narrow_around", "enclosed_goal", "enclosed_by_gaps")
+    ],
+    "maze": [SC / "families" / "maze.yaml"],
+}
+#: Random fields: (n, world size, radius range, R, start, goal) as in scenarios/generate.py; the
+#: shipped file plus extra seeds.
+RANDOM = {
+    10: (4.0, (0.1, 0.35), (0.4, 0.4), (3.6, 3.6)),
+    50: (6.0, (0.08, 0.25), (0.4, 3.0), (5.6, 3.0)),
+    200: (10.0, (0.05, 0.15), (0.4, 5.0), (9.6, 5.0)),
+}
+R_RANDOM = 0.2
+
+
+@dataclass
+class Case:
+    name: str
+    world: World
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    R: float
+
+
+@dataclass
+class Row:
+    planner: str
+    solved: int = 0
+    solvable: int = 0
+    nopath_ok: int = 0
+    nopath: int = 0
+    ratios: list[float] = field(default_factory=list)
+    clearance_over_R: list[float] = field(default_factory=list)
+    times_ms: list[float] = field(default_factory=list)
+    warm_ms: list[float] = field(default_factory=list)
+    note: str = ""
+
+
+def load_cases(paths: list[Path]) -> list[Case]:
+    out = []
+    for p in paths:
+        sc = load_scenario(p)
+        assert sc.goal is not None
+        out.append(Case(p.stem, sc.world, (sc.start.x, sc.start.y), sc.goal, sc.safety_radius))
+    return out
+
+
+def random_cases(n: int, seeds: int) -> list[Case]:
+    size, radii, s, g = RANDOM[n]
+    out = []
+    for k in range(seeds):
+        seed = n + 1000 * k  # k = 0 is the shipped scenarios/families/random_<n>.yaml
+        world = random_world(
+            np.random.default_rng(seed),
+            n,
+            size_m=size,
+            obstacle_radius_m=radii,
+            circle_fraction=0.1,
+            keep_free=(s, g),
+            keep_free_radius_m=0.3,
+        )
+        out.append(Case(f"random_{n}/seed{seed}", world, s, g, R_RANDOM))
+    return out
+
+
+def time_tp(case: Case, repeats: int) -> tuple[PlannedPath | NoPath, float, float]:
+    """Median cold (fresh PreparedWorld) and warm (reused) planning times [ms]."""
+    cold = []
+    res: PlannedPath | NoPath | None = None
+    for _ in range(max(3, repeats // 4)):
+        t0 = time.perf_counter()
+        pw = PreparedWorld(case.world, case.R)
+        res = plan(case.world, case.start, case.goal, case.R, prepared=pw)
+        cold.append((time.perf_counter() - t0) * 1e3)
+    warm = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        plan(case.world, case.start, case.goal, case.R, prepared=pw)
+        warm.append((time.perf_counter() - t0) * 1e3)
+    assert res is not None
+    return res, statistics.median(cold), statistics.median(warm)
+
+
+def ompl_available() -> bool:
+    try:
+        import ompl.base
+        import ompl.geometric  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def ompl_plan(case: Case, planner: str, budget_s: float) -> tuple[np.ndarray | None, float]:
+    """OMPL RRT* or BIT* in R^2 (bounds shrunk by R, points >= R from raw obstacles), 1 s budget."""
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LOG_NONE)
+    b = case.world.bounds
+    R = case.R
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    bounds.setLow(0, b.xmin + R)
+    bounds.setHigh(0, b.xmax - R)
+    bounds.setLow(1, b.ymin + R)
+    bounds.setHigh(1, b.ymax - R)
+    space.setBounds(bounds)
+    polys = [shapely.Polygon(o.points) for o in case.world.obstacles if not isinstance(o, CircleObstacle)]
+    tree = shapely.STRtree(polys) if polys else None
+    discs = [
+        (o.center[0], o.center[1], o.radius + R)
+        for o in case.world.obstacles
+        if isinstance(o, CircleObstacle)
+    ]
+
+    def valid(state: object) -> bool:
+        x, y = state[0], state[1]  # type: ignore[index]
+        for cx, cy, rr in discs:
+            if (x - cx) ** 2 + (y - cy) ** 2 < rr * rr:
+                return False
+        return tree is None or len(tree.query(shapely.Point(x, y), predicate="dwithin", distance=R)) == 0
+
+    ss = og.SimpleSetup(space)
+    ss.setStateValidityChecker(valid)
+    si = ss.getSpaceInformation()
+    # Motion checks every ~5 mm (a fraction of the largest extent).
+    si.setStateValidityCheckingResolution(0.005 / max(b.width, b.height))
+    start = space.allocState()
+    start[0], start[1] = case.start
+    goal = space.allocState()
+    goal[0], goal[1] = case.goal
+    ss.setStartAndGoalStates(start, goal, 1e-6)
+    ss.setPlanner(og.RRTstar(si) if planner == "RRT*" else og.BITstar(si))
+    ss.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    t0 = time.perf_counter()
+    ss.solve(budget_s)
+    dt = (time.perf_counter() - t0) * 1e3
+    if not ss.haveExactSolutionPath():
+        return None, dt
+    p = ss.getSolutionPath()
+    pts = np.array([[p.getState(k)[0], p.getState(k)[1]] for k in range(p.getStateCount())])
+    return pts, dt
+
+
+def polyline_clearance(case: Case, pts: np.ndarray) -> float:
+    from turnpath_hil.planner import LineSegment
+
+    segs = tuple(LineSegment(tuple(a), tuple(b)) for a, b in itertools.pairwise(pts))
+    fake = PlannedPath(segs, (), 0.0, 0.0, 0.0, case.R, tuple(pts[0]), tuple(pts[-1]))
+    return sampled_clearance(case.world, fake)
+
+
+def bench_family(cases: list[Case], args: argparse.Namespace, ref_cases: int | None = None) -> list[Row]:
+    """Rows for one family; the reference runs on the first ``ref_cases`` cases (all if None)."""
+    tp, ref = Row("turning points (this)"), Row("exact reference")
+    rows = [tp, ref]
+    omplers = {}
+    if args.ompl:
+        omplers = {name: Row(f"OMPL {name}, {args.ompl_budget:g} s") for name in ("RRT*", "BIT*")}
+        rows += list(omplers.values())
+    for index, case in enumerate(cases):
+        res, cold, warm = time_tp(case, args.repeats)
+        tp.times_ms.append(cold)
+        tp.warm_ms.append(warm)
+        exact: PlannedPath | NoPath | None = None
+        if ref_cases is None or index < ref_cases:
+            exact = plan_reference(case.world, case.start, case.goal, case.R)
+            ref.times_ms.append(exact.planning_ms)
+        else:
+            ref.note = f"reference on {ref_cases} of {len(cases)} scenes (O(n^2) graph, minutes each)"
+        truth_ok = isinstance(exact, PlannedPath) if exact is not None else isinstance(res, PlannedPath)
+        if truth_ok:
+            tp.solvable += 1
+            ref.solvable += 1 if exact is not None else 0
+            for r in omplers.values():
+                r.solvable += 1
+        else:
+            tp.nopath += 1
+            ref.nopath += 1 if exact is not None else 0
+            for r in omplers.values():
+                r.nopath += 1
+        L = (
+            exact.length
+            if isinstance(exact, PlannedPath)
+            else (res.length if isinstance(res, PlannedPath) else None)
+        )
+        if isinstance(res, PlannedPath):
+            c = sampled_clearance(case.world, res)
+            if truth_ok and c >= case.R - 1e-6:
+                tp.solved += 1
+            tp.clearance_over_R.append(c / case.R)
+            if L is not None and isinstance(exact, PlannedPath):
+                tp.ratios.append(res.length / L)
+        elif not truth_ok:
+            tp.nopath_ok += 1
+        if isinstance(exact, PlannedPath):
+            ref.solved += 1
+            ref.ratios.append(1.0)
+            ref.clearance_over_R.append(sampled_clearance(case.world, exact) / case.R)
+        elif exact is not None and not truth_ok:
+            ref.nopath_ok += 1
+        for name, r in omplers.items():
+            pts, dt = ompl_plan(case, name, args.ompl_budget)
+            r.times_ms.append(dt)
+            if pts is None:
+                if not truth_ok:
+                    r.nopath_ok += 1  # found nothing (it cannot prove that nothing exists)
+                continue
+            length = float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
+            r.solved += 1 if truth_ok else 0
+            r.clearance_over_R.append(polyline_clearance(case, pts) / case.R)
+            if L is not None:
+                r.ratios.append(length / L)
+        print(f"  {case.name}: tp {cold:.2f}/{warm:.2f} ms", file=sys.stderr, flush=True)
+    return rows
+
+
+def fmt_rows(family: str, rows: list[Row]) -> list[str]:
+    out = []
+    for r in rows:
+        succ = f"{r.solved}/{r.solvable}" if r.solvable else "-"
+        nop = f"{r.nopath_ok}/{r.nopath}" if r.nopath else "-"
+        ratio = f"{statistics.median(r.ratios):.4f} / {max(r.ratios):.4f}" if r.ratios else "-"
+        clear = f"{min(r.clearance_over_R):.4f}" if r.clearance_over_R else "-"
+        t = f"{statistics.median(r.times_ms):.2f}" if r.times_ms else "-"
+        w = f"{statistics.median(r.warm_ms):.2f}" if r.warm_ms else "-"
+        out.append(f"| {family} | {r.planner} | {succ} | {nop} | {ratio} | {clear} | {t} | {w} | {r.note} |")
+    return out
+
+
+def fit_exponent(ns: list[int], ts: list[float]) -> float:
+    x, y = np.log(np.asarray(ns, float)), np.log(np.asarray(ts, float))
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-ompl", dest="ompl", action="store_false", help="skip OMPL even if installed")
+    ap.add_argument("--ompl-budget", type=float, default=1.0, help="OMPL time budget per query [s]")
+    ap.add_argument("--repeats", type=int, default=40, help="warm repetitions per case")
+    ap.add_argument("--seeds", type=int, default=5, help="random scenes per obstacle count")
+    ap.add_argument("--ref-scenes-200", type=int, default=1, help="random-200 scenes given to the reference")
+    args = ap.parse_args()
+    if args.ompl and not ompl_available():
+        print("OMPL not available")
+        args.ompl = False
+    # Warm up imports and numpy/shapely code paths outside the timings.
+    warm_case = load_cases([SC / "paper" / "fig9a.yaml"])[0]
+    time_tp(warm_case, 5)
+    lines = [
+        "| family | planner | success | no-path right | length / exact (median / max) | min clearance / R "
+        "| median time [ms] (cold) | median warm [ms] | note |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for family, paths in FAMILIES.items():
+        print(family, file=sys.stderr, flush=True)
+        lines += fmt_rows(family, bench_family(load_cases(paths), args))
+    growth: dict[str, dict[int, float]] = {"tp cold": {}, "tp warm": {}, "reference": {}}
+    for n in RANDOM:
+        print(f"random {n}", file=sys.stderr, flush=True)
+        cases = random_cases(n, args.seeds)
+        rows = bench_family(cases, args, None if n <= 50 else args.ref_scenes_200)
+        lines += fmt_rows(f"random {n}", rows)
+        growth["tp cold"][n] = statistics.median(rows[0].times_ms)
+        growth["tp warm"][n] = statistics.median(rows[0].warm_ms)
+        if rows[1].times_ms:
+            growth["reference"][n] = statistics.median(rows[1].times_ms)
+    lines += [
+        "",
+        "| planner | 10 obstacles [ms] | 50 [ms] | 200 [ms] | growth exponent k (t ~ n^k) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, pts in growth.items():
+        ns = sorted(pts)
+        cells = [f"{pts[n]:.2f}" if n in pts else "-" for n in RANDOM]
+        k = f"{fit_exponent(ns, [pts[n] for n in ns]):.2f}" if len(ns) >= 2 else "-"
+        lines.append(f"| {name} | {' | '.join(cells)} | {k} |")
+    print("\n".join(lines), flush=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if args.ompl:
+        # OMPL's nanobind module prints spurious "leaked instance" reports at interpreter exit.
+        os._exit(0)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
