@@ -95,7 +95,9 @@ def test_steady_twist_matches_eq_8_to_12(left: float, right: float, rel: float) 
         # Odometry integrates the same equations from the encoders.
         assert odo_path / duration == pytest.approx(v, abs=0.01 * abs(v) + 2e-3)
         assert odo_turned / duration == pytest.approx(w, abs=0.01 * abs(w) + 5e-3)
-        assert sim.odometry().w == pytest.approx(w, abs=0.02 * abs(w) + 1e-2)
+        # One encoder tick over the shortest (4-step) interval is the resolution of the speed estimate.
+        w_quantum = (2 * math.pi / 4096) * MODEL.wheel_radius_m / MODEL.wheel_separation_m / (4 / 240)
+        assert sim.odometry().w == pytest.approx(w, abs=0.02 * abs(w) + 1.5 * w_quantum)
 
 
 @given(v=st.floats(-1.0, 1.0), w=st.floats(-5.0, 5.0))

@@ -35,6 +35,11 @@ __all__ = ["Contact", "OdometryState", "PoseLike", "SimEngine", "steps_for_tick"
 log = logging.getLogger(__name__)
 
 GRAVITY_M_S2 = 9.81
+#: PyBullet's default iteration cap; the solver stops earlier once its residual is below the threshold.
+DEFAULT_SOLVER_ITERATIONS = 50
+#: PyBullet's default residual threshold is 1e-7, which the compliant tyre contacts never reach, so
+#: every step ran all 50 iterations; 3e-4 ends them about 3x sooner, same kinematics (docs/simulator.md).
+SOLVER_RESIDUAL_THRESHOLD = 3e-4
 
 
 class PoseLike(Protocol):
@@ -110,6 +115,7 @@ class SimEngine:
         encoder: EncoderModel | None = None,
         lidar: LidarConfig | None = None,
         rng: np.random.Generator | None = None,
+        solver_iterations: int = DEFAULT_SOLVER_ITERATIONS,
         gui: bool = False,
     ) -> None:
         if not (isinstance(physics_hz, int) and isinstance(control_hz, int) and 0 < control_hz <= physics_hz):
@@ -128,6 +134,11 @@ class SimEngine:
         try:
             p.setGravity(0.0, 0.0, -GRAVITY_M_S2, physicsClientId=self._cid)
             p.setTimeStep(1.0 / physics_hz, physicsClientId=self._cid)
+            p.setPhysicsEngineParameter(
+                numSolverIterations=solver_iterations,
+                solverResidualThreshold=SOLVER_RESIDUAL_THRESHOLD,
+                physicsClientId=self._cid,
+            )
             self.tick = 0
             self.physics_steps = 0
             self._world_bodies: WorldBodies | None = None

@@ -1,0 +1,816 @@
+"""The simulator process (``turnpath-hil sim SCENARIO``): the :class:`~turnpath_hil.sim.engine.SimEngine`
+on the Zenoh bus, so that a controller cannot tell it from a robot.
+
+Thin shell: Zenoh callbacks only enqueue raw payloads and queries on one inbox; the main loop
+owns PyBullet, decodes every payload strictly (rejections are counted per key and reason, logged
+once, never fatal), answers services and does all publishing. One control tick of the loop::
+
+    publish ground truth, clock, contacts (while touching), lidar (at its rate), odometry  [tick k]
+    lockstep: wait for the command carrying tick k (deadline in wall seconds; on a miss hold or
+              zero the last command);  realtime: take commands as they come until the wall time
+    watchdog: no valid command for --cmd-timeout of sim time -> wheels zero + watchdog event
+    step physics one control tick -> k + 1
+
+See ``docs/simulator.md`` for the time model and ``docs/protocol.md`` for keys and messages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import zenoh
+
+from turnpath_hil.bus import (
+    SCHEMA_VERSION,
+    Keys,
+    RejectCounter,
+    add_bus_arguments,
+    bus_config_from_args,
+    decode,
+    encode,
+    open_session,
+)
+from turnpath_hil.bus.messages import (
+    CircleMsg,
+    Clock,
+    ContactEvent,
+    GroundTruth,
+    LaserScan,
+    LoadRequest,
+    Odometry,
+    PolygonMsg,
+    PoseMsg,
+    ResetRequest,
+    ServiceReply,
+    SimStatus,
+    StepRequest,
+    TeleportRequest,
+    TwistCommand,
+    WatchdogEvent,
+    WheelCommand,
+    WorldMessage,
+)
+from turnpath_hil.errors import MessageError, NodeError, ScenarioError
+from turnpath_hil.scenario import Scenario, load_scenario
+from turnpath_hil.sim.engine import SimEngine
+from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels
+from turnpath_hil.sim.lidar import LidarConfig
+from turnpath_hil.sim.robot import EncoderModel
+from turnpath_hil.world import CircleObstacle
+
+__all__ = [
+    "SERVICES",
+    "SimNode",
+    "SimNodeConfig",
+    "add_parser",
+    "flat_encoder",
+    "main",
+    "run_sim",
+    "world_message",
+]
+
+log = logging.getLogger(__name__)
+
+#: Services under ``<prefix>/sim/srv/<name>``; teleport lives under the robot's namespace.
+SERVICES = ("reset", "pause", "resume", "step", "load", "status", "world", "teleport")
+_POLL_S = 0.5  # longest block of the main loop when nothing arrives (stop also wakes it at once)
+
+
+@dataclass(frozen=True)
+class SimNodeConfig:
+    """Everything the loop needs besides the scenario and the bus, validated at the edge (CLI)."""
+
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    physics_hz: int = 240
+    control_hz: int = 50
+    tick_deadline_s: float = 0.5  # [wall s] lockstep wait for the command of a tick
+    on_miss: Literal["hold", "zero"] = "hold"
+    cmd_timeout_s: float = 0.25  # [sim s] watchdog
+    rtf: float = 1.0  # realtime: sim seconds per wall second
+    lidar: LidarConfig | None = field(default_factory=LidarConfig)  # None: no lidar
+    encoder: EncoderModel = field(default_factory=EncoderModel)
+    seed: int = 0
+    start_paused: bool = False
+    max_ticks: int | None = None
+    duration_s: float | None = None  # [sim s]
+    gui: bool = False
+
+
+def world_message(scenario: Scenario) -> WorldMessage:
+    """The world service's answer: bounds, obstacles, R, start and goal of ``scenario``."""
+    b = scenario.world.bounds
+    obstacles: list[PolygonMsg | CircleMsg] = []
+    for ob in scenario.world.obstacles:
+        if isinstance(ob, CircleObstacle):
+            obstacles.append(CircleMsg(center=ob.center, radius=ob.radius, height=ob.height))
+        else:
+            obstacles.append(PolygonMsg(points=ob.points, height=ob.height))
+    s = scenario.start
+    return WorldMessage(
+        name=scenario.name,
+        bounds=(b.xmin, b.ymin, b.xmax, b.ymax),
+        obstacles=tuple(obstacles),
+        safety_radius=scenario.safety_radius,
+        start=PoseMsg(s.x, s.y, s.yaw),
+        goal=scenario.goal,
+    )
+
+
+def flat_encoder(cls: type) -> Callable[[Any], bytes]:
+    """A fast encoder for a flat message of int and float fields, byte-identical to ``encode``.
+
+    The per-tick messages (odometry, ground truth, clock) go out 50+ times a second in lockstep;
+    a precompiled format string costs a tenth of the generic codec. Any non-finite value falls
+    back to :func:`turnpath_hil.bus.encode`, which rejects it exactly as for every other message.
+    """
+    names = [f.name for f in fields(cls)]
+    hints = {f.name: f.type for f in fields(cls)}
+    parts = []
+    for name in names:
+        kind = hints[name]
+        if kind not in ("int", "float", int, float):
+            raise TypeError(f"{cls.__name__}.{name}: only int and float fields can use the fast path")
+        parts.append(f'"{name}":' + ("%d" if kind in ("int", int) else "%r"))
+    template = f'{{"v":{SCHEMA_VERSION},' + ",".join(parts) + "}"
+    float_names = [n for n in names if hints[n] in ("float", float)]
+    isfinite = math.isfinite
+
+    def run(msg: Any) -> bytes:
+        values = tuple(getattr(msg, n) for n in names)
+        if not all(isfinite(getattr(msg, n)) for n in float_names):
+            return encode(msg)
+        return (template % values).encode()
+
+    return run
+
+
+_encode_odometry = flat_encoder(Odometry)
+_encode_ground_truth = flat_encoder(GroundTruth)
+_encode_clock = flat_encoder(Clock)
+
+
+class _Wake:
+    """Marker put on the inbox to wake the loop (stop signal)."""
+
+
+class SimNode:
+    """The simulator loop on one Zenoh session. Use as a context manager; call :meth:`run`."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, scenario: Scenario, config: SimNodeConfig) -> None:
+        self.session = session
+        self.keys = keys
+        self.config = config
+        self.scenario = scenario
+        self.stop_event = threading.Event()
+        self.rejects = RejectCounter("sim")
+        self.counters: Counter[str] = Counter()
+        self.paused = config.start_paused
+        self._inbox: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self._pending_step: tuple[int, Any] | None = None  # (ticks left, query to answer)
+        self._restart_tick = False  # a service moved the robot or time: publish again, do not step
+        self._armed = False  # the watchdog runs once a first valid command arrived
+        self._last_cmd_tick = 0
+        self._wall_origin: tuple[float, int] | None = None  # realtime pacing: (wall, tick)
+        self.engine = SimEngine(
+            scenario.world,
+            scenario.start,
+            scenario.robot,
+            physics_hz=config.physics_hz,
+            control_hz=config.control_hz,
+            encoder=config.encoder,
+            lidar=config.lidar or LidarConfig(),
+            rng=np.random.default_rng(config.seed),
+            gui=config.gui,
+        )
+        self._scan_every = 0
+        if config.lidar is not None:
+            self._scan_every = max(1, round(config.control_hz / config.lidar.rate_hz))
+        self._world_payload = encode(world_message(scenario))
+        self._declared: list[Any] = []
+        try:
+            self._declare()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- wiring -----------------------------------------------------------------------------
+    def _declare(self) -> None:
+        s, k = self.session, self.keys
+        put = self._inbox.put
+
+        def publisher(key: str, droppable: bool = False) -> Callable[[bytes], None]:
+            pub = s.declare_publisher(
+                key,
+                congestion_control=zenoh.CongestionControl.DROP
+                if droppable
+                else zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+                express=not droppable,  # no batching delay: the lockstep round trip waits on these
+            )
+            self._declared.append(pub)
+            return pub.put
+
+        self._pub_odom = publisher(k.odom)
+        self._pub_truth = publisher(k.ground_truth)
+        self._pub_clock = publisher(k.clock)
+        self._pub_contacts = publisher(k.contacts)
+        self._pub_scan = publisher(k.scan, droppable=True)
+        self._pub_watchdog = publisher(k.watchdog)
+
+        def on_wheels(sample: zenoh.Sample) -> None:
+            put(("wheels", sample.payload.to_bytes()))
+
+        def on_twist(sample: zenoh.Sample) -> None:
+            put(("twist", sample.payload.to_bytes()))
+
+        self._declared.append(s.declare_subscriber(k.cmd_wheels, on_wheels))
+        self._declared.append(s.declare_subscriber(k.cmd_twist, on_twist))
+        for name in SERVICES:
+            key = k.teleport if name == "teleport" else k.sim_service(name)
+
+            def on_query(query: zenoh.Query, name: str = name) -> None:
+                put(("srv", name, query))
+
+            self._declared.append(s.declare_queryable(key, on_query))
+        # Last: whoever sees the token can use every key at once.
+        self._token = s.liveliness().declare_token(k.alive_sim)
+        self._declared.append(self._token)
+
+    def wake(self) -> None:
+        """Make a blocked loop look at its stop event now (safe from a signal handler)."""
+        self._inbox.put((_Wake,))
+
+    def close(self) -> None:
+        """Undeclare everything and disconnect PyBullet (the session is the caller's)."""
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except Exception as exc:  # already gone with a closing session
+                log.debug("undeclare: %s", exc)
+        self._declared.clear()
+        if self._pending_step is not None:
+            self._reply(self._pending_step[1], ok=False, error="simulator stopped")
+            self._pending_step = None
+        self.engine.close()
+
+    def __enter__(self) -> SimNode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the loop ---------------------------------------------------------------------------
+    def run(self) -> int:
+        """Run until stopped, ``max_ticks`` or ``duration``; returns the exit code (0)."""
+        cfg = self.config
+        max_ticks = cfg.max_ticks
+        if cfg.duration_s is not None:
+            by_time = math.ceil(cfg.duration_s * cfg.control_hz - 1e-9)
+            max_ticks = by_time if max_ticks is None else min(max_ticks, by_time)
+        ticks_run = 0
+        lockstep = cfg.mode == "lockstep"
+        while not self.stop_event.is_set():
+            if max_ticks is not None and ticks_run >= max_ticks:
+                break
+            if self.paused and self._pending_step is None:
+                self._wall_origin = None
+                self._drain(timeout=_POLL_S)
+                continue
+            self._restart_tick = False
+            self._publish_state()
+            if lockstep:
+                self._await_command(time.monotonic() + cfg.tick_deadline_s)
+            else:
+                self._await_wall_time()
+            if self._restart_tick or self.stop_event.is_set():
+                continue
+            if self.paused and self._pending_step is None:
+                continue  # paused while waiting: this tick has not run
+            self._watchdog()
+            for contact in self.engine.step_tick():
+                self.counters["contact_begins"] += 1
+                log.info("contact with %s at (%.3f, %.3f)", contact.label, contact.x, contact.y)
+            self.counters["ticks"] += 1
+            ticks_run += 1
+            if self._pending_step is not None:
+                left, query = self._pending_step
+                if left <= 1:
+                    self._pending_step = None
+                    self._reply(query, ok=True)
+                else:
+                    self._pending_step = (left - 1, query)
+        return 0
+
+    def _drain(self, timeout: float) -> None:
+        """Handle one inbox item, waiting up to ``timeout``; then everything else already queued."""
+        try:
+            item = self._inbox.get(timeout=timeout)
+        except queue.Empty:
+            return
+        self._handle(item)
+        while True:
+            try:
+                item = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            self._handle(item)
+
+    def _await_command(self, deadline: float) -> None:
+        """Lockstep: handle the inbox until the command for this tick arrives or the deadline passes."""
+        tick = self.engine.tick
+        while not self.stop_event.is_set():
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                break
+            try:
+                item = self._inbox.get(timeout=left)
+            except queue.Empty:
+                break
+            if self._handle(item, lockstep_tick=tick):
+                return
+            if self._restart_tick or (self.paused and self._pending_step is None):
+                return
+        if self.stop_event.is_set():
+            return
+        self.counters["missed_deadlines"] += 1
+        if self.config.on_miss == "zero":
+            self.engine.apply_wheel_command(0.0, 0.0)
+
+    def _await_wall_time(self) -> None:
+        """Realtime: apply commands as they come until the wall time of the next tick."""
+        dt_wall = 1.0 / (self.config.control_hz * self.config.rtf)
+        now = time.monotonic()
+        if self._wall_origin is None:
+            self._wall_origin = (now, self.engine.tick)
+        origin, origin_tick = self._wall_origin
+        target = origin + (self.engine.tick + 1 - origin_tick) * dt_wall
+        if now - target > 0.5:  # far behind (slow host, debugger): re-anchor instead of racing
+            self.counters["realtime_overruns"] += 1
+            self._wall_origin = (now, self.engine.tick)
+            target = now + dt_wall
+        while not self.stop_event.is_set():
+            left = target - time.monotonic()
+            if left <= 0.0:
+                return
+            self._drain(timeout=left)
+            if self._restart_tick or (self.paused and self._pending_step is None):
+                return
+
+    # -- inbox ------------------------------------------------------------------------------
+    def _handle(self, item: tuple[Any, ...], lockstep_tick: int | None = None) -> bool:
+        """Handle one inbox item; True when it is the command lockstep waits for."""
+        kind = item[0]
+        if kind is _Wake:
+            return False
+        if kind == "srv":
+            self._service(item[1], item[2])
+            return False
+        key = self.keys.cmd_wheels if kind == "wheels" else self.keys.cmd_twist
+        try:
+            if kind == "wheels":
+                cmd_w = decode(WheelCommand, item[1])
+                tick, left, right = cmd_w.tick, cmd_w.left_rad_s, cmd_w.right_rad_s
+            else:
+                cmd_t = decode(TwistCommand, item[1])
+                m = self.engine.model
+                tick = cmd_t.tick
+                left, right = twist_to_wheels(
+                    cmd_t.v_m_s, cmd_t.w_rad_s, m.wheel_radius_m, m.wheel_separation_m
+                )
+        except MessageError as exc:
+            self.rejects.add(key, exc.reason, exc.detail)
+            return False
+        if self.config.mode == "lockstep":
+            now = self.engine.tick if lockstep_tick is None else lockstep_tick
+            if tick != now:
+                reason = "stale_tick" if tick < now else "future_tick"
+                self.rejects.add(key, reason, f"command for tick {tick} while at tick {now}")
+                return False
+        self.engine.apply_wheel_command(left, right)
+        self.counters["commands"] += 1
+        self._armed = True
+        self._last_cmd_tick = self.engine.tick
+        return lockstep_tick is not None
+
+    def _watchdog(self) -> None:
+        if not self._armed:
+            return
+        idle_s = (self.engine.tick - self._last_cmd_tick) / self.config.control_hz
+        if idle_s + 1e-9 < self.config.cmd_timeout_s:
+            return
+        self._armed = False  # one event per silence; the next valid command re-arms it
+        self.engine.apply_wheel_command(0.0, 0.0)
+        self.counters["watchdog_events"] += 1
+        reason = f"no valid command for {idle_s:.3f} s of sim time (timeout {self.config.cmd_timeout_s:g} s)"
+        log.warning("watchdog: %s; wheels commanded to zero", reason)
+        e = self.engine
+        self._pub_watchdog(encode(WatchdogEvent(tick=e.tick, t=e.sim_time_s, idle_s=idle_s, reason=reason)))
+
+    # -- publishing -------------------------------------------------------------------------
+    def _publish_state(self) -> None:
+        """Everything about tick k. Odometry goes first: the controller starts on it while the
+        rest is still being published."""
+        e = self.engine
+        tick, t = e.tick, e.sim_time_s
+        odo, wheels = e.odometry(), e.wheels()
+        self._pub_odom(
+            _encode_odometry(
+                Odometry(
+                    tick,
+                    t,
+                    odo.x,
+                    odo.y,
+                    odo.yaw,
+                    odo.v,
+                    odo.w,
+                    wheels.left_speed_rad_s,
+                    wheels.right_speed_rad_s,
+                )
+            )
+        )
+        truth = e.ground_truth()
+        self._pub_truth(
+            _encode_ground_truth(
+                GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+            )
+        )
+        self._pub_clock(_encode_clock(Clock(tick, t, time.time())))
+        contacts = e.contacts()
+        if contacts:
+            seen = set()
+            for c in contacts:
+                if c.label in seen:
+                    continue
+                seen.add(c.label)
+                other = "wall" if c.label == "wall" else f"obstacle:{c.label}"
+                self._pub_contacts(encode(ContactEvent(tick, t, c.x, c.y, other, c.normal_force_n)))
+                self.counters["contacts"] += 1
+        if self._scan_every and tick % self._scan_every == 0:
+            scan = e.scan()
+            self._pub_scan(
+                encode(
+                    LaserScan(
+                        tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
+                    )
+                )
+            )
+
+    # -- services ---------------------------------------------------------------------------
+    def _reply(self, query: Any, *, ok: bool, error: str = "", payload: bytes | None = None) -> None:
+        e = self.engine
+        body = (
+            payload
+            if payload is not None
+            else encode(ServiceReply(ok=ok, error=error, tick=e.tick, t=e.sim_time_s))
+        )
+        try:
+            query.reply(query.key_expr, body)
+        except Exception as exc:  # the querier gave up or the session is closing
+            log.debug("reply to %s failed: %s", query.key_expr, exc)
+        finally:
+            query.drop()
+
+    def _request(self, name: str, query: Any, cls: type | None) -> Any:
+        """Decode the query's payload into ``cls`` (None: no payload allowed). Raises MessageError."""
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        if cls is None:
+            if raw.strip():
+                raise MessageError("unexpected_payload", f"{name} takes no payload, got {len(raw)} bytes")
+            return None
+        if not raw.strip() and cls in (ResetRequest, StepRequest):
+            return cls()
+        return decode(cls, raw)
+
+    def _service(self, name: str, query: Any) -> None:
+        key = self.keys.teleport if name == "teleport" else self.keys.sim_service(name)
+        cls = {
+            "reset": ResetRequest,
+            "step": StepRequest,
+            "teleport": TeleportRequest,
+            "load": LoadRequest,
+        }.get(name)
+        try:
+            request = self._request(name, query, cls)
+        except MessageError as exc:
+            self.rejects.add(key, exc.reason, exc.detail)
+            self._reply(query, ok=False, error=f"{exc.reason}: {exc.detail}")
+            return
+        self.counters[f"srv:{name}"] += 1
+        e = self.engine
+        if name == "status":
+            self._reply(query, ok=True, payload=encode(self.status()))
+        elif name == "world":
+            self._reply(query, ok=True, payload=self._world_payload)
+        elif name == "pause":
+            self.paused = True
+            self._reply(query, ok=True)
+        elif name == "resume":
+            self.paused = False
+            self._reply(query, ok=True)
+        elif name == "step":
+            if not self.paused:
+                self._reply(
+                    query, ok=False, error="not_paused: step needs a paused simulator (call pause first)"
+                )
+            elif self._pending_step is not None:
+                self._reply(query, ok=False, error="busy: a step request is still running")
+            else:
+                self._pending_step = (request.n, query)  # answered by the loop after n ticks
+                return
+        elif name == "reset":
+            pose = (
+                None if request.pose is None else PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
+            )
+            if pose is not None and not self.scenario.world.bounds.contains(pose.x, pose.y):
+                self._reply(
+                    query,
+                    ok=False,
+                    error=f"out_of_bounds: pose ({pose.x:g}, {pose.y:g}) is outside the world",
+                )
+                return
+            e.reset(pose)
+            self._after_move()
+            self._reply(query, ok=True)
+        elif name == "teleport":
+            pose = PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
+            if not self.scenario.world.bounds.contains(pose.x, pose.y):
+                self._reply(
+                    query,
+                    ok=False,
+                    error=f"out_of_bounds: pose ({pose.x:g}, {pose.y:g}) is outside the world",
+                )
+                return
+            e.teleport(pose)
+            self._restart_tick = True
+            self._reply(query, ok=True)
+        elif name == "load":
+            self._load(query, request.path)
+
+    def _after_move(self) -> None:
+        self._armed = False
+        self._last_cmd_tick = 0
+        self._wall_origin = None
+        self._restart_tick = True
+        if self._pending_step is not None:
+            self._reply(self._pending_step[1], ok=False, error="interrupted: the simulator was reset")
+            self._pending_step = None
+
+    def _load(self, query: Any, path: str) -> None:
+        if Path(path).suffix.lower() not in (".yaml", ".yml"):
+            self._reply(
+                query, ok=False, error=f"bad_value: scenario files end in .yaml or .yml, got {path!r}"
+            )
+            return
+        try:
+            scenario = load_scenario(path)
+        except ScenarioError as exc:
+            self._reply(query, ok=False, error=f"scenario: {exc}")
+            return
+        self.engine.load(scenario.world, scenario.start)
+        self.engine.reset()
+        self.scenario = scenario
+        self._world_payload = encode(world_message(scenario))
+        self._after_move()
+        log.info("loaded scenario %s from %s", scenario.name, path)
+        self._reply(query, ok=True)
+
+    def status(self) -> SimStatus:
+        """Mode, pause state, time and every counter (``rejected:<key>:<reason>`` included)."""
+        counters = dict(self.counters)
+        counters["rejected"] = self.rejects.total
+        for tag, n in self.rejects.snapshot().items():
+            counters[f"rejected:{tag}"] = n
+        e = self.engine
+        return SimStatus(
+            mode=self.config.mode,
+            paused=self.paused,
+            tick=e.tick,
+            t=e.sim_time_s,
+            scenario=self.scenario.name,
+            counters=counters,
+        )
+
+
+# -- process shell ----------------------------------------------------------------------------
+@contextmanager
+def _stop_signals(node_ref: list[SimNode]) -> Iterator[threading.Event]:
+    """SIGTERM/SIGINT set the stop event and wake the loop; the old handlers come back after."""
+    stop = threading.Event()
+
+    def handler(signum: int, _frame: Any) -> None:
+        stop.set()
+        for node in node_ref:
+            node.stop_event.set()
+            node.wake()
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _positive(kind: Callable[[str], Any]) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+        return value
+
+    return parse
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be zero or positive, got {text!r}")
+    return value
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``sim`` on the CLI's sub-parsers."""
+    p = subparsers.add_parser(
+        "sim",
+        help="the PyBullet simulator process on Zenoh",
+        description="Simulate the robot of SCENARIO and serve it on Zenoh like real hardware.",
+    )
+    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario YAML file")
+    p.add_argument(
+        "--mode",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="lockstep (default): wait each tick for the command carrying it; realtime: wall clock",
+    )
+    p.add_argument("--gui", action="store_true", help="open the PyBullet window (default: headless DIRECT)")
+    p.add_argument("--physics-hz", type=_positive(int), default=240, help="physics rate [Hz] (default 240)")
+    p.add_argument(
+        "--control-hz", type=_positive(int), default=50, help="control tick rate [Hz] (default 50)"
+    )
+    p.add_argument(
+        "--tick-deadline",
+        type=_positive(float),
+        default=0.5,
+        metavar="S",
+        help="lockstep: wall seconds to wait for a tick's command (default 0.5)",
+    )
+    p.add_argument(
+        "--on-miss",
+        choices=("hold", "zero"),
+        default="hold",
+        help="lockstep: on a missed deadline hold the last command (default) or zero it",
+    )
+    p.add_argument(
+        "--cmd-timeout",
+        type=_positive(float),
+        default=0.25,
+        metavar="S",
+        help="watchdog: sim seconds without a valid command before the wheels stop (default 0.25)",
+    )
+    p.add_argument(
+        "--rtf",
+        type=_positive(float),
+        default=1.0,
+        help="realtime: real-time factor, sim seconds per wall second (default 1)",
+    )
+    p.add_argument(
+        "--lidar-beams", type=_positive(int), default=360, help="lidar beams per sweep (default 360)"
+    )
+    p.add_argument(
+        "--lidar-range", type=_positive(float), default=3.5, metavar="M", help="lidar range [m] (3.5)"
+    )
+    p.add_argument(
+        "--lidar-rate",
+        type=_non_negative,
+        default=5.0,
+        metavar="HZ",
+        help="lidar sweeps per sim second, 0 = no lidar (default 5)",
+    )
+    p.add_argument("--encoder-ticks", type=int, default=4096, help="encoder ticks per wheel turn, 0 = ideal")
+    p.add_argument(
+        "--encoder-noise",
+        type=_non_negative,
+        default=0.0,
+        metavar="RAD",
+        help="std of white noise per wheel per tick on the encoder increments [rad] (default 0)",
+    )
+    p.add_argument(
+        "--wheel-slip",
+        type=_non_negative,
+        default=0.0,
+        metavar="FRAC",
+        help="std of the relative slip the encoders do not see (default 0)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise generator (default 0)")
+    p.add_argument("--start-paused", action="store_true", help="start paused; the resume service starts time")
+    p.add_argument("--max-ticks", type=_positive(int), default=None, help="exit after this many ticks")
+    p.add_argument(
+        "--duration",
+        type=_positive(float),
+        default=None,
+        metavar="S",
+        help="exit after this much sim time [s]",
+    )
+    add_bus_arguments(p, listen_by_default=True)
+    p.set_defaults(handler=run_sim)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> SimNodeConfig:
+    if args.encoder_ticks < 0:
+        raise NodeError(f"--encoder-ticks must be >= 0, got {args.encoder_ticks}")
+    if args.control_hz > args.physics_hz:
+        raise NodeError(f"--control-hz ({args.control_hz}) must not exceed --physics-hz ({args.physics_hz})")
+    lidar = None
+    if args.lidar_rate > 0:
+        lidar = LidarConfig(beams=args.lidar_beams, range_max_m=args.lidar_range, rate_hz=args.lidar_rate)
+    return SimNodeConfig(
+        mode=args.mode,
+        physics_hz=args.physics_hz,
+        control_hz=args.control_hz,
+        tick_deadline_s=args.tick_deadline,
+        on_miss=args.on_miss,
+        cmd_timeout_s=args.cmd_timeout,
+        rtf=args.rtf,
+        lidar=lidar,
+        encoder=EncoderModel(args.encoder_ticks, args.encoder_noise, args.wheel_slip),
+        seed=args.seed,
+        start_paused=args.start_paused,
+        max_ticks=args.max_ticks,
+        duration_s=args.duration,
+        gui=args.gui,
+    )
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    """``turnpath-hil sim``: 0 on a clean stop, 2 on a bad scenario, 1 when the bus cannot start."""
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"turnpath-hil sim: {exc}", file=sys.stderr)
+        return 2
+    try:
+        config = config_from_args(args)
+        bus = bus_config_from_args(args, listen_by_default=True)
+        keys = Keys(args.prefix, args.robot)
+    except (NodeError, ValueError) as exc:
+        print(f"turnpath-hil sim: {exc}", file=sys.stderr)
+        return 2
+    nodes: list[SimNode] = []
+    with _stop_signals(nodes) as stop:
+        try:
+            with open_session(bus) as session, SimNode(session, keys, scenario, config) as node:
+                nodes.append(node)
+                if stop.is_set():
+                    return 0
+                log.info(
+                    "sim %s: %s mode, listening %s, connecting %s",
+                    scenario.name,
+                    config.mode,
+                    list(bus.listen),
+                    list(bus.connect),
+                )
+                return node.run()
+        except NodeError as exc:
+            print(f"turnpath-hil sim: {exc}", file=sys.stderr)
+            return 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m turnpath_hil.nodes.sim_node SCENARIO ...`` (the same as ``turnpath-hil sim``)."""
+    rest = list(sys.argv[1:] if argv is None else argv)
+    level = "WARNING"
+    if "--log-level" in rest:
+        at = rest.index("--log-level")
+        level = rest[at + 1] if at + 1 < len(rest) else level
+        del rest[at : at + 2]
+    parser = argparse.ArgumentParser(prog="turnpath-hil")
+    sub = parser.add_subparsers(dest="command")
+    add_parser(sub)
+    args = parser.parse_args(["sim", *rest])
+    logging.basicConfig(level=level.upper(), format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    return run_sim(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
