@@ -1,0 +1,516 @@
+"""Conformance with docs/protocol.md, against the real processes on real Zenoh (loopback).
+
+The test's own session is the hub (it listens on a free 127.0.0.1 port, as the launcher does); the
+node under test runs as a separate OS process connected to it, under a fresh prefix. Each
+documented input message is sent on its key and must be *accepted* (it has the documented effect);
+each documented error case (not JSON, wrong version, unknown field, missing field, wrong type, NaN
+literal, 1e308, oversize) must be *rejected* the documented way: counted in the node's status
+counters as ``rejected:<key>:<reason>``, a malformed service request answered with an error reply
+whose text starts with ``rejected:``, and the process keeps running and keeps working.
+
+Every output the nodes publish is decoded with the product's strict decoders on the way.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import threading
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import pytest
+import zenoh
+
+from tests.conftest import REPO, SCENARIOS, free_port
+from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session
+from turnpath_hil.bus.messages import (
+    ControllerStatus,
+    GoalRequest,
+    LineSegmentMsg,
+    Odometry,
+    PathMessage,
+    PlannerStatus,
+    PlanRequest,
+    PoseMsg,
+    WheelCommand,
+    WorldMessage,
+)
+from turnpath_hil.errors import MessageError
+from turnpath_hil.nodes.common import declare_publisher, wait_for_liveliness
+
+pytestmark = pytest.mark.slow
+
+T = TypeVar("T")
+FIG9A = SCENARIOS / "paper" / "fig9a.yaml"
+UP_TIMEOUT_S = 60.0  # wall seconds for a node to declare its liveliness token
+WAIT_S = 20.0  # wall seconds for any one expected message
+
+
+# ---- the documented error cases ------------------------------------------------------------------
+
+
+def error_cases(
+    valid: dict[str, Any], number: str | tuple[str, int], required: str
+) -> list[tuple[str, bytes, str]]:
+    """(case id, payload, documented reason) for each error case, made from the valid message ``valid``.
+
+    ``number`` names a float field of the type (or ``(field, index)`` of a float inside a list),
+    ``required`` a field without a default.
+    """
+    body = {"v": 1, **valid}
+
+    def with_number(value: Any) -> bytes:
+        d = json.loads(json.dumps(body))
+        if isinstance(number, tuple):
+            d[number[0]][number[1]] = value
+        else:
+            d[number] = value
+        return json.dumps(d).encode()
+
+    return [
+        ("not_json", b'{"v": 1, "x": ', "not_json"),
+        ("not_utf8", b"\xff\xfe{}", "not_json"),
+        ("wrong_version", json.dumps({**body, "v": 2}).encode(), "bad_version"),
+        ("unknown_field", json.dumps({**body, "colour": "red"}).encode(), "unknown_field"),
+        (
+            "missing_field",
+            json.dumps({k: v for k, v in body.items() if k != required}).encode(),
+            "missing_field",
+        ),
+        ("wrong_type_string", with_number("1.5"), "bad_type"),
+        ("wrong_type_bool", with_number(True), "bad_type"),
+        ("nan_literal", with_number(math.nan), "not_finite"),
+        ("infinity_literal", with_number(math.inf), "not_finite"),
+        ("1e308", with_number(1e308), "out_of_range"),
+        ("oversize", json.dumps({**body, "pad": "x" * (64 * 1024)}).encode(), "too_large"),
+    ]
+
+
+GOAL = {"x": 1.5, "y": 2.5, "seq": 1}
+ODOM = {
+    "tick": 3,
+    "t": 0.06,
+    "x": 0.5,
+    "y": 0.5,
+    "yaw": 1.1071,
+    "v_m_s": 0.0,
+    "w_rad_s": 0.0,
+    "left_rad_s": 0.0,
+    "right_rad_s": 0.0,
+}
+PLAN = {"start": [0.5, 0.5], "goal": [1.5, 2.5]}
+GOAL_CASES = error_cases(GOAL, "x", "y")
+ODOM_CASES = error_cases(ODOM, "x", "yaw")
+PLAN_CASES = error_cases(PLAN, ("start", 1), "goal")
+
+
+def test_error_cases_are_what_the_decoders_reject() -> None:
+    """The payloads sent below really are the documented cases (checked without any process)."""
+    for cls, cases in ((GoalRequest, GOAL_CASES), (Odometry, ODOM_CASES), (PlanRequest, PLAN_CASES)):
+        for case, payload, reason in cases:
+            with pytest.raises(MessageError) as err:
+                decode(cls, payload)
+            assert err.value.reason == reason, (cls.__name__, case, err.value)
+
+
+# ---- harness: the hub, the node processes, inboxes ------------------------------------------------
+
+
+class Inbox:
+    """Strictly decoded samples of one key; a test waits for one that matches, with a deadline."""
+
+    def __init__(self, session: zenoh.Session, key: str, cls: type) -> None:
+        self.key, self.cls = key, cls
+        self.items: list[Any] = []
+        self.undecodable: list[str] = []
+        self._cond = threading.Condition()
+        self._sub = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(self.cls, sample.payload.to_bytes())
+        except MessageError as exc:
+            with self._cond:
+                self.undecodable.append(str(exc))
+            return
+        with self._cond:
+            self.items.append(msg)
+            self._cond.notify_all()
+
+    def wait_for(self, match: Callable[[Any], bool], timeout_s: float = WAIT_S) -> Any:
+        """The first item (old or new) for which ``match`` holds; fails after ``timeout_s``."""
+        with self._cond:
+            found: list[Any] = []
+
+            def ready() -> bool:
+                found[:] = [m for m in self.items if match(m)][:1]
+                return bool(found)
+
+            assert self._cond.wait_for(ready, timeout_s), (
+                f"nothing matching on {self.key} in {timeout_s} s: {self.items[-3:]}"
+            )
+            return found[0]
+
+    def snapshot(self) -> list[Any]:
+        with self._cond:
+            return list(self.items)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+@dataclass
+class Hub:
+    """The test's session, listening on a free loopback port; nodes connect to it under ``keys``."""
+
+    session: zenoh.Session
+    endpoint: str
+    keys: Keys
+    logs: Path
+    procs: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
+    inboxes: list[Inbox] = field(default_factory=list)
+
+    def start(self, role: str, *args: str) -> subprocess.Popen[bytes]:
+        """``turnpath-hil <role> args`` connected to the hub; its log in ``<logs>/<role>.log``."""
+        argv = [
+            sys.executable,
+            "-m",
+            "turnpath_hil.cli",
+            "--log-level",
+            "INFO",
+            role,
+            *args,
+            "--connect",
+            self.endpoint,
+            "--prefix",
+            self.keys.prefix,
+            "--robot",
+            self.keys.robot,
+        ]
+        with open(self.logs / f"{role}.log", "wb") as out:
+            proc = subprocess.Popen(argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+        self.procs[role] = proc
+        return proc
+
+    def wait_alive(self, key: str, role: str) -> None:
+        assert wait_for_liveliness(self.session, key, UP_TIMEOUT_S), (
+            f"{role} never came up:\n{self.log(role)}"
+        )
+
+    def log(self, role: str) -> str:
+        return (self.logs / f"{role}.log").read_text(errors="replace")[-3000:]
+
+    def inbox(self, key: str, cls: type) -> Inbox:
+        box = Inbox(self.session, key, cls)
+        self.inboxes.append(box)
+        return box
+
+    def publisher(self, key: str) -> Callable[[bytes], None]:
+        return declare_publisher(self.session, key)
+
+    def assert_running(self, role: str) -> None:
+        assert self.procs[role].poll() is None, (
+            f"{role} exited with {self.procs[role].returncode}:\n{self.log(role)}"
+        )
+
+
+@contextmanager
+def hub(tmp_path: Path) -> Iterator[Hub]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with open_session(BusConfig(listen=(endpoint,))) as session:
+        h = Hub(session, endpoint, Keys(f"t{uuid.uuid4().hex[:8]}"), tmp_path)
+        try:
+            yield h
+        finally:
+            for box in h.inboxes:
+                box.close()
+            for proc in h.procs.values():
+                if proc.poll() is None:
+                    proc.terminate()
+            for proc in h.procs.values():
+                try:
+                    proc.wait(5)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+
+
+def query(
+    session: zenoh.Session,
+    key: str,
+    payload: bytes | None = None,
+    *,
+    consolidate: bool = False,
+    timeout_s: float = 5.0,
+) -> tuple[str, bytes]:
+    """("ok", payload) or ("err", payload) of the first reply; ("none", b"") when nobody answered.
+
+    Without ``consolidate`` replies are handed over as they arrive (no consolidation), so a server
+    that answers but never ends its query (see the strict xfail below) is still tested on its answer.
+    """
+    mode = zenoh.ConsolidationMode.AUTO if consolidate else zenoh.ConsolidationMode.NONE
+    for reply in session.get(key, payload=payload, timeout=timeout_s, consolidation=mode):
+        if reply.ok is not None:
+            return "ok", reply.ok.payload.to_bytes()
+        return "err", reply.err.payload.to_bytes()
+    return "none", b""
+
+
+def rejected(counters: dict[str, int], key: str, reason: str) -> int:
+    """The count for (key, reason), under the documented name ``rejected:<key>:<reason>``."""
+    return counters.get(f"rejected:{key}:{reason}", 0)
+
+
+def rejected_any_name(counters: dict[str, int], key: str, reason: str) -> int:
+    """Like :func:`rejected`, also accepting a bare ``<key>:<reason>`` (see the strict xfail below)."""
+    return max(rejected(counters, key, reason), counters.get(f"{key}:{reason}", 0))
+
+
+# ---- planner (turnpath-hil planner) ----------------------------------------------------------------
+
+
+def _planner(h: Hub, *args: str) -> None:
+    h.start("planner", *args)
+    h.wait_alive(h.keys.alive_planner, "planner")
+
+
+def test_planner_accepts_odometry_goal_plan_request_and_path_query(tmp_path: Path) -> None:
+    with hub(tmp_path) as h:
+        k = h.keys
+        paths, statuses = h.inbox(k.path, PathMessage), h.inbox(k.planner_status, PlannerStatus)
+        _planner(h, str(FIG9A))
+        put_odom, put_goal = h.publisher(k.odom), h.publisher(k.goal)
+
+        # Odometry: the next plan starts at the odometry pose, not at the scenario's start.
+        put_odom(encode(Odometry(7, 0.14, 0.52, 0.55, 1.1, 0.0, 0.0, 0.0, 0.0)))
+        put_goal(encode(GoalRequest(1.5, 2.5, seq=7)))
+        path = paths.wait_for(lambda p: p.goal_seq == 7)
+        assert (path.status, path.start, path.goal) == ("ok", (0.52, 0.55), (1.5, 2.5))
+        assert path.segments and path.turning_points and path.length > math.dist(path.start, path.goal)
+
+        # A query on the path key answers with the latest path.
+        kind, raw = query(h.session, k.path)
+        assert kind == "ok", raw
+        assert decode(PathMessage, raw) == path
+
+        # PlanRequest on the plan service: a PathMessage reply.
+        kind, raw = query(h.session, k.plan_service, encode(PlanRequest((0.5, 0.5), (1.5, 2.5))))
+        assert kind == "ok", raw
+        planned = decode(PathMessage, raw)
+        assert planned.status == "ok" and planned.start == (0.5, 0.5) and planned.segments
+
+        # A goal nobody can reach gets a typed no_path, not silence.
+        put_goal(encode(GoalRequest(2.5, 2.5, seq=8)))  # inside obstacle 4 of fig9a
+        refused = paths.wait_for(lambda p: p.goal_seq == 8)
+        assert refused.status == "no_path" and refused.reason == "goal_blocked" and refused.segments == ()
+
+        status = statuses.wait_for(lambda s: s.plans >= 2)
+        assert status.state == "ready" and status.world == "paper-fig9a"
+        assert [p.seq for p in paths.snapshot()] == sorted({p.seq for p in paths.snapshot()})  # seq increases
+        assert paths.undecodable == [] and statuses.undecodable == []
+        h.assert_running("planner")
+
+
+def _planner_with_rejections(h: Hub) -> tuple[PlannerStatus, dict[str, tuple[str, bytes]]]:
+    """Send every error case to the planner; the status that follows a good goal, and the service replies."""
+    k = h.keys
+    paths, statuses = h.inbox(k.path, PathMessage), h.inbox(k.planner_status, PlannerStatus)
+    _planner(h, str(FIG9A))
+    put_goal, put_odom = h.publisher(k.goal), h.publisher(k.odom)
+    for _, payload, _ in GOAL_CASES:
+        put_goal(payload)
+    for _, payload, _ in ODOM_CASES:
+        put_odom(payload)
+    replies = {case: query(h.session, k.plan_service, payload) for case, payload, _ in PLAN_CASES}
+    # Still working: a good goal after all that is planned, and its status carries the counters.
+    put_goal(encode(GoalRequest(1.5, 2.5, seq=42)))
+    path = paths.wait_for(lambda p: p.goal_seq == 42)
+    assert path.status == "ok" and path.start == (0.5, 0.5)  # no rejected odometry was taken as the pose
+    status = statuses.wait_for(lambda s: s.plans >= 1 and s.counters)
+    h.assert_running("planner")
+    return status, replies
+
+
+def test_planner_rejects_every_documented_error_case(tmp_path: Path) -> None:
+    with hub(tmp_path) as h:
+        status, replies = _planner_with_rejections(h)
+        k = h.keys
+        expected: dict[tuple[str, str], int] = {}
+        for key, cases in ((k.goal, GOAL_CASES), (k.odom, ODOM_CASES), (k.plan_service, PLAN_CASES)):
+            for _, _, reason in cases:
+                expected[(key, reason)] = expected.get((key, reason), 0) + 1
+        counted = {kr: rejected_any_name(status.counters, *kr) for kr in expected}
+        assert counted == expected, status.counters
+        for case, (kind, text) in replies.items():
+            assert kind == "err" and text.decode().startswith("rejected:"), (case, kind, text)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="planner_node.py publishes RejectCounter.snapshot() as is: counters are "
+    "'<key>:<reason>', the protocol says 'rejected:<key>:<reason>'",
+)
+def test_planner_counters_use_the_documented_names(tmp_path: Path) -> None:
+    with hub(tmp_path) as h:
+        status, _ = _planner_with_rejections(h)
+        assert rejected(status.counters, h.keys.goal, "not_json") == 1, status.counters
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="planner_node.py spin() keeps the answered zenoh.Query referenced, so its "
+    "query never ends: a plain get sees a 'Timeout' error first and the answer only "
+    "after its own timeout",
+)
+def test_planner_answers_a_plain_query_with_its_reply_first(tmp_path: Path) -> None:
+    with hub(tmp_path) as h:
+        _planner(h, str(FIG9A))
+        kind, raw = query(
+            h.session,
+            h.keys.plan_service,
+            encode(PlanRequest((0.5, 0.5), (1.5, 2.5))),
+            consolidate=True,
+            timeout_s=2.0,
+        )
+        assert kind == "ok", raw
+
+
+def test_planner_takes_the_world_from_the_world_service_and_counts_a_bad_one(tmp_path: Path) -> None:
+    """No scenario file: the planner asks ``P/sim/srv/world`` (served here by the test)."""
+    with hub(tmp_path) as h:
+        k = h.keys
+        world = WorldMessage(
+            "served-by-test", (0.0, 0.0, 3.0, 3.0), (), 0.22, PoseMsg(0.5, 0.5, 0.0), (2.5, 2.5)
+        )
+        served: list[bytes] = [b"this is not a world"]
+        asked = threading.Event()
+
+        def on_query(q: zenoh.Query) -> None:
+            q.reply(k.sim_service("world"), served[0])
+            asked.set()
+
+        queryable = h.session.declare_queryable(k.sim_service("world"), on_query)
+        try:
+            paths, statuses = h.inbox(k.path, PathMessage), h.inbox(k.planner_status, PlannerStatus)
+            _planner(h)
+            assert asked.wait(WAIT_S), "the planner never asked for the world"
+            served[0] = encode(world)
+            h.publisher(k.goal)(encode(GoalRequest(2.5, 2.5, seq=3)))
+            path = paths.wait_for(lambda p: p.goal_seq == 3)
+            assert path.status == "ok" and path.length == pytest.approx(math.dist((0.5, 0.5), (2.5, 2.5)))
+            status = statuses.wait_for(lambda s: s.world == "served-by-test")
+            assert rejected_any_name(status.counters, k.sim_service("world"), "not_json") >= 1, (
+                status.counters
+            )
+            h.assert_running("planner")
+        finally:
+            queryable.undeclare()
+
+
+# ---- controller (turnpath-hil controller) ----------------------------------------------------------
+
+
+def _line_path(seq: int, start: tuple[float, float], end: tuple[float, float]) -> PathMessage:
+    return PathMessage(
+        seq, 1, "ok", "", start, end, 0.22, math.dist(start, end), 0.5, 0.1, (), (LineSegmentMsg(start, end),)
+    )
+
+
+def _odom(tick: int, x: float = 0.5, y: float = 0.5, yaw: float = 0.0) -> Odometry:
+    return Odometry(tick, tick * 0.02, x, y, yaw, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_controller_answers_each_odometry_tick_and_follows_a_path(tmp_path: Path) -> None:
+    with hub(tmp_path) as h:
+        k = h.keys
+        cmds, statuses = h.inbox(k.cmd_wheels, WheelCommand), h.inbox(k.controller_status, ControllerStatus)
+        h.start("controller")
+        h.wait_alive(k.alive_controller, "controller")
+        put_odom, put_path = h.publisher(k.odom), h.publisher(k.path)
+
+        put_odom(encode(_odom(0)))
+        idle = cmds.wait_for(lambda c: c.tick == 0)
+        assert (idle.left_rad_s, idle.right_rad_s) == (0.0, 0.0)  # no path: stand still
+
+        put_path(encode(_line_path(1, (0.5, 0.5), (2.5, 0.5))))  # straight ahead, along +x
+        for tick in range(1, 40):
+            put_odom(encode(_odom(tick)))
+            cmds.wait_for(lambda c, t=tick: c.tick == t)
+        status = statuses.wait_for(lambda s: s.path_seq == 1)
+        assert status.mode == "line" and status.segment_index == 0
+        last = cmds.wait_for(lambda c: c.tick == 39)
+        assert last.left_rad_s > 0.5 and last.right_rad_s == pytest.approx(last.left_rad_s, rel=0.05)
+        ticks = [c.tick for c in cmds.snapshot()]
+        assert ticks == list(range(40))  # exactly one command per odometry sample, carrying its tick
+        assert cmds.undecodable == [] and statuses.undecodable == []
+        h.assert_running("controller")
+
+
+def test_controller_ignores_every_documented_error_case_and_keeps_working(tmp_path: Path) -> None:
+    with hub(tmp_path) as h:
+        k = h.keys
+        cmds = h.inbox(k.cmd_wheels, WheelCommand)
+        statuses = h.inbox(k.controller_status, ControllerStatus)
+        h.start("controller")
+        h.wait_alive(k.alive_controller, "controller")
+        put_odom, put_path = h.publisher(k.odom), h.publisher(k.path)
+        path = {
+            "seq": 9,
+            "goal_seq": 1,
+            "status": "ok",
+            "reason": "",
+            "start": [0.5, 0.5],
+            "goal": [2.5, 0.5],
+            "safety_radius": 0.22,
+            "length": 2.0,
+            "min_clearance": 0.5,
+            "planning_ms": 0.1,
+            "turning_points": [],
+            "segments": [{"kind": "line", "start": [0.5, 0.5], "end": [2.5, 0.5]}],
+        }
+        path_cases = [(c, p, r) for c, p, r in error_cases(path, "length", "segments") if c != "oversize"]
+        path_cases.append(
+            ("oversize", json.dumps({"v": 1, **path, "pad": "x" * (1024 * 1024)}).encode(), "too_large")
+        )
+        for _, payload, _ in path_cases:
+            put_path(payload)
+        for _, payload, _ in ODOM_CASES:
+            put_odom(payload)  # tick 3 in every one: none may be answered
+        for tick in range(10, 20):  # like the lockstep simulator: the next tick after the answer
+            put_odom(encode(_odom(tick)))
+            cmds.wait_for(lambda c, t=tick: c.tick == t)
+        assert [c.tick for c in cmds.snapshot()] == list(range(10, 20))
+        assert all(c.left_rad_s == 0.0 == c.right_rad_s for c in cmds.snapshot())  # no bad path was taken
+        assert statuses.wait_for(lambda s: s.tick >= 14).path_seq == -1
+        h.assert_running("controller")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="controller_node.py _take_path switches to any seq != the current one; the "
+    "protocol says a controller follows the highest seq",
+)
+def test_controller_follows_the_highest_path_seq(tmp_path: Path) -> None:
+    with hub(tmp_path) as h:
+        k = h.keys
+        cmds, statuses = h.inbox(k.cmd_wheels, WheelCommand), h.inbox(k.controller_status, ControllerStatus)
+        h.start("controller")
+        h.wait_alive(k.alive_controller, "controller")
+        put_odom, put_path = h.publisher(k.odom), h.publisher(k.path)
+        put_path(encode(_line_path(5, (0.5, 0.5), (2.5, 0.5))))
+        for tick in range(0, 10):
+            put_odom(encode(_odom(tick)))
+            cmds.wait_for(lambda c, t=tick: c.tick == t)
+        assert statuses.wait_for(lambda s: s.tick >= 5).path_seq == 5
+        put_path(encode(_line_path(3, (0.5, 0.5), (0.5, 2.5))))  # an older plan, arriving late
+        for tick in range(10, 20):
+            put_odom(encode(_odom(tick)))
+            cmds.wait_for(lambda c, t=tick: c.tick == t)
+        assert statuses.wait_for(lambda s: s.tick >= 15).path_seq == 5
