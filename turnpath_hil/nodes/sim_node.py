@@ -66,7 +66,7 @@ from turnpath_hil.bus.messages import (
 )
 from turnpath_hil.errors import MessageError, NodeError, ScenarioError
 from turnpath_hil.scenario import Scenario, load_scenario
-from turnpath_hil.sim.engine import SimEngine
+from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, SimEngine
 from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.robot import EncoderModel
@@ -104,6 +104,7 @@ class SimNodeConfig:
     lidar: LidarConfig | None = field(default_factory=LidarConfig)  # None: no lidar
     encoder: EncoderModel = field(default_factory=EncoderModel)
     seed: int = 0
+    solver_iterations: int = DEFAULT_SOLVER_ITERATIONS
     start_paused: bool = False
     max_ticks: int | None = None
     duration_s: float | None = None  # [sim s]
@@ -194,6 +195,7 @@ class SimNode:
             encoder=config.encoder,
             lidar=config.lidar or LidarConfig(),
             rng=np.random.default_rng(config.seed),
+            solver_iterations=config.solver_iterations,
             gui=config.gui,
         )
         self._scan_every = 0
@@ -722,6 +724,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="std of the relative slip the encoders do not see (default 0)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise generator (default 0)")
+    p.add_argument(
+        "--solver-iterations",
+        type=_positive(int),
+        default=DEFAULT_SOLVER_ITERATIONS,
+        help=f"physics solver iterations per step (default {DEFAULT_SOLVER_ITERATIONS}; fewer is faster "
+        "and less exact, see docs/simulator.md)",
+    )
     p.add_argument("--start-paused", action="store_true", help="start paused; the resume service starts time")
     p.add_argument("--max-ticks", type=_positive(int), default=None, help="exit after this many ticks")
     p.add_argument(
@@ -755,6 +764,7 @@ def config_from_args(args: argparse.Namespace) -> SimNodeConfig:
         lidar=lidar,
         encoder=EncoderModel(args.encoder_ticks, args.encoder_noise, args.wheel_slip),
         seed=args.seed,
+        solver_iterations=args.solver_iterations,
         start_paused=args.start_paused,
         max_ticks=args.max_ticks,
         duration_s=args.duration,

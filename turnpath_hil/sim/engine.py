@@ -35,11 +35,13 @@ __all__ = ["Contact", "OdometryState", "PoseLike", "SimEngine", "steps_for_tick"
 log = logging.getLogger(__name__)
 
 GRAVITY_M_S2 = 9.81
-#: PyBullet's default iteration cap; the solver stops earlier once its residual is below the threshold.
-DEFAULT_SOLVER_ITERATIONS = 50
-#: PyBullet's default residual threshold is 1e-7, which the compliant tyre contacts never reach, so
-#: every step ran all 50 iterations; 3e-4 ends them about 3x sooner, same kinematics (docs/simulator.md).
-SOLVER_RESIDUAL_THRESHOLD = 3e-4
+#: Solver iterations per physics step (PyBullet's default is 50). The compliant tyre contacts never
+#: meet the solver's early-exit residual, so every step runs all of them: 30 keeps the kinematics of
+#: 50 (tests/sim/test_engine.py) at 1.4x the speed; 20 already lets the robot veer (docs/simulator.md).
+DEFAULT_SOLVER_ITERATIONS = 30
+#: PyBullet's default. A looser residual (1e-4 and up) is 2-4x faster but lets a robot at rest creep
+#: at 0.4-1 mm/s, which a robot with its wheels commanded to zero must not do.
+SOLVER_RESIDUAL_THRESHOLD = 1e-7
 
 
 class PoseLike(Protocol):
