@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import queue
 import subprocess
 import sys
 import threading
@@ -31,14 +32,26 @@ import zenoh
 from tests.conftest import REPO, SCENARIOS, free_port
 from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session
 from turnpath_hil.bus.messages import (
+    Clock,
+    ContactEvent,
     ControllerStatus,
     GoalRequest,
+    GroundTruth,
+    LaserScan,
     LineSegmentMsg,
+    LoadRequest,
     Odometry,
     PathMessage,
     PlannerStatus,
     PlanRequest,
     PoseMsg,
+    ResetRequest,
+    ServiceReply,
+    SimStatus,
+    StepRequest,
+    TeleportRequest,
+    TwistCommand,
+    WatchdogEvent,
     WheelCommand,
     WorldMessage,
 )
@@ -113,7 +126,13 @@ PLAN_CASES = error_cases(PLAN, ("start", 1), "goal")
 
 def test_error_cases_are_what_the_decoders_reject() -> None:
     """The payloads sent below really are the documented cases (checked without any process)."""
-    for cls, cases in ((GoalRequest, GOAL_CASES), (Odometry, ODOM_CASES), (PlanRequest, PLAN_CASES)):
+    for cls, cases in (
+        (GoalRequest, GOAL_CASES),
+        (Odometry, ODOM_CASES),
+        (PlanRequest, PLAN_CASES),
+        (WheelCommand, WHEEL_CASES),
+        (TwistCommand, TWIST_CASES),
+    ):
         for case, payload, reason in cases:
             with pytest.raises(MessageError) as err:
                 decode(cls, payload)
@@ -514,3 +533,250 @@ def test_controller_follows_the_highest_path_seq(tmp_path: Path) -> None:
             put_odom(encode(_odom(tick)))
             cmds.wait_for(lambda c, t=tick: c.tick == t)
         assert statuses.wait_for(lambda s: s.tick >= 15).path_seq == 5
+
+
+# ---- simulator (turnpath-hil sim) -----------------------------------------------------------------
+
+
+class Driver:
+    """Plays the controller in lockstep: answers each odometry tick with the command set by the test.
+
+    The Zenoh callback only enqueues the tick; a thread of the test publishes the answer.
+    """
+
+    def __init__(self, h: Hub) -> None:
+        self.keys = h.keys
+        self._wheels = h.publisher(h.keys.cmd_wheels)
+        self._twist = h.publisher(h.keys.cmd_twist)
+        self._ticks: queue.SimpleQueue[int | None] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._command: tuple[str, float, float] = ("wheels", 0.0, 0.0)
+        self._sub = h.session.declare_subscriber(h.keys.odom, self._on_odom)
+        self._thread = threading.Thread(target=self._run, name="driver", daemon=True)
+        self._thread.start()
+
+    def _on_odom(self, sample: zenoh.Sample) -> None:
+        self._ticks.put(json.loads(sample.payload.to_bytes())["tick"])
+
+    def command(self, kind: str, a: float = 0.0, b: float = 0.0) -> None:
+        """``wheels`` (left, right) [rad/s], ``twist`` (v [m/s], w [rad/s]) or ``silent`` (answer nothing)."""
+        with self._lock:
+            self._command = (kind, a, b)
+
+    def _run(self) -> None:
+        while (tick := self._ticks.get()) is not None:
+            with self._lock:
+                kind, a, b = self._command
+            if kind == "wheels":
+                self._wheels(encode(WheelCommand(tick, a, b)))
+            elif kind == "twist":
+                self._twist(encode(TwistCommand(tick, a, b)))
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._ticks.put(None)
+        self._thread.join(5)
+
+
+@contextmanager
+def simulator(tmp_path: Path, *args: str) -> Iterator[tuple[Hub, Driver]]:
+    """The PyBullet simulator on fig9a in lockstep (short tick deadline), and a driver answering it."""
+    with hub(tmp_path) as h:
+        driver = Driver(h)
+        try:
+            h.start("sim", str(FIG9A), "--tick-deadline", "0.2", *args)
+            h.wait_alive(h.keys.alive_sim, "sim")
+            yield h, driver
+        finally:
+            driver.close()
+
+
+def sim_status(h: Hub) -> SimStatus:
+    kind, raw = query(h.session, h.keys.sim_service("status"))
+    assert kind == "ok", raw
+    return decode(SimStatus, raw)
+
+
+def service(h: Hub, name: str, request: Any = None) -> ServiceReply:
+    key = h.keys.teleport if name == "teleport" else h.keys.sim_service(name)
+    kind, raw = query(h.session, key, None if request is None else encode(request), timeout_s=30.0)
+    assert kind == "ok", (name, raw)
+    return decode(ServiceReply, raw)
+
+
+def _near(a: float, b: float, tol: float) -> bool:
+    return abs(a - b) <= tol
+
+
+def test_sim_accepts_wheel_and_twist_commands_and_publishes_every_documented_output(tmp_path: Path) -> None:
+    with simulator(tmp_path) as (h, driver):
+        k = h.keys
+        odom, truth = h.inbox(k.odom, Odometry), h.inbox(k.ground_truth, GroundTruth)
+        clock, scan = h.inbox(k.clock, Clock), h.inbox(k.scan, LaserScan)
+
+        driver.command("wheels", 4.0, 4.0)  # WheelCommand: the measured wheel speeds follow
+        odom.wait_for(lambda o: _near(o.left_rad_s, 4.0, 0.2) and _near(o.right_rad_s, 4.0, 0.2))
+        moved = truth.wait_for(lambda g: math.dist((g.x, g.y), (0.5, 0.5)) > 0.05)
+        assert _near(moved.yaw, 1.1071, 0.05)  # straight ahead, along the start heading
+
+        driver.command("twist", 0.1, 0.5)  # TwistCommand, converted with the §2 kinematics
+        o = odom.wait_for(lambda o: _near(o.v_m_s, 0.1, 0.01) and _near(o.w_rad_s, 0.5, 0.05))
+        assert o.left_rad_s == pytest.approx((0.1 - 0.5 * 0.08) / 0.033, abs=0.3)
+        assert o.right_rad_s == pytest.approx((0.1 + 0.5 * 0.08) / 0.033, abs=0.3)
+
+        c = clock.wait_for(lambda c: c.tick >= o.tick)
+        assert c.t == pytest.approx(c.tick / 50.0)
+        s = scan.wait_for(lambda s: s.tick >= 10)
+        assert s.ranges and all(0.0 < r <= s.range_max for r in s.ranges)
+
+        status = sim_status(h)
+        assert status.mode == "lockstep" and not status.paused and status.scenario == "paper-fig9a"
+        assert status.counters["commands"] > 0
+        kind, raw = query(h.session, k.sim_service("world"))
+        assert kind == "ok", raw
+        world = decode(WorldMessage, raw)
+        assert (world.name, len(world.obstacles), world.safety_radius, world.goal) == (
+            "paper-fig9a",
+            5,
+            0.22,
+            (1.5, 2.5),
+        )
+        for box in h.inboxes:
+            assert box.undecodable == [], (box.key, box.undecodable[:3])
+        h.assert_running("sim")
+
+
+def test_sim_services_pause_step_resume_teleport_reset_load(tmp_path: Path) -> None:
+    with simulator(tmp_path) as (h, driver):
+        k = h.keys
+        truth = h.inbox(k.ground_truth, GroundTruth)
+        driver.command("wheels", 0.0, 0.0)
+        truth.wait_for(lambda g: g.tick >= 5)
+
+        assert service(h, "pause").ok
+        paused = sim_status(h)
+        assert paused.paused and sim_status(h).tick == paused.tick  # time stands still
+        stepped = service(h, "step", StepRequest(10))  # answered after the ten ticks
+        assert stepped.ok and stepped.tick == paused.tick + 10
+        assert service(h, "resume").ok
+        assert not sim_status(h).paused
+
+        assert service(h, "teleport", TeleportRequest(PoseMsg(2.0, 0.5, 1.57))).ok
+        g = truth.wait_for(lambda g: math.dist((g.x, g.y), (2.0, 0.5)) < 0.02)
+        assert _near(g.yaw, 1.57, 0.02)
+
+        reset = service(h, "reset", ResetRequest())  # {"v": 1}: the scenario's start
+        assert reset.ok and reset.tick == 0
+        truth.wait_for(lambda g: g.tick == 0 and math.dist((g.x, g.y), (0.5, 0.5)) < 0.02)
+
+        fig10a = SCENARIOS / "paper" / "fig10a.yaml"
+        assert service(h, "load", LoadRequest(str(fig10a))).ok
+        kind, raw = query(h.session, k.sim_service("world"))
+        assert kind == "ok" and decode(WorldMessage, raw).name == "paper-fig10a", raw
+        assert sim_status(h).scenario == "paper-fig10a"
+        h.assert_running("sim")
+
+
+def test_sim_watchdog_and_contact_events(tmp_path: Path) -> None:
+    with simulator(tmp_path) as (h, driver):
+        k = h.keys
+        odom, watchdog = h.inbox(k.odom, Odometry), h.inbox(k.watchdog, WatchdogEvent)
+        contacts = h.inbox(k.contacts, ContactEvent)
+
+        driver.command("wheels", 3.0, 3.0)
+        odom.wait_for(lambda o: _near(o.left_rad_s, 3.0, 0.2))
+        driver.command(
+            "silent"
+        )  # no command any more: after 0.25 s of sim time the watchdog stops the wheels
+        event = watchdog.wait_for(lambda e: True)
+        assert event.idle_s >= 0.25 - 1e-9
+        odom.wait_for(lambda o: o.tick > event.tick and abs(o.left_rad_s) < 0.3 and abs(o.right_rad_s) < 0.3)
+
+        assert service(h, "teleport", TeleportRequest(PoseMsg(0.25, 2.5, math.pi))).ok  # facing the west wall
+        driver.command("wheels", 5.0, 5.0)
+        hit = contacts.wait_for(lambda c: True)
+        assert hit.other == "wall" and hit.x < 0.2 and hit.normal_force_n > 0
+        assert sim_status(h).counters["contacts"] >= 1
+        h.assert_running("sim")
+
+
+WHEELS = {"tick": 0, "left_rad_s": 1.0, "right_rad_s": 1.0}
+TWIST = {"tick": 0, "v_m_s": 0.1, "w_rad_s": 0.0}
+WHEEL_CASES = [
+    *error_cases(WHEELS, "left_rad_s", "right_rad_s"),
+    ("beyond_1000_rad_s", json.dumps({"v": 1, **WHEELS, "left_rad_s": 1001.0}).encode(), "out_of_range"),
+    ("float_tick", json.dumps({"v": 1, **WHEELS, "tick": 1.0}).encode(), "bad_type"),
+]
+TWIST_CASES = error_cases(TWIST, "v_m_s", "w_rad_s")
+#: (service, payload, reason): malformed service requests.
+SERVICE_CASES = [
+    ("reset", b"{not json", "not_json"),
+    ("reset", b'{"v": 2}', "bad_version"),
+    ("step", b'{"v": 1, "n": 0}', "out_of_range"),
+    ("step", b'{"v": 1, "n": 1.5}', "bad_type"),
+    ("teleport", b'{"v": 1}', "missing_field"),
+    ("teleport", b'{"v": 1, "pose": {"x": NaN, "y": 0.5, "yaw": 0.0}}', "not_finite"),
+    ("teleport", b'{"v": 1, "pose": {"x": 1e308, "y": 0.5, "yaw": 0.0}}', "out_of_range"),
+    ("load", b'{"v": 1, "path": "x.yaml", "force": true}', "unknown_field"),
+    ("load", b'{"v": 1, "path": "' + b"x" * (64 * 1024) + b'"}', "too_large"),
+]
+
+
+def _service_key(k: Keys, name: str) -> str:
+    return k.teleport if name == "teleport" else k.sim_service(name)
+
+
+def _send_rejects(h: Hub) -> dict[str, tuple[str, bytes]]:
+    """Publish every bad command and send every malformed service request; the service replies."""
+    put_wheels, put_twist = h.publisher(h.keys.cmd_wheels), h.publisher(h.keys.cmd_twist)
+    for _, payload, _ in WHEEL_CASES:
+        put_wheels(payload)
+    for _, payload, _ in TWIST_CASES:
+        put_twist(payload)
+    return {
+        f"{name}:{reason}": query(h.session, _service_key(h.keys, name), payload, timeout_s=30.0)
+        for name, payload, reason in SERVICE_CASES
+    }
+
+
+def test_sim_rejects_every_documented_error_case(tmp_path: Path) -> None:
+    with simulator(tmp_path) as (h, driver):
+        k = h.keys
+        odom = h.inbox(k.odom, Odometry)
+        driver.command("wheels", 4.0, 4.0)
+        odom.wait_for(lambda o: _near(o.left_rad_s, 4.0, 0.2) and _near(o.right_rad_s, 4.0, 0.2))
+        replies = _send_rejects(h)
+
+        expected: dict[str, int] = {}
+        for key, cases in ((k.cmd_wheels, WHEEL_CASES), (k.cmd_twist, TWIST_CASES)):
+            for _, _, reason in cases:
+                expected[f"rejected:{key}:{reason}"] = expected.get(f"rejected:{key}:{reason}", 0) + 1
+        for name, _, reason in SERVICE_CASES:
+            tag = f"rejected:{_service_key(k, name)}:{reason}"
+            expected[tag] = expected.get(tag, 0) + 1
+        # The commands were published before the service requests were answered, and the simulator
+        # handles its inbox in order: the counters are complete in the first status after them.
+        status = sim_status(h)
+        assert {tag: status.counters.get(tag, 0) for tag in expected} == expected, status.counters
+
+        for case, (kind, raw) in replies.items():  # answered, as a failure, naming the reason
+            assert kind in ("ok", "err"), (case, kind, raw)
+            if kind == "ok":
+                reply = decode(ServiceReply, raw)
+                assert not reply.ok and reply.error.startswith(case.split(":")[1]), (case, reply)
+        # A rejected command changes nothing: the last valid one stays in force.
+        after = odom.wait_for(lambda o: o.tick > status.tick)
+        assert _near(after.left_rad_s, 4.0, 0.2) and _near(after.right_rad_s, 4.0, 0.2), after
+        h.assert_running("sim")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="sim_node.py _service answers a malformed request with an ordinary reply "
+    "(ServiceReply ok=false, error '<reason>: ...'), not with reply_err "
+    "'rejected: ...' as docs/protocol.md says",
+)
+def test_sim_answers_a_malformed_service_request_with_a_rejected_error_reply(tmp_path: Path) -> None:
+    with simulator(tmp_path) as (h, _driver):
+        kind, raw = query(h.session, h.keys.sim_service("step"), b'{"v": 1, "n": 0}', timeout_s=30.0)
+        assert kind == "err" and raw.decode().startswith("rejected:"), (kind, raw)
