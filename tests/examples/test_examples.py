@@ -9,11 +9,15 @@ decodes what the example publishes, with the product's decoders.
 
 from __future__ import annotations
 
+import ast
+import importlib.util
+import itertools
 import json
 import math
 import subprocess
 import sys
 import threading
+import types
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -25,10 +29,8 @@ import pytest
 from shapely.geometry import LineString, Point, Polygon, box
 
 from tests.conftest import REPO, SCENARIOS, free_port
-from turnpath_hil.bus import BusConfig, Keys, RejectCounter, open_session
+from turnpath_hil.bus import BusConfig, Keys, RejectCounter, encode, open_session
 from turnpath_hil.bus.messages import ControllerStatus, Odometry, PathMessage, PlannerStatus, WheelCommand
-
-pytestmark = pytest.mark.slow
 
 EXAMPLES = REPO / "examples"
 FIG9A = SCENARIOS / "paper" / "fig9a.yaml"
@@ -170,6 +172,7 @@ def assert_reached(summary: dict[str, Any], explain: str, *, cross_track_m: floa
 # ---- examples/external_controller.py: the controller role ---------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_external_controller_drives_fig9a_to_the_goal(mode: str, tmp_path: Path) -> None:
     """The pure-pursuit example replaces the product's controller against the real PyBullet simulator.
@@ -230,6 +233,7 @@ def open_line_clearance() -> float:
     return min(line.distance(walls), line.distance(square), line.distance(Point(2.2, 0.8)) - 0.25)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sim", ["pybullet", "fake_robot"])
 def test_external_planner_answers_the_goal_with_a_straight_line(sim: str, tmp_path: Path) -> None:
     """The straight-line example replaces the product's planner; the product's controller follows it.
@@ -277,6 +281,7 @@ def test_external_planner_answers_the_goal_with_a_straight_line(sim: str, tmp_pa
 # ---- examples/fake_robot.py: the simulator role -------------------------------------------------
 
 
+@pytest.mark.slow
 def test_fake_robot_stands_in_for_the_simulator(tmp_path: Path) -> None:
     """The product's planner and controller drive the unicycle of examples/fake_robot.py to fig9a's goal."""
     with launch(FIG9A, "--sim", "external", logs=tmp_path) as run:
@@ -285,3 +290,84 @@ def test_fake_robot_stands_in_for_the_simulator(tmp_path: Path) -> None:
     assert_reached(summary, run.explain())
     assert summary["driven_length_m"] >= 0.98 * summary["planned_length_m"]
     assert summary["planned_length_m"] > 2.0  # the turning-point path around obstacle 1, not a straight line
+
+
+# ---- the examples' own promises, without any process --------------------------------------------
+
+
+def _load_example(name: str) -> types.ModuleType:
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("name", ["external_controller", "external_planner", "fake_robot"])
+def test_example_imports_only_zenoh_and_the_standard_library(name: str) -> None:
+    tree = ast.parse((EXAMPLES / f"{name}.py").read_text())
+    imported = {
+        alias.name.split(".")[0]
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Import)
+        for alias in node.names
+    }
+    imported |= {
+        node.module.split(".")[0]
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0
+    }
+    assert imported - set(sys.stdlib_module_names) == {"zenoh"}, imported
+
+
+def test_docs_link_every_example() -> None:
+    doc = (REPO / "docs" / "protocol.md").read_text()
+    for name in ("external_controller", "external_planner", "fake_robot"):
+        assert f"(../examples/{name}.py)" in doc
+
+
+def test_external_controller_reads_the_robot_from_the_urdf_like_the_product() -> None:
+    from turnpath_hil.robot_model import load_robot_model
+
+    ec = _load_example("external_controller")
+    params = ec.params_from_urdf(str(REPO / "urdf" / "diffbot.urdf"), ec.Params())
+    model = load_robot_model(None)
+    assert params.wheel_radius_m == pytest.approx(model.wheel_radius_m) == pytest.approx(0.033)
+    assert params.wheel_separation_m == pytest.approx(model.wheel_separation_m) == pytest.approx(0.16)
+    assert params.max_wheel_speed_rad_s == pytest.approx(model.max_wheel_speed_rad_s)
+    # §2: v = r (φ̇_R + φ̇_L) / 2, θ̇ = r (φ̇_R − φ̇_L) / 2a
+    left, right = ec.wheel_speeds(0.2, 0.5, params)
+    assert 0.033 * (left + right) / 2 == pytest.approx(0.2)
+    assert 0.033 * (right - left) / 0.16 == pytest.approx(0.5)
+
+
+def test_external_controller_samples_a_planned_path_onto_its_segments() -> None:
+    """The polyline the pure pursuit follows is the planner's line/arc chain (fig9a), densely sampled."""
+    from turnpath_hil.bus.convert import path_message
+    from turnpath_hil.bus.messages import ArcSegmentMsg
+    from turnpath_hil.planner import plan, prepare
+    from turnpath_hil.scenario import load_scenario
+
+    sc = load_scenario(FIG9A)
+    start, goal, R = (sc.start.x, sc.start.y), sc.goal, sc.safety_radius
+    msg = path_message(
+        plan(sc.world, start, goal, R, prepared=prepare(sc.world, R)),
+        seq=1,
+        goal_seq=1,
+        start=start,
+        goal=goal,
+        safety_radius=R,
+    )
+    assert any(isinstance(seg, ArcSegmentMsg) for seg in msg.segments)
+    ec = _load_example("external_controller")
+    path = ec.sample_path(json.loads(encode(msg)), step_m=0.002)
+    assert path.points[0] == pytest.approx(start) and path.goal == pytest.approx(goal)
+    assert path.length == pytest.approx(msg.length, abs=1e-3)
+    assert (
+        max(math.dist(a, b) for a, b in itertools.pairwise(path.points)) <= 0.002 + 1e-9
+    )  # one chain, no gaps
+    for (x, y), i in zip(path.points, path.segment, strict=True):
+        seg = msg.segments[i]
+        if isinstance(seg, ArcSegmentMsg):  # every arc sample lies on its danger circle
+            assert math.dist((x, y), seg.center) == pytest.approx(seg.radius, abs=1e-9)
