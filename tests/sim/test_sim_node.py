@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import queue
+import re
 import signal
 import subprocess
 import sys
@@ -35,7 +36,7 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
     WorldMessage,
 )
-from turnpath_hil.nodes.common import call_service, wait_for_liveliness
+from turnpath_hil.nodes.common import ServiceError, call_service, wait_for_liveliness
 from turnpath_hil.nodes.sim_node import flat_encoder
 
 pytestmark = pytest.mark.slow
@@ -228,8 +229,12 @@ def test_lockstep_services_validation_and_sigterm(tmp_path: Path) -> None:
         # teleport next to the east wall and drive into it: contact events name the wall.
         contacts = Collector(sim.session, sim.keys.contacts, ContactEvent)
         bad_pose = b'{"v":1,"pose":{"x":NaN,"y":0,"yaw":0}}'
-        refused_tp = decode(ServiceReply, sim.call("teleport", bad_pose))
-        assert not refused_tp.ok and refused_tp.error.startswith("not_finite")
+        with pytest.raises(
+            ServiceError,
+            match=re.escape("srv/teleport: rejected:not_finite: JSON constant NaN is not allowed"),
+        ):
+            sim.call("teleport", bad_pose)
+        assert sim.status().counters[f"rejected:{sim.keys.teleport}:not_finite"] == 1
         reply = decode(ServiceReply, sim.call("teleport", encode(TeleportRequest(PoseMsg(3.7, 1.5, 0.0)))))
         assert reply.ok
         event = contacts.get()

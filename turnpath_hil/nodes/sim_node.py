@@ -486,6 +486,14 @@ class SimNode:
         finally:
             query.drop()
 
+    def _reply_rejected(self, query: Any, text: str) -> None:
+        try:
+            query.reply_err(text.encode())
+        except Exception as exc:  # the querier gave up or the session is closing
+            log.debug("error reply to %s failed: %s", query.key_expr, exc)
+        finally:
+            query.drop()
+
     def _request(self, name: str, query: Any, cls: type | None) -> Any:
         """Decode the query's payload into ``cls`` (None: no payload allowed). Raises MessageError."""
         raw = query.payload.to_bytes() if query.payload is not None else b""
@@ -508,8 +516,9 @@ class SimNode:
         try:
             request = self._request(name, query, cls)
         except MessageError as exc:
+            # docs/protocol.md: a malformed request gets an error reply "rejected:<reason>: ..."
             self.rejects.add(key, exc.reason, exc.detail)
-            self._reply(query, ok=False, error=f"{exc.reason}: {exc.detail}")
+            self._reply_rejected(query, f"rejected:{exc.reason}: {exc.detail}")
             return
         self.counters[f"srv:{name}"] += 1
         e = self.engine
