@@ -759,24 +759,10 @@ def test_sim_rejects_every_documented_error_case(tmp_path: Path) -> None:
         status = sim_status(h)
         assert {tag: status.counters.get(tag, 0) for tag in expected} == expected, status.counters
 
-        for case, (kind, raw) in replies.items():  # answered, as a failure, naming the reason
-            assert kind in ("ok", "err"), (case, kind, raw)
-            if kind == "ok":
-                reply = decode(ServiceReply, raw)
-                assert not reply.ok and reply.error.startswith(case.split(":")[1]), (case, reply)
+        for case, (kind, raw) in replies.items():  # an error reply "rejected:<reason>: ..."
+            reason = case.split(":")[1]
+            assert kind == "err" and raw.decode().startswith(f"rejected:{reason}"), (case, kind, raw)
         # A rejected command changes nothing: the last valid one stays in force.
         after = odom.wait_for(lambda o: o.tick > status.tick)
         assert _near(after.left_rad_s, 4.0, 0.2) and _near(after.right_rad_s, 4.0, 0.2), after
         h.assert_running("sim")
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="sim_node.py _service answers a malformed request with an ordinary reply "
-    "(ServiceReply ok=false, error '<reason>: ...'), not with reply_err "
-    "'rejected: ...' as docs/protocol.md says",
-)
-def test_sim_answers_a_malformed_service_request_with_a_rejected_error_reply(tmp_path: Path) -> None:
-    with simulator(tmp_path) as (h, _driver):
-        kind, raw = query(h.session, h.keys.sim_service("step"), b'{"v": 1, "n": 0}', timeout_s=30.0)
-        assert kind == "err" and raw.decode().startswith("rejected:"), (kind, raw)
