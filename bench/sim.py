@@ -1,0 +1,268 @@
+"""Simulator benchmark: bare PyBullet, the lockstep loop through Zenoh, the odometry->command round trip.
+
+    python bench/sim.py [--scenario scenarios/paper/fig9a.yaml] [--ticks 3000]
+
+1. Bare physics: ``stepSimulation`` of this robot in this world (steps/s), then the engine's
+   whole control tick (motors, contacts every step, encoders) in ticks/s and x real time.
+2. Lockstep closed loop: ``turnpath-hil sim`` (paused) and a trivial controller, each its own
+   process, on loopback Zenoh; the ``step`` service runs N ticks, timed from here.
+3. Round trip: this process publishes Odometry, the same trivial controller answers with a
+   WheelCommand for that tick; wall time from put to arrival (median, p99).
+
+Prints a table; the numbers go to ``docs/benchmarks.md`` (section "Simulator").
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import queue
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session  # noqa: E402
+from turnpath_hil.bus.messages import Odometry, ServiceReply, StepRequest, WheelCommand  # noqa: E402
+from turnpath_hil.nodes.common import call_service, wait_for_liveliness  # noqa: E402
+
+DEFAULT_SCENARIO = REPO / "scenarios" / "paper" / "fig9a.yaml"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def controller_alive_key(keys: Keys) -> str:
+    return f"{keys.prefix}/bench/alive/controller"
+
+
+# ---- the trivial controller (its own process) -----------------------------------------------------
+def run_controller(endpoint: str, keys: Keys) -> int:
+    """Answer every odometry sample with a constant wheel command for the same tick, until SIGTERM."""
+    stop = threading.Event()
+    inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+
+    def on_signal(_signum: int, _frame: object) -> None:
+        stop.set()
+        inbox.put(None)
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    with open_session(BusConfig(connect=(endpoint,))) as session:
+        pub = session.declare_publisher(keys.cmd_wheels, express=True)
+        sub = session.declare_subscriber(keys.odom, lambda s: inbox.put(s.payload.to_bytes()))
+        token = session.liveliness().declare_token(controller_alive_key(keys))
+        while not stop.is_set():
+            raw = inbox.get()
+            if raw is None:
+                break
+            odo = decode(Odometry, raw)
+            pub.put(encode(WheelCommand(odo.tick, 5.0, 5.5)))
+        token.undeclare()
+        sub.undeclare()
+        pub.undeclare()
+    return 0
+
+
+# ---- measurements ------------------------------------------------------------------------------------
+def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
+    import pybullet as p
+
+    from turnpath_hil.scenario import load_scenario
+    from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, SimEngine
+
+    sc = load_scenario(scenario_path)
+    rows = []
+    for iterations in (DEFAULT_SOLVER_ITERATIONS, 50):
+        with SimEngine(sc.world, sc.start, sc.robot, solver_iterations=iterations) as sim:
+            sim.apply_wheel_command(5.0, 5.5)
+            for _ in range(25):
+                sim.step_tick()
+            cid = sim.client_id
+            best = 0.0
+            for _ in range(3):
+                sim.reset()
+                sim.apply_wheel_command(5.0, 5.5)
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    p.stepSimulation(physicsClientId=cid)
+                best = max(best, steps / (time.perf_counter() - t0))
+            rows.append((f"bare stepSimulation, {iterations} solver iterations", f"{best:,.0f} steps/s", ""))
+            ticks = steps * sim.control_hz // sim.physics_hz
+            best_ticks = 0.0
+            for _ in range(3):
+                sim.reset()
+                sim.apply_wheel_command(5.0, 5.5)
+                t0 = time.perf_counter()
+                for _ in range(ticks):
+                    sim.step_tick()
+                best_ticks = max(best_ticks, ticks / (time.perf_counter() - t0))
+            rows.append(
+                (
+                    f"engine step_tick (contacts, encoders), {iterations} iterations",
+                    f"{best_ticks:,.0f} ticks/s",
+                    f"{best_ticks / sim.control_hz:.0f}x real time",
+                )
+            )
+    return rows
+
+
+def _start(argv: list[str], log: Path) -> subprocess.Popen[bytes]:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    with log.open("wb") as out:
+        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out, env=env, cwd=REPO)
+
+
+def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+    for proc in procs:
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def closed_loop(scenario_path: Path, ticks: int, repeat: int, log_dir: Path) -> list[tuple[str, str, str]]:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    keys = Keys(f"bench{port}", "robot")
+    bus = ["--prefix", keys.prefix, "--robot", keys.robot]
+    sim = _start(
+        [sys.executable, "-m", "turnpath_hil.nodes.sim_node", str(scenario_path), "--listen", endpoint,
+         "--start-paused", *bus],
+        log_dir / "bench-sim.log",
+    )  # fmt: skip
+    ctl = _start(
+        [sys.executable, str(Path(__file__).resolve()), "--role", "controller", "--endpoint", endpoint, *bus],
+        log_dir / "bench-controller.log",
+    )
+    try:
+        with open_session(BusConfig(connect=(endpoint,))) as session:
+            if not wait_for_liveliness(session, keys.alive_sim, 30.0):
+                raise SystemExit(f"simulator did not come up, see {log_dir / 'bench-sim.log'}")
+            if not wait_for_liveliness(session, controller_alive_key(keys), 30.0):
+                raise SystemExit("controller did not come up")
+            step = encode(StepRequest(n=50))
+            call_service(session, keys.sim_service("step"), step, timeout_s=30.0)  # warm up
+            rates = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                raw = call_service(
+                    session, keys.sim_service("step"), encode(StepRequest(n=ticks)), timeout_s=600.0
+                )
+                wall = time.perf_counter() - t0
+                assert raw is not None and decode(ServiceReply, raw).ok, raw
+                rates.append(ticks / wall)
+            status = call_service(session, keys.sim_service("status"))
+            best, median = max(rates), statistics.median(rates)
+            rows = [
+                (
+                    f"lockstep loop via Zenoh, 2 processes, {ticks} ticks x {repeat}",
+                    f"{median:,.0f} ticks/s (best {best:,.0f})",
+                    f"{median / 50:.1f}x real time (best {best / 50:.1f}x)",
+                )
+            ]
+            rows += round_trip(session, keys, 3000)
+            missed = decode_status_missed(status)
+            rows.append(("missed lockstep deadlines during the runs", str(missed), ""))
+            return rows
+    finally:
+        _stop([ctl, sim])
+
+
+def decode_status_missed(raw: bytes | None) -> int:
+    from turnpath_hil.bus.messages import SimStatus
+
+    if raw is None:
+        return -1
+    return decode(SimStatus, raw).counters.get("missed_deadlines", 0)
+
+
+def round_trip(session: object, keys: Keys, n: int) -> list[tuple[str, str, str]]:
+    """Play the simulator's side: publish Odometry, time until the controller's WheelCommand arrives."""
+    import zenoh
+
+    assert isinstance(session, zenoh.Session)
+    inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+    sub = session.declare_subscriber(keys.cmd_wheels, lambda s: inbox.put(s.payload.to_bytes()))
+    pub = session.declare_publisher(keys.odom, express=True)
+    try:
+        samples = []
+        for i in range(n + 100):
+            tick = 10_000_000 + i
+            t0 = time.perf_counter()
+            pub.put(encode(Odometry(tick, tick / 50, 1.0, 2.0, 0.5, 0.2, 0.1, 5.0, 5.5)))
+            while True:
+                cmd = decode(WheelCommand, inbox.get(timeout=5.0))
+                if cmd.tick == tick:
+                    break
+            if i >= 100:  # warm-up
+                samples.append(time.perf_counter() - t0)
+        samples.sort()
+        median = samples[len(samples) // 2] * 1e6
+        p99 = samples[int(len(samples) * 0.99)] * 1e6
+        return [
+            (f"odometry -> command round trip, {n} samples", f"median {median:.0f} us", f"p99 {p99:.0f} us")
+        ]
+    finally:
+        sub.undeclare()
+        pub.undeclare()
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    parser.add_argument("--ticks", type=int, default=3000, help="lockstep ticks per timed run (default 3000)")
+    parser.add_argument("--repeat", type=int, default=3, help="timed lockstep runs (default 3)")
+    parser.add_argument("--steps", type=int, default=24000, help="bare physics steps per timed run")
+    parser.add_argument("--log-dir", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")))
+    parser.add_argument("--role", choices=("bench", "controller"), default="bench", help=argparse.SUPPRESS)
+    parser.add_argument("--endpoint", default="", help=argparse.SUPPRESS)
+    parser.add_argument("--prefix", default="bench", help=argparse.SUPPRESS)
+    parser.add_argument("--robot", default="robot", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.role == "controller":
+        return run_controller(args.endpoint, Keys(args.prefix, args.robot))
+
+    rows = bare_physics(args.scenario, args.steps)
+    rows += closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
+    load = os.getloadavg()[0]
+    print(f"\nmachine: {os.cpu_count()} CPUs ({cpu_model()}), load average {load:.2f}")
+    print(f"python {platform.python_version()}")
+    shown = args.scenario.relative_to(REPO) if args.scenario.is_relative_to(REPO) else args.scenario
+    print(f"scenario: {shown}")
+    print("physics 240 Hz, control 50 Hz\n")
+    width = max(len(r[0]) for r in rows)
+    print(f"| {'measurement'.ljust(width)} | result | |")
+    print(f"|{'-' * (width + 2)}|---|---|")
+    for name, value, extra in rows:
+        print(f"| {name.ljust(width)} | {value} | {extra} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
