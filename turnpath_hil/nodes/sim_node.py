@@ -214,23 +214,24 @@ class SimNode:
         s, k = self.session, self.keys
         put = self._inbox.put
 
-        def publisher(key: str, droppable: bool = False) -> Callable[[bytes], None]:
+        def publisher(key: str, *, droppable: bool = False, express: bool = True) -> Callable[[bytes], None]:
             pub = s.declare_publisher(
                 key,
                 congestion_control=zenoh.CongestionControl.DROP
                 if droppable
                 else zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE,
-                express=not droppable,  # no batching delay: the lockstep round trip waits on these
+                express=express,  # no batching delay: the lockstep round trip waits on the tick's messages
             )
             self._declared.append(pub)
             return pub.put
 
+        # QoS as in docs/protocol.md: clock and scan may be dropped under congestion.
         self._pub_odom = publisher(k.odom)
         self._pub_truth = publisher(k.ground_truth)
-        self._pub_clock = publisher(k.clock)
+        self._pub_clock = publisher(k.clock, droppable=True)
         self._pub_contacts = publisher(k.contacts)
-        self._pub_scan = publisher(k.scan, droppable=True)
+        self._pub_scan = publisher(k.scan, droppable=True, express=False)
         self._pub_watchdog = publisher(k.watchdog)
 
         def on_wheels(sample: zenoh.Sample) -> None:
