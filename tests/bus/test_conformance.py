@@ -213,9 +213,13 @@ class Hub:
             "--robot",
             self.keys.robot,
         ]
-        with open(self.logs / f"{role}.log", "wb") as out:
+        return self.spawn(role, argv)
+
+    def spawn(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        """Any process of the test (stopped on the way out); its log in ``<logs>/<name>.log``."""
+        with open(self.logs / f"{name}.log", "wb") as out:
             proc = subprocess.Popen(argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
-        self.procs[role] = proc
+        self.procs[name] = proc
         return proc
 
     def wait_alive(self, key: str, role: str) -> None:

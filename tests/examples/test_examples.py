@@ -371,3 +371,106 @@ def test_external_controller_samples_a_planned_path_onto_its_segments() -> None:
         seg = msg.segments[i]
         if isinstance(seg, ArcSegmentMsg):  # every arc sample lies on its danger circle
             assert math.dist((x, y), seg.center) == pytest.approx(seg.radius, abs=1e-9)
+
+
+# ---- the examples against the protocol's conformance checks (tests/bus/test_conformance.py) -------
+
+
+def _example_argv(h: Any, script: str, *args: str) -> list[str]:
+    return [
+        sys.executable,
+        str(EXAMPLES / script),
+        "--connect",
+        h.endpoint,
+        "--prefix",
+        h.keys.prefix,
+        "--robot",
+        h.keys.robot,
+        "--log-level",
+        "INFO",
+        *args,
+    ]
+
+
+@pytest.mark.slow
+def test_external_planner_passes_the_planner_conformance_checks(tmp_path: Path) -> None:
+    """Accepted: odometry, goals, path queries (a plain get, answered and ended at once). Rejected:
+    every documented error case, counted under ``rejected:<key>:<reason>``."""
+    from tests.bus.test_conformance import GOAL_CASES, ODOM_CASES, hub, query
+    from turnpath_hil.bus.messages import GoalRequest
+
+    with hub(tmp_path) as h:
+        k = h.keys
+        paths, statuses = h.inbox(k.path, PathMessage), h.inbox(k.planner_status, PlannerStatus)
+        h.spawn("external_planner", _example_argv(h, "external_planner.py", "--start", "0.5", "0.5"))
+        h.wait_alive(k.alive_planner, "external_planner")
+        put_goal, put_odom = h.publisher(k.goal), h.publisher(k.odom)
+
+        put_odom(encode(Odometry(7, 0.14, 0.52, 0.55, 1.1, 0.0, 0.0, 0.0, 0.0)))
+        put_goal(encode(GoalRequest(1.5, 2.5, seq=7)))
+        path = paths.wait_for(lambda p: p.goal_seq == 7)
+        assert (path.status, path.start, path.goal, len(path.segments)) == ("ok", (0.52, 0.55), (1.5, 2.5), 1)
+        kind, raw = query(h.session, k.path, consolidate=True, timeout_s=5.0)
+        assert kind == "ok", raw
+
+        for _, payload, _ in GOAL_CASES:
+            put_goal(payload)
+        for _, payload, _ in ODOM_CASES:
+            put_odom(payload)
+        put_goal(encode(GoalRequest(2.0, 2.0, seq=8)))
+        assert paths.wait_for(lambda p: p.goal_seq == 8).start == (0.52, 0.55)  # no bad odometry was taken
+        status = statuses.wait_for(lambda s: s.plans == 2)
+        expected: dict[str, int] = {}
+        for key, cases in ((k.goal, GOAL_CASES), (k.odom, ODOM_CASES)):
+            for _, _, reason in cases:
+                expected[f"rejected:{key}:{reason}"] = expected.get(f"rejected:{key}:{reason}", 0) + 1
+        assert status.counters == expected
+        assert [p.seq for p in paths.snapshot()] == [1, 2]
+        assert paths.undecodable == [] and statuses.undecodable == []
+        h.assert_running("external_planner")
+
+
+@pytest.mark.slow
+def test_external_controller_passes_the_controller_conformance_checks(tmp_path: Path) -> None:
+    """One command per odometry tick, for that tick; follows the highest path seq; bad input ignored."""
+    from tests.bus.test_conformance import ODOM_CASES, _line_path, _odom, hub
+
+    with hub(tmp_path) as h:
+        k = h.keys
+        cmds, statuses = h.inbox(k.cmd_wheels, WheelCommand), h.inbox(k.controller_status, ControllerStatus)
+        h.spawn("external_controller", _example_argv(h, "external_controller.py"))
+        h.wait_alive(k.alive_controller, "external_controller")
+        put_odom, put_path = h.publisher(k.odom), h.publisher(k.path)
+
+        def tick(t: int) -> WheelCommand:
+            put_odom(encode(_odom(t)))
+            return cmds.wait_for(lambda c: c.tick == t)
+
+        assert (tick(0).left_rad_s, tick(1).right_rad_s) == (0.0, 0.0)  # no path: stand still
+        put_path(encode(_line_path(5, (0.5, 0.5), (2.5, 0.5))))
+        for t in range(2, 12):
+            cmd = tick(t)
+        assert cmd.left_rad_s > 0.5 and cmd.right_rad_s == pytest.approx(cmd.left_rad_s, rel=0.05)
+        assert statuses.wait_for(lambda s: s.tick >= 9).path_seq == 5
+
+        put_path(encode(_line_path(3, (0.5, 0.5), (0.5, 2.5))))  # an older plan arriving late: ignored
+        for _, payload, _ in ODOM_CASES:
+            put_odom(payload)  # tick 3 in every one: none may be answered
+        put_path(b'{"v": 2, "seq": 99, "status": "ok", "segments": []}')
+        for t in range(12, 22):
+            cmd = tick(t)
+        assert cmd.left_rad_s > 0.5 and cmd.right_rad_s == pytest.approx(cmd.left_rad_s, rel=0.05)
+        assert statuses.wait_for(lambda s: s.tick >= 19).path_seq == 5
+        assert [c.tick for c in cmds.snapshot()] == list(range(22))
+
+        refused = PathMessage(
+            6, 2, "no_path", "goal_enclosed", (0.5, 0.5), (2.5, 0.5), 0.22, 0.0, 0.0, 0.1, (), ()
+        )
+        put_path(encode(refused))
+        for t in range(22, 32):
+            cmd = tick(t)
+        assert (cmd.left_rad_s, cmd.right_rad_s) == (0.0, 0.0)
+        status = statuses.wait_for(lambda s: s.tick >= 29)
+        assert (status.mode, status.path_seq) == ("no_path", 6)
+        assert cmds.undecodable == [] and statuses.undecodable == []
+        h.assert_running("external_controller")
