@@ -14,7 +14,8 @@ Paper → code:
   and arcs) + straight line to the goal, an admissible and consistent bound, so the first time the
   goal is taken from the queue the path is the shortest one with clearance >= R (on the tangent
   graph, which contains a shortest path whenever one exists). :func:`plan_sides` keeps the paper's
-  view: the best path whose first turning point is left of P_s P_T, and the best on the right.
+  view: the best path passing its first obstacle on the left (clockwise first turn), and the best
+  passing it on the right (counter-clockwise).
 * §4.6 local minima (cups, C shapes, traps): a global search with a closed set cannot get stuck; it
   leaves a cup over its rim when that is the only way, and reports :class:`NoPath` when none exists.
 """
@@ -29,7 +30,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import shapely
@@ -206,7 +206,7 @@ class PreparedWorld:
         return self._raw_free
 
 
-@lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=16)
 def prepare(world: World, safety_radius: float) -> PreparedWorld:
     """The per-world, per-R structures, cached (World is frozen and hashable).
 
