@@ -49,6 +49,9 @@ def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
     conf.insert_json5("connect/endpoints", json.dumps(connect))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    if not listen:  # a client keeps retrying its router instead of failing when started first
+        conf.insert_json5("connect/timeout_ms", "-1")
+        conf.insert_json5("connect/exit_on_failure", "false")
     return conf
 
 
