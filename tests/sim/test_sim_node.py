@@ -338,3 +338,17 @@ def test_bad_scenario_exits_2_with_the_message(tmp_path: Path) -> None:
     assert (
         out.stderr.splitlines()[-1] == "turnpath-hil sim: bad.yaml: safety_radius: must be positive, got -1"
     )
+
+
+def test_gui_without_a_display_exits_1_with_a_message(tmp_path: Path) -> None:
+    scenario = tmp_path / "box.yaml"
+    scenario.write_text(SCENARIO)
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["PYTHONPATH"] = str(REPO)
+    argv = [sys.executable, "-m", "turnpath_hil.nodes.sim_node", str(scenario), "--gui",
+            "--listen", f"tcp/127.0.0.1:{free_port()}"]  # fmt: skip
+    out = subprocess.run(argv, capture_output=True, text=True, timeout=30, env=env, cwd=REPO)
+    assert out.returncode == 1
+    assert out.stderr.splitlines()[-1] == (
+        "turnpath-hil sim: --gui needs a display, but DISPLAY is not set (run headless without --gui)"
+    )

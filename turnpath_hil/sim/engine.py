@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import sys
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol
@@ -23,6 +25,7 @@ from typing import Protocol
 import numpy as np
 import pybullet as p
 
+from turnpath_hil.errors import NodeError
 from turnpath_hil.robot_model import RobotModel, load_robot_model
 from turnpath_hil.sim.kinematics import PlanarPose, wrap_angle
 from turnpath_hil.sim.lidar import Lidar, LidarConfig, Scan
@@ -130,6 +133,13 @@ class SimEngine:
         self.encoder = encoder or EncoderModel()
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self.gui = gui
+        if (
+            gui
+            and sys.platform.startswith("linux")
+            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        ):
+            # PyBullet would print "cannot connect to X server" and end the whole process.
+            raise NodeError("--gui needs a display, but DISPLAY is not set (run headless without --gui)")
         self._cid = p.connect(p.GUI if gui else p.DIRECT)
         if self._cid < 0:
             raise RuntimeError("cannot connect to PyBullet")
