@@ -1,5 +1,5 @@
 name: paper-fig10a
-description: 'Seed paper Table 2 world, Fig. 10a: start [250, 50], target [150, 250] (cm)'
+description: 'Seed paper Table 2 world, Fig. 10a: start [250, 50], target [150, 250] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

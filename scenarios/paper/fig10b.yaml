@@ -1,5 +1,5 @@
 name: paper-fig10b
-description: 'Seed paper Table 2 world, Fig. 10b: start [250, 50], target [250, 370] (cm)'
+description: 'Seed paper Table 2 world, Fig. 10b: start [250, 50], target [250, 370] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

@@ -1,5 +1,5 @@
 name: paper-fig10c
-description: 'Seed paper Table 2 world, Fig. 10c: start [250, 50], target [400, 300] (cm)'
+description: 'Seed paper Table 2 world, Fig. 10c: start [250, 50], target [400, 300] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

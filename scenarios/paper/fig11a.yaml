@@ -1,5 +1,5 @@
 name: paper-fig11a
-description: 'Seed paper Table 2 world, Fig. 11a: start [350, 50], target [150, 270] (cm)'
+description: 'Seed paper Table 2 world, Fig. 11a: start [350, 50], target [150, 270] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

@@ -1,5 +1,5 @@
 name: paper-fig11b
-description: 'Seed paper Table 2 world, Fig. 11b: start [350, 50], target [250, 370] (cm)'
+description: 'Seed paper Table 2 world, Fig. 11b: start [350, 50], target [250, 370] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

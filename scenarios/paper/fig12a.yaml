@@ -1,5 +1,5 @@
 name: paper-fig12a
-description: 'Seed paper Table 2 world, Fig. 12a: start [350, 135], target [250, 350] (cm)'
+description: 'Seed paper Table 2 world, Fig. 12a: start [350, 135], target [250, 350] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

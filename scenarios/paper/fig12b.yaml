@@ -1,5 +1,5 @@
 name: paper-fig12b
-description: 'Seed paper Table 2 world, Fig. 12b: start [350, 135], target [150, 300] (cm)'
+description: 'Seed paper Table 2 world, Fig. 12b: start [350, 135], target [150, 300] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

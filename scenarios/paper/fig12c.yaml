@@ -1,5 +1,5 @@
 name: paper-fig12c
-description: 'Seed paper Table 2 world, Fig. 12c: start [350, 135], target [350, 250] (cm)'
+description: 'Seed paper Table 2 world, Fig. 12c: start [350, 135], target [350, 250] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

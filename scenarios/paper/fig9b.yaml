@@ -1,5 +1,5 @@
 name: paper-fig9b
-description: 'Seed paper Table 2 world, Fig. 9b: start [50, 50], target [300, 370] (cm)'
+description: 'Seed paper Table 2 world, Fig. 9b: start [50, 50], target [300, 370] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:

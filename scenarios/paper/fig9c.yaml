@@ -1,5 +1,5 @@
 name: paper-fig9c
-description: 'Seed paper Table 2 world, Fig. 9c: start [50, 50], target [400, 300] (cm)'
+description: 'Seed paper Table 2 world, Fig. 9c: start [50, 50], target [400, 300] cm'
 units: cm
 bounds: [0, 0, 500, 500]
 obstacles:
