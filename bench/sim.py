@@ -6,8 +6,9 @@
    whole control tick (motors, contacts every step, encoders) in ticks/s and x real time.
 2. Lockstep closed loop: ``turnpath-hil sim`` (paused) and a trivial controller, each its own
    process, on loopback Zenoh; the ``step`` service runs N ticks, timed from here.
-3. Round trip: this process publishes Odometry, the same trivial controller answers with a
-   WheelCommand for that tick; wall time from put to arrival (median, p99).
+3. Round trip: this process listens like the simulator and publishes Odometry; the same trivial
+   controller, connected to it, answers with a WheelCommand for that tick (strict decode, encode);
+   wall time from put to arrival (median, p99).
 
 Prints a table; the numbers go to ``docs/benchmarks.md`` (section "Simulator").
 """
@@ -176,7 +177,6 @@ def closed_loop(scenario_path: Path, ticks: int, repeat: int, log_dir: Path) -> 
                     f"{median / 50:.1f}x real time (best {best / 50:.1f}x)",
                 )
             ]
-            rows += round_trip(session, keys, 3000)
             missed = decode_status_missed(status)
             rows.append(("missed lockstep deadlines during the runs", str(missed), ""))
             return rows
@@ -192,8 +192,27 @@ def decode_status_missed(raw: bytes | None) -> int:
     return decode(SimStatus, raw).counters.get("missed_deadlines", 0)
 
 
-def round_trip(session: object, keys: Keys, n: int) -> list[tuple[str, str, str]]:
-    """Play the simulator's side: publish Odometry, time until the controller's WheelCommand arrives."""
+def round_trip(n: int, log_dir: Path) -> list[tuple[str, str, str]]:
+    """Play the simulator's side (listening, like the simulator) against the trivial controller
+    process connected to it: publish Odometry, time until its WheelCommand for that tick arrives."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    keys = Keys(f"rtt{port}", "robot")
+    ctl = _start(
+        [sys.executable, str(Path(__file__).resolve()), "--role", "controller", "--endpoint", endpoint,
+         "--prefix", keys.prefix, "--robot", keys.robot],
+        log_dir / "bench-rtt-controller.log",
+    )  # fmt: skip
+    try:
+        with open_session(BusConfig(listen=(endpoint,))) as session:
+            if not wait_for_liveliness(session, controller_alive_key(keys), 30.0):
+                raise SystemExit("controller did not come up")
+            return _round_trip(session, keys, n)
+    finally:
+        _stop([ctl])
+
+
+def _round_trip(session: object, keys: Keys, n: int) -> list[tuple[str, str, str]]:
     import zenoh
 
     assert isinstance(session, zenoh.Session)
@@ -250,6 +269,7 @@ def main() -> int:
 
     rows = bare_physics(args.scenario, args.steps)
     rows += closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
+    rows += round_trip(3000, args.log_dir)
     load = os.getloadavg()[0]
     print(f"\nmachine: {os.cpu_count()} CPUs ({cpu_model()}), load average {load:.2f}")
     print(f"python {platform.python_version()}")
