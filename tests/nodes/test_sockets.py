@@ -184,14 +184,16 @@ def test_the_rules_flag_each_exposure(sock: SocketInfo, problem: str) -> None:
 
 
 @pytest.mark.slow
-def test_no_process_of_a_run_exposes_anything_beyond_loopback() -> None:
+@pytest.mark.parametrize("sim", ["internal", "external"], ids=["pybullet-sim", "fake-robot"])
+def test_no_process_of_a_run_exposes_anything_beyond_loopback(sim: str) -> None:
+    """The launcher's run, with its PyBullet simulator or with examples/fake_robot.py in its place."""
     scenario = SCENARIOS / "paper" / "fig9a.yaml"
     start = load_scenario(scenario).start
     port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{port}"
     keys = Keys(prefix)
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "turnpath_hil.cli", "run", str(scenario), "--sim", "external", "--json",
+        [sys.executable, "-m", "turnpath_hil.cli", "run", str(scenario), "--sim", sim, "--json",
          "--quiet", "--port", str(port), "--prefix", prefix, "--speed", "0.05", "--wall-timeout", "120"],
         cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
@@ -205,18 +207,19 @@ def test_no_process_of_a_run_exposes_anything_beyond_loopback() -> None:
 
         with open_session(BusConfig(connect=(endpoint,))) as session:
             assert wait_for_liveliness(session, keys.alive_planner, 60.0), "planner never came up"
-            robot = subprocess.Popen(
-                [sys.executable, str(REPO / "examples" / "fake_robot.py"), "--connect", endpoint,
-                 "--prefix", prefix, "--start", str(start.x), str(start.y), str(start.yaw)],
-                cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            )
+            if sim == "external":
+                robot = subprocess.Popen(
+                    [sys.executable, str(REPO / "examples" / "fake_robot.py"), "--connect", endpoint,
+                     "--prefix", prefix, "--start", str(start.x), str(start.y), str(start.yaw)],
+                    cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                )
             for key in (keys.alive_sim, keys.alive_controller):
                 assert wait_for_liveliness(session, key, 60.0), f"{key} never came up"
             sub = session.declare_subscriber(keys.controller_status, on_status)
             assert driving.wait(60.0), "the robot never started to drive"
             sub.undeclare()
-            pids = [launcher.pid, *descendants(launcher.pid), robot.pid]
-            assert len(pids) == 1 + 2 + 1, pids  # launcher, planner, controller; the stand-in robot
+            pids = [launcher.pid, *descendants(launcher.pid), *([robot.pid] if robot is not None else [])]
+            assert len(pids) == 1 + 3, pids  # the launcher; simulator (or stand-in), planner, controller
             found = [s for pid in pids for s in sockets_of(pid)]
         listeners = [s for s in found if s.listening]
         report = "\n".join(str(s) for s in found)
