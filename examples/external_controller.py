@@ -72,7 +72,7 @@ def parse_message(payload: bytes, fields: tuple[str, ...]) -> dict | None:
         return None
     if not isinstance(msg, dict) or msg.get("v") != SCHEMA_VERSION or set(msg) != {"v", *fields}:
         return None
-    if type(msg["tick"]) is not int or msg["tick"] < 0:
+    if type(msg["tick"]) is not int or not 0 <= msg["tick"] <= 2**53:
         return None
     if not all(_number(msg[k]) for k in fields if k != "tick"):
         return None

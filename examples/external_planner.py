@@ -86,8 +86,11 @@ def parse(
         if name not in msg:
             continue
         value = msg[name]
-        if kind is int and type(value) is not int:
-            return None, "bad_type"
+        if kind is int:
+            if type(value) is not int:
+                return None, "bad_type"
+            if not 0 <= value <= 2**53:
+                return None, "out_of_range"
         if kind is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 return None, "bad_type"
@@ -199,20 +202,35 @@ def main() -> int:
     keys = {"goal": f"{ns}/goal", "odom": f"{ns}/odom", "path": f"{ns}/path"}
     inbox: queue.Queue = queue.Queue(maxsize=256)  # callbacks only enqueue; the loop below does the work
     counters: dict[str, int] = {}
+    counters_lock = threading.Lock()
     latest_odom: dict | None = None
 
     def reject(key: str, reason: str) -> None:
         tag = f"rejected:{key}:{reason}"
-        counters[tag] = counters.get(tag, 0) + 1
-        if counters[tag] == 1:
+        with counters_lock:
+            counters[tag] = counters.get(tag, 0) + 1
+            first = counters[tag] == 1
+        if first:
             log.warning("rejected a message on %s: %s (logged once per kind)", key, reason)
+
+    def snapshot() -> dict[str, int]:
+        with counters_lock:
+            return dict(counters)
+
+    def enqueue(kind: str, item: object) -> None:
+        try:
+            inbox.put_nowait((kind, item))
+        except queue.Full:  # flooded: drop rather than block Zenoh's callback thread
+            log.warning("inbox full: dropped a %s", kind)
+            if kind == "query":
+                item.drop()  # type: ignore[attr-defined]
 
     def on_goal(sample: zenoh.Sample) -> None:
         msg, reason = parse(sample.payload.to_bytes(), GOAL_FIELDS, optional=frozenset({"seq"}))
         if msg is None:
             reject(keys["goal"], reason)
         else:
-            inbox.put(("goal", msg))
+            enqueue("goal", msg)
 
     def on_odom(sample: zenoh.Sample) -> None:
         nonlocal latest_odom
@@ -228,7 +246,7 @@ def main() -> int:
         entities = [  # held for the session's life
             session.declare_subscriber(keys["goal"], on_goal),
             session.declare_subscriber(keys["odom"], on_odom),
-            session.declare_queryable(keys["path"], lambda q: inbox.put(("query", q))),
+            session.declare_queryable(keys["path"], lambda q: enqueue("query", q)),
         ]
         publish_path = session.declare_publisher(
             keys["path"],
@@ -302,7 +320,7 @@ def main() -> int:
                         "world": world["name"] if world else "",
                         "plans": plans,
                         "last_planning_ms": last_ms,
-                        "counters": dict(counters),
+                        "counters": snapshot(),
                     }
                 )
             )
@@ -326,7 +344,9 @@ def fetch_world(session: zenoh.Session, prefix: str, timeout_s: float) -> dict |
             if world.get("v") != SCHEMA_VERSION:
                 raise ValueError(f"schema version {world.get('v')!r}")
             world = {k: world[k] for k in ("name", "bounds", "obstacles", "safety_radius", "start")}
-        except (ValueError, AttributeError, KeyError) as exc:
+            start = (float(world["start"]["x"]), float(world["start"]["y"]))
+            line_clearance(world, start, start)  # every obstacle is one this planner can read
+        except (ValueError, AttributeError, KeyError, TypeError, IndexError) as exc:
             log.warning("world service sent an unusable world: %s", exc)
             return None
         log.info(
