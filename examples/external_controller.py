@@ -246,7 +246,7 @@ def control(tr: Tracker, x: float, y: float, yaw: float, dt: float, p: Params) -
     cx, cy = path.points[tr.index]
     tx, ty = _tangent(path, tr.index)
     cross_track = tx * (y - cy) - ty * (x - cx)  # positive left of the path
-    heading_error = _wrap(math.atan2(ty, tx) - yaw)
+    heading_error = _wrap(yaw - math.atan2(ty, tx))  # same sign as the product controller
     dist_goal = math.dist((x, y), path.goal)
     # Along-track distance still to go: the rest of the polyline, minus how far we are past point i.
     remaining = path.length - path.s[tr.index] - (tx * (x - cx) + ty * (y - cy))
