@@ -25,6 +25,7 @@ from turnpath_hil.bus.messages import (
     ContactEvent,
     GroundTruth,
     LaserScan,
+    LoadRequest,
     Odometry,
     PoseMsg,
     ResetRequest,
@@ -37,7 +38,7 @@ from turnpath_hil.bus.messages import (
     WorldMessage,
 )
 from turnpath_hil.nodes.common import ServiceError, call_service, wait_for_liveliness
-from turnpath_hil.nodes.sim_node import flat_encoder
+from turnpath_hil.nodes.sim_node import encode_scan, flat_encoder
 
 pytestmark = pytest.mark.slow
 
@@ -169,6 +170,8 @@ def test_flat_encoder_is_byte_identical_to_the_codec() -> None:
     assert flat_encoder(GroundTruth)(truth) == encode(truth)
     with pytest.raises(ValueError, match="JSON compliant"):
         flat_encoder(Odometry)(Odometry(7, 0.14, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    scan = LaserScan(10, 0.2, -math.pi, 2 * math.pi / 360, 3.5, tuple(0.12 + i / 97 for i in range(360)))
+    assert encode_scan(scan) == encode(scan)
 
 
 def test_lockstep_services_validation_and_sigterm(tmp_path: Path) -> None:
@@ -214,9 +217,10 @@ def test_lockstep_services_validation_and_sigterm(tmp_path: Path) -> None:
             b'{"v":1,"tick":1,"left_rad_s":1e308,"right_rad_s":0}',
             b"{" + b" " * 70_000 + b"}",
         ]
+        block = zenoh.CongestionControl.BLOCK  # a plain put may be dropped under load
         for payload in bad:
-            sim.session.put(sim.keys.cmd_wheels, payload)
-        sim.session.put(sim.keys.cmd_twist, b"[]")
+            sim.session.put(sim.keys.cmd_wheels, payload, congestion_control=block)
+        sim.session.put(sim.keys.cmd_twist, b"[]", congestion_control=block)
         before = drv.odometry[-1].tick
         drv.wait_tick(before + 20)
         counters = sim.status().counters
@@ -247,14 +251,31 @@ def test_lockstep_services_validation_and_sigterm(tmp_path: Path) -> None:
 
         # reset: back to the start, tick 0, odometry restarted there.
         drv.left = drv.right = 0.0
+        seen = len(drv.odometry)
         reply = decode(ServiceReply, sim.call("reset", encode(ResetRequest())))
         assert reply.ok and reply.tick == 0
         deadline = time.monotonic() + 10
-        while not (drv.odometry[-1].tick < 20 and drv.odometry[-1].x == 1.0):
+        while not any(o.tick == 0 for o in drv.odometry[seen:]):
             assert time.monotonic() < deadline, drv.odometry[-1]
-            time.sleep(0.005)
+            time.sleep(0.005)  # polling our own list
+        first = next(o for o in drv.odometry[seen:] if o.tick == 0)
+        assert (first.t, first.x, first.y, first.yaw, first.v_m_s) == (0.0, 1.0, 1.5, 0.0, 0.0)
         assert decode(ServiceReply, sim.call("pause")).ok
         assert sim.status().paused
+
+        # load: refused for a bad file (the scenario message) or suffix; a good one replaces the world.
+        missing = decode(ServiceReply, sim.call("load", encode(LoadRequest(str(tmp_path / "none.yaml")))))
+        assert (missing.ok, missing.error) == (False, f"scenario: {tmp_path / 'none.yaml'}: no such file")
+        wrong = decode(ServiceReply, sim.call("load", encode(LoadRequest("/etc/passwd"))))
+        assert not wrong.ok and wrong.error.startswith("bad_value: scenario files end in .yaml")
+        other = tmp_path / "other.yaml"
+        other.write_text(
+            SCENARIO.replace("name: box", "name: other").replace("[1.0, 1.5, 0.0]", "[0.5, 0.5, 0.0]")
+        )
+        assert decode(ServiceReply, sim.call("load", encode(LoadRequest(str(other))))).ok
+        assert decode(WorldMessage, sim.call("world")).start == PoseMsg(0.5, 0.5, 0.0)
+        status = sim.status()
+        assert (status.scenario, status.tick, status.paused) == ("other", 0, True)
         for c in (truth_sub, scan_sub, contacts):
             c.close()
 
