@@ -215,31 +215,33 @@ class ClearanceField:
         """
         c = np.asarray(center, dtype=float)
         reach = rho + R + tol
-        angles: list[NDArray[np.float64]] = []
+        bd = self.bounds
+        # Lines (base, unit direction): the walls moved in by R, then per nearby edge its two
+        # offset lines and the end lines of its rectangle (where a corner's own circle leaves the
+        # boundary of the inflated edge: the offset line only touches it there).
+        bases = [np.array([[bd.xmin + R, 0], [bd.xmax - R, 0], [0, bd.ymin + R], [0, bd.ymax - R]], float)]
+        dirs = [np.array([[0, 1], [0, 1], [1, 0], [1, 0]], float)]
+        # Circles (centre, radius): edge ends with R, circle obstacles with r + R.
+        centres = [self.circle_centers]
+        radii = [self.circle_radii + R]
         polys, a, b = self._near_edges(c, reach)
         if len(a):
             near = point_segment_distance(c[None, :], a, b) < reach
             a, b = a[near], b[near]
-            if len(a):
-                e = b - a
-                L = np.hypot(e[:, 0], e[:, 1])
-                u = e / L[:, None]
-                n = np.stack([-u[:, 1], u[:, 0]], axis=1)
-                for base in (a + R * n, a - R * n):
-                    angles.append(_circle_line_angles(c, rho, base, u))
-                # The end lines of each edge's rectangle: where a corner's own circle leaves the
-                # boundary of the inflated edge (the offset line only touches it there).
-                for base in (a, b):
-                    angles.append(_circle_line_angles(c, rho, base, n))
-                angles.append(_circle_circle_angles(c, rho, a, np.full(len(a), R)))
-                angles.append(_circle_circle_angles(c, rho, b, np.full(len(b), R)))
-        if len(self.circle_radii):
-            angles.append(_circle_circle_angles(c, rho, self.circle_centers, self.circle_radii + R))
-        bd = self.bounds
-        wall_base = np.array([[bd.xmin + R, 0], [bd.xmax - R, 0], [0, bd.ymin + R], [0, bd.ymax - R]], float)
-        wall_dir = np.array([[0, 1], [0, 1], [1, 0], [1, 0]], float)
-        angles.append(_circle_line_angles(c, rho, wall_base, wall_dir))
-        brk = np.unique(np.mod(np.concatenate(angles), 2 * np.pi)) if angles else np.zeros(0)
+            e = b - a
+            u = e / np.hypot(e[:, 0], e[:, 1])[:, None]
+            n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+            bases += [a + R * n, a - R * n, a, b]
+            dirs += [u, u, n, n]
+            centres += [a, b]
+            radii += [np.full(2 * len(a), R)]
+        angles = np.concatenate(
+            [
+                _circle_line_angles(c, rho, np.concatenate(bases), np.concatenate(dirs)),
+                _circle_circle_angles(c, rho, np.concatenate(centres), np.concatenate(radii)),
+            ]
+        )
+        brk = np.unique(np.mod(angles, 2 * np.pi))
         if len(brk) == 0:
             free = self._local_clearance(c[None, :] + rho * np.array([[1.0, 0.0]]), polys, a, b)[0] >= R - tol
             return np.array([[0.0, 2 * np.pi]]) if free else np.zeros((0, 2))
