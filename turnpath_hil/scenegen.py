@@ -19,15 +19,15 @@ __all__ = ["random_polygon", "random_world", "scenario_dict", "write_scenario"]
 def random_polygon(
     rng: np.random.Generator, center: tuple[float, float], radius: float, convex: bool = False
 ) -> PolygonObstacle:
-    """A simple polygon of 3-7 vertices around ``center``, star-shaped (so never self-intersecting).
+    """A simple polygon of 3-7 vertices around ``center`` (convex or not, never self-intersecting).
 
     >>> p = random_polygon(np.random.default_rng(1), (0.0, 0.0), 1.0)
     >>> 3 <= len(p.points) <= 7
     True
     """
     n = int(rng.integers(3, 8))
-    angles = np.sort(rng.uniform(0, 2 * math.pi, n))
-    # Keep the angular gaps below π so the centre stays inside (a proper star polygon).
+    # Strictly increasing vertex angles around the centre: the polygon is simple, and for n >= 4
+    # every angular gap is below π so it is star-shaped around its centre.
     angles = np.linspace(0, 2 * math.pi, n, endpoint=False) + rng.uniform(0, 2 * math.pi / n * 0.6, n)
     radii = np.full(n, radius) if convex else radius * rng.uniform(0.45, 1.0, n)
     pts = tuple(
