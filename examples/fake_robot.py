@@ -33,6 +33,9 @@ def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
     conf.insert_json5("connect/endpoints", json.dumps(connect))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    if not listen:  # a client keeps retrying its router instead of failing when started first
+        conf.insert_json5("connect/timeout_ms", "-1")
+        conf.insert_json5("connect/exit_on_failure", "false")
     return conf
 
 
@@ -100,7 +103,7 @@ def main() -> int:
         odom = session.declare_publisher(f"{ns}/odom")
         truth = session.declare_publisher(f"{ns}/ground_truth")
         clock = session.declare_publisher(f"{args.prefix}/sim/clock")
-        session.liveliness().declare_token(f"{args.prefix}/alive/sim")
+        token = session.liveliness().declare_token(f"{args.prefix}/alive/sim")  # alive while referenced
         while not stop.is_set() and (args.max_ticks == 0 or tick < args.max_ticks):
             t = tick * dt
             v, w = r * (left + right) / 2.0, r * (right - left) / sep  # eq. 8 and 12 (θ̇ = (v_R − v_L) / 2a)
@@ -124,6 +127,7 @@ def main() -> int:
                 y -= v / w * (math.cos(yaw + w * dt) - math.cos(yaw))
             yaw = (yaw + w * dt + math.pi) % (2 * math.pi) - math.pi
             tick += 1
+        token.undeclare()
     finally:
         session.close()
     return 0

@@ -93,9 +93,10 @@ def _load(path: Path) -> RobotModel:
         child = joint.find("child")
         link = links.get(child.get("link") if child is not None else None)
         geom = link.find("collision/geometry") if link is not None else None
-        if geom is None or geom.find("cylinder") is None:
-            raise RobotModelError(f"{path}: the link of {joint_name!r} needs a cylinder collision shape")
-        radius = float(geom.find("cylinder").get("radius", "nan"))
+        shape = None if geom is None else (geom.find("sphere") if geom.find("sphere") is not None else geom.find("cylinder"))
+        if shape is None:
+            raise RobotModelError(f"{path}: the link of {joint_name!r} needs a sphere or cylinder collision shape")
+        radius = float(shape.get("radius", "nan"))
         limit = joint.find("limit")
         if limit is None:
             raise RobotModelError(f"{path}: {joint_name!r} needs <limit effort=... velocity=...>")

@@ -276,7 +276,7 @@ def query(
     """("ok", payload) or ("err", payload) of the first reply; ("none", b"") when nobody answered.
 
     Without ``consolidate`` replies are handed over as they arrive (no consolidation), so a server
-    that answers but never ends its query (see the strict xfail below) is still tested on its answer.
+    that answers but never ends its query is still tested on its answer.
     """
     mode = zenoh.ConsolidationMode.AUTO if consolidate else zenoh.ConsolidationMode.NONE
     for reply in session.get(key, payload=payload, timeout=timeout_s, consolidation=mode):
@@ -289,11 +289,6 @@ def query(
 def rejected(counters: dict[str, int], key: str, reason: str) -> int:
     """The count for (key, reason), under the documented name ``rejected:<key>:<reason>``."""
     return counters.get(f"rejected:{key}:{reason}", 0)
-
-
-def rejected_any_name(counters: dict[str, int], key: str, reason: str) -> int:
-    """Like :func:`rejected`, also accepting a bare ``<key>:<reason>`` (see the strict xfail below)."""
-    return max(rejected(counters, key, reason), counters.get(f"{key}:{reason}", 0))
 
 
 # ---- planner (turnpath-hil planner) ----------------------------------------------------------------
@@ -369,29 +364,19 @@ def test_planner_rejects_every_documented_error_case(tmp_path: Path) -> None:
         for key, cases in ((k.goal, GOAL_CASES), (k.odom, ODOM_CASES), (k.plan_service, PLAN_CASES)):
             for _, _, reason in cases:
                 expected[(key, reason)] = expected.get((key, reason), 0) + 1
-        counted = {kr: rejected_any_name(status.counters, *kr) for kr in expected}
+        counted = {kr: rejected(status.counters, *kr) for kr in expected}
         assert counted == expected, status.counters
         for case, (kind, text) in replies.items():
             assert kind == "err" and text.decode().startswith("rejected:"), (case, kind, text)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner_node.py publishes RejectCounter.snapshot() as is: counters are "
-    "'<key>:<reason>', the protocol says 'rejected:<key>:<reason>'",
-)
 def test_planner_counters_use_the_documented_names(tmp_path: Path) -> None:
     with hub(tmp_path) as h:
         status, _ = _planner_with_rejections(h)
-        assert rejected(status.counters, h.keys.goal, "not_json") == 1, status.counters
+        sent = sum(1 for _, _, reason in GOAL_CASES if reason == "not_json")
+        assert rejected(status.counters, h.keys.goal, "not_json") == sent, status.counters
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner_node.py spin() keeps the answered zenoh.Query referenced, so its "
-    "query never ends: a plain get sees a 'Timeout' error first and the answer only "
-    "after its own timeout",
-)
 def test_planner_answers_a_plain_query_with_its_reply_first(tmp_path: Path) -> None:
     with hub(tmp_path) as h:
         _planner(h, str(FIG9A))
@@ -429,7 +414,7 @@ def test_planner_takes_the_world_from_the_world_service_and_counts_a_bad_one(tmp
             path = paths.wait_for(lambda p: p.goal_seq == 3)
             assert path.status == "ok" and path.length == pytest.approx(math.dist((0.5, 0.5), (2.5, 2.5)))
             status = statuses.wait_for(lambda s: s.world == "served-by-test")
-            assert rejected_any_name(status.counters, k.sim_service("world"), "not_json") >= 1, (
+            assert rejected(status.counters, k.sim_service("world"), "not_json") >= 1, (
                 status.counters
             )
             h.assert_running("planner")
@@ -515,11 +500,6 @@ def test_controller_ignores_every_documented_error_case_and_keeps_working(tmp_pa
         h.assert_running("controller")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="controller_node.py _take_path switches to any seq != the current one; the "
-    "protocol says a controller follows the highest seq",
-)
 def test_controller_follows_the_highest_path_seq(tmp_path: Path) -> None:
     with hub(tmp_path) as h:
         k = h.keys

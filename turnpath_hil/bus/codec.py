@@ -253,8 +253,13 @@ class RejectCounter:
             return sum(self._counts.values())
 
     def snapshot(self) -> dict[str, int]:
+        """Counts keyed ``<key>:<reason>``."""
         with self._lock:
             return dict(self._counts)
+
+    def status_counters(self) -> dict[str, int]:
+        """Counts keyed ``rejected:<key>:<reason>``, the names status messages carry."""
+        return {f"rejected:{tag}": n for tag, n in self.snapshot().items()}
 
     def decoder(self, cls: type[T], key: str) -> Callable[[bytes], T | None]:
         """A function decoding payloads of ``cls`` received on ``key``; None (counted) on rejection."""

@@ -48,11 +48,14 @@ class ControlParams:
     wheel_margin: float = 0.9  # use at most this share of the motor's top speed
     k_cross: float = 64.0  # [1/m²]
     k_heading: float = 3.6  # [1/s]
-    curvature_preview_s: float = 0.0  # [s] look ahead for the curvature feed-forward
+    curvature_preview_s: float = 0.05  # [s] feed-forward curvature this far ahead (the wheel ramp takes ~0.1 s)
     align_enter_rad: float = 0.5  # turn on the spot first when the heading error exceeds this
     align_exit_rad: float = 0.03
     align_gain: float = 4.0  # [1/s]
     max_turn_rate_rad_s: float = 2.5
+    # Wheel set-points change by at most this much per second: a step in wheel speed makes the
+    # tyres slip (the motors out-torque the traction), and slip is what wheel odometry cannot see.
+    max_wheel_accel_rad_s2: float = 25.0
     goal_tolerance_m: float = 0.005
     min_speed_m_s: float = 0.01  # creep speed so the braking profile reaches the goal
 
@@ -80,6 +83,8 @@ class ControllerState:
     segment_index: int = 0
     speed_m_s: float = 0.0  # last commanded forward speed
     mode: Mode = "idle"
+    left_rad_s: float = 0.0  # last wheel set-points, for the wheel acceleration limit
+    right_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -96,10 +101,28 @@ class ControlOutput:
     remaining_m: float
 
 
+def _limit_wheels(state: ControllerState, left: float, right: float, params: ControlParams) -> tuple[float, float]:
+    step = params.max_wheel_accel_rad_s2 * params.dt_s
+    return (
+        min(max(left, state.left_rad_s - step), state.left_rad_s + step),
+        min(max(right, state.right_rad_s - step), state.right_rad_s + step),
+    )
+
+
+def _emit(state: ControllerState, params: ControlParams, left: float, right: float, mode: Mode, seg: int,
+          cross: float, head: float, dist: float, remaining: float, speed: float) -> tuple[ControlOutput, ControllerState]:
+    left, right = _limit_wheels(state, left, right, params)
+    r, sep = params.wheel_radius_m, params.wheel_separation_m
+    v, w = r * (left + right) / 2.0, r * (right - left) / sep
+    out = ControlOutput(left, right, v, w, mode, seg, cross, head, dist, remaining)
+    return out, replace(state, speed_m_s=min(speed, max(v, 0.0)), mode=mode, left_rad_s=left, right_rad_s=right)
+
+
 def _stop(state: ControllerState, mode: Mode, seg: int = -1, cross: float = 0.0, head: float = 0.0,
           dist: float = 0.0, remaining: float = 0.0) -> tuple[ControlOutput, ControllerState]:
+    """Zero wheel speeds: from standstill at once, from motion along the wheel acceleration limit."""
     out = ControlOutput(0.0, 0.0, 0.0, 0.0, mode, seg, cross, head, dist, remaining)
-    return out, replace(state, speed_m_s=0.0, mode=mode)
+    return out, replace(state, speed_m_s=0.0, mode=mode, left_rad_s=0.0, right_rad_s=0.0)
 
 
 def _speed_limit(track: PathTrack, s: float, params: ControlParams) -> float:
@@ -143,8 +166,8 @@ def control_step(
     if aligning and abs(heading_error) > params.align_exit_rad:
         w = max(-params.max_turn_rate_rad_s, min(params.max_turn_rate_rad_s, -params.align_gain * heading_error))
         left, right = twist_to_wheels(0.0, w, params.wheel_radius_m, params.wheel_separation_m)
-        out = ControlOutput(left, right, 0.0, w, "align", p.index, p.cross_track_m, heading_error, dist_goal, remaining)
-        return out, replace(state, speed_m_s=0.0, mode="align")
+        return _emit(state, params, left, right, "align", p.index, p.cross_track_m, heading_error, dist_goal,
+                     remaining, 0.0)
 
     v = min(_speed_limit(track, p.s, params), state.speed_m_s + params.max_accel_m_s2 * params.dt_s)
     v *= max(0.0, math.cos(heading_error))  # do not drive fast while pointing away from the path
@@ -161,5 +184,4 @@ def control_step(
         scale = cap / peak
         left, right, v, w = left * scale, right * scale, v * scale, w * scale
     mode: Mode = "arc" if isinstance(track.segments[p.index], ArcSegment) else "line"
-    out = ControlOutput(left, right, v, w, mode, p.index, p.cross_track_m, heading_error, dist_goal, remaining)
-    return out, replace(state, speed_m_s=v, mode=mode)
+    return _emit(state, params, left, right, mode, p.index, p.cross_track_m, heading_error, dist_goal, remaining, v)

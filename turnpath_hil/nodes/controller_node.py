@@ -75,8 +75,8 @@ class ControllerNode:
 
     def _take_path(self) -> None:
         msg = self._path.take(0.0)
-        if msg is None or msg.seq == self.path_seq:
-            return
+        if msg is None or msg.seq <= self.path_seq:
+            return  # follow the newest plan only
         self.path_seq = msg.seq
         self.path_status = msg.status
         self.track = PathTrack.of(segments_of(msg)) if msg.status == "ok" and msg.segments else None

@@ -195,6 +195,9 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
     if goal is None:
         raise TurnpathError(f"{sc.source}: goal: the scenario names no goal; pass --goal X Y")
     show = not args.quiet and not args.json and sys.stderr.isatty()
+    # Our own simulator starts paused and is resumed once every part is up, so no tick passes
+    # (and no watchdog fires) while the others are still starting.
+    args.start_paused = args.sim == "internal"
     t_wall = time.monotonic()
     drive_started: tuple[float, float] | None = None  # (wall, sim) when the goal first went out
     drive_ended = t_wall
@@ -220,8 +223,8 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
                 if not wait_for_liveliness(session, key, limit, stop):
                     dead = children.dead()
                     raise TurnpathError(f"{role} did not come up within {limit:.0f} s" + (f" ({', '.join(dead)} exited)" if dead else ""))
-            if args.start_paused:
-                call_service(session, keys.sim_service("resume"), timeout_s=2.0)
+            if args.start_paused and call_service(session, keys.sim_service("resume"), timeout_s=5.0) is None:
+                raise TurnpathError("the simulator did not answer the resume service")
             goal_sent_wall = 0.0
             path: PathMessage | None = None
             reached = False
@@ -248,7 +251,7 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
                     outcome, reached = "reached", True
                     break
                 t_sim = last.t if last is not None else 0.0
-                if t_sim > args.timeout:
+                if drive_started is not None and t_sim - drive_started[1] > args.timeout:
                     outcome, reason = "timeout", f"goal not reached after {args.timeout:g} s of sim time"
                     break
                 if now > deadline_wall:
@@ -325,7 +328,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--planner", choices=("internal", "external"), default="internal",
                    help="external: leave the planner role to outside code")
     p.add_argument("--speed", type=float, default=0.25, help="controller cruise speed [m/s]")
-    p.add_argument("--timeout", type=float, default=120.0, help="give up after this much sim time [s]")
+    p.add_argument("--timeout", type=float, default=120.0,
+                   help="give up after this much sim time [s] from the goal being sent")
     p.add_argument("--wall-timeout", type=float, default=300.0, help="give up after this much wall time [s]")
     p.add_argument("--start-timeout", type=float, default=30.0, help="wall seconds for the parts to come up")
     p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")

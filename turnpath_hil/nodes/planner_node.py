@@ -78,15 +78,19 @@ class PlannerNode:
 
     # ---- work, all on the owning thread ----------------------------------------------------
 
-    def _plan(self, start: tuple[float, float], goal: tuple[float, float], goal_seq: int) -> PathMessage:
+    def _plan(self, start: tuple[float, float], goal: tuple[float, float], goal_seq: int, *,
+              publish: bool = True) -> PathMessage:
+        """Plan; published plans take the next ``seq``, service answers carry seq 0."""
         assert self.world is not None
         world = world_of(self.world)
         R = self.world.safety_radius
         result = plan(world, start, goal, R, prepared=prepare(world, R))
         self.plans += 1
         self.last_ms = result.planning_ms
-        self.seq += 1
-        return path_message(result, seq=self.seq, goal_seq=goal_seq, start=start, goal=goal, safety_radius=R)
+        if publish:
+            self.seq += 1
+        return path_message(result, seq=self.seq if publish else 0, goal_seq=goal_seq, start=start, goal=goal,
+                            safety_radius=R)
 
     def _robot_xy(self) -> tuple[float, float]:
         odom = self._odom.peek()
@@ -107,7 +111,8 @@ class PlannerNode:
     def publish_status(self) -> None:
         state = "ready" if self.world is not None else "waiting_world"
         name = self.world.name if self.world is not None else ""
-        self._publish_status(encode(PlannerStatus(state, name, self.plans, self.last_ms, self.rejects.snapshot())))
+        self._publish_status(encode(PlannerStatus(state, name, self.plans, self.last_ms,
+                                                       self.rejects.status_counters())))
 
     def _answer(self, query: zenoh.Query) -> None:
         key = str(query.key_expr)
@@ -125,7 +130,7 @@ class PlannerNode:
             self.rejects.add(key, exc.reason, exc.detail)
             query.reply_err(f"rejected: {exc}".encode())
             return
-        query.reply(self.keys.plan_service, encode(self._plan(request.start, request.goal, 0)))
+        query.reply(self.keys.plan_service, encode(self._plan(request.start, request.goal, 0, publish=False)))
 
     def refresh_world(self, from_sim: bool) -> bool:
         """Re-read the world from the simulator; True when it changed (or first arrived)."""
@@ -158,7 +163,7 @@ class PlannerNode:
                 next_poll = now + WORLD_POLL_S
                 if self.refresh_world(world_from_sim):
                     self.replan()
-                    self.publish_status()
+                self.publish_status()  # once a second too, so rejection counts show without a plan
             goal = self._goal.take(0.0)
             if goal is not None:
                 self.goal = goal
@@ -169,7 +174,10 @@ class PlannerNode:
                 query = self._queries.get(timeout=0.02)
             except queue.Empty:
                 continue
-            self._answer(query)
+            try:
+                self._answer(query)
+            finally:
+                query.drop()  # finalise now: the querier's get() ends without waiting for its timeout
 
     def close(self) -> None:
         self._token.undeclare()
