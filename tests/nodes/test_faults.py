@@ -1,0 +1,555 @@
+"""Faults and hostile input with real processes: controller killed or hung, a flood of malformed
+messages, and determinism across fresh runs.
+
+The test starts the parts itself (no launcher) so it can kill one: the PyBullet simulator
+listening on a free loopback port, the planner and the controller connecting to it. The test's
+own session is the operator: it sends the goal, resumes the paused simulator once the path is
+out (so every run starts its tick 0 with the same path), and records every tick's ground truth,
+odometry, wheel command, watchdog event and controller status.
+
+Timings are never asserted: sim-time quantities (ticks) are, and wall-clock figures are printed
+(``-s``) for docs/reliability.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from tests.conftest import REPO, SCENARIOS, free_port
+from tests.nodes.test_sockets import sockets_of, violations
+from turnpath_hil.bus import BusConfig, Keys, close_bounded, decode, encode
+from turnpath_hil.bus.messages import (
+    ContactEvent,
+    ControllerStatus,
+    GoalRequest,
+    GroundTruth,
+    Odometry,
+    PathMessage,
+    PlannerStatus,
+    SimStatus,
+    WatchdogEvent,
+    WheelCommand,
+)
+from turnpath_hil.bus.session import zenoh_config
+from turnpath_hil.errors import MessageError
+from turnpath_hil.nodes.common import call_service, wait_for_liveliness
+from turnpath_hil.scenario import load_scenario
+
+pytestmark = pytest.mark.slow
+
+SCENARIO = SCENARIOS / "paper" / "fig9a.yaml"
+CONTROL_HZ = 50
+CMD_TIMEOUT_S = 0.25  # the simulator's default watchdog
+WAIT_S = 120.0  # hang guard for any one wait (never a timing claim)
+FLOOD_PER_KEY = 10_000
+
+
+def wait_until(cond: threading.Condition, predicate: Callable[[], bool], timeout: float = WAIT_S) -> bool:
+    with cond:
+        return cond.wait_for(predicate, timeout)
+
+
+class Part:
+    """One node process (``python -m turnpath_hil.cli ROLE ...``), logging to a file."""
+
+    def __init__(self, name: str, argv: list[str], log_dir: Path) -> None:
+        self.name = name
+        self.log = log_dir / f"{name}.log"
+        with open(self.log, "wb") as out:
+            self.proc = subprocess.Popen([sys.executable, "-m", "turnpath_hil.cli", *argv], cwd=REPO,
+                                         stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def rss_kb(self) -> int:
+        for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+        raise AssertionError(f"{self.name}: no VmRSS")
+
+    def stop(self) -> None:
+        """SIGCONT (in case it was stopped), SIGTERM, then SIGKILL; always reaped."""
+        if self.proc.poll() is None:
+            os.kill(self.pid, signal.SIGCONT)
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+    def tail(self) -> str:
+        return self.log.read_text(errors="replace")[-1500:] if self.log.exists() else ""
+
+
+@dataclass
+class Record:
+    """What the operator saw, by tick. Callbacks only append under the condition's lock."""
+
+    cond: threading.Condition = field(default_factory=threading.Condition)
+    truth: dict[int, bytes] = field(default_factory=dict)  # raw payloads: hashed as they came
+    truth_msgs: dict[int, GroundTruth] = field(default_factory=dict)
+    odom: dict[int, Odometry] = field(default_factory=dict)
+    commands: list[WheelCommand] = field(default_factory=list)
+    watchdogs: list[WatchdogEvent] = field(default_factory=list)
+    statuses: list[ControllerStatus] = field(default_factory=list)
+    contacts: list[ContactEvent] = field(default_factory=list)
+    paths: list[PathMessage] = field(default_factory=list)
+    planner: list[PlannerStatus] = field(default_factory=list)
+
+    def last_tick(self) -> int:
+        return max(self.truth, default=-1)
+
+    def done(self, after: int = -1) -> ControllerStatus | None:
+        return next((s for s in self.statuses if s.mode == "done" and s.tick > after), None)
+
+    def trajectory_hash(self, upto: int) -> str:
+        """SHA-256 of every tick's ground-truth payload for ticks 0..upto (all must be there)."""
+        missing = [k for k in range(upto + 1) if k not in self.truth]
+        assert not missing, f"ground truth missing for ticks {missing[:10]}..."
+        digest = hashlib.sha256()
+        for k in range(upto + 1):
+            digest.update(self.truth[k])
+        return digest.hexdigest()
+
+
+class Loop:
+    """Simulator + planner + controller as separate processes, and the operator's session."""
+
+    def __init__(self, tmp: Path, *, tick_deadline_s: float) -> None:
+        self.tmp = tmp
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.keys = Keys(f"t{uuid.uuid4().hex[:8]}")
+        self.bus = ["--prefix", self.keys.prefix]
+        self.tick_deadline_s = tick_deadline_s
+        self.scenario = load_scenario(SCENARIO)
+        self.parts: dict[str, Part] = {}
+        self.rec = Record()
+        self.session: zenoh.Session | None = None
+        self._entities: list[object] = []
+        self._controllers = 0
+
+    # -- processes --------------------------------------------------------------------------
+    def start_sim(self) -> Part:
+        self.parts["sim"] = Part("sim", ["sim", str(SCENARIO), "--listen", self.endpoint, *self.bus,
+                                         "--start-paused", "--lidar-rate", "0",
+                                         "--tick-deadline", str(self.tick_deadline_s)], self.tmp)
+        return self.parts["sim"]
+
+    def start_planner(self) -> Part:
+        self.parts["planner"] = Part("planner", ["planner", "--connect", self.endpoint, *self.bus], self.tmp)
+        return self.parts["planner"]
+
+    def start_controller(self) -> Part:
+        self._controllers += 1
+        name = f"controller{self._controllers}"
+        self.parts[name] = Part(name, ["controller", "--connect", self.endpoint, *self.bus], self.tmp)
+        return self.parts[name]
+
+    # -- the operator's session ---------------------------------------------------------------
+    def connect(self) -> zenoh.Session:
+        conf = zenoh_config(BusConfig(connect=(self.endpoint,)))
+        conf.insert_json5("connect/timeout_ms", "60000")  # bounded: fail, not hang, if the sim never listens
+        conf.insert_json5("connect/exit_on_failure", "true")
+        self.session = s = zenoh.open(conf)
+        k, rec = self.keys, self.rec
+
+        def sink(cls: type, store: Callable[[object, bytes], None]) -> Callable[[zenoh.Sample], None]:
+            def on_sample(sample: zenoh.Sample) -> None:
+                raw = sample.payload.to_bytes()
+                try:
+                    msg = decode(cls, raw)
+                except MessageError:
+                    return  # the flood test's own garbage on keys we also watch
+                with rec.cond:
+                    store(msg, raw)
+                    rec.cond.notify_all()
+            return on_sample
+
+        def truth(m: GroundTruth, raw: bytes) -> None:
+            rec.truth[m.tick] = raw
+            rec.truth_msgs[m.tick] = m
+
+        subscriptions = {
+            k.ground_truth: (GroundTruth, truth),
+            k.odom: (Odometry, lambda m, _r: rec.odom.__setitem__(m.tick, m)),
+            k.cmd_wheels: (WheelCommand, lambda m, _r: rec.commands.append(m)),
+            k.watchdog: (WatchdogEvent, lambda m, _r: rec.watchdogs.append(m)),
+            k.controller_status: (ControllerStatus, lambda m, _r: rec.statuses.append(m)),
+            k.contacts: (ContactEvent, lambda m, _r: rec.contacts.append(m)),
+            k.path: (PathMessage, lambda m, _r: rec.paths.append(m)),
+            k.planner_status: (PlannerStatus, lambda m, _r: rec.planner.append(m)),
+        }
+        self._entities = [s.declare_subscriber(key, sink(cls, store))
+                          for key, (cls, store) in subscriptions.items()]
+        return s
+
+    def wait_alive(self, key: str) -> None:
+        assert self.session is not None
+        assert wait_for_liveliness(self.session, key, WAIT_S), f"{key} never came up\n{self._tails()}"
+
+    def start_all(self) -> None:
+        """Start the three parts, wait for them, send the goal, wait for its path, resume time."""
+        self.start_sim()
+        self.start_planner()
+        self.start_controller()
+        self.connect()
+        for key in (self.keys.alive_sim, self.keys.alive_planner, self.keys.alive_controller):
+            self.wait_alive(key)
+        self.send_goal(seq=1)
+        self.resume()
+
+    def send_goal(self, seq: int) -> PathMessage:
+        assert self.session is not None and self.scenario.goal is not None
+        gx, gy = self.scenario.goal
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline:  # resent until the planner answers (it may be starting)
+            self.session.put(self.keys.goal, encode(GoalRequest(gx, gy, seq=seq)))
+            if wait_until(self.rec.cond, lambda: any(p.goal_seq == seq for p in self.rec.paths), 1.0):
+                path = next(p for p in self.rec.paths if p.goal_seq == seq)
+                assert path.status == "ok", path
+                return path
+        raise AssertionError(f"no path for goal {seq}\n{self._tails()}")
+
+    def call(self, service: str) -> bytes:
+        assert self.session is not None
+        reply = call_service(self.session, self.keys.sim_service(service), timeout_s=10.0)
+        assert reply is not None, f"no reply from {service}"
+        return reply
+
+    def resume(self) -> None:
+        assert json.loads(self.call("resume"))["ok"] is True
+
+    def status(self) -> SimStatus:
+        return decode(SimStatus, self.call("status"))
+
+    def wait_for(self, predicate: Callable[[Record], bool], what: str) -> None:
+        ok = wait_until(self.rec.cond, lambda: predicate(self.rec))
+        assert ok, f"timed out waiting for {what}\n{self._tails()}"
+
+    def wait_done(self, after: int = -1) -> ControllerStatus:
+        self.wait_for(lambda r: r.done(after) is not None or bool(r.contacts), "the goal")
+        assert not self.rec.contacts, self.rec.contacts[:3]
+        done = self.rec.done(after)
+        assert done is not None
+        return done
+
+    def distance_to_goal(self, tick: int) -> float:
+        # each key has its own callback thread: the status saying "done" may come before that tick's pose
+        self.wait_for(lambda r: tick in r.truth_msgs, f"the ground truth of tick {tick}")
+        g = self.rec.truth_msgs[tick]
+        assert self.scenario.goal is not None
+        return math.dist((g.x, g.y), self.scenario.goal)
+
+    def _tails(self) -> str:
+        return "\n".join(f"--- {p.name} (alive={p.alive()}):\n{p.tail()}" for p in self.parts.values())
+
+    def close(self) -> None:
+        for part in reversed(list(self.parts.values())):
+            part.stop()
+        if self.session is not None:
+            for entity in self._entities:
+                entity.undeclare()  # type: ignore[attr-defined]
+            close_bounded(self.session)
+
+
+@contextmanager
+def loop(tmp_path: Path, *, tick_deadline_s: float = 0.5) -> Iterator[Loop]:
+    run = Loop(tmp_path, tick_deadline_s=tick_deadline_s)
+    try:
+        yield run
+    finally:
+        run.close()
+    leftovers = [p.name for p in run.parts.values() if p.alive()]
+    assert leftovers == [], leftovers
+
+
+# ---- controller faults -----------------------------------------------------------------------
+
+
+def _robot_has_moved(run: Loop, metres: float) -> Callable[[Record], bool]:
+    start = (run.scenario.start.x, run.scenario.start.y)
+
+    def moved(rec: Record) -> bool:
+        tick = rec.last_tick()
+        return tick >= 0 and math.dist((rec.truth_msgs[tick].x, rec.truth_msgs[tick].y), start) >= metres
+
+    return moved
+
+
+def _check_watchdog_stop(run: Loop, controller: Part, t_fault_wall: float) -> WatchdogEvent:
+    """After the controller went silent: one watchdog event, at the first tick past the timeout
+    since its last command; wheels at zero; the simulator still stepping."""
+    run.wait_for(lambda r: bool(r.watchdogs), "a watchdog event")
+    t_event_wall = time.monotonic()
+    event = run.rec.watchdogs[0]
+    with run.rec.cond:
+        last_cmd = max(c.tick for c in run.rec.commands)
+    idle_ticks = event.tick - last_cmd
+    assert event.idle_s == pytest.approx(idle_ticks / CONTROL_HZ)
+    # docs/protocol.md: no valid command for --cmd-timeout -> zero; ticks are 1/50 s, so the first
+    # tick at which the silence reaches 0.25 s is 13 ticks (0.26 s) after the last command.
+    assert CMD_TIMEOUT_S <= event.idle_s < CMD_TIMEOUT_S + 1.0 / CONTROL_HZ, event
+    # the simulator keeps running; the wheels settle at zero and the robot stays put
+    run.wait_for(lambda r: r.last_tick() >= event.tick + 40 and event.tick + 40 in r.odom,
+                 "40 more ticks after the watchdog")
+    assert run.parts["sim"].alive()
+    settled = [run.rec.odom[k] for k in range(event.tick + 15, event.tick + 40)]
+    assert max(max(abs(o.left_rad_s), abs(o.right_rad_s)) for o in settled) < 0.05, settled[:3]
+    a, b = run.rec.truth_msgs[event.tick + 15], run.rec.truth_msgs[event.tick + 40]
+    assert math.dist((a.x, a.y), (b.x, b.y)) < 1e-3
+    odom, truth = run.rec.odom, run.rec.truth_msgs
+    drift = [math.dist((odom[k].x, odom[k].y), (truth[k].x, truth[k].y))
+             for k in (last_cmd, event.tick, event.tick + 40)]
+    print(f"\nodometry drift from ground truth at last command / watchdog / +40 ticks: "
+          f"{', '.join(f'{d * 1000:.1f} mm' for d in drift)}")
+    print(f"{controller.name}: last command tick {last_cmd}, watchdog at tick {event.tick} "
+          f"(idle {event.idle_s:.3f} s sim), detected {t_event_wall - t_fault_wall:.2f} s wall "
+          "after the fault")
+    return event
+
+
+def test_controller_killed_mid_run_stops_the_robot_and_a_new_one_takes_over(tmp_path: Path) -> None:
+    with loop(tmp_path, tick_deadline_s=0.1) as run:
+        run.start_all()
+        first = run.parts["controller1"]
+        run.wait_for(_robot_has_moved(run, 0.5), "the robot to drive 0.5 m")
+        os.kill(first.pid, signal.SIGKILL)
+        t_fault = time.monotonic()
+        first.proc.wait(10)
+        event = _check_watchdog_stop(run, first, t_fault)
+        assert run.status().counters["watchdog_events"] == 1
+        assert violations(sockets_of(run.parts["sim"].pid)) == []  # standalone sim: loopback only
+
+        second = run.start_controller()
+        run.wait_alive(run.keys.alive_controller)
+        done = run.wait_done(after=event.tick)
+        assert run.distance_to_goal(done.tick) <= 0.03
+        assert second.alive() and run.parts["sim"].alive()
+        print(f"{second.name} took over and reached the goal at tick {done.tick}, "
+              f"{run.distance_to_goal(done.tick) * 1000:.1f} mm from it")
+
+
+def _hang_the_controller(run: Loop) -> tuple[Part, WatchdogEvent]:
+    run.start_all()
+    controller = run.parts["controller1"]
+    run.wait_for(_robot_has_moved(run, 0.5), "the robot to drive 0.5 m")
+    os.kill(controller.pid, signal.SIGSTOP)  # alive for liveliness, silent on the bus
+    t_fault = time.monotonic()
+    try:
+        return controller, _check_watchdog_stop(run, controller, t_fault)
+    except BaseException:
+        os.kill(controller.pid, signal.SIGCONT)
+        raise
+
+
+def test_controller_hung_is_stopped_by_the_watchdog_and_a_new_one_takes_over(tmp_path: Path) -> None:
+    with loop(tmp_path, tick_deadline_s=0.1) as run:
+        hung, event = _hang_the_controller(run)
+        assert hung.alive()  # liveliness alone would still call it healthy
+        os.kill(hung.pid, signal.SIGKILL)
+        hung.proc.wait(10)
+        second = run.start_controller()
+        run.wait_alive(run.keys.alive_controller)
+        done = run.wait_done(after=event.tick)
+        assert run.distance_to_goal(done.tick) <= 0.03
+        assert len(run.rec.watchdogs) == 1 and second.alive()
+        print(f"{second.name} took over and reached the goal at tick {done.tick}, "
+              f"{run.distance_to_goal(done.tick) * 1000:.1f} mm from it")
+
+
+@pytest.mark.xfail(strict=True, reason="control/turning_mode.py:149 ramps from the last *commanded* speed: a "
+                   "controller resumed after a hang steps from standstill to cruise speed, the wheels slip "
+                   "and "
+                   "odometry drifts ~35 mm (ground-truth goal error ~35 mm > 30 mm)")
+def test_a_hung_controller_that_resumes_reaches_the_goal_as_accurately(tmp_path: Path) -> None:
+    with loop(tmp_path, tick_deadline_s=0.1) as run:
+        hung, event = _hang_the_controller(run)
+        os.kill(hung.pid, signal.SIGCONT)
+        done = run.wait_done(after=event.tick)
+        run.wait_for(lambda r: done.tick in r.odom, "odometry at the goal")
+        o, g = run.rec.odom[done.tick], run.rec.truth_msgs[done.tick]
+        error_mm, drift_mm = run.distance_to_goal(done.tick) * 1000, math.dist((o.x, o.y), (g.x, g.y)) * 1000
+        print(f"resumed controller: done at tick {done.tick}, {error_mm:.1f} mm from the goal, "
+              f"odometry {drift_mm:.1f} mm off the ground truth")
+        assert len(run.rec.watchdogs) == 1
+        assert run.distance_to_goal(done.tick) <= 0.03
+
+
+# ---- hostile input and determinism -------------------------------------------------------------
+
+
+def malformed_payloads(key_kind: str) -> list[bytes]:
+    """A cycle of inputs every decoder must reject; commands also carry stale and future ticks."""
+    garbage = [
+        b"", b"not json", b"\xff\xfe\x00", b"{", b"[]", b"null", b'{"v":1', b"[" * 5000,
+        b'{"v":2,"tick":5,"left_rad_s":0,"right_rad_s":0}',
+        b'{"tick":5,"x":1}',
+        b'{"v":1,"tick":NaN,"x":Infinity}',
+        b'{"v":1,"tick":5,"left_rad_s":1e308,"right_rad_s":0}',
+        b'{"v":1,"x":"1.0","y":2,"seq":true}',
+        b'{"v":1,"unknown":1}',
+        b'{"v":1,"v":1}',
+    ]
+    if key_kind == "cmd":  # well-formed, but not for the tick being run: rejected as stale/future
+        garbage += [b'{"v":1,"tick":1,"left_rad_s":9.0,"right_rad_s":-9.0}',
+                    b'{"v":1,"tick":1099511627776,"left_rad_s":9.0,"right_rad_s":-9.0}',
+                    b'{"v":1,"tick":1,"v_m_s":0.3,"w_rad_s":2.0}',
+                    b'{"v":1,"tick":1099511627776,"v_m_s":0.3,"w_rad_s":2.0}']
+    return garbage
+
+
+def _clean_run(tmp_path: Path, name: str) -> tuple[str, int]:
+    (tmp_path / name).mkdir()
+    with loop(tmp_path / name, tick_deadline_s=5.0) as run:
+        run.start_all()
+        done = run.wait_done()
+        assert run.distance_to_goal(done.tick) <= 0.03
+        assert run.status().counters.get("missed_deadlines", 0) == 0
+        return run.rec.trajectory_hash(done.tick), done.tick
+
+
+def test_three_fresh_lockstep_runs_have_identical_trajectories(tmp_path: Path) -> None:
+    runs = [_clean_run(tmp_path, f"run{i}") for i in range(3)]
+    print(f"\ntrajectory hashes (ticks to goal): {runs}")
+    assert len(set(runs)) == 1, runs
+
+
+@dataclass
+class FloodResult:
+    clean_hash: str
+    clean_ticks: int
+    flood_hash: str
+    done_tick: int
+    flood_ticks: tuple[int, int]  # the simulator's ticks when the first flood began and ended
+    sim_counters: dict[str, int]
+    planner_counters: dict[str, int]
+    keys: Keys
+    rss_mb: list[tuple[str, dict[str, float]]]  # (checkpoint, MB by process)
+
+    def growth_mb(self, since: str, until: str) -> dict[str, float]:
+        marks = dict(self.rss_mb)
+        return {name: marks[until][name] - marks[since][name] for name in marks[since]}
+
+
+FLOOD_ROUNDS = 3  # the first round is checked for effects; all three for memory growth
+REASONS = {"too_large", "not_json", "bad_version", "missing_field", "unknown_field", "bad_type", "not_finite",
+           "out_of_range", "bad_value", "stale_tick", "future_tick"}
+
+
+def _counted(counters: dict[str, int], key: str) -> int:
+    """Rejections counted for ``key``: tags ``rejected:<key>:<reason>`` (or ``<key>:<reason>``)."""
+    return sum(n for tag, n in counters.items()
+               if tag.removeprefix("rejected:").rsplit(":", 1)[0] == key and tag.rsplit(":", 1)[1] in REASONS)
+
+
+@pytest.fixture(scope="module")
+def flood(tmp_path_factory: pytest.TempPathFactory) -> FloodResult:
+    """A clean lockstep run, then the same run with FLOOD_ROUNDS x 10,000 malformed messages on
+    every subscribed key of the simulator, planner and controller, sent while it drives."""
+    tmp = tmp_path_factory.mktemp("flood")
+    clean_hash, clean_ticks = _clean_run(tmp, "clean")
+    (tmp / "flood").mkdir()
+    with loop(tmp / "flood", tick_deadline_s=5.0) as run:
+        run.start_all()
+        k = run.keys
+        targets = {k.cmd_wheels: "cmd", k.cmd_twist: "cmd", k.odom: "data", k.path: "data", k.goal: "data"}
+        run.wait_for(lambda r: r.last_tick() >= 5, "tick 5")  # tick 1 is stale from here on
+
+        def rss() -> dict[str, float]:
+            return {name: p.rss_kb() / 1024 for name, p in run.parts.items()}
+
+        marks = [("before", rss())]
+        assert run.session is not None
+        block, reliable = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
+        publishers = {key: run.session.declare_publisher(key, congestion_control=block, reliability=reliable)
+                      for key in targets}
+        first_tick = run.rec.last_tick()
+        ticks = (first_tick, first_tick)
+        for round_ in range(FLOOD_ROUNDS):
+            for i in range(FLOOD_PER_KEY):
+                for key, kind in targets.items():
+                    cycle = malformed_payloads(kind)
+                    publishers[key].put(cycle[i % len(cycle)])
+            if round_ == 0:
+                ticks = (first_tick, run.rec.last_tick())
+            marks.append((f"round{round_ + 1}", rss()))
+        for pub in publishers.values():
+            pub.undeclare()
+        done = run.wait_done()
+        marks.append(("done", rss()))
+        assert run.distance_to_goal(done.tick) <= 0.03
+        sim_counters = run.status().counters
+        total = FLOOD_ROUNDS * FLOOD_PER_KEY
+
+        def planner_counted(status: PlannerStatus) -> bool:
+            return all(_counted(status.counters, key) >= total for key in (k.goal, k.odom))
+
+        run.send_goal(seq=2)  # a replan makes the planner publish its status (and counters) again
+        wait_until(run.rec.cond, lambda: any(planner_counted(p) for p in run.rec.planner), 30.0)
+        planner_counters = run.rec.planner[-1].counters
+        result = FloodResult(clean_hash, clean_ticks, run.rec.trajectory_hash(done.tick), done.tick, ticks,
+                             sim_counters, planner_counters, k, marks)
+    print(f"\nflood: {FLOOD_ROUNDS} x {len(targets) * FLOOD_PER_KEY} messages on {len(targets)} keys; "
+          f"round 1 during ticks {ticks[0]}..{ticks[1]} of {result.done_tick}; "
+          f"RSS MB {[(m, {n: round(v, 1) for n, v in r.items()}) for m, r in marks]}")
+    return result
+
+
+def test_a_flood_of_malformed_messages_leaves_the_trajectory_unchanged(flood: FloodResult) -> None:
+    assert flood.flood_ticks[0] < flood.flood_ticks[1] < flood.done_tick, flood.flood_ticks  # mid-run
+    assert flood.done_tick == flood.clean_ticks
+    assert flood.flood_hash == flood.clean_hash
+    assert flood.sim_counters.get("missed_deadlines", 0) == 0
+
+
+def test_every_flooded_message_is_rejected_and_counted(flood: FloodResult) -> None:
+    k = flood.keys
+    total = FLOOD_ROUNDS * FLOOD_PER_KEY
+    for key in (k.cmd_wheels, k.cmd_twist):  # the simulator's subscriptions
+        assert _counted(flood.sim_counters, key) == total, flood.sim_counters
+    for key in (k.goal, k.odom):  # the planner's
+        assert _counted(flood.planner_counters, key) == total, flood.planner_counters
+    # the controller (odom, path) counts too, but publishes no counters: see docs/reliability.md
+    reasons: dict[str, int] = {}
+    for tag, n in [*flood.sim_counters.items(), *flood.planner_counters.items()]:
+        if ":" in tag and tag.rsplit(":", 1)[1] in REASONS:
+            reason = tag.rsplit(":", 1)[1]
+            reasons[reason] = reasons.get(reason, 0) + n
+    print(f"\nrejected by reason (simulator + planner): {dict(sorted(reasons.items()))}")
+
+
+def test_a_flood_leaks_no_memory(flood: FloodResult) -> None:
+    """Rounds 2 and 3 (20,000 more messages per key) add less than 10 MB to any process."""
+    growth = flood.growth_mb("round1", "done")
+    assert all(g < 10.0 for g in growth.values()), growth
+
+
+@pytest.mark.xfail(strict=True, reason="the first 10,000 per key raise RSS by ~20-50 MB once (a high-water "
+                   "mark, not a leak: later rounds add ~1 MB); the simulator's inbox (sim_node.py, "
+                   "queue.SimpleQueue) and Zenoh's receive queues are unbounded")
+def test_the_first_flood_grows_memory_by_less_than_10_mb(flood: FloodResult) -> None:
+    growth = flood.growth_mb("before", "round1")
+    assert all(g < 10.0 for g in growth.values()), growth
