@@ -47,6 +47,7 @@ class BusConfig:
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     config_file: Path | None = None
+    connect_timeout_s: float | None = None  # client mode: None retries for ever, else open fails after it
 
     @property
     def mode(self) -> str:
@@ -68,7 +69,8 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     conf.insert_json5("scouting/gossip/enabled", "false")
     # A client retries its router for ever instead of failing at start: peers may start in any order.
     if cfg.mode == "client":
-        conf.insert_json5("connect/timeout_ms", "-1")
+        timeout_ms = -1 if cfg.connect_timeout_s is None else int(cfg.connect_timeout_s * 1000)
+        conf.insert_json5("connect/timeout_ms", str(timeout_ms))
         conf.insert_json5("connect/exit_on_failure", "false")
     return conf
 

@@ -2,8 +2,10 @@
 OS processes on a private loopback Zenoh network, sends the goal, and ends when the goal is
 reached, on a collision, or on a timeout. Lockstep by default.
 
-The launcher's own session is the hub: it listens on a free 127.0.0.1 port and every part
-connects to it as a client, so nothing else opens a listening socket.
+The simulator is the hub: it listens on a free 127.0.0.1 port and the launcher, planner and
+controller connect to it as Zenoh clients, so commands and odometry cross one hop only and nothing
+else opens a listening socket. With ``--sim external`` the launcher listens instead, for the
+outside simulator or robot to connect to.
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ import argparse
 import json
 import logging
 import math
-import os
 import signal
 import socket
 import subprocess
@@ -21,6 +22,8 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from contextlib import ExitStack
 
 import zenoh
 from shapely.geometry import LineString, Point
@@ -34,7 +37,6 @@ from turnpath_hil.bus.messages import (
     GoalRequest,
     GroundTruth,
     PathMessage,
-    ServiceReply,
     WatchdogEvent,
 )
 from turnpath_hil.errors import TurnpathError
@@ -150,6 +152,7 @@ def _child_argv(role: str, args: argparse.Namespace, endpoint: str, keys: Keys) 
     base = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", args.child_log_level, role]
     bus = ["--connect", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
     if role == "sim":
+        bus[0] = "--listen"
         argv = [*base, str(args.scenario), *bus, "--mode", "realtime" if args.realtime else "lockstep"]
         if args.gui:
             argv.append("--gui")
@@ -187,10 +190,80 @@ def _progress(text: str, enabled: bool) -> None:
         sys.stderr.flush()
 
 
-def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Event) -> tuple[RunSummary, PathMessage | None, list[GroundTruth]]:
+@dataclass
+class _Drive:
+    outcome: str = "failed"  # reached | no_path | collision | timeout | interrupted | failed
+    reason: str = ""
+    started: tuple[float, float] | None = None  # (wall, sim) when the goal first went out
+    ended: float = 0.0  # wall
+
+
+def _drive(session: zenoh.Session, monitor: Monitor, children: Children, keys: Keys, goal: tuple[float, float],
+           args: argparse.Namespace, stop: threading.Event, t_wall: float, show: bool) -> _Drive:
+    """Wait for the parts, send the goal (resent until a path answers it), watch until the end."""
+    drive = _Drive()
+    external = [r for r in ("sim", "planner", "controller") if getattr(args, r) == "external"]
+    if external:
+        print(f"waiting for external {' and '.join(external)}: connect to the endpoint above, "
+              f"prefix {keys.prefix!r}, robot {keys.robot!r} (keys in docs/protocol.md)", file=sys.stderr, flush=True)
+    alive = {"sim": keys.alive_sim, "planner": keys.alive_planner, "controller": keys.alive_controller}
+    for role, key in alive.items():
+        limit = args.wall_timeout if role in external else args.start_timeout
+        if not wait_for_liveliness(session, key, limit, stop):
+            if stop.is_set():
+                drive.outcome, drive.reason = "interrupted", "stopped by a signal"
+                return drive
+            dead = children.dead()
+            raise TurnpathError(f"{role} did not come up within {limit:.0f} s" + (f" ({', '.join(dead)} exited)" if dead else ""))
+    if args.start_paused and call_service(session, keys.sim_service("resume"), timeout_s=5.0) is None:
+        raise TurnpathError("the simulator did not answer the resume service")
+    put_goal = declare_publisher(session, keys.goal)
+    goal_sent_wall = 0.0
+    deadline_wall = t_wall + args.wall_timeout
+    while not stop.is_set():
+        now = time.monotonic()
+        with monitor.lock:
+            path = monitor.path if monitor.path is not None and monitor.path.goal_seq == 1 else None
+            status = monitor.status
+            contact = monitor.contacts[0] if monitor.contacts else None
+            last = monitor.truth[-1] if monitor.truth else None
+        t_sim = last.t if last is not None else 0.0
+        if path is None and now - goal_sent_wall > 1.0:
+            put_goal(encode(GoalRequest(goal[0], goal[1], seq=1)))  # resent until a path answers it
+            goal_sent_wall = now
+            if drive.started is None:
+                drive.started = (now, t_sim)
+        if path is not None and path.status == "no_path":
+            drive.outcome, drive.reason = "no_path", path.reason
+        elif contact is not None:
+            drive.outcome, drive.reason = "collision", contact.other
+        elif path is not None and status is not None and status.path_seq == path.seq and status.mode == "done":
+            drive.outcome = "reached"
+        elif drive.started is not None and t_sim - drive.started[1] > args.timeout:
+            drive.outcome, drive.reason = "timeout", f"goal not reached after {args.timeout:g} s of sim time"
+        elif now > deadline_wall:
+            drive.outcome, drive.reason = "timeout", f"goal not reached after {args.wall_timeout:g} s of wall time"
+        elif children.dead():
+            drive.outcome, drive.reason = "failed", f"{', '.join(children.dead())} exited early"
+        else:
+            if last is not None:
+                togo = math.dist((last.x, last.y), goal)
+                _progress(f"sim {t_sim:6.2f} s  |  {togo:5.2f} m to goal  |  wall {now - t_wall:5.1f} s", show)
+            monitor.changed.wait(0.05)
+            monitor.changed.clear()
+            continue
+        break
+    else:
+        drive.outcome, drive.reason = "interrupted", "stopped by a signal"
+    drive.ended = time.monotonic()
+    return drive
+
+
+def run_closed_loop(sc: Scenario, args: argparse.Namespace,
+                    stop: threading.Event) -> tuple[RunSummary, PathMessage | None, list[GroundTruth]]:
+    """Start the parts, drive to the goal, stop every child; the summary and what was recorded."""
     keys = Keys(args.prefix, args.robot)
-    port = args.port or free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
     goal = tuple(args.goal) if args.goal else sc.goal
     if goal is None:
         raise TurnpathError(f"{sc.source}: goal: the scenario names no goal; pass --goal X Y")
@@ -198,80 +271,30 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
     # Our own simulator starts paused and is resumed once every part is up, so no tick passes
     # (and no watchdog fires) while the others are still starting.
     args.start_paused = args.sim == "internal"
+    logs = Path(args.log_dir) if args.log_dir else None
+    if logs is not None:
+        logs.mkdir(parents=True, exist_ok=True)
+    if args.sim == "internal":
+        bus = BusConfig(connect=(endpoint,), connect_timeout_s=args.start_timeout)
+    else:
+        bus = BusConfig(listen=(endpoint,))
+        print(f"listening on {endpoint} for the external simulator", file=sys.stderr, flush=True)
     t_wall = time.monotonic()
-    drive_started: tuple[float, float] | None = None  # (wall, sim) when the goal first went out
-    drive_ended = t_wall
     children = Children()
-    outcome, reason = "failed", ""
-    with open_session(BusConfig(listen=(endpoint,))) as session:
-        monitor = Monitor(session, keys)
-        put_goal = declare_publisher(session, keys.goal)
-        try:
-            roles = [r for r in ("sim", "planner", "controller") if getattr(args, r) == "internal"]
-            logs = Path(args.log_dir) if args.log_dir else None
-            if logs is not None:
-                logs.mkdir(parents=True, exist_ok=True)
-            for role in roles:
+    with ExitStack() as stack:
+        stack.callback(children.stop)
+        for role in ("sim", "planner", "controller"):
+            if getattr(args, role) == "internal":
                 children.start(role, _child_argv(role, args, endpoint, keys), logs / f"{role}.log" if logs else None)
-            external = [r for r in ("sim", "planner", "controller") if getattr(args, r) == "external"]
-            if external:
-                print(f"waiting for external {' and '.join(external)}: connect to {endpoint}, "
-                      f"prefix {keys.prefix!r}, robot {keys.robot!r} (keys in docs/protocol.md)", file=sys.stderr, flush=True)
-            alive = {"sim": keys.alive_sim, "planner": keys.alive_planner, "controller": keys.alive_controller}
-            for role, key in alive.items():
-                limit = args.wall_timeout if role in external else args.start_timeout
-                if not wait_for_liveliness(session, key, limit, stop):
-                    dead = children.dead()
-                    raise TurnpathError(f"{role} did not come up within {limit:.0f} s" + (f" ({', '.join(dead)} exited)" if dead else ""))
-            if args.start_paused and call_service(session, keys.sim_service("resume"), timeout_s=5.0) is None:
-                raise TurnpathError("the simulator did not answer the resume service")
-            goal_sent_wall = 0.0
-            path: PathMessage | None = None
-            reached = False
-            deadline_wall = t_wall + args.wall_timeout
-            while not stop.is_set():
-                now = time.monotonic()
-                with monitor.lock:
-                    path = monitor.path if monitor.path is not None and monitor.path.goal_seq == 1 else None
-                    status = monitor.status
-                    contacts = len(monitor.contacts)
-                    last = monitor.truth[-1] if monitor.truth else None
-                if path is None and now - goal_sent_wall > 1.0:
-                    put_goal(encode(GoalRequest(goal[0], goal[1], seq=1)))  # resent until answered
-                    goal_sent_wall = now
-                    if drive_started is None:
-                        drive_started = (now, last.t if last is not None else 0.0)
-                if path is not None and path.status == "no_path":
-                    outcome, reason = "no_path", path.reason
-                    break
-                if contacts:
-                    outcome, reason = "collision", monitor.contacts[0].other
-                    break
-                if path is not None and status is not None and status.path_seq == path.seq and status.mode == "done":
-                    outcome, reached = "reached", True
-                    break
-                t_sim = last.t if last is not None else 0.0
-                if drive_started is not None and t_sim - drive_started[1] > args.timeout:
-                    outcome, reason = "timeout", f"goal not reached after {args.timeout:g} s of sim time"
-                    break
-                if now > deadline_wall:
-                    outcome, reason = "timeout", f"goal not reached after {args.wall_timeout:g} s of wall time"
-                    break
-                dead = children.dead()
-                if dead:
-                    outcome, reason = "failed", f"{', '.join(dead)} exited early"
-                    break
-                if last is not None:
-                    togo = math.dist((last.x, last.y), goal)
-                    _progress(f"sim {t_sim:6.2f} s  |  {togo:5.2f} m to goal  |  wall {now - t_wall:5.1f} s", show)
-                monitor.changed.wait(0.05)
-                monitor.changed.clear()
-            else:
-                outcome, reason = "interrupted", "stopped by a signal"
-        finally:
-            drive_ended = time.monotonic()
-            children.stop()
-            monitor.close()
+        try:
+            session = stack.enter_context(open_session(bus))
+        except TurnpathError:
+            raise TurnpathError(f"the simulator did not come up on {endpoint} within {args.start_timeout:.0f} s") from None
+        monitor = Monitor(session, keys)
+        stack.callback(monitor.close)
+        if args.planner == "external" or args.controller == "external":
+            print(f"connect the external part to {endpoint}", file=sys.stderr, flush=True)
+        drive = _drive(session, monitor, children, keys, goal, args, stop, t_wall, show)  # type: ignore[arg-type]
     _progress("", show)
     if show:
         sys.stderr.write("\r")
@@ -279,12 +302,11 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
         truth = list(monitor.truth)
         n_contacts, n_watchdog = len(monitor.contacts), len(monitor.watchdogs)
         path = monitor.path
-    metrics = _measure(sc, path, truth)
     summary = RunSummary(
         scenario=sc.name,
-        reached=outcome == "reached",
-        outcome=outcome,
-        reason=reason,
+        reached=drive.outcome == "reached",
+        outcome=drive.outcome,
+        reason=drive.reason,
         sim_time_s=truth[-1].t if truth else 0.0,
         wall_time_s=time.monotonic() - t_wall,
         planned_length_m=path.length if path is not None else 0.0,
@@ -292,9 +314,9 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace, stop: threading.Even
         watchdog_events=n_watchdog,
         safety_radius_m=sc.safety_radius,
         ticks=truth[-1].tick if truth else 0,
-        drive_sim_s=(truth[-1].t - drive_started[1]) if truth and drive_started else 0.0,
-        drive_wall_s=(drive_ended - drive_started[0]) if drive_started else 0.0,
-        **metrics,
+        drive_sim_s=(truth[-1].t - drive.started[1]) if truth and drive.started else 0.0,
+        drive_wall_s=(drive.ended - drive.started[0]) if drive.started else 0.0,
+        **_measure(sc, path, truth),
     )
     return summary, path, truth
 
