@@ -36,6 +36,9 @@ from turnpath_hil.bus.messages import Odometry, ServiceReply, StepRequest, Wheel
 from turnpath_hil.nodes.common import call_service, wait_for_liveliness  # noqa: E402
 
 DEFAULT_SCENARIO = REPO / "scenarios" / "paper" / "fig9a.yaml"
+#: Wheel speeds [rad/s] of every run: a right-hand circle of R = 0.24 m at 0.2 m/s that stays clear
+#: of the walls and obstacles from fig9a's start (contacts would cost extra time per step).
+CIRCLE = (8.0, 4.0)
 
 
 def free_port() -> int:
@@ -69,7 +72,7 @@ def run_controller(endpoint: str, keys: Keys) -> int:
             if raw is None:
                 break
             odo = decode(Odometry, raw)
-            pub.put(encode(WheelCommand(odo.tick, 5.0, 5.5)))
+            pub.put(encode(WheelCommand(odo.tick, *CIRCLE)))
         token.undeclare()
         sub.undeclare()
         pub.undeclare()
@@ -87,14 +90,14 @@ def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
     rows = []
     for iterations in (DEFAULT_SOLVER_ITERATIONS, 50):
         with SimEngine(sc.world, sc.start, sc.robot, solver_iterations=iterations) as sim:
-            sim.apply_wheel_command(5.0, 5.5)
+            sim.apply_wheel_command(*CIRCLE)
             for _ in range(25):
                 sim.step_tick()
             cid = sim.client_id
             best = 0.0
             for _ in range(3):
                 sim.reset()
-                sim.apply_wheel_command(5.0, 5.5)
+                sim.apply_wheel_command(*CIRCLE)
                 t0 = time.perf_counter()
                 for _ in range(steps):
                     p.stepSimulation(physicsClientId=cid)
@@ -104,7 +107,7 @@ def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
             best_ticks = 0.0
             for _ in range(3):
                 sim.reset()
-                sim.apply_wheel_command(5.0, 5.5)
+                sim.apply_wheel_command(*CIRCLE)
                 t0 = time.perf_counter()
                 for _ in range(ticks):
                     sim.step_tick()
@@ -177,19 +180,23 @@ def closed_loop(scenario_path: Path, ticks: int, repeat: int, log_dir: Path) -> 
                     f"{median / 50:.1f}x real time (best {best / 50:.1f}x)",
                 )
             ]
-            missed = decode_status_missed(status)
-            rows.append(("missed lockstep deadlines during the runs", str(missed), ""))
+            counters = decode_status_counters(status)
+            rows.append(
+                (
+                    "missed lockstep deadlines / contacts during the runs",
+                    f"{counters.get('missed_deadlines', 0)} / {counters.get('contact_begins', 0)}",
+                    "",
+                )
+            )
             return rows
     finally:
         _stop([ctl, sim])
 
 
-def decode_status_missed(raw: bytes | None) -> int:
+def decode_status_counters(raw: bytes | None) -> dict[str, int]:
     from turnpath_hil.bus.messages import SimStatus
 
-    if raw is None:
-        return -1
-    return decode(SimStatus, raw).counters.get("missed_deadlines", 0)
+    return {} if raw is None else decode(SimStatus, raw).counters
 
 
 def round_trip(n: int, log_dir: Path) -> list[tuple[str, str, str]]:

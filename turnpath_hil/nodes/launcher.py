@@ -380,7 +380,9 @@ def run_run(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if args.json:
-        print(json.dumps(asdict(summary), allow_nan=True))
+        # Strict JSON: a metric that could not be measured (no path, no motion) is null, not NaN.
+        fields = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(summary).items()}
+        print(json.dumps(fields, allow_nan=False))
     else:
         _print_summary(summary)
     if args.png is not None:

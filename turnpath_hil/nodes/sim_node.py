@@ -74,6 +74,7 @@ from turnpath_hil.sim.robot import EncoderModel
 from turnpath_hil.world import CircleObstacle
 
 __all__ = [
+    "COUNTERS",
     "SERVICES",
     "SimNode",
     "SimNodeConfig",
@@ -89,6 +90,16 @@ log = logging.getLogger(__name__)
 
 #: Services under ``<prefix>/sim/srv/<name>``; teleport lives under the robot's namespace.
 SERVICES = ("reset", "pause", "resume", "step", "load", "status", "world", "teleport")
+#: Always present in the status counters (0 until they happen); services add ``srv:<name>``.
+COUNTERS = (
+    "ticks",
+    "commands",
+    "missed_deadlines",
+    "watchdog_events",
+    "contacts",
+    "contact_begins",
+    "realtime_overruns",
+)
 _POLL_S = 0.5  # longest block of the main loop when nothing arrives (stop also wakes it at once)
 
 
@@ -194,7 +205,7 @@ class SimNode:
         self.scenario = scenario
         self.stop_event = threading.Event()
         self.rejects = RejectCounter("sim")
-        self.counters: Counter[str] = Counter()
+        self.counters: Counter[str] = Counter(dict.fromkeys(COUNTERS, 0))
         self.paused = config.start_paused
         self._inbox: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
         self._pending_step: tuple[int, Any] | None = None  # (ticks left, query to answer)
