@@ -316,7 +316,7 @@ def test_watchdog_stops_the_wheels_when_commands_stop(tmp_path: Path) -> None:
 
 
 def _lockstep_run(tmp_path: Path) -> list[Odometry]:
-    args = ("--start-paused", "--encoder-noise", "0.001", "--seed", "3")
+    args = ("--start-paused", "--tick-deadline", "5", "--encoder-noise", "0.001", "--seed", "3")
     with running_sim(tmp_path, *args) as sim, Driver(sim.session, sim.keys) as drv:
         drv.enabled.set()
         drv.left, drv.right = 3.0, 6.0
