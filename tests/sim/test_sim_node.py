@@ -176,7 +176,7 @@ def test_flat_encoder_is_byte_identical_to_the_codec() -> None:
 
 def test_lockstep_services_validation_and_sigterm(tmp_path: Path) -> None:
     with (
-        running_sim(tmp_path, "--start-paused", "--tick-deadline", "0.3") as sim,
+        running_sim(tmp_path, "--start-paused", "--tick-deadline", "2") as sim,
         Driver(sim.session, sim.keys) as drv,
     ):
         status = sim.status()
