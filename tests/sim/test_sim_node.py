@@ -197,7 +197,8 @@ def test_lockstep_services_validation_and_sigterm(tmp_path: Path) -> None:
         # Running: odometry advances with the commanded wheels (eq. 8: v = r (φ̇_L + φ̇_R) / 2).
         truth_sub = Collector(sim.session, sim.keys.ground_truth, GroundTruth)
         scan_sub = Collector(sim.session, sim.keys.scan, LaserScan)
-        odo = drv.wait_tick(55)
+        drv.wait_tick(55)
+        odo = next(o for o in drv.odometry if o.tick == 55)
         assert 0.15 < odo.x - 1.0 < 0.25 and abs(odo.y - 1.5) < 0.01
         assert odo.left_rad_s == pytest.approx(6.0, abs=0.05)
         truth = truth_sub.get()
