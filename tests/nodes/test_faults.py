@@ -501,8 +501,18 @@ def flood(tmp_path_factory: pytest.TempPathFactory) -> FloodResult:
         done = run.wait_done()
         marks.append(("done", rss()))
         assert run.distance_to_goal(done.tick) <= 0.03
-        sim_counters = run.status().counters
         total = FLOOD_ROUNDS * FLOOD_PER_KEY
+        # Each subscription hands samples to Python on its own thread, so a status query can
+        # overtake the last flooded commands: ask again, once per simulated tick, until they are in.
+        deadline = time.monotonic() + 30.0
+        while True:
+            sim_counters = run.status().counters
+            if all(_counted(sim_counters, key) >= total for key in (k.cmd_wheels, k.cmd_twist)):
+                break
+            if time.monotonic() > deadline:
+                break
+            tick = run.rec.last_tick()
+            wait_until(run.rec.cond, lambda tick=tick: run.rec.last_tick() > tick, 5.0)
 
         def planner_counted(status: PlannerStatus) -> bool:
             return all(_counted(status.counters, key) >= total for key in (k.goal, k.odom))
