@@ -453,25 +453,14 @@ class SimNode:
     # -- publishing -------------------------------------------------------------------------
     def _publish_state(self) -> None:
         """Everything about tick k. Odometry goes first: the controller starts on it while the
-        rest is still being published."""
+        rest is still being published (measured no slower than odometry last)."""
         e = self.engine
         tick, t = e.tick, e.sim_time_s
         odo, wheels = e.odometry(), e.wheels()
-        self._pub_odom(
-            _encode_odometry(
-                Odometry(
-                    tick,
-                    t,
-                    odo.x,
-                    odo.y,
-                    odo.yaw,
-                    odo.v,
-                    odo.w,
-                    wheels.left_speed_rad_s,
-                    wheels.right_speed_rad_s,
-                )
-            )
+        msg_odo = Odometry(
+            tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w, wheels.left_speed_rad_s, wheels.right_speed_rad_s
         )
+        self._pub_odom(_encode_odometry(msg_odo))
         truth = e.ground_truth()
         self._pub_truth(
             _encode_ground_truth(
@@ -491,13 +480,10 @@ class SimNode:
                 self.counters["contacts"] += 1
         if self._scan_every and tick % self._scan_every == 0:
             scan = e.scan()
-            self._pub_scan(
-                encode(
-                    LaserScan(
-                        tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
-                    )
-                )
+            msg = LaserScan(
+                tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
             )
+            self._pub_scan(encode_scan(msg))
 
     # -- services ---------------------------------------------------------------------------
     def _reply(self, query: Any, *, ok: bool, error: str = "", payload: bytes | None = None) -> None:
