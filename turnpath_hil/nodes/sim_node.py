@@ -100,7 +100,9 @@ COUNTERS = (
     "contact_begins",
     "realtime_overruns",
 )
-_POLL_S = 0.5  # longest block of the main loop when nothing arrives (stop also wakes it at once)
+_POLL_S = 0.5
+#: Most payloads and queries waiting for the main loop; beyond it they are dropped and counted.
+INBOX_LIMIT = 32768  # longest block of the main loop when nothing arrives (stop also wakes it at once)
 
 
 @dataclass(frozen=True)
@@ -208,6 +210,7 @@ class SimNode:
         self.counters: Counter[str] = Counter(dict.fromkeys(COUNTERS, 0))
         self.paused = config.start_paused
         self._inbox: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self.inbox_overflow = 0  # payloads dropped because the inbox was full (written by callbacks)
         self._pending_step: tuple[int, Any] | None = None  # (ticks left, query to answer)
         self._restart_tick = False  # a service moved the robot or time: publish again, do not step
         self._armed = False  # the watchdog runs once a first valid command arrived
@@ -239,7 +242,14 @@ class SimNode:
     # -- wiring -----------------------------------------------------------------------------
     def _declare(self) -> None:
         s, k = self.session, self.keys
-        put = self._inbox.put
+        inbox = self._inbox
+
+        def put(item: tuple[Any, ...]) -> None:
+            # Bounded, so a flood faster than the loop cannot grow memory without limit.
+            if inbox.qsize() >= INBOX_LIMIT:
+                self.inbox_overflow += 1
+                return
+            inbox.put(item)
 
         def publisher(key: str, *, droppable: bool = False, express: bool = True) -> Callable[[bytes], None]:
             pub = s.declare_publisher(
@@ -617,6 +627,7 @@ class SimNode:
         """Mode, pause state, time and every counter (``rejected:<key>:<reason>`` included)."""
         counters = dict(self.counters)
         counters["rejected"] = self.rejects.total
+        counters["inbox_overflow"] = self.inbox_overflow
         for tag, n in self.rejects.snapshot().items():
             counters[f"rejected:{tag}"] = n
         e = self.engine
