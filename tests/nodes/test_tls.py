@@ -17,8 +17,9 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -242,3 +243,85 @@ def test_odometry_reaches_the_controller_but_not_an_intruder(pki: Path, port: in
         assert not got["intruder"].wait(ABSENCE_WAIT_S)
         for sub in subs:
             sub.undeclare()
+
+
+# ---- the closed loop over mutual TLS under the shipped access-control policy ---------------------
+
+
+def _config_file(pki: Path, role: str, port: int) -> Path:
+    """The shipped ``<role>.json5`` as a file on loopback ``port`` with the test's certificates."""
+    text = (SECURITY / f"{role}.json5").read_text().replace(LAN, f"127.0.0.1:{port}")
+    path = pki / f"{role}-{port}.json5"
+    path.write_text(text.replace('"certs/', f'"{pki / "certs"}/'))
+    return path
+
+
+@pytest.mark.slow
+def test_the_loop_reaches_the_goal_over_mtls_with_access_control(pki: Path, port: int,
+                                                                  tmp_path: Path) -> None:
+    """Simulator, planner and controller as processes, each on its shipped config; the test is
+    the operator. The policy lets every part do its job: the robot reaches the goal."""
+    from turnpath_hil.bus import decode, encode
+    from turnpath_hil.bus.messages import ControllerStatus, GoalRequest, PathMessage
+    from turnpath_hil.nodes.common import wait_for_liveliness
+    from turnpath_hil.scenario import load_scenario
+
+    scenario = REPO / "scenarios" / "paper" / "fig9a.yaml"
+    goal = load_scenario(scenario).goal
+    assert goal is not None
+    argv = {
+        "sim": ["sim", str(scenario), "--lidar-rate", "0"],
+        "planner": ["planner"],
+        "controller": ["controller"],
+    }
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for role, args in argv.items():
+            with open(tmp_path / f"{role}.log", "wb") as out:
+                procs[role] = subprocess.Popen(
+                    [sys.executable, "-m", "turnpath_hil.cli", *args,
+                     "--zenoh-config", str(_config_file(pki, role, port))],
+                    cwd=REPO, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+        cond = threading.Condition()
+        seen: dict[str, list[object]] = {"path": [], "status": []}
+
+        def keep(kind: str, cls: type) -> Callable[[zenoh.Sample], None]:
+            def on_sample(sample: zenoh.Sample) -> None:
+                with cond:
+                    seen[kind].append(decode(cls, sample.payload.to_bytes()))
+                    cond.notify_all()
+            return on_sample
+
+        operator_conf = config(pki, "operator", port, connect__timeout_ms="60000")
+        with session(operator_conf) as operator:
+            subs = [operator.declare_subscriber("turnpath/robot/path", keep("path", PathMessage)),
+                    operator.declare_subscriber("turnpath/robot/controller/status",
+                                                keep("status", ControllerStatus))]
+            for key in ("turnpath/alive/sim", "turnpath/alive/planner", "turnpath/robot/alive/controller"):
+                assert wait_for_liveliness(operator, key, 60.0), f"{key} never came up\n{_logs(tmp_path)}"
+            for _ in range(60):  # resent until the planner answers
+                operator.put("turnpath/robot/goal", encode(GoalRequest(goal[0], goal[1], seq=1)))
+                with cond:
+                    if cond.wait_for(lambda: bool(seen["path"]), 1.0):
+                        break
+            with cond:
+                reached = cond.wait_for(lambda: any(s.mode == "done" for s in seen["status"]), 120.0)
+            assert reached, _logs(tmp_path)
+            for sub in subs:
+                sub.undeclare()
+        assert all(p.poll() is None for p in procs.values()), _logs(tmp_path)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.terminate()
+        for p in procs.values():
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def _logs(tmp_path: Path) -> str:
+    return "\n".join(f"--- {log.name}\n{log.read_text(errors='replace')[-1500:]}"
+                     for log in tmp_path.glob("*.log"))
