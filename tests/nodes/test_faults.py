@@ -325,6 +325,9 @@ def _check_watchdog_stop(run: Loop, controller: Part, t_fault_wall: float) -> Wa
              for k in (last_cmd, event.tick, event.tick + 40)]
     print(f"\nodometry drift from ground truth at last command / watchdog / +40 ticks: "
           f"{', '.join(f'{d * 1000:.1f} mm' for d in drift)}")
+    still = next(k for k in range(event.tick, event.tick + 41)
+                 if max(abs(run.rec.odom[k].left_rad_s), abs(run.rec.odom[k].right_rad_s)) < 0.05)
+    print(f"wheels below 0.05 rad/s {still - event.tick} ticks after the watchdog's zero command")
     print(f"{controller.name}: last command tick {last_cmd}, watchdog at tick {event.tick} "
           f"(idle {event.idle_s:.3f} s sim), detected {t_event_wall - t_fault_wall:.2f} s wall "
           "after the fault")
