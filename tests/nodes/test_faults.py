@@ -152,9 +152,9 @@ class Loop:
         self._controllers = 0
 
     # -- processes --------------------------------------------------------------------------
-    def start_sim(self) -> Part:
+    def start_sim(self, mode: str = "lockstep") -> Part:
         self.parts["sim"] = Part("sim", ["sim", str(SCENARIO), "--listen", self.endpoint, *self.bus,
-                                         "--start-paused", "--lidar-rate", "0",
+                                         "--start-paused", "--lidar-rate", "0", "--mode", mode,
                                          "--tick-deadline", str(self.tick_deadline_s)], self.tmp)
         return self.parts["sim"]
 
@@ -399,6 +399,46 @@ def test_a_hung_controller_that_resumes_reaches_the_goal_as_accurately(tmp_path:
               f"odometry {drift_mm:.1f} mm off the ground truth")
         assert len(run.rec.watchdogs) == 1
         assert run.distance_to_goal(done.tick) <= 0.03
+
+
+def test_malformed_commands_leave_the_last_valid_command_in_force(tmp_path: Path) -> None:
+    """The test is the controller: ten valid commands, then only rejected ones (garbage, NaN, out
+    of range, wrong types, ...). The wheels keep the last valid speed until the watchdog zeroes
+    them. Realtime mode, where every valid command counts whatever its tick, so the count does
+    not depend on lockstep deadlines."""
+    with loop(tmp_path) as run:
+        run.start_sim(mode="realtime")
+        s = run.connect()
+        run.wait_alive(run.keys.alive_sim)
+        block = zenoh.CongestionControl.BLOCK
+        put = s.declare_publisher(run.keys.cmd_wheels, congestion_control=block).put
+        run.resume()
+        # (no stale/future ticks here: in realtime mode a well-formed command counts whatever its tick)
+        bad = [*malformed_payloads("data"), b'{"v":1,"tick":0,"left_rad_s":NaN,"right_rad_s":0}',
+               b'{"v":1,"tick":0,"left_rad_s":5000.0,"right_rad_s":0}',
+               b'{"v":1,"tick":-1,"left_rad_s":1,"right_rad_s":0}']
+        valid_ticks, last = 10, 10 + 13 + 16  # ten valid, then rejected ones to 15 ticks past the watchdog
+        for tick in range(last):
+            run.wait_for(lambda r, tick=tick: tick in r.odom, f"odometry of tick {tick}")
+            if tick < valid_ticks:
+                put(encode(WheelCommand(tick, 5.0, 5.0)))
+            else:
+                for payload in bad:  # several rejected commands per tick, none valid
+                    put(payload)
+        run.wait_for(lambda r: bool(r.watchdogs), "the watchdog")
+        event = run.rec.watchdogs[0]
+        assert CMD_TIMEOUT_S <= event.idle_s < CMD_TIMEOUT_S + 1.0 / CONTROL_HZ
+        held = [run.rec.odom[k] for k in range(valid_ticks + 2, event.tick + 1)]  # the last valid 5 rad/s
+        assert all(abs(o.left_rad_s - 5.0) < 0.2 and abs(o.right_rad_s - 5.0) < 0.2 for o in held), held[:3]
+        run.wait_for(lambda r: event.tick + 15 in r.odom, "odometry after the watchdog")
+        after = run.rec.odom[event.tick + 15]
+        assert max(abs(after.left_rad_s), abs(after.right_rad_s)) < 0.05
+        counters = run.status().counters
+        assert counters["commands"] == valid_ticks
+        assert _counted(counters, run.keys.cmd_wheels) >= (event.tick - valid_ticks) * len(bad)
+        print(f"\nlast valid command tick {valid_ticks - 1}; wheels held at 5 rad/s to tick {event.tick} "
+              f"while {_counted(counters, run.keys.cmd_wheels)} rejected commands arrived; watchdog at "
+              f"{event.idle_s:.2f} s")
 
 
 # ---- hostile input and determinism -------------------------------------------------------------
