@@ -383,10 +383,6 @@ def test_controller_hung_is_stopped_by_the_watchdog_and_a_new_one_takes_over(tmp
               f"{run.distance_to_goal(done.tick) * 1000:.1f} mm from it")
 
 
-@pytest.mark.xfail(strict=True, reason="control/turning_mode.py:149 ramps from the last *commanded* speed: a "
-                   "controller resumed after a hang steps from standstill to cruise speed, the wheels slip "
-                   "and "
-                   "odometry drifts ~35 mm (ground-truth goal error ~35 mm > 30 mm)")
 def test_a_hung_controller_that_resumes_reaches_the_goal_as_accurately(tmp_path: Path) -> None:
     with loop(tmp_path, tick_deadline_s=0.1) as run:
         hung, event = _hang_the_controller(run)
@@ -600,9 +596,9 @@ def test_a_flood_leaks_no_memory(flood: FloodResult) -> None:
     assert all(g < 10.0 for g in growth.values()), growth
 
 
-@pytest.mark.xfail(strict=True, reason="the first 10,000 per key raise RSS by ~20-50 MB once (a high-water "
-                   "mark, not a leak: later rounds add ~1 MB); the simulator's inbox (sim_node.py, "
-                   "queue.SimpleQueue) and Zenoh's receive queues are unbounded")
+@pytest.mark.xfail(strict=True, reason="the first 10,000 per key raise RSS once by ~40-50 MB (simulator) and "
+                   "~20-40 MB (planner, controller): a high-water mark, not a leak (later rounds: < 5 MB); "
+                   "likely zenoh-python's unbounded per-subscriber callback queues (Callback indirect=True)")
 def test_the_first_flood_grows_memory_by_less_than_10_mb(flood: FloodResult) -> None:
     growth = flood.growth_mb("before", "round1")
     assert all(g < 10.0 for g in growth.values()), growth
