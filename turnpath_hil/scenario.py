@@ -35,14 +35,17 @@ from turnpath_hil.world import (
     World,
 )
 
-__all__ = ["Scenario", "load_scenario", "parse_scenario", "world_clearance"]
+__all__ = ["RobotSpec", "Scenario", "load_scenario", "parse_scenario", "world_clearance"]
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: Any coordinate beyond this (in metres) is taken for a typo: 100 km.
 MAX_ABS_COORDINATE_M = 1.0e5
-TOP_KEYS = ("name", "description", "units", "bounds", "obstacles", "robot", "safety_radius", "goal")
+TOP_KEYS = ("name", "description", "units", "bounds", "obstacles", "robot", "robots", "safety_radius", "goal")
 OBSTACLE_KEYS = ("polygon", "circle", "height", "name")
 ROBOT_KEYS = ("start", "urdf")
+ROBOTS_KEYS = ("name", "start", "goal", "urdf")
+#: The namespace of the one robot of a ``robot:`` scenario (the bus's default robot namespace).
+DEFAULT_ROBOT_NAME = "robot"
 
 
 class _Loader(yaml.SafeLoader):
@@ -57,6 +60,20 @@ _Loader.add_implicit_resolver(
 
 
 @dataclass(frozen=True)
+class RobotSpec:
+    """One robot of a scenario: its bus namespace, start pose, goal and description."""
+
+    name: str
+    start: Pose2D
+    goal: tuple[float, float] | None  # [m]
+    urdf: Path
+
+    @property
+    def model(self) -> RobotModel:
+        return load_robot_model(self.urdf)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario in SI units (m, rad)."""
 
@@ -68,6 +85,7 @@ class Scenario:
     source: Path | None  # the file it came from
     urdf: Path  # robot description used for the footprint check
     description: str = ""
+    robots: tuple[RobotSpec, ...] = ()  # every robot; ``start``/``goal``/``urdf`` are the first one's
 
     @property
     def robot(self) -> RobotModel:
@@ -127,7 +145,7 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
     if not isinstance(data, Mapping):
         raise r.fail("", f"the top level must be a mapping of fields, got {_show(data)}")
     top = r.mapping(data, "", TOP_KEYS)
-    for required in ("bounds", "safety_radius", "robot"):
+    for required in ("bounds", "safety_radius"):
         if required not in top:
             raise r.fail(required, "is required")
 
@@ -159,47 +177,81 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
     if safety_radius <= 0:
         raise r.fail("safety_radius", f"must be positive, got {_show(top['safety_radius'])}")
 
-    robot = r.mapping(top["robot"], "robot", ROBOT_KEYS)
+    world = World(bounds=bounds, obstacles=obstacles)
+    if ("robot" in top) == ("robots" in top):
+        raise r.fail("robot", "give exactly one of 'robot' (with a top-level 'goal') or 'robots' (a list)")
+    if "robots" in top:
+        if "goal" in top:
+            raise r.fail("goal", "with 'robots', each robot names its own goal")
+        items = top["robots"]
+        if not isinstance(items, list) or not items:
+            raise r.fail("robots", f"must be a non-empty list of robots, got {_show(items)}")
+        robots = tuple(
+            _robot(r, item, f"robots[{i}]", world, safety_radius, base_dir, None, named=True,
+                   raw_radius=top["safety_radius"]) for i, item in enumerate(items)
+        )
+        names = [rb.name for rb in robots]
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise r.fail(f"robots[{i}].name", f"is used twice, got {name!r}")
+        for i, a in enumerate(robots):
+            for j in range(i):
+                b = robots[j]
+                if math.hypot(a.start.x - b.start.x, a.start.y - b.start.y) < 2 * safety_radius:
+                    raise r.fail(f"robots[{i}].start", f"is closer than 2 R to robots[{j}].start, got {_show(items[i]['start'])}")
+    else:
+        robots = (_robot(r, top["robot"], "robot", world, safety_radius, base_dir, top.get("goal"), named=False,
+                         raw_radius=top["safety_radius"]),)
+
+    first = robots[0]
+    return Scenario(
+        name=name,
+        world=world,
+        safety_radius=safety_radius,
+        start=first.start,
+        goal=first.goal,
+        source=None,
+        urdf=first.urdf,
+        description=description,
+        robots=robots,
+    )
+
+
+def _robot(r: _Reader, raw: Any, path: str, world: World, safety_radius: float, base_dir: Path | None,
+           top_goal: Any, *, named: bool, raw_radius: Any) -> RobotSpec:
+    robot = r.mapping(raw, path, ROBOTS_KEYS if named else ROBOT_KEYS)
+    name = DEFAULT_ROBOT_NAME
+    if named:
+        name = robot.get("name")
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_\-]+", name):
+            raise r.fail(f"{path}.name", f"must be letters, digits, '_' or '-', got {_show(name)}")
     if "start" not in robot:
-        raise r.fail("robot.start", "is required")
-    sx, sy, syaw = r.numbers(robot["start"], "robot.start", 3, "x, y, yaw_rad", lengths=2)
+        raise r.fail(f"{path}.start", "is required")
+    sx, sy, syaw = r.numbers(robot["start"], f"{path}.start", 3, "x, y, yaw_rad", lengths=2)
     urdf_value = robot.get("urdf")
     if urdf_value is None:
         urdf = Path(os.environ.get("TURNPATH_HIL_URDF") or load_robot_model().urdf_path)
     elif isinstance(urdf_value, str):
         urdf = Path(urdf_value) if Path(urdf_value).is_absolute() else (base_dir or Path.cwd()) / urdf_value
     else:
-        raise r.fail("robot.urdf", f"must be a path string, got {_show(urdf_value)}")
+        raise r.fail(f"{path}.urdf", f"must be a path string, got {_show(urdf_value)}")
     try:
         model = load_robot_model(urdf)
     except RobotModelError as exc:
-        raise r.fail("robot.urdf", str(exc)) from None
+        raise r.fail(f"{path}.urdf", str(exc)) from None
     if safety_radius <= model.footprint_radius_m:
         raise r.fail(
             "safety_radius",
             f"must exceed the robot's footprint radius {model.footprint_radius_m:g} m, "
-            f"got {_show(top['safety_radius'])} ({safety_radius:g} m)",
+            f"got {_show(raw_radius)} ({safety_radius:g} m)",
         )
-
-    world = World(bounds=bounds, obstacles=obstacles)
-    start = Pose2D(sx, sy, syaw)
-    _check_clear(r, world, (sx, sy), safety_radius, "robot.start", robot["start"])
-
+    _check_clear(r, world, (sx, sy), safety_radius, f"{path}.start", robot["start"])
+    goal_raw, goal_path = (robot.get("goal"), f"{path}.goal") if named else (top_goal, "goal")
     goal = None
-    if top.get("goal") is not None:
-        goal = r.numbers(top["goal"], "goal", 2, "x, y", lengths=2)
-        _check_clear(r, world, goal, safety_radius, "goal", top["goal"])
-
-    return Scenario(
-        name=name,
-        world=world,
-        safety_radius=safety_radius,
-        start=start,
-        goal=goal,  # type: ignore[arg-type]
-        source=None,
-        urdf=urdf,
-        description=description,
-    )
+    if goal_raw is not None:
+        goal = r.numbers(goal_raw, goal_path, 2, "x, y", lengths=2)
+        _check_clear(r, world, goal, safety_radius, goal_path, goal_raw)
+    return RobotSpec(name=name, start=Pose2D(sx, sy, syaw), goal=goal, urdf=urdf)  # type: ignore[arg-type]
 
 
 def _obstacle(r: _Reader, item: Any, path: str, bounds: Bounds) -> Obstacle:
