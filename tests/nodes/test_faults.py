@@ -596,9 +596,11 @@ def test_a_flood_leaks_no_memory(flood: FloodResult) -> None:
     assert all(g < 10.0 for g in growth.values()), growth
 
 
-@pytest.mark.xfail(strict=True, reason="the first 10,000 per key raise RSS once by ~40-50 MB (simulator) and "
-                   "~20-40 MB (planner, controller): a high-water mark, not a leak (later rounds: < 5 MB); "
-                   "likely zenoh-python's unbounded per-subscriber callback queues (Callback indirect=True)")
+@pytest.mark.xfail(strict=True, reason=(
+    "the first 10,000 per key raise RSS once by ~40-50 MB (simulator) and ~20-40 MB (planner, "
+    "controller): a high-water mark, not a leak (later rounds: < 5 MB). It comes with the 5 KB "
+    "payloads: a bare zenoh-python subscriber grows ~45 MB on 50,000 x 5 KB and 2.5 MB on 50,000 "
+    "small ones, decoded or not (docs/reliability.md)"))
 def test_the_first_flood_grows_memory_by_less_than_10_mb(flood: FloodResult) -> None:
     growth = flood.growth_mb("before", "round1")
     assert all(g < 10.0 for g in growth.values()), growth
