@@ -52,12 +52,30 @@ STOP_GRACE_S = 1.5  # SIGTERM, then SIGKILL after this: all children are gone wi
 
 
 @dataclass
+class RobotSummary:
+    """One robot's outcome and metrics, measured on the simulator's ground truth."""
+
+    robot: str
+    reached: bool
+    outcome: str  # reached | no_path | collision | timeout | interrupted | failed
+    reason: str
+    planned_length_m: float
+    driven_length_m: float
+    min_clearance_m: float  # robot centre vs the raw obstacles and walls
+    max_cross_track_m: float  # ground truth vs the planned path
+    goal_error_m: float
+    contacts: int
+    watchdog_events: int
+
+
+@dataclass
 class RunSummary:
-    """What ``run --json`` prints."""
+    """What ``run --json`` prints. With several robots the top-level metrics are the worst (or
+    the total) over the robots, and ``robots`` lists each one."""
 
     scenario: str
     reached: bool
-    outcome: str  # reached | no_path | collision | timeout | interrupted | failed
+    outcome: str
     reason: str
     sim_time_s: float
     wall_time_s: float
@@ -72,6 +90,7 @@ class RunSummary:
     ticks: int
     drive_sim_s: float  # sim time from the goal being sent to the end
     drive_wall_s: float  # wall time of the same span (the lockstep loop's own speed)
+    robots: list[RobotSummary]
 
 
 def free_port() -> int:
@@ -113,7 +132,8 @@ class Children:
 class Monitor:
     """Collects what the launcher watches; callbacks only append under a lock."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys) -> None:
+    def __init__(self, session: zenoh.Session, keys: Keys, changed: threading.Event) -> None:
+        self.keys = keys
         self.lock = threading.Lock()
         self.rejects = RejectCounter("launcher")
         self.truth: list[GroundTruth] = []
@@ -121,7 +141,8 @@ class Monitor:
         self.watchdogs: list[WatchdogEvent] = []
         self.status: ControllerStatus | None = None
         self.path: PathMessage | None = None
-        self.changed = threading.Event()
+        self.changed = changed
+        self.outcome: tuple[str, str] | None = None  # (outcome, reason) once this robot is finished
         decoders = {
             keys.ground_truth: (GroundTruth, self.truth.append),
             keys.contacts: (ContactEvent, self.contacts.append),
@@ -149,6 +170,7 @@ class Monitor:
 
 
 def _child_argv(role: str, args: argparse.Namespace, endpoint: str, keys: Keys) -> list[str]:
+    """argv of one child; the planner and controller serve the robot namespace of ``keys``."""
     base = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", args.child_log_level, role]
     bus = ["--connect", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
     if role == "sim":
@@ -166,21 +188,21 @@ def _child_argv(role: str, args: argparse.Namespace, endpoint: str, keys: Keys) 
     return [*base, *bus]
 
 
-def _measure(sc: Scenario, path: PathMessage | None, truth: list[GroundTruth]) -> dict[str, float]:
+def _measure(sc: Scenario, path: PathMessage | None, truth: list[GroundTruth],
+             goal: tuple[float, float]) -> dict[str, float]:
     out = {"driven_length_m": 0.0, "min_clearance_m": math.nan, "max_cross_track_m": math.nan, "goal_error_m": math.nan}
     if not truth:
         return out
     xy = [(g.x, g.y) for g in truth]
     out["driven_length_m"] = sum(math.dist(a, b) for a, b in zip(xy, xy[1:]))
     out["min_clearance_m"] = min(world_clearance(sc.world, x, y) for x, y in xy[:: max(1, len(xy) // 4000)] + [xy[-1]])
-    if path is not None and path.status == "ok" and path.segments:
-        planned = PlannedPath(segments_of(path), path.turning_points, path.length, path.min_clearance,
-                              path.planning_ms, path.safety_radius, path.start, path.goal)
+    planned = _planned(path)
+    if planned is not None:
         line = LineString(planned.sample(0.005))
         out["max_cross_track_m"] = max(line.distance(Point(x, y)) for x, y in xy)
-        out["goal_error_m"] = math.dist(xy[-1], path.goal)
-    elif sc.goal is not None:
-        out["goal_error_m"] = math.dist(xy[-1], sc.goal)
+        out["goal_error_m"] = math.dist(xy[-1], planned.goal)
+    else:
+        out["goal_error_m"] = math.dist(xy[-1], goal)
     return out
 
 
@@ -192,23 +214,37 @@ def _progress(text: str, enabled: bool) -> None:
 
 @dataclass
 class _Drive:
-    outcome: str = "failed"  # reached | no_path | collision | timeout | interrupted | failed
+    outcome: str = "failed"  # of the whole run: interrupted | timeout | failed, else from the robots
     reason: str = ""
-    started: tuple[float, float] | None = None  # (wall, sim) when the goal first went out
+    started: tuple[float, float] | None = None  # (wall, sim) when the goals first went out
     ended: float = 0.0  # wall
 
 
-def _drive(session: zenoh.Session, monitor: Monitor, children: Children, keys: Keys, goal: tuple[float, float],
-           args: argparse.Namespace, stop: threading.Event, t_wall: float, show: bool) -> _Drive:
-    """Wait for the parts, send the goal (resent until a path answers it), watch until the end."""
+def _robot_outcome(m: Monitor) -> tuple[str, str] | None:
+    with m.lock:
+        path = m.path if m.path is not None and m.path.goal_seq == 1 else None
+        status, contact = m.status, (m.contacts[0] if m.contacts else None)
+    if path is not None and path.status == "no_path":
+        return "no_path", path.reason
+    if contact is not None:
+        return "collision", contact.other
+    if path is not None and status is not None and status.path_seq == path.seq and status.mode == "done":
+        return "reached", ""
+    return None
+
+
+def _drive(session: zenoh.Session, monitors: list[Monitor], goals: list[tuple[float, float]], children: Children,
+           external: dict[str, list[str]], args: argparse.Namespace, stop: threading.Event, t_wall: float,
+           show: bool) -> _Drive:
+    """Wait for the parts, send each robot's goal (resent until a path answers it), watch to the end."""
     drive = _Drive()
-    external = [r for r in ("sim", "planner", "controller") if getattr(args, r) == "external"]
-    if external:
-        print(f"waiting for external {' and '.join(external)}: connect to the endpoint above, "
-              f"prefix {keys.prefix!r}, robot {keys.robot!r} (keys in docs/protocol.md)", file=sys.stderr, flush=True)
-    alive = {"sim": keys.alive_sim, "planner": keys.alive_planner, "controller": keys.alive_controller}
-    for role, key in alive.items():
-        limit = args.wall_timeout if role in external else args.start_timeout
+    keys = monitors[0].keys
+    waits = [("sim", keys.alive_sim), ("planner", keys.alive_planner)]
+    waits += [(f"controller {m.keys.robot}", m.keys.alive_controller) for m in monitors]
+    for role, key in waits:
+        outside = role.split()[0] in external and (role == "sim" or role == "planner"
+                                                   or role.split()[1] in external["controller"])
+        limit = args.wall_timeout if outside else args.start_timeout
         if not wait_for_liveliness(session, key, limit, stop):
             if stop.is_set():
                 drive.outcome, drive.reason = "interrupted", "stopped by a signal"
@@ -217,60 +253,87 @@ def _drive(session: zenoh.Session, monitor: Monitor, children: Children, keys: K
             raise TurnpathError(f"{role} did not come up within {limit:.0f} s" + (f" ({', '.join(dead)} exited)" if dead else ""))
     if args.start_paused and call_service(session, keys.sim_service("resume"), timeout_s=5.0) is None:
         raise TurnpathError("the simulator did not answer the resume service")
-    put_goal = declare_publisher(session, keys.goal)
+    put_goal = {m.keys.robot: declare_publisher(session, m.keys.goal) for m in monitors}
     goal_sent_wall = 0.0
     deadline_wall = t_wall + args.wall_timeout
+    changed = monitors[0].changed
     while not stop.is_set():
         now = time.monotonic()
-        with monitor.lock:
-            path = monitor.path if monitor.path is not None and monitor.path.goal_seq == 1 else None
-            status = monitor.status
-            contact = monitor.contacts[0] if monitor.contacts else None
-            last = monitor.truth[-1] if monitor.truth else None
-        t_sim = last.t if last is not None else 0.0
-        if path is None and now - goal_sent_wall > 1.0:
-            put_goal(encode(GoalRequest(goal[0], goal[1], seq=1)))  # resent until a path answers it
+        lasts = [m.truth[-1] if m.truth else None for m in monitors]
+        t_sim = max((g.t for g in lasts if g is not None), default=0.0)
+        for m in monitors:
+            if m.outcome is None:
+                m.outcome = _robot_outcome(m)
+        if now - goal_sent_wall > 1.0:
+            for m, goal in zip(monitors, goals, strict=True):
+                if m.path is None or m.path.goal_seq != 1:
+                    put_goal[m.keys.robot](encode(GoalRequest(goal[0], goal[1], seq=1)))  # until a path answers
             goal_sent_wall = now
             if drive.started is None:
                 drive.started = (now, t_sim)
-        if path is not None and path.status == "no_path":
-            drive.outcome, drive.reason = "no_path", path.reason
-        elif contact is not None:
-            drive.outcome, drive.reason = "collision", contact.other
-        elif path is not None and status is not None and status.path_seq == path.seq and status.mode == "done":
-            drive.outcome = "reached"
-        elif drive.started is not None and t_sim - drive.started[1] > args.timeout:
+        if all(m.outcome is not None for m in monitors):
+            drive.outcome = "reached" if all(m.outcome[0] == "reached" for m in monitors) else "failed"  # type: ignore[index]
+            break
+        if drive.started is not None and t_sim - drive.started[1] > args.timeout:
             drive.outcome, drive.reason = "timeout", f"goal not reached after {args.timeout:g} s of sim time"
-        elif now > deadline_wall:
+            break
+        if now > deadline_wall:
             drive.outcome, drive.reason = "timeout", f"goal not reached after {args.wall_timeout:g} s of wall time"
-        elif children.dead():
+            break
+        if children.dead():
             drive.outcome, drive.reason = "failed", f"{', '.join(children.dead())} exited early"
-        else:
-            if last is not None:
-                togo = math.dist((last.x, last.y), goal)
-                _progress(f"sim {t_sim:6.2f} s  |  {togo:5.2f} m to goal  |  wall {now - t_wall:5.1f} s", show)
-            monitor.changed.wait(0.05)
-            monitor.changed.clear()
-            continue
-        break
+            break
+        if lasts[0] is not None:
+            togo = math.dist((lasts[0].x, lasts[0].y), goals[0])
+            _progress(f"sim {t_sim:6.2f} s  |  {togo:5.2f} m to goal  |  wall {now - t_wall:5.1f} s", show)
+        changed.wait(0.05)
+        changed.clear()
     else:
         drive.outcome, drive.reason = "interrupted", "stopped by a signal"
     drive.ended = time.monotonic()
+    for m in monitors:
+        if m.outcome is None:
+            m.outcome = (drive.outcome, drive.reason)
     return drive
 
 
+def _robot_summary(sc: Scenario, m: Monitor, goal: tuple[float, float]) -> RobotSummary:
+    with m.lock:
+        truth, path = list(m.truth), m.path
+        n_contacts, n_watchdog = len(m.contacts), len(m.watchdogs)
+    outcome, reason = m.outcome or ("failed", "")
+    return RobotSummary(
+        robot=m.keys.robot,
+        reached=outcome == "reached",
+        outcome=outcome,
+        reason=reason,
+        planned_length_m=path.length if path is not None else 0.0,
+        contacts=n_contacts,
+        watchdog_events=n_watchdog,
+        **_measure(sc, path, truth, goal),
+    )
+
+
 def run_closed_loop(sc: Scenario, args: argparse.Namespace,
-                    stop: threading.Event) -> tuple[RunSummary, PathMessage | None, list[GroundTruth]]:
-    """Start the parts, drive to the goal, stop every child; the summary and what was recorded."""
-    keys = Keys(args.prefix, args.robot)
+                    stop: threading.Event) -> tuple[RunSummary, list[Monitor]]:
+    """Start the parts, drive every robot to its goal, stop every child; the summary and the records."""
+    base = Keys(args.prefix, args.robot)
+    robots = sc.robots if len(sc.robots) > 1 else ()
+    keys = [base.for_robot(r.name) for r in robots] or [base]
+    goals = [r.goal for r in robots] or [tuple(args.goal) if args.goal else sc.goal]
+    for k, goal in zip(keys, goals, strict=True):
+        if goal is None:
+            raise TurnpathError(f"{sc.source}: goal: no goal for robot {k.robot!r}; pass --goal X Y")
     endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
-    goal = tuple(args.goal) if args.goal else sc.goal
-    if goal is None:
-        raise TurnpathError(f"{sc.source}: goal: the scenario names no goal; pass --goal X Y")
     show = not args.quiet and not args.json and sys.stderr.isatty()
     # Our own simulator starts paused and is resumed once every part is up, so no tick passes
     # (and no watchdog fires) while the others are still starting.
     args.start_paused = args.sim == "internal"
+    outside_controllers = [k.robot for k in keys if args.controller == "external" or k.robot in args.external_controller]
+    external = {"controller": outside_controllers}
+    for role in ("sim", "planner"):
+        if getattr(args, role) == "external":
+            external[role] = []
     logs = Path(args.log_dir) if args.log_dir else None
     if logs is not None:
         logs.mkdir(parents=True, exist_ok=True)
@@ -278,58 +341,78 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace,
         bus = BusConfig(connect=(endpoint,), connect_timeout_s=args.start_timeout)
     else:
         bus = BusConfig(listen=(endpoint,))
-        print(f"listening on {endpoint} for the external simulator", file=sys.stderr, flush=True)
+    if len(external) > 1 or outside_controllers:
+        names = ", ".join(["sim"] * ("sim" in external) + ["planner"] * ("planner" in external)
+                          + [f"controller of {r!r}" for r in outside_controllers])
+        print(f"waiting for external {names}: connect to {endpoint}, prefix {base.prefix!r} "
+              f"(keys in docs/protocol.md)", file=sys.stderr, flush=True)
     t_wall = time.monotonic()
     children = Children()
+    changed = threading.Event()
     with ExitStack() as stack:
         stack.callback(children.stop)
-        for role in ("sim", "planner", "controller"):
-            if getattr(args, role) == "internal":
-                children.start(role, _child_argv(role, args, endpoint, keys), logs / f"{role}.log" if logs else None)
+        if args.sim == "internal":
+            children.start("sim", _child_argv("sim", args, endpoint, base), logs / "sim.log" if logs else None)
+        for k in keys:
+            tag = "" if len(keys) == 1 else f"-{k.robot}"
+            if args.planner == "internal":
+                children.start(f"planner{tag}", _child_argv("planner", args, endpoint, k),
+                               logs / f"planner{tag}.log" if logs else None)
+            if k.robot not in outside_controllers:
+                children.start(f"controller{tag}", _child_argv("controller", args, endpoint, k),
+                               logs / f"controller{tag}.log" if logs else None)
         try:
             session = stack.enter_context(open_session(bus))
         except TurnpathError:
             raise TurnpathError(f"the simulator did not come up on {endpoint} within {args.start_timeout:.0f} s") from None
-        monitor = Monitor(session, keys)
-        stack.callback(monitor.close)
-        if args.planner == "external" or args.controller == "external":
-            print(f"connect the external part to {endpoint}", file=sys.stderr, flush=True)
-        drive = _drive(session, monitor, children, keys, goal, args, stop, t_wall, show)  # type: ignore[arg-type]
+        monitors = [Monitor(session, k, changed) for k in keys]
+        for m in monitors:
+            stack.callback(m.close)
+        drive = _drive(session, monitors, goals, children, external, args, stop, t_wall, show)  # type: ignore[arg-type]
     _progress("", show)
     if show:
         sys.stderr.write("\r")
-    with monitor.lock:
-        truth = list(monitor.truth)
-        n_contacts, n_watchdog = len(monitor.contacts), len(monitor.watchdogs)
-        path = monitor.path
+    per_robot = [_robot_summary(sc, m, g) for m, g in zip(monitors, goals, strict=True)]  # type: ignore[arg-type]
+    truth = monitors[0].truth
+    failed = next((r for r in per_robot if not r.reached), None)
     summary = RunSummary(
         scenario=sc.name,
-        reached=drive.outcome == "reached",
-        outcome=drive.outcome,
-        reason=drive.reason,
+        reached=failed is None and drive.outcome == "reached",
+        outcome=drive.outcome if drive.outcome in ("interrupted", "timeout") or failed is None else failed.outcome,
+        reason=drive.reason if drive.outcome in ("interrupted", "timeout") or failed is None else failed.reason,
         sim_time_s=truth[-1].t if truth else 0.0,
         wall_time_s=time.monotonic() - t_wall,
-        planned_length_m=path.length if path is not None else 0.0,
-        contacts=n_contacts,
-        watchdog_events=n_watchdog,
+        planned_length_m=sum(r.planned_length_m for r in per_robot),
+        driven_length_m=sum(r.driven_length_m for r in per_robot),
+        min_clearance_m=min(r.min_clearance_m for r in per_robot),
+        max_cross_track_m=max(r.max_cross_track_m for r in per_robot),
+        goal_error_m=max(r.goal_error_m for r in per_robot),
+        contacts=sum(r.contacts for r in per_robot),
+        watchdog_events=sum(r.watchdog_events for r in per_robot),
         safety_radius_m=sc.safety_radius,
         ticks=truth[-1].tick if truth else 0,
         drive_sim_s=(truth[-1].t - drive.started[1]) if truth and drive.started else 0.0,
         drive_wall_s=(drive.ended - drive.started[0]) if drive.started else 0.0,
-        **_measure(sc, path, truth),
+        robots=per_robot,
     )
-    return summary, path, truth
+    return summary, monitors
 
 
 def _print_summary(s: RunSummary) -> None:
-    rt = s.sim_time_s / s.wall_time_s if s.wall_time_s > 0 else math.nan
+    rt = s.drive_sim_s / s.drive_wall_s if s.drive_wall_s > 0 else math.nan
     lines = [
         f"{s.scenario}: {s.outcome.upper()}" + (f" ({s.reason})" if s.reason else ""),
-        f"  sim time {s.sim_time_s:.2f} s in {s.wall_time_s:.2f} s wall ({rt:.1f}x real time), {s.ticks} ticks",
+        f"  drove {s.drive_sim_s:.2f} s of sim time in {s.drive_wall_s:.2f} s ({rt:.1f}x real time), {s.ticks} ticks;"
+        f" {s.wall_time_s:.2f} s wall with start-up",
         f"  planned {s.planned_length_m:.3f} m, driven {s.driven_length_m:.3f} m",
         f"  min clearance {s.min_clearance_m:.3f} m (R = {s.safety_radius_m:.3f} m), max cross-track {s.max_cross_track_m:.4f} m",
         f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
     ]
+    if len(s.robots) > 1:
+        for r in s.robots:
+            lines.append(f"  {r.robot}: {r.outcome}" + (f" ({r.reason})" if r.reason else "")
+                         + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
+                         f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}")
     print("\n".join(lines))
 
 
@@ -347,6 +430,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="external: leave the simulator role to outside code (another simulator, a real robot)")
     p.add_argument("--controller", choices=("internal", "external"), default="internal",
                    help="external: leave the controller role to outside code")
+    p.add_argument("--external-controller", action="append", default=[], metavar="ROBOT",
+                   help="leave this robot's controller to outside code (repeatable; several-robot scenarios)")
     p.add_argument("--planner", choices=("internal", "external"), default="internal",
                    help="external: leave the planner role to outside code")
     p.add_argument("--speed", type=float, default=0.25, help="controller cruise speed [m/s]")
@@ -372,7 +457,7 @@ def run_run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        summary, path, truth = run_closed_loop(sc, args, stop)
+        summary, monitors = run_closed_loop(sc, args, stop)
     except TurnpathError as exc:
         print(f"turnpath-hil run: {exc}", file=sys.stderr)
         return 1
@@ -381,26 +466,44 @@ def run_run(args: argparse.Namespace) -> int:
             signal.signal(sig, handler)
     if args.json:
         # Strict JSON: a metric that could not be measured (no path, no motion) is null, not NaN.
-        fields = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(summary).items()}
-        print(json.dumps(fields, allow_nan=False))
+        print(json.dumps(_finite_or_null(asdict(summary)), allow_nan=False))
     else:
         _print_summary(summary)
     if args.png is not None:
-        _draw(sc, path, truth, args.png)
+        _draw(sc, monitors[0], args.png)
     if summary.outcome == "interrupted":
         return 130
     return 0 if summary.reached and summary.contacts == 0 else 1
 
 
-def _draw(sc: Scenario, path: PathMessage | None, truth: list[GroundTruth], out: Path) -> None:
+def _finite_or_null(value: object) -> object:
+    """Strict JSON: a metric that could not be measured (no path, no motion) is null, not NaN."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
+def _planned(path: PathMessage | None) -> PlannedPath | None:
+    if path is None or path.status != "ok" or not path.segments:
+        return None
+    return PlannedPath(segments_of(path), path.turning_points, path.length, path.min_clearance,
+                       path.planning_ms, path.safety_radius, path.start, path.goal)
+
+
+def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
+    """The first robot's planned path and driven trajectory over the scene."""
     import numpy as np
 
     from turnpath_hil import viz
 
-    planned = None
-    if path is not None and path.status == "ok":
-        planned = PlannedPath(segments_of(path), path.turning_points, path.length, path.min_clearance,
-                              path.planning_ms, path.safety_radius, path.start, path.goal)
+    with monitor.lock:
+        truth, path = list(monitor.truth), monitor.path
     trajectory = np.array([(g.x, g.y) for g in truth]) if truth else None
-    viz.draw_scene(sc.world, sc.safety_radius, out, path=planned, trajectory=trajectory,
-                   start=(sc.start.x, sc.start.y), goal=sc.goal, title=f"{sc.name}: planned vs driven")
+    start = (truth[0].x, truth[0].y) if truth else (sc.start.x, sc.start.y)
+    viz.draw_scene(sc.world, sc.safety_radius, out, path=_planned(path), trajectory=trajectory,
+                   start=start, goal=path.goal if path is not None else sc.goal,
+                   title=f"{sc.name}: planned vs driven ({monitor.keys.robot})")
