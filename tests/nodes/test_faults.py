@@ -437,6 +437,93 @@ def test_malformed_commands_leave_the_last_valid_command_in_force(tmp_path: Path
               f"{event.idle_s:.2f} s")
 
 
+# ---- planner and simulator faults --------------------------------------------------------------
+
+
+def _kill_planner_mid_run(run: Loop) -> int:
+    """Kill the planner while the robot drives; the controller keeps its path: no watchdog."""
+    run.start_all()
+    run.wait_for(_robot_has_moved(run, 0.5), "the robot to drive 0.5 m")
+    planner = run.parts["planner"]
+    os.kill(planner.pid, signal.SIGKILL)
+    planner.proc.wait(10)
+    killed_at = run.rec.last_tick()
+    run.wait_for(lambda r: r.last_tick() >= killed_at + 25, "25 ticks without a planner")
+    assert run.rec.watchdogs == []
+    with run.rec.cond:
+        recent = [st.mode for st in run.rec.statuses if st.tick > killed_at]
+    assert recent and all(mode in ("line", "arc", "align", "done") for mode in recent), recent
+    run.start_planner()
+    run.wait_alive(run.keys.alive_planner)
+    return killed_at
+
+
+def test_planner_killed_the_controller_holds_its_path_and_a_new_planner_answers(tmp_path: Path) -> None:
+    with loop(tmp_path) as run:
+        killed_at = _kill_planner_mid_run(run)
+        again = run.send_goal(seq=2)  # the same goal, to the new planner
+        assert again.status == "ok" and again.goal_seq == 2
+        done = run.wait_done(after=killed_at)
+        assert run.distance_to_goal(done.tick) <= 0.03
+        assert run.rec.watchdogs == []
+        print(f"\nplanner killed at tick {killed_at}; the controller kept driving; goal reached at tick "
+              f"{done.tick}, {run.distance_to_goal(done.tick) * 1000:.1f} mm from it")
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "a restarted planner numbers its paths from 1 again (planner_node.py:63 self.seq = 0) and the "
+    "controller ignores any path whose seq is not above the one it follows (controller_node.py:78 "
+    "msg.seq <= self.path_seq): the new goal's path is dropped and the robot drives to the old goal"))
+def test_after_a_planner_restart_a_new_goal_is_followed(tmp_path: Path) -> None:
+    new_goal = (0.6, 0.6)
+    with loop(tmp_path) as run:
+        killed_at = _kill_planner_mid_run(run)
+        assert run.session is not None
+        deadline = time.monotonic() + WAIT_S
+        while not any(p.goal_seq == 2 for p in run.rec.paths) and time.monotonic() < deadline:
+            run.session.put(run.keys.goal, encode(GoalRequest(*new_goal, seq=2)))
+            wait_until(run.rec.cond, lambda: any(p.goal_seq == 2 for p in run.rec.paths), 1.0)
+        done = run.wait_done(after=killed_at)
+        run.distance_to_goal(done.tick)  # waits for that tick's pose
+        g = run.rec.truth_msgs[done.tick]
+        assert math.dist((g.x, g.y), new_goal) <= 0.03, (g.x, g.y)
+
+
+def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_path: Path) -> None:
+    with loop(tmp_path) as run:
+        run.start_all()
+        run.wait_for(_robot_has_moved(run, 0.5), "the robot to drive 0.5 m")
+        planner, controller = run.parts["planner"], run.parts["controller1"]
+        sim = run.parts["sim"]
+        os.kill(sim.pid, signal.SIGKILL)
+        sim.proc.wait(10)
+        t_kill = time.monotonic()
+        with run.rec.cond:  # the new simulator counts its ticks from 0 again
+            run.rec.truth.clear()
+            run.rec.truth_msgs.clear()
+            run.rec.odom.clear()
+            seen_statuses = len(run.rec.statuses)
+        run.start_sim()  # same port, same prefix; paused at the scenario's start
+        for key in (run.keys.alive_sim, run.keys.alive_planner, run.keys.alive_controller):
+            run.wait_alive(key)
+        t_back = time.monotonic()
+        run.resume()
+        path = run.send_goal(seq=2)  # planned from where the new simulator has the robot
+        assert math.dist(path.start, (run.scenario.start.x, run.scenario.start.y)) < 0.05, path.start
+        def arrived(r: Record) -> bool:
+            return bool(r.contacts) or any(st.mode == "done" for st in r.statuses[seen_statuses:])
+
+        run.wait_for(arrived, "the goal after the restart")
+        assert not run.rec.contacts
+        done = next(st for st in run.rec.statuses[seen_statuses:] if st.mode == "done")
+        assert run.distance_to_goal(done.tick) <= 0.03
+        assert planner.alive() and controller.alive()  # never restarted
+        assert [p.name for p in run.parts.values() if p.alive()] == ["sim", "planner", "controller1"]
+        error_mm = run.distance_to_goal(done.tick) * 1000
+        print(f"\nsimulator restarted: planner and controller back on its bus {t_back - t_kill:.2f} s wall "
+              f"after the kill; goal reached at tick {done.tick}, {error_mm:.1f} mm from it")
+
+
 # ---- hostile input and determinism -------------------------------------------------------------
 
 
