@@ -524,6 +524,42 @@ def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_
               f"after the kill; goal reached at tick {done.tick}, {error_mm:.1f} mm from it")
 
 
+def _terminate(part: Part) -> tuple[float, int]:
+    """SIGTERM ``part``; (wall seconds until it exited, exit code). The 10 s bound is a hang guard."""
+    t0 = time.monotonic()
+    part.proc.terminate()
+    try:
+        code = part.proc.wait(10)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{part.name} still running 10 s after SIGTERM\n{part.tail()}")
+    return time.monotonic() - t0, code
+
+
+def test_sigterm_ends_every_part_even_when_its_peer_is_hung(tmp_path: Path) -> None:
+    """Planner and controller are terminated while the simulator (their hub) is stopped; then the
+    simulator is terminated while its controller is stopped. Each exits cleanly, by itself."""
+    with loop(tmp_path, tick_deadline_s=0.1) as run:
+        run.start_all()
+        run.wait_for(_robot_has_moved(run, 0.2), "the robot to drive")
+        sim = run.parts["sim"]
+        exits: dict[str, tuple[float, int]] = {}
+        os.kill(sim.pid, signal.SIGSTOP)
+        try:
+            for name in ("planner", "controller1"):
+                exits[name] = _terminate(run.parts[name])
+        finally:
+            os.kill(sim.pid, signal.SIGCONT)
+        hung = run.start_controller()
+        run.wait_alive(run.keys.alive_controller)
+        t = run.rec.last_tick()
+        run.wait_for(lambda r: r.last_tick() > t + 5, "the new controller driving")
+        os.kill(hung.pid, signal.SIGSTOP)
+        exits["sim"] = _terminate(sim)
+        os.kill(hung.pid, signal.SIGCONT)
+        print(f"\nexit after SIGTERM with a hung peer (wall s, code): {exits}")
+        assert {name: code for name, (_, code) in exits.items()} == {"planner": 0, "controller1": 0, "sim": 0}
+
+
 # ---- hostile input and determinism -------------------------------------------------------------
 
 
