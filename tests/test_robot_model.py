@@ -27,7 +27,7 @@ def test_values_follow_the_file(tmp_path: Path) -> None:
     f.write_text(text)
     m = load_robot_model(f)
     assert m.wheel_separation_m == pytest.approx(0.24)
-    assert m.footprint_radius_m == pytest.approx(((0.12 + 0.009) ** 2 + 0.033**2) ** 0.5)
+    assert m.footprint_radius_m == pytest.approx(0.12 + 0.033)  # sphere tyres reach this far
 
 
 def test_missing_wheel_joint_is_a_clear_error(tmp_path: Path) -> None:

@@ -129,7 +129,9 @@ def _load(path: Path) -> RobotModel:
             radial, half_len = _shape_extent(geom, f"{path}: {name}/collision")
             rpy = origin.get("rpy", "0 0 0") if origin is not None else "0 0 0"
             roll = _floats(rpy, 3, f"{path}: {name}/collision/origin@rpy")[0]
-            if abs(abs(roll) - math.pi / 2) < 1e-3:
+            if geom.find("sphere") is not None:
+                reach = math.hypot(ox + cx, oy + cy) + radial
+            elif abs(abs(roll) - math.pi / 2) < 1e-3:
                 # A wheel: cylinder axis horizontal along y; reach = hypot(radius, |y| + half width).
                 reach = math.hypot(radial, abs(oy + cy) + half_len) if name != "base_link" else radial
                 reach = max(reach, math.hypot(abs(ox + cx) + radial, abs(oy + cy) + half_len))

@@ -32,8 +32,7 @@
       <lateral_friction value="1.0"/>
       <rolling_friction value="0.0"/>
       <spinning_friction value="0.0"/>
-      <!-- a slightly compliant tyre (0.05 mm sag) shares the load between both rim edges of
-           Bullet's cylinder, which keeps the turning centre on the axle midpoint -->
+      <!-- a slightly compliant tyre (0.05 mm sag) -->
       <stiffness value="100000"/>
       <damping value="1000"/>
     </contact>
@@ -49,9 +48,13 @@
       <geometry><cylinder radius="0.033" length="0.018"/></geometry>
       <material name="wheel"><color rgba="0.1 0.1 0.1 1"/></material>
     </visual>
+    <!-- Collision as a sphere of the tyre radius: it touches the floor at one point on the wheel's
+         mid-plane, so the effective track is exactly the joint separation. Bullet's cylinder
+         touches at its rim edges instead, and the contact wanders between them: measured here,
+         the cylinder made wheel odometry drift 0.5% in yaw on the spot and 0.7% on arcs; the
+         sphere 0.02% and 0.06% (docs/robot.md). The visual stays a cylinder. -->
     <collision>
-      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
-      <geometry><cylinder radius="0.033" length="0.018"/></geometry>
+      <geometry><sphere radius="0.033"/></geometry>
     </collision>
   </link>
   <joint name="left_wheel_joint" type="continuous">
@@ -68,8 +71,7 @@
       <lateral_friction value="1.0"/>
       <rolling_friction value="0.0"/>
       <spinning_friction value="0.0"/>
-      <!-- a slightly compliant tyre (0.05 mm sag) shares the load between both rim edges of
-           Bullet's cylinder, which keeps the turning centre on the axle midpoint -->
+      <!-- a slightly compliant tyre (0.05 mm sag) -->
       <stiffness value="100000"/>
       <damping value="1000"/>
     </contact>
@@ -83,9 +85,13 @@
       <geometry><cylinder radius="0.033" length="0.018"/></geometry>
       <material name="wheel"><color rgba="0.1 0.1 0.1 1"/></material>
     </visual>
+    <!-- Collision as a sphere of the tyre radius: it touches the floor at one point on the wheel's
+         mid-plane, so the effective track is exactly the joint separation. Bullet's cylinder
+         touches at its rim edges instead, and the contact wanders between them: measured here,
+         the cylinder made wheel odometry drift 0.5% in yaw on the spot and 0.7% on arcs; the
+         sphere 0.02% and 0.06% (docs/robot.md). The visual stays a cylinder. -->
     <collision>
-      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
-      <geometry><cylinder radius="0.033" length="0.018"/></geometry>
+      <geometry><sphere radius="0.033"/></geometry>
     </collision>
   </link>
   <joint name="right_wheel_joint" type="continuous">

@@ -147,6 +147,9 @@ def test_seeded_encoder_noise_is_reproducible_and_seed_dependent() -> None:
     assert a != _drive(7, EncoderModel())
 
 
+BASE_RADIUS_M = 0.1  # urdf/diffbot.urdf base_link collision cylinder
+
+
 def test_bumping_an_obstacle_reports_one_contact_event() -> None:
     world = World(
         Bounds(-1.0, -1.0, 3.0, 1.0), (PolygonObstacle(((1.0, -0.5), (1.4, -0.5), (1.4, 0.5), (1.0, 0.5))),)
@@ -165,7 +168,7 @@ def test_bumping_an_obstacle_reports_one_contact_event() -> None:
         for _ in range(10):
             assert sim.step_tick() == ()
         assert [c.label for c in sim.contacts()][:1] == [0]
-        assert sim.ground_truth().x < 1.0 - MODEL.footprint_radius_m + 0.01
+        assert sim.ground_truth().x < 1.0 - BASE_RADIUS_M + 0.01  # the base's front is what touches
 
 
 def test_lidar_sees_the_walls_at_the_right_range() -> None:
