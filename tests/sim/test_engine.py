@@ -13,7 +13,7 @@ from turnpath_hil.robot_model import load_robot_model
 from turnpath_hil.sim.engine import SimEngine, steps_for_tick
 from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels, wheels_to_twist, wrap_angle
 from turnpath_hil.sim.lidar import LidarConfig
-from turnpath_hil.sim.robot import EncoderModel
+from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
 MODEL = load_robot_model()
@@ -121,6 +121,27 @@ def test_commands_saturate_at_the_motor_limit() -> None:
         assert abs(wheels.right_speed_rad_s) <= MODEL.max_wheel_speed_rad_s * 1.01
         with pytest.raises(ValueError, match="finite"):
             sim.apply_wheel_command(math.nan, 0.0)
+
+
+def test_motors_ramp_at_their_acceleration_limit_so_tyres_do_not_slip() -> None:
+    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+        accel = sim.max_wheel_accel_rad_s2
+        assert accel == DEFAULT_MAX_WHEEL_ACCEL_RAD_S2 > 0
+        sim.apply_wheel_command(10.0, 10.0)
+        sim.step_tick()  # 5 physics steps
+        assert sim.wheels().left_speed_rad_s == pytest.approx(accel * 5 / 240, abs=0.05)
+        run_ticks(sim, 49)
+        sim.apply_wheel_command(-10.0, -10.0)  # full reversal
+        run_ticks(sim, 50)
+        sim.apply_wheel_command(0.0, 0.0)
+        run_ticks(sim, 25)
+        assert sim.odometry().x == pytest.approx(sim.ground_truth().x, abs=5e-4)
+    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0), max_wheel_accel_rad_s2=0.0) as sim:
+        sim.apply_wheel_command(10.0, 10.0)
+        sim.step_tick()
+        assert sim.wheels().left_speed_rad_s == pytest.approx(10.0, abs=0.05)  # unlimited: at once
+        run_ticks(sim, 49)
+        assert sim.odometry().x - sim.ground_truth().x > 3e-3  # and the tyre slipped
 
 
 def _drive(seed: int, encoder: EncoderModel) -> list[tuple[float, ...]]:

@@ -70,7 +70,7 @@ from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, SimEngine
 from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.sim.lidar import LidarConfig
-from turnpath_hil.sim.robot import EncoderModel
+from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
 from turnpath_hil.world import CircleObstacle
 
 __all__ = [
@@ -120,6 +120,7 @@ class SimNodeConfig:
     encoder: EncoderModel = field(default_factory=EncoderModel)
     seed: int = 0
     solver_iterations: int = DEFAULT_SOLVER_ITERATIONS
+    max_wheel_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
     start_paused: bool = False
     max_ticks: int | None = None
     duration_s: float | None = None  # [sim s]
@@ -226,6 +227,7 @@ class SimNode:
             lidar=config.lidar or LidarConfig(),
             rng=np.random.default_rng(config.seed),
             solver_iterations=config.solver_iterations,
+            max_wheel_accel_rad_s2=config.max_wheel_accel_rad_s2,
             gui=config.gui,
         )
         self._scan_every = 0
@@ -757,6 +759,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         metavar="FRAC",
         help="std of the relative slip the encoders do not see (default 0)",
     )
+    p.add_argument(
+        "--wheel-accel",
+        type=_non_negative,
+        default=DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
+        metavar="RAD_S2",
+        help=f"motor acceleration limit [rad/s^2], 0 = unlimited ({DEFAULT_MAX_WHEEL_ACCEL_RAD_S2:g})",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise generator (default 0)")
     p.add_argument(
         "--solver-iterations",
@@ -799,6 +808,7 @@ def config_from_args(args: argparse.Namespace) -> SimNodeConfig:
         encoder=EncoderModel(args.encoder_ticks, args.encoder_noise, args.wheel_slip),
         seed=args.seed,
         solver_iterations=args.solver_iterations,
+        max_wheel_accel_rad_s2=args.wheel_accel,
         start_paused=args.start_paused,
         max_ticks=args.max_ticks,
         duration_s=args.duration,

@@ -29,7 +29,14 @@ from turnpath_hil.errors import NodeError
 from turnpath_hil.robot_model import RobotModel, load_robot_model
 from turnpath_hil.sim.kinematics import PlanarPose, wrap_angle
 from turnpath_hil.sim.lidar import Lidar, LidarConfig, Scan
-from turnpath_hil.sim.robot import BodyState, EncoderModel, Odometer, SimRobot, WheelState
+from turnpath_hil.sim.robot import (
+    DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
+    BodyState,
+    EncoderModel,
+    Odometer,
+    SimRobot,
+    WheelState,
+)
 from turnpath_hil.sim.world import Label, WorldBodies, build_world, remove_world
 from turnpath_hil.world import World
 
@@ -121,6 +128,7 @@ class SimEngine:
         lidar: LidarConfig | None = None,
         rng: np.random.Generator | None = None,
         solver_iterations: int = DEFAULT_SOLVER_ITERATIONS,
+        max_wheel_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
         gui: bool = False,
     ) -> None:
         if not (isinstance(physics_hz, int) and isinstance(control_hz, int) and 0 < control_hz <= physics_hz):
@@ -128,6 +136,7 @@ class SimEngine:
                 f"need integer rates with 0 < control_hz <= physics_hz, got {control_hz}, {physics_hz}"
             )
         self.model = model or load_robot_model()
+        self.max_wheel_accel_rad_s2 = max_wheel_accel_rad_s2
         self.physics_hz = physics_hz
         self.control_hz = control_hz
         self.encoder = encoder or EncoderModel()
@@ -172,7 +181,7 @@ class SimEngine:
         self.start_pose = start
         self._world_bodies = build_world(self._cid, world, gui=self.gui)
         self._labels = self._world_bodies.labels
-        self._robot = SimRobot(self._cid, self.model, start)
+        self._robot = SimRobot(self._cid, self.model, start, self.max_wheel_accel_rad_s2)
         wheels = self._robot.wheels()
         self._odometer = Odometer(
             start,
@@ -253,7 +262,9 @@ class SimEngine:
         begun: list[Contact] = []
         contacts: list[Contact] = []
         steps = steps_for_tick(self.tick, self.physics_hz, self.control_hz)
+        dt = 1.0 / self.physics_hz
         for _ in range(steps):
+            robot.advance(dt)
             p.stepSimulation(physicsClientId=cid)
             now: set[Label] = set()
             contacts = []

@@ -1,11 +1,12 @@
 """The simulated robot: the URDF in one PyBullet client, wheel motors and wheel encoders.
 
 Wheel joints and the caster link are found by their URDF names (:mod:`turnpath_hil.robot_model`).
-Wheels are velocity-controlled with the URDF torque limit as the motor's maximum force, and
-targets are clipped to the URDF velocity limit, so a command beyond either saturates like a real
-motor. Odometry is dead reckoning from encoder readings of the wheel joint angles (seed §2,
-eq. 8-12), with an optional encoder model: quantisation to ``ticks_per_rev``, white noise per
-reading interval and multiplicative slip, all drawn from an explicit ``numpy.random.Generator``.
+Wheels are velocity-controlled with the URDF torque limit as the motor's maximum force, targets
+are clipped to the URDF velocity limit and approached with a bounded acceleration, so a command
+beyond any of them saturates like a real servo. Odometry is dead reckoning from encoder readings
+of the wheel joint angles (seed §2, eq. 8-12), with an optional encoder model: quantisation to
+``ticks_per_rev``, white noise per reading interval and multiplicative slip, all drawn from an
+explicit ``numpy.random.Generator``.
 """
 
 from __future__ import annotations
@@ -20,9 +21,21 @@ from turnpath_hil.errors import RobotModelError
 from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.sim.kinematics import PlanarPose, integrate_wheel_deltas
 
-__all__ = ["BodyState", "EncoderModel", "Odometer", "SimRobot", "WheelState"]
+__all__ = [
+    "DEFAULT_MAX_WHEEL_ACCEL_RAD_S2",
+    "BodyState",
+    "EncoderModel",
+    "Odometer",
+    "SimRobot",
+    "WheelState",
+]
 
 CASTER_LINK = "caster"
+#: Wheel acceleration limit [rad/s²] of the motor model: 2.5 m/s² at the rim (about what
+#: TurtleBot3 navigation assumes), 0 to the 10 rad/s limit in 0.13 s, below what the tyres can
+#: transmit. Without a limit a step command spins a wheel up within one physics step and the tyre
+#: slips: about 7 mm of odometry error per start from rest to 0.25 m/s. 0 = unlimited.
+DEFAULT_MAX_WHEEL_ACCEL_RAD_S2 = 75.0
 
 
 @dataclass(frozen=True)
@@ -136,8 +149,17 @@ class SimRobot:
     Not a resource of its own: the client owns it (removed with the client or by :meth:`remove`).
     """
 
-    def __init__(self, cid: int, model: RobotModel, pose: PlanarPose) -> None:
+    def __init__(
+        self,
+        cid: int,
+        model: RobotModel,
+        pose: PlanarPose,
+        max_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
+    ) -> None:
+        if not (math.isfinite(max_accel_rad_s2) and max_accel_rad_s2 >= 0.0):
+            raise ValueError(f"max_accel_rad_s2 must be >= 0 (0 = unlimited), got {max_accel_rad_s2}")
         self._cid = cid
+        self._max_accel = max_accel_rad_s2
         self.model = model
         self.body = p.loadURDF(
             str(model.urdf_path),
@@ -163,30 +185,53 @@ class SimRobot:
         self._inv_inertial = p.invertTransform(self._inertial_pos, self._inertial_orn)
         self._max_speed = model.max_wheel_speed_rad_s
         self._forces = (model.max_wheel_torque_nm, model.max_wheel_torque_nm)
-        self._target = (math.nan, math.nan)
-        self.command(0.0, 0.0)
+        self._target = (0.0, 0.0)  # what was commanded (clipped to the speed limit)
+        self._setpoint = (math.nan, math.nan)  # what the motors track now (ramps towards the target)
+        self._send((0.0, 0.0))
 
     # -- motors -----------------------------------------------------------------------------
     def command(self, left_rad_s: float, right_rad_s: float) -> tuple[float, float]:
-        """Set the wheel speed targets, clipped to the motor limit; returns what was applied."""
+        """Set the wheel speed targets, clipped to the motor limit; returns what was applied.
+
+        With an acceleration limit the motors reach the targets over the next physics steps
+        (:meth:`advance`); without one they track them from the next step on.
+        """
         lim = self._max_speed
-        target = (min(max(left_rad_s, -lim), lim), min(max(right_rad_s, -lim), lim))
-        if target != self._target:
+        self._target = (min(max(left_rad_s, -lim), lim), min(max(right_rad_s, -lim), lim))
+        if not self._max_accel:
+            self._send(self._target)
+        return self._target
+
+    def advance(self, dt_s: float) -> None:
+        """Move the motors' set-points towards the targets by at most ``max_accel * dt`` (call
+        once before every physics step; nothing to do once they are there)."""
+        if self._setpoint == self._target:
+            return
+        step = self._max_accel * dt_s
+        (l0, r0), (l1, r1) = self._setpoint, self._target
+        self._send((l0 + min(max(l1 - l0, -step), step), r0 + min(max(r1 - r0, -step), step)))
+
+    def _send(self, setpoint: tuple[float, float]) -> None:
+        if setpoint != self._setpoint:
             p.setJointMotorControlArray(
                 self.body,
                 self.wheel_joints,
                 p.VELOCITY_CONTROL,
-                targetVelocities=target,
+                targetVelocities=setpoint,
                 forces=self._forces,
                 physicsClientId=self._cid,
             )
-            self._target = target
-        return target
+            self._setpoint = setpoint
 
     @property
     def target(self) -> tuple[float, float]:
-        """The wheel speed targets [rad/s] the motors currently track."""
+        """The wheel speed targets [rad/s] commanded (after clipping to the speed limit)."""
         return self._target
+
+    @property
+    def setpoint(self) -> tuple[float, float]:
+        """The wheel speeds [rad/s] the motors track right now (on the way to the target)."""
+        return self._setpoint
 
     # -- sensing ----------------------------------------------------------------------------
     def wheels(self) -> WheelState:
@@ -220,6 +265,8 @@ class SimRobot:
         for joint in self.wheel_joints:
             state = p.getJointState(self.body, joint, physicsClientId=cid)
             p.resetJointState(self.body, joint, state[0], 0.0, physicsClientId=cid)
+        if self._max_accel:
+            self._send((0.0, 0.0))  # the wheels stand still: ramp up to the target from rest
 
     def remove(self) -> None:
         p.removeBody(self.body, physicsClientId=self._cid)
