@@ -65,11 +65,10 @@ def test_spin_360_degrees_in_place() -> None:
         assert math.hypot(odo.x - 0.5, odo.y + 0.5) < 0.005
 
 
-# Tyre scrub grows as turns tighten: measured 0 % straight, 1.7 % at R = 0.24 m, 3.6 % at R = 0.16 m.
 @pytest.mark.parametrize(
     ("left", "right", "rel"),
-    [(6.0, 6.0, 0.01), (3.0, 6.0, 0.025), (6.0, 2.0, 0.045), (-4.0, 4.0, 0.01)],
-    ids=["straight", "R0.24-left", "R0.16-right", "spin"],
+    [(6.0, 6.0, 0.005), (3.0, 6.0, 0.005), (6.0, 2.0, 0.005), (2.0, 8.0, 0.005), (-4.0, 4.0, 0.005)],
+    ids=["straight", "R0.24-left", "R0.16-right", "R0.13-left", "spin"],
 )
 def test_steady_twist_matches_eq_8_to_12(left: float, right: float, rel: float) -> None:
     v, w = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
