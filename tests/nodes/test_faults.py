@@ -470,10 +470,6 @@ def test_planner_killed_the_controller_holds_its_path_and_a_new_planner_answers(
               f"{done.tick}, {run.distance_to_goal(done.tick) * 1000:.1f} mm from it")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "a restarted planner numbers its paths from 1 again (planner_node.py:63 self.seq = 0) and the "
-    "controller ignores any path whose seq is not above the one it follows (controller_node.py:78 "
-    "msg.seq <= self.path_seq): the new goal's path is dropped and the robot drives to the old goal"))
 def test_after_a_planner_restart_a_new_goal_is_followed(tmp_path: Path) -> None:
     new_goal = (0.6, 0.6)
     with loop(tmp_path) as run:

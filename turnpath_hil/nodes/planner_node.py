@@ -60,7 +60,9 @@ class PlannerNode:
         self._token = session.liveliness().declare_token(keys.alive_planner)
         self.latest: PathMessage | None = None
         self.goal: GoalRequest | None = None
-        self.seq = 0
+        # Path numbers grow across planner restarts too (they start at the start time in µs), so a
+        # controller that follows the highest seq takes a restarted planner's paths.
+        self.seq = time.time_ns() // 1000
         self.plans = 0
         self.last_ms = 0.0
 
