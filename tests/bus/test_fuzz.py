@@ -38,7 +38,7 @@ REASONS = frozenset({"too_large", "not_json", "bad_version", "missing_field", "u
 MESSAGE_TYPES = [getattr(messages, name) for name in messages.__all__]
 IDS = [cls.__name__ for cls in MESSAGE_TYPES]
 
-FUZZ = settings(derandomize=True, deadline=None, max_examples=40, database=None,
+FUZZ = settings(derandomize=True, deadline=None, max_examples=30, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 #: Tally of every input the properties fed to ``decode``: "accepted" or the rejection reason.

@@ -137,6 +137,12 @@ def descendants(pid: int) -> list[int]:
     return found
 
 
+def _role(pid: int) -> str:
+    """The sub-command of a ``python -m turnpath_hil.cli ... ROLE ...`` process ('' if none)."""
+    argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    return next((a.decode() for a in argv if a in (b"run", b"sim", b"planner", b"controller")), "")
+
+
 # ---- the inspector can fail ------------------------------------------------------------------
 
 
@@ -223,7 +229,10 @@ def test_no_process_of_a_run_exposes_anything_beyond_loopback(sim: str) -> None:
             found = [s for pid in pids for s in sockets_of(pid)]
         listeners = [s for s in found if s.listening]
         report = "\n".join(str(s) for s in found)
-        assert [(s.pid, s.local) for s in listeners] == [(launcher.pid, ("127.0.0.1", port))], report
+        # one listener, the hub's, on loopback: the simulator the launcher started, or with
+        # --sim external the launcher itself (for the outside simulator to connect to)
+        hub_pid = launcher.pid if sim == "external" else next(pid for pid in pids if _role(pid) == "sim")
+        assert [(s.pid, s.local) for s in listeners] == [(hub_pid, ("127.0.0.1", port))], report
         assert violations(found) == [], report
         print(f"\n{len(pids)} processes, {len(found)} inet sockets:\n{report}")
         for pid in pids:  # each part really is on the bus (a connection to the hub), not hiding elsewhere
