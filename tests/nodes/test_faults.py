@@ -556,6 +556,37 @@ def test_sigterm_ends_every_part_even_when_its_peer_is_hung(tmp_path: Path) -> N
         assert {name: code for name, (_, code) in exits.items()} == {"planner": 0, "controller1": 0, "sim": 0}
 
 
+START_STOP_CYCLES = 50
+
+
+def test_start_stop_cycles_leave_no_process_and_no_hang(tmp_path: Path) -> None:
+    """50 times: start simulator, planner and controller, stop them with SIGTERM at a different
+    moment each time (all up; at once, mid start-up; after the hub has gone). Every process must
+    exit by itself (10 s hang guard), none may be left."""
+    worst = 0.0
+    codes: dict[int, int] = {}
+    for cycle in range(START_STOP_CYCLES):
+        run = Loop(tmp_path, tick_deadline_s=0.1)
+        try:
+            sim, planner, controller = run.start_sim(), run.start_planner(), run.start_controller()
+            phase = cycle % 3
+            if phase != 1:
+                run.connect()
+                for key in (run.keys.alive_sim, run.keys.alive_planner, run.keys.alive_controller):
+                    run.wait_alive(key)
+            order = [sim, planner, controller] if phase == 2 else [planner, controller, sim]
+            for part in order:
+                took, code = _terminate(part)
+                worst = max(worst, took)
+                codes[code] = codes.get(code, 0) + 1
+                assert code in (0, -signal.SIGTERM), f"{part.name} exited {code}\n{part.tail()}"
+        finally:
+            run.close()
+        assert [p.name for p in run.parts.values() if p.alive()] == []
+    print(f"\n{START_STOP_CYCLES} start/stop cycles: longest exit after SIGTERM {worst:.2f} s wall, "
+          f"exit codes {codes}")
+
+
 # ---- hostile input and determinism -------------------------------------------------------------
 
 
