@@ -358,13 +358,14 @@ class SimNode:
         return 0
 
     def _drain(self, timeout: float) -> None:
-        """Handle one inbox item, waiting up to ``timeout``; then everything else already queued."""
+        """Handle one inbox item, waiting up to ``timeout``; then the items queued by then (not
+        the ones arriving meanwhile, so a flood cannot keep the loop from its next tick)."""
         try:
             item = self._inbox.get(timeout=timeout)
         except queue.Empty:
             return
         self._handle(item)
-        while True:
+        for _ in range(self._inbox.qsize()):
             try:
                 item = self._inbox.get_nowait()
             except queue.Empty:
