@@ -473,16 +473,23 @@ def test_planner_killed_the_controller_holds_its_path_and_a_new_planner_answers(
 def test_after_a_planner_restart_a_new_goal_is_followed(tmp_path: Path) -> None:
     new_goal = (0.6, 0.6)
     with loop(tmp_path) as run:
-        killed_at = _kill_planner_mid_run(run)
+        _kill_planner_mid_run(run)
         assert run.session is not None
         deadline = time.monotonic() + WAIT_S
         while not any(p.goal_seq == 2 for p in run.rec.paths) and time.monotonic() < deadline:
             run.session.put(run.keys.goal, encode(GoalRequest(*new_goal, seq=2)))
             wait_until(run.rec.cond, lambda: any(p.goal_seq == 2 for p in run.rec.paths), 1.0)
-        done = run.wait_done(after=killed_at)
+        new_seq = next(p.seq for p in run.rec.paths if p.goal_seq == 2)
+        # the robot may have reached the old goal by now (lockstep runs fast): fine, it must go on
+        run.wait_for(lambda r: bool(r.contacts) or any(st.mode == "done" and st.path_seq == new_seq
+                                                       for st in r.statuses), "the new goal")
+        assert not run.rec.contacts
+        done = next(st for st in run.rec.statuses if st.mode == "done" and st.path_seq == new_seq)
         run.distance_to_goal(done.tick)  # waits for that tick's pose
         g = run.rec.truth_msgs[done.tick]
         assert math.dist((g.x, g.y), new_goal) <= 0.03, (g.x, g.y)
+        print(f"\nafter the planner restart the new goal was reached at tick {done.tick}, "
+              f"{math.dist((g.x, g.y), new_goal) * 1000:.1f} mm from it")
 
 
 def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_path: Path) -> None:
@@ -504,7 +511,10 @@ def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_
             run.wait_alive(key)
         t_back = time.monotonic()
         run.resume()
-        path = run.send_goal(seq=2)  # planned from where the new simulator has the robot
+        # once the new simulator's odometry has passed through the hub, the goal sent after it
+        # reaches the planner after it too: the plan starts where the new simulator has the robot
+        run.wait_for(lambda r: 1 in r.odom, "the new simulator's odometry")
+        path = run.send_goal(seq=2)
         assert math.dist(path.start, (run.scenario.start.x, run.scenario.start.y)) < 0.05, path.start
         def arrived(r: Record) -> bool:
             return bool(r.contacts) or any(st.mode == "done" for st in r.statuses[seen_statuses:])
