@@ -45,12 +45,10 @@ __all__ = ["Contact", "OdometryState", "PoseLike", "SimEngine", "steps_for_tick"
 log = logging.getLogger(__name__)
 
 GRAVITY_M_S2 = 9.81
-#: Solver iterations per physics step (PyBullet's default is 50). The compliant tyre contacts never
-#: meet the solver's early-exit residual, so every step runs all of them: 30 keeps the kinematics of
-#: 50 (tests/sim/test_engine.py) at 1.4x the speed; 20 already lets the robot veer (docs/simulator.md).
-DEFAULT_SOLVER_ITERATIONS = 30
-#: PyBullet's default. A looser residual (1e-4 and up) is 2-4x faster but lets a robot at rest creep
-#: at 0.4-1 mm/s, which a robot with its wheels commanded to zero must not do.
+#: Solver iterations per physics step, PyBullet's default. Fewer are faster but let a robot whose
+#: wheels are commanded to zero creep: 0.01 mm/s at 50, 0.05 at 30, 0.4 at 10 (docs/simulator.md).
+DEFAULT_SOLVER_ITERATIONS = 50
+#: PyBullet's default. A looser residual (1e-4 and up) is faster but makes the creep worse.
 SOLVER_RESIDUAL_THRESHOLD = 1e-7
 
 
