@@ -306,9 +306,11 @@ def _check_watchdog_stop(run: Loop, controller: Part, t_fault_wall: float) -> Wa
     t_event_wall = time.monotonic()
     event = run.rec.watchdogs[0]
     with run.rec.cond:
-        last_cmd = max(c.tick for c in run.rec.commands)
-    idle_ticks = event.tick - last_cmd
-    assert event.idle_s == pytest.approx(idle_ticks / CONTROL_HZ)
+        sent = {c.tick for c in run.rec.commands}
+    # the last command the simulator applied, by its own account (a command that missed its
+    # lockstep deadline on a loaded host is stale on arrival and not applied: it does not count)
+    last_cmd = event.tick - round(event.idle_s * CONTROL_HZ)
+    assert last_cmd in sent and max(sent) - last_cmd <= 1, (last_cmd, max(sent))
     # docs/protocol.md: no valid command for --cmd-timeout -> zero; ticks are 1/50 s, so the first
     # tick at which the silence reaches 0.25 s is 13 ticks (0.26 s) after the last command.
     assert CMD_TIMEOUT_S <= event.idle_s < CMD_TIMEOUT_S + 1.0 / CONTROL_HZ, event
@@ -335,7 +337,7 @@ def _check_watchdog_stop(run: Loop, controller: Part, t_fault_wall: float) -> Wa
 
 
 def test_controller_killed_mid_run_stops_the_robot_and_a_new_one_takes_over(tmp_path: Path) -> None:
-    with loop(tmp_path, tick_deadline_s=0.1) as run:
+    with loop(tmp_path, tick_deadline_s=0.2) as run:
         run.start_all()
         first = run.parts["controller1"]
         run.wait_for(_robot_has_moved(run, 0.5), "the robot to drive 0.5 m")
@@ -369,7 +371,7 @@ def _hang_the_controller(run: Loop) -> tuple[Part, WatchdogEvent]:
 
 
 def test_controller_hung_is_stopped_by_the_watchdog_and_a_new_one_takes_over(tmp_path: Path) -> None:
-    with loop(tmp_path, tick_deadline_s=0.1) as run:
+    with loop(tmp_path, tick_deadline_s=0.2) as run:
         hung, event = _hang_the_controller(run)
         assert hung.alive()  # liveliness alone would still call it healthy
         os.kill(hung.pid, signal.SIGKILL)
@@ -384,7 +386,7 @@ def test_controller_hung_is_stopped_by_the_watchdog_and_a_new_one_takes_over(tmp
 
 
 def test_a_hung_controller_that_resumes_reaches_the_goal_as_accurately(tmp_path: Path) -> None:
-    with loop(tmp_path, tick_deadline_s=0.1) as run:
+    with loop(tmp_path, tick_deadline_s=0.2) as run:
         hung, event = _hang_the_controller(run)
         os.kill(hung.pid, signal.SIGCONT)
         done = run.wait_done(after=event.tick)

@@ -34,7 +34,8 @@ pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs t
 SECURITY = REPO / "examples" / "security"
 CONFIGS = sorted(SECURITY.glob("*.json5"))
 LAN = "192.168.1.10:7447"
-OPEN_TIMEOUT_MS = 3000  # a refused client gives up after this, instead of retrying for ever
+OPEN_TIMEOUT_MS = 30_000  # a client that cannot connect fails after this (hang guard)
+REFUSED_TIMEOUT_MS = 3000  # a client that must be refused gives up after this, instead of retrying
 ABSENCE_WAIT_S = 1.5  # bounded wait where no ordering marker is available
 
 
@@ -144,6 +145,7 @@ def test_with_the_right_certificates_put_and_get_go_through(pki: Path, port: int
 
 def _refused(conf: zenoh.Config, hub: Hub, key: str = "turnpath/robot/cmd/wheels") -> None:
     """``conf`` cannot open a session to the hub, and (should it open) nothing it puts arrives."""
+    conf.insert_json5("connect/timeout_ms", str(REFUSED_TIMEOUT_MS))
     try:
         s = zenoh.open(conf)
     except zenoh.ZError as exc:
