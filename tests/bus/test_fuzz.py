@@ -477,28 +477,20 @@ def test_reject_counter_logs_once_per_kind(caplog: pytest.LogCaptureFixture) -> 
 
 # ---- inputs the properties above cannot reach yet (bugs in turnpath_hil/bus/codec.py) -----------
 #
-# The property strategies stay within what the codec handles; these pin the inputs beyond that.
-# Each is a strict xfail: when the codec is fixed it XPASSes, the run fails, and the marker goes.
+# Inputs beyond what the property strategies generate, found by them once and fixed in the codec.
 
 KNOWN_ESCAPES = [
     pytest.param(b'{"v":1,"tick":1,"left_rad_s":1' + b"0" * 400 + b',"right_rad_s":0}',
-                 id="int-beyond-float-range-in-a-float-field",
-                 marks=pytest.mark.xfail(raises=OverflowError, strict=True,
-                                         reason="codec.py:165 float(value) raises OverflowError")),
+                 id="int-beyond-float-range-in-a-float-field"),
     pytest.param(b'{"v":1,"tick":1' + b"0" * 4400 + b',"left_rad_s":1,"right_rad_s":0}',
-                 id="integer-literal-over-4300-digits",
-                 marks=pytest.mark.xfail(raises=ValueError, strict=True,
-                                         reason="codec.py:111 catches JSONDecodeError, not the ValueError "
-                                                "of Python's int digit limit")),
+                 id="integer-literal-over-4300-digits"),
     pytest.param('{"v":1,"tick":1,"left_rad_s":"\ud800","right_rad_s":0}',
-                 id="str-payload-with-a-lone-surrogate",
-                 marks=pytest.mark.xfail(raises=UnicodeEncodeError, strict=True,
-                                         reason="codec.py:104 str.encode() fails on a lone surrogate")),
+                 id="str-payload-with-a-lone-surrogate"),
 ]
 
 
 @pytest.mark.parametrize("payload", KNOWN_ESCAPES)
-def test_inputs_that_escape_the_codec_today(payload: bytes | str) -> None:
+def test_inputs_that_once_escaped_the_codec(payload: bytes | str) -> None:
     try:
         decode(messages.WheelCommand, payload)
     except MessageError as exc:
