@@ -475,7 +475,7 @@ def test_reject_counter_logs_once_per_kind(caplog: pytest.LogCaptureFixture) -> 
     assert len(caplog.records) == 2
 
 
-# ---- inputs the properties above cannot reach yet (bugs in turnpath_hil/bus/codec.py) -----------
+# ---- inputs the properties above do not generate: once escaped the codec, fixed there ----------
 #
 # Inputs beyond what the property strategies generate, found by them once and fixed in the codec.
 

@@ -101,14 +101,17 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview | str) -> T:
     turnpath_hil.errors.MessageError: not_finite: JSON constant NaN is not allowed
     """
     limit = getattr(cls, "MAX_BYTES", DEFAULT_MAX_BYTES)
-    raw = payload.encode() if isinstance(payload, str) else bytes(payload)
+    try:
+        raw = payload.encode() if isinstance(payload, str) else bytes(payload)
+    except UnicodeEncodeError as exc:  # a str with a lone surrogate
+        raise _reject("not_json", f"not UTF-8 text: {exc.reason}") from None
     if len(raw) > limit:
         raise _reject("too_large", f"{len(raw)} bytes > {limit}")
     try:
         data = json.loads(raw.decode("utf-8"), parse_constant=_no_constants, object_pairs_hook=_no_duplicates)
     except MessageError:
         raise
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, int digit limit
         raise _reject("not_json", str(exc)[:120]) from None
     if not isinstance(data, dict):
         raise _reject("bad_type", f"payload must be a JSON object, got {type(data).__name__}")
@@ -125,7 +128,70 @@ def from_wire(cls: type[T], data: Any) -> T:
     return _build(cls, data, "")
 
 
+_SCALARS = {float: "float", int: "int", bool: "bool", str: "str"}
+
+
+def _as_float(value: int | float, where: str) -> float:
+    try:
+        return float(value)
+    except OverflowError:  # an integer literal beyond the float range
+        raise _reject("out_of_range", f"{where} is beyond the float range") from None
+
+
+@lru_cache(maxsize=None)
+def _flat_plan(cls: type) -> tuple[tuple[str, str, float, float], ...] | None:
+    """For a message of scalar fields only: (name, kind, lo, hi) per field, else None.
+
+    Such messages (odometry, commands, clock: the lockstep hot path) skip the generic recursive
+    walk; the checks and the error messages are the same.
+    """
+    if getattr(cls, "KIND", None) is not None or getattr(cls, "validate", None) is not None:
+        return None
+    hints = _hints(cls)
+    plan = []
+    for f in _fields(cls):
+        kind = _SCALARS.get(hints[f.name])
+        if kind is None or f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
+            return None
+        default = (-MAX_ABS_FLOAT, MAX_ABS_FLOAT) if kind == "float" else (0, MAX_INT)
+        lo, hi = (f.metadata or {}).get("range", default)
+        plan.append((f.name, kind, lo, hi))
+    return tuple(plan)
+
+
+def _build_flat(cls: type[T], data: dict[str, Any], plan: tuple[tuple[str, str, float, float], ...]) -> T:
+    if len(data) != len(plan):
+        names = {name for name, *_ in plan}
+        extra = sorted(set(data) - names)
+        if extra:
+            raise _reject("unknown_field", extra[0])
+    values = {}
+    for name, kind, lo, hi in plan:
+        try:
+            value = data[name]
+        except KeyError:
+            raise _reject("missing_field", name) from None
+        t = type(value)
+        if kind == "float" and (t is float or t is int):
+            number = _as_float(value, name)
+            if not math.isfinite(number):
+                raise _reject("not_finite", name)
+            if not lo <= number <= hi:
+                raise _reject("out_of_range", f"{name}={number:g} not in [{lo:g}, {hi:g}]")
+            values[name] = number
+        elif kind == "int" and t is int:
+            if not lo <= value <= hi:
+                raise _reject("out_of_range", f"{name}={value} not in [{lo}, {hi}]")
+            values[name] = value
+        else:
+            values[name] = _value(_hints(cls)[name], value, name)  # the generic path words the error
+    return cls(**values)
+
+
 def _build(cls: type[T], data: Any, path: str) -> T:
+    plan = _flat_plan(cls) if not path else None
+    if plan is not None and isinstance(data, dict):
+        return _build_flat(cls, data, plan)
     if not isinstance(data, dict):
         raise _reject("bad_type", f"{path or 'payload'} must be an object, got {type(data).__name__}")
     kind = getattr(cls, "KIND", None)
@@ -162,7 +228,7 @@ def _value(tp: Any, value: Any, where: str, meta: Any = None) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise _reject("bad_type", f"{where} must be a number, got {type(value).__name__}")
-        number = float(value)
+        number = _as_float(value, where)
         if not math.isfinite(number):
             raise _reject("not_finite", where)
         lo, hi = (meta or {}).get("range", (-MAX_ABS_FLOAT, MAX_ABS_FLOAT))

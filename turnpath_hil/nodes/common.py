@@ -90,12 +90,15 @@ def wait_for_liveliness(session: zenoh.Session, key: str, timeout_s: float, stop
         sub.undeclare()
 
 
-def declare_publisher(session: zenoh.Session, key: str, *, droppable: bool = False) -> Callable[[bytes], None]:
-    """A put function on ``key``: reliable; blocking congestion control unless ``droppable``."""
+def declare_publisher(session: zenoh.Session, key: str, *, droppable: bool = False,
+                      express: bool = False) -> Callable[[bytes], None]:
+    """A put function on ``key``: reliable; blocking congestion control unless ``droppable``;
+    ``express`` sends each message at once instead of batching it (for the lockstep hot path)."""
     pub = session.declare_publisher(
         key,
         congestion_control=zenoh.CongestionControl.DROP if droppable else zenoh.CongestionControl.BLOCK,
         reliability=zenoh.Reliability.RELIABLE,
+        express=express,
     )
     return pub.put
 

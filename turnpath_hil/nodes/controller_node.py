@@ -50,7 +50,7 @@ class ControllerNode:
             session.declare_subscriber(pose_key, lambda s: self._offer(self._pose, decode_pose(s.payload.to_bytes()))),
             session.declare_subscriber(keys.path, lambda s: self._offer(self._path, decode_path(s.payload.to_bytes()))),
         ]
-        self._cmd = declare_publisher(session, keys.cmd_wheels)
+        self._cmd = declare_publisher(session, keys.cmd_wheels, express=True)
         self._status = declare_publisher(session, keys.controller_status, droppable=True)
         self._token = session.liveliness().declare_token(keys.alive_controller)
         self.track: PathTrack | None = None
