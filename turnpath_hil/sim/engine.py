@@ -1,4 +1,4 @@
-"""The pure stepping engine: one PyBullet client, one world, one robot, no networking.
+"""The pure stepping engine: one PyBullet client, one world, one or several robots, no networking.
 
 Time model. Physics runs at ``physics_hz`` (240 by default), control at ``control_hz`` (50).
 One control tick advances physics by a whole number of steps chosen by an integer accumulator
@@ -7,9 +7,14 @@ At 240/50 Hz the ticks get 5, 5, 5, 5, 4 steps and repeat, so 5 ticks (0.1 s) ar
 24 steps (0.1 s): the physics clock never drifts from the control clock by more than one step,
 and the schedule is deterministic. Simulated time is ``tick / control_hz``.
 
-Per tick the engine applies the held wheel command, steps physics, checks robot contacts after
-every physics step (one ``getContactPoints(bodyA=robot)`` query, no all-pairs scan), and reads
-the wheel encoders once (odometry at the control rate, like a real robot's driver).
+Per tick the engine applies the held wheel commands, steps physics, checks robot contacts after
+every physics step (one ``getContactPoints(bodyA=robot)`` query per robot, no all-pairs scan), and
+reads the wheel encoders once (odometry at the control rate, like a real robot's driver).
+
+Several robots share the client and the physics step; each has its own motors, encoders,
+odometer and contact state, and is addressed by its index (``robot=i``, 0 by default) in the
+order it was given. A robot touching another one reports the contact with an :class:`OtherRobot`
+label.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import logging
 import math
 import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol
@@ -40,7 +46,7 @@ from turnpath_hil.sim.robot import (
 from turnpath_hil.sim.world import Label, WorldBodies, build_world, remove_world
 from turnpath_hil.world import World
 
-__all__ = ["Contact", "OdometryState", "PoseLike", "SimEngine", "steps_for_tick"]
+__all__ = ["Contact", "OdometryState", "OtherRobot", "PoseLike", "SimEngine", "steps_for_tick"]
 
 log = logging.getLogger(__name__)
 
@@ -64,14 +70,22 @@ class PoseLike(Protocol):
 
 
 @dataclass(frozen=True)
-class Contact:
-    """The robot touching a wall or an obstacle."""
+class OtherRobot:
+    """Contact label of another robot of the same engine (its index, as given to the engine)."""
 
-    label: Label  # obstacle index in World.obstacles, or "wall"
-    x: float  # [m] contact point on the obstacle, world frame
+    index: int
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A robot touching a wall, an obstacle or another robot."""
+
+    label: Label | OtherRobot  # obstacle index in World.obstacles, "wall", or another robot
+    x: float  # [m] contact point on the other body, world frame
     y: float  # [m]
     z: float  # [m]
     normal_force_n: float  # [N]
+    robot: int = 0  # index of the robot that touches
 
 
 @dataclass(frozen=True)
@@ -101,8 +115,31 @@ def _planar(pose: PoseLike) -> PlanarPose:
     return PlanarPose(x, y, wrap_angle(yaw))
 
 
+def _poses(start_pose: PoseLike | Sequence[PoseLike]) -> list[PoseLike]:
+    """One pose (it has a ``yaw``) or a sequence of them, as a list."""
+    return [start_pose] if hasattr(start_pose, "yaw") else list(start_pose)  # type: ignore[arg-type]
+
+
+class _Slot:
+    """One robot of the engine: its body and motors, odometer and the state read after a tick."""
+
+    __slots__ = ("robot", "odometer", "start", "wheels", "truth", "touching", "contacts")
+
+    def __init__(self, robot: SimRobot, odometer: Odometer, start: PlanarPose) -> None:
+        self.robot = robot
+        self.odometer = odometer
+        self.start = start
+        self.wheels = robot.wheels()
+        self.truth: BodyState | None = None
+        self.touching: frozenset[Label | OtherRobot] = frozenset()
+        self.contacts: tuple[Contact, ...] = ()
+
+
 class SimEngine:
-    """A world and a robot in their own PyBullet client; a context manager that disconnects it.
+    """A world and its robots in their own PyBullet client; a context manager that disconnects it.
+
+    ``start_pose`` is one pose (one robot) or a sequence of poses (one robot each); ``model`` is
+    one model for every robot or a sequence of one per robot (default: the bundled robot).
 
     >>> from turnpath_hil.world import Bounds
     >>> with SimEngine(World(Bounds(0, 0, 2, 2)), PlanarPose(1, 1, 0)) as sim:
@@ -117,8 +154,8 @@ class SimEngine:
     def __init__(
         self,
         world: World,
-        start_pose: PoseLike,
-        model: RobotModel | None = None,
+        start_pose: PoseLike | Sequence[PoseLike],
+        model: RobotModel | Sequence[RobotModel] | None = None,
         *,
         physics_hz: int = 240,
         control_hz: int = 50,
@@ -133,7 +170,17 @@ class SimEngine:
             raise ValueError(
                 f"need integer rates with 0 < control_hz <= physics_hz, got {control_hz}, {physics_hz}"
             )
-        self.model = model or load_robot_model()
+        poses = _poses(start_pose)
+        if not poses:
+            raise ValueError("need at least one robot start pose")
+        if model is None or isinstance(model, RobotModel):
+            models = [model or load_robot_model()] * len(poses)
+        else:
+            models = list(model)
+            if len(models) != len(poses):
+                raise ValueError(f"need one robot model per start pose, got {len(models)} for {len(poses)}")
+        self.models: tuple[RobotModel, ...] = tuple(models)
+        self.model = models[0]
         self.max_wheel_accel_rad_s2 = max_wheel_accel_rad_s2
         self.physics_hz = physics_hz
         self.control_hz = control_hz
@@ -161,38 +208,42 @@ class SimEngine:
             self.tick = 0
             self.physics_steps = 0
             self._world_bodies: WorldBodies | None = None
-            self._robot: SimRobot | None = None
-            self._load(world, start_pose)
+            self._slots: list[_Slot] = []
+            self._load(world, poses)
             self._lidar = Lidar(self._cid, lidar or LidarConfig())
         except BaseException:
             p.disconnect(self._cid)
             raise
 
     # -- lifecycle --------------------------------------------------------------------------
-    def _load(self, world: World, start_pose: PoseLike) -> None:
-        start = _planar(start_pose)
-        if self._robot is not None:
-            self._robot.remove()
+    def _load(self, world: World, start_poses: Sequence[PoseLike]) -> None:
+        if len(start_poses) != len(self.models):
+            raise ValueError(f"this engine has {len(self.models)} robot(s), got {len(start_poses)} start poses")
+        starts = [_planar(pose) for pose in start_poses]
+        for slot in self._slots:
+            slot.robot.remove()
         if self._world_bodies is not None:
             remove_world(self._cid, self._world_bodies)
         self.world = world
-        self.start_pose = start
         self._world_bodies = build_world(self._cid, world, gui=self.gui)
-        self._labels = self._world_bodies.labels
-        self._robot = SimRobot(self._cid, self.model, start, self.max_wheel_accel_rad_s2)
-        wheels = self._robot.wheels()
-        self._odometer = Odometer(
-            start,
-            self.model.wheel_radius_m,
-            self.model.wheel_separation_m,
-            self.encoder,
-            self._rng,
-            (wheels.left_angle_rad, wheels.right_angle_rad),
-        )
-        self._wheels = wheels
-        self._truth: BodyState | None = None
-        self._touching: frozenset[Label] = frozenset()
-        self._contacts: tuple[Contact, ...] = ()
+        self._slots = []
+        for start, model in zip(starts, self.models, strict=True):
+            robot = SimRobot(self._cid, model, start, self.max_wheel_accel_rad_s2)
+            wheels = robot.wheels()
+            odometer = Odometer(
+                start,
+                model.wheel_radius_m,
+                model.wheel_separation_m,
+                self.encoder,
+                self._rng,
+                (wheels.left_angle_rad, wheels.right_angle_rad),
+            )
+            self._slots.append(_Slot(robot, odometer, start))
+        self.start_pose = starts[0]
+        # One lookup for every body a robot can touch: walls, obstacles and the other robots.
+        self._labels: dict[int, Label | OtherRobot] = dict(self._world_bodies.labels)
+        for index, slot in enumerate(self._slots):
+            self._labels[slot.robot.body] = OtherRobot(index)
 
     def close(self) -> None:
         """Disconnect the PyBullet client (idempotent)."""
@@ -215,9 +266,21 @@ class SimEngine:
         return self._cid
 
     @property
+    def robot_count(self) -> int:
+        return len(self._slots)
+
+    @property
     def robot_body(self) -> int:
-        assert self._robot is not None
-        return self._robot.body
+        """PyBullet body id of the first robot."""
+        return self._slots[0].robot.body
+
+    @property
+    def robot_bodies(self) -> tuple[int, ...]:
+        return tuple(slot.robot.body for slot in self._slots)
+
+    @property
+    def start_poses(self) -> tuple[PlanarPose, ...]:
+        return tuple(slot.start for slot in self._slots)
 
     @property
     def world_bodies(self) -> WorldBodies:
@@ -238,111 +301,123 @@ class SimEngine:
         return 1.0 / self.control_hz
 
     # -- stepping ---------------------------------------------------------------------------
-    def apply_wheel_command(self, left_rad_s: float, right_rad_s: float) -> tuple[float, float]:
+    def apply_wheel_command(self, left_rad_s: float, right_rad_s: float, robot: int = 0) -> tuple[float, float]:
         """Hold these wheel speed targets from now on; returns them after motor saturation."""
         if not (math.isfinite(left_rad_s) and math.isfinite(right_rad_s)):
             raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
-        assert self._robot is not None
-        return self._robot.command(left_rad_s, right_rad_s)
+        return self._slots[robot].robot.command(left_rad_s, right_rad_s)
 
     @property
     def wheel_target(self) -> tuple[float, float]:
-        """The (saturated) wheel speed targets [rad/s] currently held."""
-        assert self._robot is not None
-        return self._robot.target
+        """The (saturated) wheel speed targets [rad/s] the first robot currently holds."""
+        return self._slots[0].robot.target
+
+    def wheel_target_of(self, robot: int) -> tuple[float, float]:
+        """The (saturated) wheel speed targets [rad/s] robot ``robot`` currently holds."""
+        return self._slots[robot].robot.target
 
     def step_tick(self) -> tuple[Contact, ...]:
-        """Advance exactly one control tick. Returns contacts that began during it (new labels)."""
-        robot = self._robot
-        assert robot is not None
-        cid, body, labels = self._cid, robot.body, self._labels
-        touching = set(self._touching)
+        """Advance exactly one control tick. Returns contacts that began during it (new labels per robot)."""
+        cid, labels, slots = self._cid, self._labels, self._slots
+        n = len(slots)
+        touching = [set(slot.touching) for slot in slots]
+        contacts: list[list[Contact]] = [[] for _ in slots]
         begun: list[Contact] = []
-        contacts: list[Contact] = []
         steps = steps_for_tick(self.tick, self.physics_hz, self.control_hz)
         dt = 1.0 / self.physics_hz
+        get_contacts, step_simulation = p.getContactPoints, p.stepSimulation
+        advances = [slot.robot.advance for slot in slots]
+        bodies = [slot.robot.body for slot in slots]
         for _ in range(steps):
-            robot.advance(dt)
-            p.stepSimulation(physicsClientId=cid)
-            now: set[Label] = set()
-            contacts = []
-            for point in p.getContactPoints(bodyA=body, physicsClientId=cid):
-                label = labels.get(point[2])
-                if label is None:
-                    continue  # the ground
-                on_b = point[6]
-                contact = Contact(label, on_b[0], on_b[1], on_b[2], point[9])
-                contacts.append(contact)
-                if label not in now:
-                    now.add(label)
-                    if label not in touching:
-                        begun.append(contact)
-            touching = now
+            for advance in advances:
+                advance(dt)
+            step_simulation(physicsClientId=cid)
+            for i, body in enumerate(bodies):
+                now: set[Label | OtherRobot] = set()
+                found: list[Contact] = []
+                for point in get_contacts(bodyA=body, physicsClientId=cid):
+                    label = labels.get(point[2])
+                    if label is None or point[2] == body:
+                        continue  # the ground (or the robot itself)
+                    on_b = point[6]
+                    contact = Contact(label, on_b[0], on_b[1], on_b[2], point[9], i)
+                    found.append(contact)
+                    if label not in now:
+                        now.add(label)
+                        if label not in touching[i]:
+                            begun.append(contact)
+                touching[i] = now
+                contacts[i] = found
         self.physics_steps += steps
         self.tick += 1
-        self._touching = frozenset(touching)
-        self._contacts = tuple(contacts)
-        self._wheels = wheels = robot.wheels()
         # Speeds over the physics time that really elapsed (4 or 5 steps), not the nominal tick.
-        self._odometer.read(wheels.left_angle_rad, wheels.right_angle_rad, steps / self.physics_hz)
-        self._truth = None
+        elapsed_s = steps / self.physics_hz
+        for i in range(n):
+            slot = slots[i]
+            slot.touching = frozenset(touching[i])
+            slot.contacts = tuple(contacts[i])
+            slot.wheels = wheels = slot.robot.wheels()
+            slot.odometer.read(wheels.left_angle_rad, wheels.right_angle_rad, elapsed_s)
+            slot.truth = None
         return tuple(begun)
 
     # -- reading ----------------------------------------------------------------------------
-    def odometry(self) -> OdometryState:
+    def odometry(self, robot: int = 0) -> OdometryState:
         """Encoder dead reckoning as of the last tick."""
-        o = self._odometer
+        o = self._slots[robot].odometer
         return OdometryState(o.pose.x, o.pose.y, o.pose.yaw, o.v_m_s, o.w_rad_s)
 
-    def ground_truth(self) -> BodyState:
+    def ground_truth(self, robot: int = 0) -> BodyState:
         """True pose and twist of the axle midpoint as of the last tick."""
-        if self._truth is None:
-            assert self._robot is not None
-            self._truth = self._robot.state()
-        return self._truth
+        slot = self._slots[robot]
+        if slot.truth is None:
+            slot.truth = slot.robot.state()
+        return slot.truth
 
-    def wheels(self) -> WheelState:
+    def wheels(self, robot: int = 0) -> WheelState:
         """Wheel joint angles and measured speeds as of the last tick."""
-        return self._wheels
+        return self._slots[robot].wheels
 
-    def contacts(self) -> tuple[Contact, ...]:
-        """Robot contacts with walls and obstacles after the last physics step."""
-        return self._contacts
+    def contacts(self, robot: int = 0) -> tuple[Contact, ...]:
+        """The robot's contacts with walls, obstacles and other robots after the last physics step."""
+        return self._slots[robot].contacts
 
-    def scan(self) -> Scan:
-        """A lidar sweep from the current true pose."""
-        return self._lidar.scan(self.ground_truth().pose)
+    def scan(self, robot: int = 0) -> Scan:
+        """A lidar sweep from the robot's current true pose."""
+        return self._lidar.scan(self.ground_truth(robot).pose)
 
     # -- placing ----------------------------------------------------------------------------
     def reset(self, pose: PoseLike | None = None) -> None:
-        """Robot at rest at ``pose`` (default: the start pose), wheels commanded to zero,
-        odometry restarted there, contact state cleared, tick and time back to zero."""
-        target = self.start_pose if pose is None else _planar(pose)
+        """Every robot at rest at its start pose (the first one at ``pose`` if given), wheels
+        commanded to zero, odometry restarted there, contact state cleared, tick and time back to zero."""
         self.tick = 0
         self.physics_steps = 0
-        self._place(target)
-        assert self._robot is not None
-        self._robot.command(0.0, 0.0)
-        w = self._wheels
-        self._odometer.reset(target, (w.left_angle_rad, w.right_angle_rad))
+        for index, slot in enumerate(self._slots):
+            target = _planar(pose) if (pose is not None and index == 0) else slot.start
+            self._place(slot, target)
+            slot.robot.command(0.0, 0.0)
+            w = slot.wheels
+            slot.odometer.reset(target, (w.left_angle_rad, w.right_angle_rad))
 
-    def teleport(self, pose: PoseLike, *, reset_odometry: bool = False) -> None:
+    def teleport(self, pose: PoseLike, *, reset_odometry: bool = False, robot: int = 0) -> None:
         """Move the robot to ``pose`` at rest, keeping its wheel command. The encoders do not see a
         teleport, so odometry keeps its old estimate unless ``reset_odometry``."""
         target = _planar(pose)
-        self._place(target)
+        slot = self._slots[robot]
+        self._place(slot, target)
         if reset_odometry:
-            w = self._wheels
-            self._odometer.reset(target, (w.left_angle_rad, w.right_angle_rad))
+            w = slot.wheels
+            slot.odometer.reset(target, (w.left_angle_rad, w.right_angle_rad))
 
-    def _place(self, pose: PlanarPose) -> None:
-        assert self._robot is not None
-        self._robot.place(pose)
-        self._wheels = self._robot.wheels()
-        self._truth = None
-        self._touching = frozenset()
-        self._contacts = ()
+    @staticmethod
+    def _place(slot: _Slot, pose: PlanarPose) -> None:
+        slot.robot.place(pose)
+        slot.wheels = slot.robot.wheels()
+        slot.truth = None
+        slot.touching = frozenset()
+        slot.contacts = ()
 
-    def load(self, world: World, start_pose: PoseLike) -> None:
-        """Replace the world and start pose in the same client; the robot restarts at the start."""
-        self._load(world, start_pose)
+    def load(self, world: World, start_pose: PoseLike | Sequence[PoseLike]) -> None:
+        """Replace the world and start poses (as many as robots) in the same client; the robots
+        restart at their starts."""
+        self._load(world, _poses(start_pose))
