@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import SCENARIOS, free_port
+from tests.conftest import SCENARIOS, child_pids, free_port
 from turnpath_hil.bus import BusConfig, Keys, open_session
 from turnpath_hil.nodes.common import wait_for_liveliness
 
@@ -33,20 +33,6 @@ def run_cli(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess[s
         [sys.executable, "-m", "turnpath_hil.cli", *args],
         capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL,
     )
-
-
-def children_of(pid: int) -> list[int]:
-    """PIDs whose parent is ``pid`` (from /proc: no psutil needed)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                found.append(int(entry.name))
-    return found
 
 
 def alive(pid: int) -> bool:
@@ -106,7 +92,7 @@ def test_interrupting_a_run_leaves_nothing_running(sig: signal.Signals) -> None:
         keys = Keys(prefix)
         with open_session(BusConfig(connect=(f"tcp/127.0.0.1:{port}",))) as session:
             assert wait_for_liveliness(session, keys.alive_controller, 60.0), "controller never came up"
-        kids = children_of(proc.pid)
+        kids = child_pids(proc.pid)
         assert len(kids) == 3, kids
         proc.send_signal(sig)
         proc.wait(10)
