@@ -5,11 +5,15 @@ Thin shell: Zenoh callbacks only enqueue raw payloads and queries on one inbox; 
 owns PyBullet, decodes every payload strictly (rejections are counted per key and reason, logged
 once, never fatal), answers services and does all publishing. One control tick of the loop::
 
-    publish ground truth, clock, contacts (while touching), lidar (at its rate), odometry  [tick k]
-    lockstep: wait for the command carrying tick k (deadline in wall seconds; on a miss hold or
-              zero the last command);  realtime: take commands as they come until the wall time
-    watchdog: no valid command for --cmd-timeout of sim time -> wheels zero + watchdog event
+    publish every robot's odometry, then ground truth, clock, contacts, lidar (at its rate)  [tick k]
+    lockstep: wait for every robot's command carrying tick k (one deadline in wall seconds; a robot
+              whose command misses it holds or zeroes its last command);
+              realtime: take commands as they come until the wall time
+    watchdog (per robot): no valid command for --cmd-timeout of sim time -> wheels zero + watchdog event
     step physics one control tick -> k + 1
+
+Every robot of the scenario is served under its own namespace (``Keys(prefix, robot.name)``); a
+one-robot scenario under the ``--robot`` namespace, as before.
 
 See ``docs/simulator.md`` for the time model and ``docs/protocol.md`` for keys and messages.
 """
@@ -67,7 +71,7 @@ from turnpath_hil.bus.messages import (
 )
 from turnpath_hil.errors import MessageError, NodeError, ScenarioError
 from turnpath_hil.scenario import Scenario, load_scenario
-from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, SimEngine
+from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, OtherRobot, SimEngine
 from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
@@ -100,6 +104,8 @@ COUNTERS = (
     "contact_begins",
     "realtime_overruns",
 )
+#: With several robots each of these is also counted per robot as ``<name>:<robot>``.
+PER_ROBOT_COUNTERS = ("commands", "missed_deadlines", "watchdog_events", "contacts", "contact_begins")
 _POLL_S = 0.5
 #: Most payloads and queries waiting for the main loop; beyond it they are dropped and counted.
 INBOX_LIMIT = 32768  # longest block of the main loop when nothing arrives (stop also wakes it at once)
@@ -128,7 +134,8 @@ class SimNodeConfig:
 
 
 def world_message(scenario: Scenario) -> WorldMessage:
-    """The world service's answer: bounds, obstacles, R, start and goal of ``scenario``."""
+    """The world service's answer: bounds, obstacles, R, start and goal of ``scenario`` (with
+    several robots, the first robot's start and goal)."""
     b = scenario.world.bounds
     obstacles: list[PolygonMsg | CircleMsg] = []
     for ob in scenario.world.obstacles:
@@ -198,8 +205,32 @@ class _Wake:
     """Marker put on the inbox to wake the loop (stop signal)."""
 
 
+def _not_declared(payload: bytes) -> None:
+    raise RuntimeError("publisher used before it was declared")
+
+
+@dataclass
+class _RobotIO:
+    """One robot's side of the bus: its keys, publishers, watchdog state and counter names."""
+
+    index: int  # in the engine and in Scenario.robots
+    keys: Keys
+    suffix: str  # "" for a one-robot node, ":<name>" with several robots (counter names)
+    pub_odom: Callable[[bytes], None] = _not_declared
+    pub_truth: Callable[[bytes], None] = _not_declared
+    pub_contacts: Callable[[bytes], None] = _not_declared
+    pub_scan: Callable[[bytes], None] = _not_declared
+    pub_watchdog: Callable[[bytes], None] = _not_declared
+    armed: bool = False  # the watchdog runs once a first valid command arrived
+    last_cmd_tick: int = 0
+
+
 class SimNode:
-    """The simulator loop on one Zenoh session. Use as a context manager; call :meth:`run`."""
+    """The simulator loop on one Zenoh session. Use as a context manager; call :meth:`run`.
+
+    A one-robot scenario is served under ``keys.robot``; with several robots each is served under
+    its scenario name (``keys.for_robot(name)``) and ``keys.robot`` is not used.
+    """
 
     def __init__(self, session: zenoh.Session, keys: Keys, scenario: Scenario, config: SimNodeConfig) -> None:
         self.session = session
@@ -214,13 +245,20 @@ class SimNode:
         self.inbox_overflow = 0  # payloads dropped because the inbox was full (written by callbacks)
         self._pending_step: tuple[int, Any] | None = None  # (ticks left, query to answer)
         self._restart_tick = False  # a service moved the robot or time: publish again, do not step
-        self._armed = False  # the watchdog runs once a first valid command arrived
-        self._last_cmd_tick = 0
         self._wall_origin: tuple[float, int] | None = None  # realtime pacing: (wall, tick)
+        specs = scenario.robots
+        if len(specs) > 1:
+            self.robots = [_RobotIO(i, keys.for_robot(r.name), f":{r.name}") for i, r in enumerate(specs)]
+            for robot in self.robots:
+                for name in PER_ROBOT_COUNTERS:
+                    self.counters[name + robot.suffix] = 0
+        else:
+            self.robots = [_RobotIO(0, keys, "")]
+        self._names = [robot.keys.robot for robot in self.robots]
         self.engine = SimEngine(
             scenario.world,
-            scenario.start,
-            scenario.robot,
+            [r.start for r in specs] if len(specs) > 1 else scenario.start,
+            [r.model for r in specs] if len(specs) > 1 else scenario.robot,
             physics_hz=config.physics_hz,
             control_hz=config.control_hz,
             encoder=config.encoder,
@@ -266,28 +304,35 @@ class SimNode:
             return pub.put
 
         # QoS as in docs/protocol.md: clock and scan may be dropped under congestion.
-        self._pub_odom = publisher(k.odom)
-        self._pub_truth = publisher(k.ground_truth)
         self._pub_clock = publisher(k.clock, droppable=True)
-        self._pub_contacts = publisher(k.contacts)
-        self._pub_scan = publisher(k.scan, droppable=True, express=False)
-        self._pub_watchdog = publisher(k.watchdog)
+        for robot in self.robots:
+            rk, i = robot.keys, robot.index
+            robot.pub_odom = publisher(rk.odom)
+            robot.pub_truth = publisher(rk.ground_truth)
+            robot.pub_contacts = publisher(rk.contacts)
+            robot.pub_scan = publisher(rk.scan, droppable=True, express=False)
+            robot.pub_watchdog = publisher(rk.watchdog)
 
-        def on_wheels(sample: zenoh.Sample) -> None:
-            put(("wheels", sample.payload.to_bytes()))
+            def on_wheels(sample: zenoh.Sample, i: int = i) -> None:
+                put(("wheels", sample.payload.to_bytes(), i))
 
-        def on_twist(sample: zenoh.Sample) -> None:
-            put(("twist", sample.payload.to_bytes()))
+            def on_twist(sample: zenoh.Sample, i: int = i) -> None:
+                put(("twist", sample.payload.to_bytes(), i))
 
-        self._declared.append(s.declare_subscriber(k.cmd_wheels, on_wheels))
-        self._declared.append(s.declare_subscriber(k.cmd_twist, on_twist))
+            def on_teleport(query: zenoh.Query, i: int = i) -> None:
+                put(("srv", "teleport", query, i))
+
+            self._declared.append(s.declare_subscriber(rk.cmd_wheels, on_wheels))
+            self._declared.append(s.declare_subscriber(rk.cmd_twist, on_twist))
+            self._declared.append(s.declare_queryable(rk.teleport, on_teleport))
         for name in SERVICES:
-            key = k.teleport if name == "teleport" else k.sim_service(name)
+            if name == "teleport":
+                continue  # per robot, above
 
             def on_query(query: zenoh.Query, name: str = name) -> None:
-                put(("srv", name, query))
+                put(("srv", name, query, 0))
 
-            self._declared.append(s.declare_queryable(key, on_query))
+            self._declared.append(s.declare_queryable(k.sim_service(name), on_query))
         # Last: whoever sees the token can use every key at once.
         self._token = s.liveliness().declare_token(k.alive_sim)
         self._declared.append(self._token)
@@ -344,8 +389,14 @@ class SimNode:
                 continue  # paused while waiting: this tick has not run
             self._watchdog()
             for contact in self.engine.step_tick():
-                self.counters["contact_begins"] += 1
-                log.info("contact with %s at (%.3f, %.3f)", contact.label, contact.x, contact.y)
+                self._count("contact_begins", self.robots[contact.robot])
+                log.info(
+                    "%s: contact with %s at (%.3f, %.3f)",
+                    self._names[contact.robot],
+                    self._other(contact),
+                    contact.x,
+                    contact.y,
+                )
             self.counters["ticks"] += 1
             ticks_run += 1
             if self._pending_step is not None:
@@ -373,8 +424,10 @@ class SimNode:
             self._handle(item)
 
     def _await_command(self, deadline: float) -> None:
-        """Lockstep: handle the inbox until the command for this tick arrives or the deadline passes."""
+        """Lockstep: handle the inbox until every robot's command for this tick arrived or the
+        (one, shared) deadline passes; each robot still without one misses it."""
         tick = self.engine.tick
+        waiting = set(range(len(self.robots)))
         while not self.stop_event.is_set():
             left = deadline - time.monotonic()
             if left <= 0.0:
@@ -383,15 +436,19 @@ class SimNode:
                 item = self._inbox.get(timeout=left)
             except queue.Empty:
                 break
-            if self._handle(item, lockstep_tick=tick):
-                return
+            got = self._handle(item, lockstep_tick=tick)
+            if got is not None:
+                waiting.discard(got)
+                if not waiting:
+                    return
             if self._restart_tick or (self.paused and self._pending_step is None):
                 return
         if self.stop_event.is_set():
             return
-        self.counters["missed_deadlines"] += 1
-        if self.config.on_miss == "zero":
-            self.engine.apply_wheel_command(0.0, 0.0)
+        for index in sorted(waiting):
+            self._count("missed_deadlines", self.robots[index])
+            if self.config.on_miss == "zero":
+                self.engine.apply_wheel_command(0.0, 0.0, index)
 
     def _await_wall_time(self) -> None:
         """Realtime: apply commands as they come until the wall time of the next tick."""
@@ -414,89 +471,115 @@ class SimNode:
                 return
 
     # -- inbox ------------------------------------------------------------------------------
-    def _handle(self, item: tuple[Any, ...], lockstep_tick: int | None = None) -> bool:
-        """Handle one inbox item; True when it is the command lockstep waits for."""
+    def _count(self, name: str, robot: _RobotIO) -> None:
+        """Count ``name`` in total and, with several robots, for ``robot`` too."""
+        self.counters[name] += 1
+        if robot.suffix:
+            self.counters[name + robot.suffix] += 1
+
+    def _other(self, contact: Contact) -> str:
+        """A contact's ``other`` on the wire: wall, obstacle:<index> or robot:<name>."""
+        label = contact.label
+        if label == "wall":
+            return "wall"
+        if isinstance(label, OtherRobot):
+            return f"robot:{self._names[label.index]}"
+        return f"obstacle:{label}"
+
+    def _handle(self, item: tuple[Any, ...], lockstep_tick: int | None = None) -> int | None:
+        """Handle one inbox item; the robot's index when it is a command lockstep waits for."""
         kind = item[0]
         if kind is _Wake:
-            return False
+            return None
         if kind == "srv":
-            self._service(item[1], item[2])
-            return False
-        key = self.keys.cmd_wheels if kind == "wheels" else self.keys.cmd_twist
+            self._service(item[1], item[2], item[3])
+            return None
+        index = item[2]
+        robot = self.robots[index]
+        key = robot.keys.cmd_wheels if kind == "wheels" else robot.keys.cmd_twist
         try:
             if kind == "wheels":
                 cmd_w = decode(WheelCommand, item[1])
                 tick, left, right = cmd_w.tick, cmd_w.left_rad_s, cmd_w.right_rad_s
             else:
                 cmd_t = decode(TwistCommand, item[1])
-                m = self.engine.model
+                m = self.engine.models[index]
                 tick = cmd_t.tick
                 left, right = twist_to_wheels(
                     cmd_t.v_m_s, cmd_t.w_rad_s, m.wheel_radius_m, m.wheel_separation_m
                 )
         except MessageError as exc:
             self.rejects.add(key, exc.reason, exc.detail)
-            return False
+            return None
         if self.config.mode == "lockstep":
             now = self.engine.tick if lockstep_tick is None else lockstep_tick
             if tick != now:
                 reason = "stale_tick" if tick < now else "future_tick"
                 self.rejects.add(key, reason, f"command for tick {tick} while at tick {now}")
-                return False
-        self.engine.apply_wheel_command(left, right)
-        self.counters["commands"] += 1
-        self._armed = True
-        self._last_cmd_tick = self.engine.tick
-        return lockstep_tick is not None
+                return None
+        self.engine.apply_wheel_command(left, right, index)
+        self._count("commands", robot)
+        robot.armed = True
+        robot.last_cmd_tick = self.engine.tick
+        return index if lockstep_tick is not None else None
 
     def _watchdog(self) -> None:
-        if not self._armed:
-            return
-        idle_s = (self.engine.tick - self._last_cmd_tick) / self.config.control_hz
+        for robot in self.robots:
+            if robot.armed:
+                self._watchdog_of(robot)
+
+    def _watchdog_of(self, robot: _RobotIO) -> None:
+        idle_s = (self.engine.tick - robot.last_cmd_tick) / self.config.control_hz
         if idle_s + 1e-9 < self.config.cmd_timeout_s:
             return
-        self._armed = False  # one event per silence; the next valid command re-arms it
-        self.engine.apply_wheel_command(0.0, 0.0)
-        self.counters["watchdog_events"] += 1
+        robot.armed = False  # one event per silence; the next valid command re-arms it
+        self.engine.apply_wheel_command(0.0, 0.0, robot.index)
+        self._count("watchdog_events", robot)
         reason = f"no valid command for {idle_s:.3f} s of sim time (timeout {self.config.cmd_timeout_s:g} s)"
-        log.warning("watchdog: %s; wheels commanded to zero", reason)
+        log.warning("watchdog %s: %s; wheels commanded to zero", robot.keys.robot, reason)
         e = self.engine
-        self._pub_watchdog(encode(WatchdogEvent(tick=e.tick, t=e.sim_time_s, idle_s=idle_s, reason=reason)))
+        robot.pub_watchdog(encode(WatchdogEvent(tick=e.tick, t=e.sim_time_s, idle_s=idle_s, reason=reason)))
 
     # -- publishing -------------------------------------------------------------------------
     def _publish_state(self) -> None:
-        """Everything about tick k. Odometry goes first: the controller starts on it while the
-        rest is still being published (measured no slower than odometry last)."""
+        """Everything about tick k. Every robot's odometry goes first: the controllers start on it
+        while the rest is still being published (measured no slower than odometry last)."""
         e = self.engine
         tick, t = e.tick, e.sim_time_s
-        odo, wheels = e.odometry(), e.wheels()
-        msg_odo = Odometry(
-            tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w, wheels.left_speed_rad_s, wheels.right_speed_rad_s
-        )
-        self._pub_odom(_encode_odometry(msg_odo))
-        truth = e.ground_truth()
-        self._pub_truth(
-            _encode_ground_truth(
-                GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+        for robot in self.robots:
+            i = robot.index
+            odo, wheels = e.odometry(i), e.wheels(i)
+            msg_odo = Odometry(
+                tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w,
+                wheels.left_speed_rad_s, wheels.right_speed_rad_s,
+            )  # fmt: skip
+            robot.pub_odom(_encode_odometry(msg_odo))
+        for robot in self.robots:
+            truth = e.ground_truth(robot.index)
+            robot.pub_truth(
+                _encode_ground_truth(
+                    GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+                )
             )
-        )
         self._pub_clock(_encode_clock(Clock(tick, t, time.time())))
-        contacts = e.contacts()
-        if contacts:
-            seen = set()
-            for c in contacts:
-                if c.label in seen:
-                    continue
-                seen.add(c.label)
-                other = "wall" if c.label == "wall" else f"obstacle:{c.label}"
-                self._pub_contacts(encode(ContactEvent(tick, t, c.x, c.y, other, c.normal_force_n)))
-                self.counters["contacts"] += 1
-        if self._scan_every and tick % self._scan_every == 0:
-            scan = e.scan()
-            msg = LaserScan(
-                tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
-            )
-            self._pub_scan(encode_scan(msg))
+        scan_now = self._scan_every and tick % self._scan_every == 0
+        for robot in self.robots:
+            contacts = e.contacts(robot.index)
+            if contacts:
+                seen = set()
+                for c in contacts:
+                    if c.label in seen:
+                        continue
+                    seen.add(c.label)
+                    msg = ContactEvent(tick, t, c.x, c.y, self._other(c), c.normal_force_n)
+                    robot.pub_contacts(encode(msg))
+                    self._count("contacts", robot)
+            if scan_now:
+                scan = e.scan(robot.index)
+                msg_scan = LaserScan(
+                    tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
+                )
+                robot.pub_scan(encode_scan(msg_scan))
 
     # -- services ---------------------------------------------------------------------------
     def _reply(self, query: Any, *, ok: bool, error: str = "", payload: bytes | None = None) -> None:
@@ -532,8 +615,8 @@ class SimNode:
             return cls()
         return decode(cls, raw)
 
-    def _service(self, name: str, query: Any) -> None:
-        key = self.keys.teleport if name == "teleport" else self.keys.sim_service(name)
+    def _service(self, name: str, query: Any, index: int = 0) -> None:
+        key = self.robots[index].keys.teleport if name == "teleport" else self.keys.sim_service(name)
         cls = {
             "reset": ResetRequest,
             "step": StepRequest,
@@ -592,15 +675,16 @@ class SimNode:
                     error=f"out_of_bounds: pose ({pose.x:g}, {pose.y:g}) is outside the world",
                 )
                 return
-            e.teleport(pose)
+            e.teleport(pose, robot=index)
             self._restart_tick = True
             self._reply(query, ok=True)
         elif name == "load":
             self._load(query, request.path)
 
     def _after_move(self) -> None:
-        self._armed = False
-        self._last_cmd_tick = 0
+        for robot in self.robots:
+            robot.armed = False
+            robot.last_cmd_tick = 0
         self._wall_origin = None
         self._restart_tick = True
         if self._pending_step is not None:
@@ -618,7 +702,15 @@ class SimNode:
         except ScenarioError as exc:
             self._reply(query, ok=False, error=f"scenario: {exc}")
             return
-        self.engine.load(scenario.world, scenario.start)
+        names = [r.name for r in scenario.robots]
+        if len(names) != len(self.robots) or (len(names) > 1 and names != self._names):
+            self._reply(
+                query,
+                ok=False,
+                error=f"bad_value: this simulator serves robots {self._names}, the scenario has {names}",
+            )
+            return
+        self.engine.load(scenario.world, [r.start for r in scenario.robots])
         self.engine.reset()
         self.scenario = scenario
         self._world_payload = encode(world_message(scenario))

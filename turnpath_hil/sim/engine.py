@@ -123,7 +123,7 @@ def _poses(start_pose: PoseLike | Sequence[PoseLike]) -> list[PoseLike]:
 class _Slot:
     """One robot of the engine: its body and motors, odometer and the state read after a tick."""
 
-    __slots__ = ("robot", "odometer", "start", "wheels", "truth", "touching", "contacts")
+    __slots__ = ("contacts", "odometer", "robot", "start", "touching", "truth", "wheels")
 
     def __init__(self, robot: SimRobot, odometer: Odometer, start: PlanarPose) -> None:
         self.robot = robot
@@ -218,7 +218,9 @@ class SimEngine:
     # -- lifecycle --------------------------------------------------------------------------
     def _load(self, world: World, start_poses: Sequence[PoseLike]) -> None:
         if len(start_poses) != len(self.models):
-            raise ValueError(f"this engine has {len(self.models)} robot(s), got {len(start_poses)} start poses")
+            raise ValueError(
+                f"this engine has {len(self.models)} robot(s), got {len(start_poses)} start poses"
+            )
         starts = [_planar(pose) for pose in start_poses]
         for slot in self._slots:
             slot.robot.remove()
@@ -301,7 +303,9 @@ class SimEngine:
         return 1.0 / self.control_hz
 
     # -- stepping ---------------------------------------------------------------------------
-    def apply_wheel_command(self, left_rad_s: float, right_rad_s: float, robot: int = 0) -> tuple[float, float]:
+    def apply_wheel_command(
+        self, left_rad_s: float, right_rad_s: float, robot: int = 0
+    ) -> tuple[float, float]:
         """Hold these wheel speed targets from now on; returns them after motor saturation."""
         if not (math.isfinite(left_rad_s) and math.isfinite(right_rad_s)):
             raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
