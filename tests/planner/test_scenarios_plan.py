@@ -27,6 +27,7 @@ EXPECTED = {
     "families/random_10.yaml": "ok",
     "families/random_50.yaml": "ok",
     "families/random_200.yaml": "ok",
+    "families/two_robots.yaml": "ok",  # the first robot; tests/nodes/test_multi_robot.py drives both
 }
 #: Scenes small enough for the (slow) reference in CI.
 REFERENCE_MAX_OBSTACLES = 12
