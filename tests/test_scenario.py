@@ -93,6 +93,7 @@ def test_several_robots_each_with_a_namespace_and_goal(tmp_path: Path) -> None:
     f.write_text(TWO_ROBOTS)
     s = load_scenario(f)
     assert [r.name for r in s.robots] == ["r1", "r2"]
+    assert s.name == "two"  # the file's, not the last robot's
     assert s.robots[1].goal == (3.5, 3.5) and s.robots[1].start.y == 3.5
     assert (s.start, s.goal) == (s.robots[0].start, s.robots[0].goal)  # the first robot stands for "the" robot
 

@@ -191,9 +191,9 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
                    raw_radius=top["safety_radius"]) for i, item in enumerate(items)
         )
         names = [rb.name for rb in robots]
-        for i, name in enumerate(names):
-            if name in names[:i]:
-                raise r.fail(f"robots[{i}].name", f"is used twice, got {name!r}")
+        for i, robot_name in enumerate(names):
+            if robot_name in names[:i]:
+                raise r.fail(f"robots[{i}].name", f"is used twice, got {robot_name!r}")
         for i, a in enumerate(robots):
             for j in range(i):
                 b = robots[j]
