@@ -311,7 +311,10 @@ def params_from_urdf(path: str, base: Params) -> Params:
             raise ValueError(f"{path}: no joint named {name!r}")
         ys.append(float(joint.find("origin").get("xyz").split()[1]))
         child = links[joint.find("child").get("link")]
-        radii.append(float(child.find("collision/geometry/cylinder").get("radius")))
+        shape = child.find("collision/geometry/sphere")  # the bundled URDF's tyres are spheres
+        if shape is None:
+            shape = child.find("collision/geometry/cylinder")
+        radii.append(float(shape.get("radius")))
         limit = joint.find("limit")
         if limit is not None and limit.get("velocity"):
             limits.append(float(limit.get("velocity")))

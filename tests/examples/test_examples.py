@@ -187,7 +187,8 @@ def test_external_controller_drives_fig9a_to_the_goal(mode: str, tmp_path: Path)
     ):
         k = run.keys
         tap = Tap(
-            session, {k.odom: Odometry, k.cmd_wheels: WheelCommand, k.controller_status: ControllerStatus}
+            session,
+            {k.odom: Odometry, k.cmd_wheels: WheelCommand, k.controller_status: ControllerStatus, k.path: PathMessage},
         )
         try:
             run.start_example("external_controller.py")
@@ -197,9 +198,10 @@ def test_external_controller_drives_fig9a_to_the_goal(mode: str, tmp_path: Path)
     assert_reached(summary, run.explain())
     with tap.lock:
         odom, cmds, statuses = (list(tap.got[key]) for key in (k.odom, k.cmd_wheels, k.controller_status))
+        paths = list(tap.got[k.path])
     assert tap.rejects.snapshot() == {}  # every status and command decoded strictly
     assert [s.mode for s in statuses if s.mode == "done"], statuses[-3:]
-    assert {s.path_seq for s in statuses if s.mode == "done"} == {1}
+    assert {s.path_seq for s in statuses if s.mode == "done"} == {paths[-1].seq}  # the one plan, followed
     if mode == "lockstep":
         answered = [c.tick for c in cmds]
         first = answered[0]  # ticks before the controller came up went unanswered (deadline misses)

@@ -258,6 +258,7 @@ class ControllerStatus:
     heading_error_rad: float
     distance_to_goal_m: float
     path_seq: int = field(metadata={"range": (-1, 2**53)})
+    counters: dict[str, int] = field(default_factory=dict)  # optional: rejected:<key>:<reason>, ...
 
 
 # ---- services ------------------------------------------------------------------------------------

@@ -101,6 +101,7 @@ class ControllerNode:
                 heading_error_rad=out.heading_error_rad,
                 distance_to_goal_m=distance if math.isfinite(distance) else -1.0,
                 path_seq=self.path_seq,
+                counters=self.rejects.status_counters(),
             )
             self._status(encode(status))
         return cmd
