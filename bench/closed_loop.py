@@ -12,24 +12,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import subprocess
 import sys
 import uuid
 from pathlib import Path
 
+from _machine import machine_line  # bench/_machine.py (the script folder is on sys.path)
+
 REPO = Path(__file__).resolve().parent.parent
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main() -> int:
@@ -39,8 +30,9 @@ def main() -> int:
     ap.add_argument("--realtime", action="store_true")
     args = ap.parse_args()
     scenarios = args.scenarios or sorted((REPO / "scenarios" / "paper").glob("fig*.yaml"))
-    print(f"# machine: {cpu_model()}, {__import__('os').cpu_count()} cores; python {platform.python_version()}")
-    print(f"# command: python bench/closed_loop.py --speed {args.speed}{' --realtime' if args.realtime else ''}")
+    print(f"# machine: {machine_line()}")
+    realtime = " --realtime" if args.realtime else ""
+    print(f"# command: python bench/closed_loop.py --speed {args.speed}{realtime}")
     head = ("scenario", "reached", "planned_m", "driven_m", "max_xtrack_m", "goal_err_m", "min_clear_m",
             "sim_s", "wall_s", "drive_wall_s", "speedup_x")
     print("| " + " | ".join(head) + " |")

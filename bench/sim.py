@@ -31,6 +31,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from _machine import cpu_model  # noqa: E402  (bench/_machine.py; the script folder is on sys.path)
+
 from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session  # noqa: E402
 from turnpath_hil.bus.messages import Odometry, ServiceReply, StepRequest, WheelCommand  # noqa: E402
 from turnpath_hil.nodes.common import call_service, wait_for_liveliness  # noqa: E402
@@ -247,16 +249,6 @@ def _round_trip(session: object, keys: Keys, n: int) -> list[tuple[str, str, str
     finally:
         sub.undeclare()
         pub.undeclare()
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main() -> int:
