@@ -49,6 +49,7 @@ from turnpath_hil.bus import (
     encode,
     open_session,
 )
+from turnpath_hil.bus.keys import DEFAULT_ROBOT
 from turnpath_hil.bus.messages import (
     CircleMsg,
     Clock,
@@ -923,6 +924,12 @@ def run_sim(args: argparse.Namespace) -> int:
     except (NodeError, ValueError) as exc:
         print(f"turnpath-hil sim: {exc}", file=sys.stderr)
         return 2
+    if len(scenario.robots) > 1 and args.robot != DEFAULT_ROBOT:
+        log.warning(
+            "--robot %s ignored: the scenario names its robots %s",
+            args.robot,
+            [r.name for r in scenario.robots],
+        )
     nodes: list[SimNode] = []
     with _stop_signals(nodes) as stop:
         try:
