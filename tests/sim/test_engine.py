@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from turnpath_hil.robot_model import load_robot_model
-from turnpath_hil.sim.engine import SimEngine, steps_for_tick
+from turnpath_hil.sim.engine import OtherRobot, SimEngine, steps_for_tick
 from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels, wheels_to_twist, wrap_angle
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
@@ -262,3 +262,21 @@ def test_reset_restarts_time_pose_and_odometry_teleport_keeps_odometry() -> None
         sim.reset(PlanarPose(1.0, 2.0, -0.5))
         odo = sim.odometry()
         assert (odo.x, odo.y, odo.yaw) == (1.0, 2.0, -0.5)
+
+
+def test_two_robots_have_their_own_motors_and_odometry_and_touch_as_other_robot() -> None:
+    starts = [PlanarPose(-1.0, 0.0, 0.0), PlanarPose(0.5, 0.0, 3.0)]
+    with SimEngine(OPEN, starts) as sim:
+        assert sim.robot_count == 2 and sim.start_poses == tuple(starts)
+        sim.apply_wheel_command(8.0, 8.0, robot=0)  # robot 1 is held still
+        begun = []
+        for _ in range(300):
+            begun += sim.step_tick()
+            if begun:
+                break
+            assert math.hypot(sim.odometry(1).x - 0.5, sim.odometry(1).y) < 1e-3
+        assert sim.odometry(0).x > -0.5 and sim.wheel_target_of(1) == (0.0, 0.0)
+        assert sorted((c.robot, c.label) for c in begun) == [(0, OtherRobot(1)), (1, OtherRobot(0))]
+        assert sim.ground_truth(0).x < sim.ground_truth(1).x
+        sim.reset()
+        assert [(round(sim.ground_truth(i).x, 3), sim.contacts(i)) for i in (0, 1)] == [(-1.0, ()), (0.5, ())]
