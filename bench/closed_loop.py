@@ -33,14 +33,36 @@ def main() -> int:
     print(f"# machine: {machine_line()}")
     realtime = " --realtime" if args.realtime else ""
     print(f"# command: python bench/closed_loop.py --speed {args.speed}{realtime}")
-    head = ("scenario", "reached", "planned_m", "driven_m", "max_xtrack_m", "goal_err_m", "min_clear_m",
-            "sim_s", "wall_s", "drive_wall_s", "speedup_x")
+    head = (
+        "scenario",
+        "reached",
+        "planned_m",
+        "driven_m",
+        "max_xtrack_m",
+        "goal_err_m",
+        "min_clear_m",
+        "sim_s",
+        "wall_s",
+        "drive_wall_s",
+        "speedup_x",
+    )
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     speedups = []
     for sc in scenarios:
-        cmd = [sys.executable, "-m", "turnpath_hil.cli", "run", str(sc), "--json", "--quiet",
-               "--speed", str(args.speed), "--prefix", f"b{uuid.uuid4().hex[:8]}"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "turnpath_hil.cli",
+            "run",
+            str(sc),
+            "--json",
+            "--quiet",
+            "--speed",
+            str(args.speed),
+            "--prefix",
+            f"b{uuid.uuid4().hex[:8]}",
+        ]
         if args.realtime:
             cmd.append("--realtime")
         done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600)
@@ -51,10 +73,19 @@ def main() -> int:
             continue
         speedup = s["drive_sim_s"] / s["drive_wall_s"] if s["drive_wall_s"] > 0 else float("nan")
         speedups.append(speedup)
-        row = (sc.stem, "yes" if s["reached"] else s["outcome"], f"{s['planned_length_m']:.3f}",
-               f"{s['driven_length_m']:.3f}", f"{s['max_cross_track_m']:.4f}", f"{s['goal_error_m']:.4f}",
-               f"{s['min_clearance_m']:.3f}", f"{s['sim_time_s']:.2f}", f"{s['wall_time_s']:.2f}",
-               f"{s['drive_wall_s']:.2f}", f"{speedup:.1f}")
+        row = (
+            sc.stem,
+            "yes" if s["reached"] else s["outcome"],
+            f"{s['planned_length_m']:.3f}",
+            f"{s['driven_length_m']:.3f}",
+            f"{s['max_cross_track_m']:.4f}",
+            f"{s['goal_error_m']:.4f}",
+            f"{s['min_clearance_m']:.3f}",
+            f"{s['sim_time_s']:.2f}",
+            f"{s['wall_time_s']:.2f}",
+            f"{s['drive_wall_s']:.2f}",
+            f"{speedup:.1f}",
+        )
         print("| " + " | ".join(row) + " |", flush=True)
     if speedups:
         print(f"\nmedian speed-up over real time (drive): {statistics.median(speedups):.1f}x")

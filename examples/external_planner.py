@@ -263,7 +263,27 @@ def main() -> int:
         latest: str | None = None
         seq = plans = 0
         last_ms = 0.0
+        next_status = 0.0
+
+        def put_status() -> None:
+            nonlocal next_status
+            next_status = time.monotonic() + 1.0  # after each plan and once a second
+            publish_status.put(
+                json.dumps(
+                    {
+                        "v": SCHEMA_VERSION,
+                        "state": "ready",
+                        "world": world["name"] if world else "",
+                        "plans": plans,
+                        "last_planning_ms": last_ms,
+                        "counters": snapshot(),
+                    }
+                )
+            )
+
         while not stop.is_set():
+            if time.monotonic() >= next_status:
+                put_status()
             try:
                 kind, item = inbox.get(timeout=0.1)
             except queue.Empty:
@@ -312,18 +332,7 @@ def main() -> int:
                 allow_nan=False,
             )
             publish_path.put(latest)
-            publish_status.put(
-                json.dumps(
-                    {
-                        "v": SCHEMA_VERSION,
-                        "state": "ready",
-                        "world": world["name"] if world else "",
-                        "plans": plans,
-                        "last_planning_ms": last_ms,
-                        "counters": snapshot(),
-                    }
-                )
-            )
+            put_status()
             log.info("path seq %d: straight line %s -> %s, %.3f m", seq, start, goal, math.dist(start, goal))
         token.undeclare()
         for entity in entities:

@@ -45,12 +45,21 @@ def parse_wheel_command(payload: bytes) -> dict | None:
         msg = json.loads(payload, parse_constant=lambda c: float("nan"))
     except (ValueError, UnicodeDecodeError):
         return None
-    if not isinstance(msg, dict) or msg.get("v") != SCHEMA_VERSION or set(msg) != {"v", "tick", "left_rad_s", "right_rad_s"}:
+    if (
+        not isinstance(msg, dict)
+        or msg.get("v") != SCHEMA_VERSION
+        or set(msg) != {"v", "tick", "left_rad_s", "right_rad_s"}
+    ):
         return None
     if type(msg["tick"]) is not int:
         return None
     for k in ("left_rad_s", "right_rad_s"):
-        if isinstance(msg[k], bool) or not isinstance(msg[k], (int, float)) or not math.isfinite(msg[k]) or abs(msg[k]) > 1e3:
+        if (
+            isinstance(msg[k], bool)
+            or not isinstance(msg[k], (int, float))
+            or not math.isfinite(msg[k])
+            or abs(msg[k]) > 1e3
+        ):
             return None
     return msg
 
@@ -66,8 +75,12 @@ def main() -> int:
     ap.add_argument("--wheel-separation", type=float, default=0.16, help="[m] (2a)")
     ap.add_argument("--max-wheel-speed", type=float, default=10.0, help="[rad/s] motor limit")
     ap.add_argument("--control-hz", type=float, default=50.0)
-    ap.add_argument("--tick-deadline", type=float, default=0.5, help="wall seconds to wait for each tick's command")
-    ap.add_argument("--max-ticks", type=int, default=0, help="stop after this many ticks (0: run until signalled)")
+    ap.add_argument(
+        "--tick-deadline", type=float, default=0.5, help="wall seconds to wait for each tick's command"
+    )
+    ap.add_argument(
+        "--max-ticks", type=int, default=0, help="stop after this many ticks (0: run until signalled)"
+    )
     args = ap.parse_args()
     if not args.listen and not args.connect:
         args.listen = ["tcp/127.0.0.1:7447"]
@@ -108,13 +121,32 @@ def main() -> int:
             t = tick * dt
             v, w = r * (left + right) / 2.0, r * (right - left) / sep  # eq. 8 and 12 (θ̇ = (v_R − v_L) / 2a)
             body = {"tick": tick, "t": t, "x": x, "y": y, "yaw": yaw}
-            odom.put(json.dumps({"v": SCHEMA_VERSION, **body, "v_m_s": v, "w_rad_s": w,
-                                 "left_rad_s": left, "right_rad_s": right}))
-            truth.put(json.dumps({"v": SCHEMA_VERSION, **body, "vx": v * math.cos(yaw), "vy": v * math.sin(yaw),
-                                  "w_rad_s": w}))
+            odom.put(
+                json.dumps(
+                    {
+                        "v": SCHEMA_VERSION,
+                        **body,
+                        "v_m_s": v,
+                        "w_rad_s": w,
+                        "left_rad_s": left,
+                        "right_rad_s": right,
+                    }
+                )
+            )
+            truth.put(
+                json.dumps(
+                    {
+                        "v": SCHEMA_VERSION,
+                        **body,
+                        "vx": v * math.cos(yaw),
+                        "vy": v * math.sin(yaw),
+                        "w_rad_s": w,
+                    }
+                )
+            )
             clock.put(json.dumps({"v": SCHEMA_VERSION, "tick": tick, "t": t, "wall": time.time()}))
             with arrived:  # lockstep: wait for this tick's command, hold the last one on a miss
-                arrived.wait_for(lambda: tick in commands or stop.is_set(), args.tick_deadline)
+                arrived.wait_for(lambda t=tick: t in commands or stop.is_set(), args.tick_deadline)
                 if tick in commands:
                     left, right = (max(-cap, min(cap, c)) for c in commands.pop(tick))
                 for old in [k for k in commands if k < tick]:

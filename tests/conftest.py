@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import socket
 from pathlib import Path
 
@@ -50,8 +51,6 @@ def no_child_left_behind() -> object:
     yield
     left = [p for p in child_pids(os.getpid()) if p not in before]
     for p in left:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.kill(p, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
     assert not left, f"the test left child processes running: {left}"

@@ -71,7 +71,7 @@ def test_yaml_1_2_exponent_floats_are_numbers(tmp_path: Path) -> None:
 
 
 def test_missing_file_names_it(tmp_path: Path) -> None:
-    with pytest.raises(ScenarioError, match="nope.yaml: no such file"):
+    with pytest.raises(ScenarioError, match=r"nope\.yaml: no such file"):
         load_scenario(tmp_path / "nope.yaml")
 
 
@@ -95,7 +95,10 @@ def test_several_robots_each_with_a_namespace_and_goal(tmp_path: Path) -> None:
     assert [r.name for r in s.robots] == ["r1", "r2"]
     assert s.name == "two"  # the file's, not the last robot's
     assert s.robots[1].goal == (3.5, 3.5) and s.robots[1].start.y == 3.5
-    assert (s.start, s.goal) == (s.robots[0].start, s.robots[0].goal)  # the first robot stands for "the" robot
+    assert (s.start, s.goal) == (
+        s.robots[0].start,
+        s.robots[0].goal,
+    )  # the first robot stands for "the" robot
 
 
 def test_single_robot_is_named_robot(tmp_path: Path) -> None:
@@ -109,15 +112,26 @@ def test_single_robot_is_named_robot(tmp_path: Path) -> None:
     ("edit", "message"),
     [
         (("name: r2", "name: r1"), "two.yaml: robots[1].name: is used twice, got 'r1'"),
-        (("start: [0.5, 3.5, 0]", "start: [0.6, 0.6, 0]"),
-         "two.yaml: robots[1].start: is closer than 2 R to robots[0].start, got [0.6, 0.6, 0]"),
-        (("goal: [3.5, 3.5]", "goal: [5.5, 3.5]"),
-         "two.yaml: robots[1].goal: lies outside the bounds [0.0, 0.0, 4.0, 4.0], got [5.5, 3.5]"),
-        (("name: r2", "name: 'r 2'"), "two.yaml: robots[1].name: must be letters, digits, '_' or '-', got 'r 2'"),
-        (("safety_radius: 0.2", "safety_radius: 0.2\ngoal: [1, 1]"),
-         "two.yaml: goal: with 'robots', each robot names its own goal"),
-        (("robots:", "robot: {start: [2, 2, 0]}\nrobots:"),
-         "two.yaml: robot: give exactly one of 'robot' (with a top-level 'goal') or 'robots' (a list)"),
+        (
+            ("start: [0.5, 3.5, 0]", "start: [0.6, 0.6, 0]"),
+            "two.yaml: robots[1].start: is closer than 2 R to robots[0].start, got [0.6, 0.6, 0]",
+        ),
+        (
+            ("goal: [3.5, 3.5]", "goal: [5.5, 3.5]"),
+            "two.yaml: robots[1].goal: lies outside the bounds [0.0, 0.0, 4.0, 4.0], got [5.5, 3.5]",
+        ),
+        (
+            ("name: r2", "name: 'r 2'"),
+            "two.yaml: robots[1].name: must be letters, digits, '_' or '-', got 'r 2'",
+        ),
+        (
+            ("safety_radius: 0.2", "safety_radius: 0.2\ngoal: [1, 1]"),
+            "two.yaml: goal: with 'robots', each robot names its own goal",
+        ),
+        (
+            ("robots:", "robot: {start: [2, 2, 0]}\nrobots:"),
+            "two.yaml: robot: give exactly one of 'robot' (with a top-level 'goal') or 'robots' (a list)",
+        ),
     ],
     ids=["duplicate-name", "starts-too-close", "goal-outside", "bad-name", "top-level-goal", "both-forms"],
 )

@@ -3,6 +3,7 @@
 Layout (each part its own OS process, talking only over Zenoh):
 
 - :mod:`turnpath_hil.world`, :mod:`turnpath_hil.scenario`: the shared world model and its YAML files;
+- :mod:`turnpath_hil.kinematics`: the differential-drive kinematics of §2 (eq. 8-12), pure;
 - :mod:`turnpath_hil.geometry`, :mod:`turnpath_hil.planner`: the turning-point planner (pure);
 - :mod:`turnpath_hil.control`: the turning-mode controller and the kinematics of §2 (pure);
 - :mod:`turnpath_hil.sim`: the PyBullet world and robot (no networking);

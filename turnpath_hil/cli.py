@@ -1,10 +1,10 @@
 """The ``turnpath-hil`` command: one sub-command per process or job.
 
-    turnpath-hil run SCENARIO        the closed loop: simulator + planner + controller
-    turnpath-hil plan SCENARIO       plan once and print / draw the path (no simulator)
-    turnpath-hil sim SCENARIO        the PyBullet simulator process alone
-    turnpath-hil planner [SCENARIO]  the planner service alone
-    turnpath-hil controller          the controller process alone
+turnpath-hil run SCENARIO        the closed loop: simulator + planner + controller
+turnpath-hil plan SCENARIO       plan once and print / draw the path (no simulator)
+turnpath-hil sim SCENARIO        the PyBullet simulator process alone
+turnpath-hil planner [SCENARIO]  the planner service alone
+turnpath-hil controller          the controller process alone
 """
 
 from __future__ import annotations
@@ -49,7 +49,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(args_list)
     args = parser.parse_args(args_list)
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    logging.basicConfig(
+        level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s: %(message)s"
+    )
     # Each command module either sets a ``handler`` default or exposes ``run_<command>(args)``.
     handler = getattr(args, "handler", None)
     if handler is None:

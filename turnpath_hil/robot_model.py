@@ -89,13 +89,21 @@ def _load(path: Path) -> RobotModel:
         if joint is None or joint.get("type") != "continuous":
             raise RobotModelError(f"{path}: needs a continuous joint named {joint_name!r}")
         origin = joint.find("origin")
-        _x, y, _z = _floats(origin.get("xyz") if origin is not None else "0 0 0", 3, f"{path}: {joint_name}/origin")
+        _x, y, _z = _floats(
+            origin.get("xyz") if origin is not None else "0 0 0", 3, f"{path}: {joint_name}/origin"
+        )
         child = joint.find("child")
         link = links.get(child.get("link") if child is not None else None)
         geom = link.find("collision/geometry") if link is not None else None
-        shape = None if geom is None else (geom.find("sphere") if geom.find("sphere") is not None else geom.find("cylinder"))
+        shape = (
+            None
+            if geom is None
+            else (geom.find("sphere") if geom.find("sphere") is not None else geom.find("cylinder"))
+        )
         if shape is None:
-            raise RobotModelError(f"{path}: the link of {joint_name!r} needs a sphere or cylinder collision shape")
+            raise RobotModelError(
+                f"{path}: the link of {joint_name!r} needs a sphere or cylinder collision shape"
+            )
         radius = float(shape.get("radius", "nan"))
         limit = joint.find("limit")
         if limit is None:
@@ -113,7 +121,9 @@ def _load(path: Path) -> RobotModel:
         parent, child = joint.find("parent"), joint.find("child")
         if parent is not None and child is not None and parent.get("link") == "base_link":
             origin = joint.find("origin")
-            x, y, _z = _floats(origin.get("xyz") if origin is not None else "0 0 0", 3, f"{path}: joint origin")
+            x, y, _z = _floats(
+                origin.get("xyz") if origin is not None else "0 0 0", 3, f"{path}: joint origin"
+            )
             offsets[child.get("link", "")] = (x, y)
     footprint = 0.0
     for name, (ox, oy) in offsets.items():
@@ -122,7 +132,9 @@ def _load(path: Path) -> RobotModel:
             continue
         for coll in link.findall("collision"):
             origin = coll.find("origin")
-            cx, cy, _cz = _floats(origin.get("xyz") if origin is not None else "0 0 0", 3, f"{path}: {name}/collision/origin")
+            cx, cy, _cz = _floats(
+                origin.get("xyz") if origin is not None else "0 0 0", 3, f"{path}: {name}/collision/origin"
+            )
             geom = coll.find("geometry")
             if geom is None:
                 continue
@@ -149,7 +161,13 @@ def _load(path: Path) -> RobotModel:
         max_wheel_speed_rad_s=min(v_left, v_right),
         max_wheel_torque_nm=min(t_left, t_right),
     )
-    for field in ("wheel_radius_m", "wheel_separation_m", "footprint_radius_m", "max_wheel_speed_rad_s", "max_wheel_torque_nm"):
+    for field in (
+        "wheel_radius_m",
+        "wheel_separation_m",
+        "footprint_radius_m",
+        "max_wheel_speed_rad_s",
+        "max_wheel_torque_nm",
+    ):
         value = getattr(model, field)
         if not (math.isfinite(value) and value > 0):
             raise RobotModelError(f"{path}: {field} must be a positive number, got {value}")

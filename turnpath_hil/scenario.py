@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from shapely.geometry import Point, Polygon, box
+from shapely.geometry import Point, Polygon
 
 from turnpath_hil.errors import RobotModelError, ScenarioError
 from turnpath_hil.robot_model import RobotModel, load_robot_model
@@ -125,7 +125,9 @@ class _Reader:
                 raise self.fail(path, f"is beyond ±{MAX_ABS_COORDINATE_M:g} m, got {_show(value)}")
         return number
 
-    def numbers(self, value: Any, path: str, n: int, what: str, *, lengths: int | None = None) -> tuple[float, ...]:
+    def numbers(
+        self, value: Any, path: str, n: int, what: str, *, lengths: int | None = None
+    ) -> tuple[float, ...]:
         if not isinstance(value, Sequence) or isinstance(value, (str, bytes)) or len(value) != n:
             raise self.fail(path, f"must be a list of {n} numbers [{what}], got {_show(value)}")
         upto = n if lengths is None else lengths
@@ -187,8 +189,18 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
         if not isinstance(items, list) or not items:
             raise r.fail("robots", f"must be a non-empty list of robots, got {_show(items)}")
         robots = tuple(
-            _robot(r, item, f"robots[{i}]", world, safety_radius, base_dir, None, named=True,
-                   raw_radius=top["safety_radius"]) for i, item in enumerate(items)
+            _robot(
+                r,
+                item,
+                f"robots[{i}]",
+                world,
+                safety_radius,
+                base_dir,
+                None,
+                named=True,
+                raw_radius=top["safety_radius"],
+            )
+            for i, item in enumerate(items)
         )
         names = [rb.name for rb in robots]
         for i, robot_name in enumerate(names):
@@ -198,10 +210,24 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
             for j in range(i):
                 b = robots[j]
                 if math.hypot(a.start.x - b.start.x, a.start.y - b.start.y) < 2 * safety_radius:
-                    raise r.fail(f"robots[{i}].start", f"is closer than 2 R to robots[{j}].start, got {_show(items[i]['start'])}")
+                    raise r.fail(
+                        f"robots[{i}].start",
+                        f"is closer than 2 R to robots[{j}].start, got {_show(items[i]['start'])}",
+                    )
     else:
-        robots = (_robot(r, top["robot"], "robot", world, safety_radius, base_dir, top.get("goal"), named=False,
-                         raw_radius=top["safety_radius"]),)
+        robots = (
+            _robot(
+                r,
+                top["robot"],
+                "robot",
+                world,
+                safety_radius,
+                base_dir,
+                top.get("goal"),
+                named=False,
+                raw_radius=top["safety_radius"],
+            ),
+        )
 
     first = robots[0]
     return Scenario(
@@ -217,8 +243,18 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
     )
 
 
-def _robot(r: _Reader, raw: Any, path: str, world: World, safety_radius: float, base_dir: Path | None,
-           top_goal: Any, *, named: bool, raw_radius: Any) -> RobotSpec:
+def _robot(
+    r: _Reader,
+    raw: Any,
+    path: str,
+    world: World,
+    safety_radius: float,
+    base_dir: Path | None,
+    top_goal: Any,
+    *,
+    named: bool,
+    raw_radius: Any,
+) -> RobotSpec:
     robot = r.mapping(raw, path, ROBOTS_KEYS if named else ROBOT_KEYS)
     name = DEFAULT_ROBOT_NAME
     if named:
@@ -284,7 +320,10 @@ def _obstacle(r: _Reader, item: Any, path: str, bounds: Bounds) -> Obstacle:
         raise r.fail(where, f"needs at least 3 points, got {len(points)}")
     for i in range(len(points)):
         if points[i] == points[(i + 1) % len(points)]:
-            raise r.fail(f"{where}[{(i + 1) % len(points)}]", f"repeats the previous point, got {_show(list(points[i]))}")
+            raise r.fail(
+                f"{where}[{(i + 1) % len(points)}]",
+                f"repeats the previous point, got {_show(list(points[i]))}",
+            )
     poly = Polygon(points)
     if not poly.is_valid or not poly.exterior.is_simple:
         raise r.fail(where, "is self-intersecting (edges must not cross)")
@@ -342,7 +381,7 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{p}: cannot read: {exc}") from None
     try:
-        data = yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader subclass)
+        data = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1} column {mark.column + 1}" if mark is not None else ""

@@ -36,10 +36,7 @@ class Bounds:
         >>> Bounds(0, 0, 5, 5).contains(1.0, 1.0, margin=0.5)
         True
         """
-        return (
-            self.xmin + margin <= x <= self.xmax - margin
-            and self.ymin + margin <= y <= self.ymax - margin
-        )
+        return self.xmin + margin <= x <= self.xmax - margin and self.ymin + margin <= y <= self.ymax - margin
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,8 @@ from turnpath_hil.bus import decode, encode, messages
 DOC = (REPO / "docs" / "protocol.md").read_text()
 EXAMPLES = re.findall(r"<!-- example: (\w+) -->\s*```json\n(.*?)```", DOC, flags=re.S)
 TOP_LEVEL = sorted(
-    name for name in messages.__all__
+    name
+    for name in messages.__all__
     if name not in {"PolygonMsg", "CircleMsg", "PoseMsg", "LineSegmentMsg", "ArcSegmentMsg"}  # only nested
 )
 
@@ -32,9 +33,24 @@ def test_every_documented_key_exists_in_code() -> None:
     from turnpath_hil.bus import Keys
 
     k = Keys("P", "N")
-    in_code = {k.cmd_wheels, k.cmd_twist, k.odom, k.ground_truth, k.clock, k.contacts, k.scan, k.watchdog, k.goal,
-               k.path, k.planner_status, k.controller_status, k.teleport, k.plan_service, k.alive_sim,
-               k.alive_planner, k.alive_controller} | {k.sim_service(s) for s in
-                                                       ("reset", "pause", "resume", "step", "load", "status", "world")}
+    in_code = {
+        k.cmd_wheels,
+        k.cmd_twist,
+        k.odom,
+        k.ground_truth,
+        k.clock,
+        k.contacts,
+        k.scan,
+        k.watchdog,
+        k.goal,
+        k.path,
+        k.planner_status,
+        k.controller_status,
+        k.teleport,
+        k.plan_service,
+        k.alive_sim,
+        k.alive_planner,
+        k.alive_controller,
+    } | {k.sim_service(s) for s in ("reset", "pause", "resume", "step", "load", "status", "world")}
     documented = set(re.findall(r"`(P/[A-Za-z/_]+)`", DOC))
     assert in_code == documented

@@ -7,9 +7,9 @@ import math
 import pytest
 
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step, project
+from turnpath_hil.kinematics import PlanarPose, integrate_wheel_deltas
 from turnpath_hil.planner.path import ArcSegment, LineSegment
 from turnpath_hil.robot_model import load_robot_model
-from turnpath_hil.sim.kinematics import PlanarPose, integrate_wheel_deltas
 
 PARAMS = ControlParams.for_robot(load_robot_model())
 R = 0.22
@@ -36,7 +36,9 @@ def drive(track: PathTrack, pose: PlanarPose, ticks: int = 3000, lag: float = 0.
         alpha = 1.0 if lag == 0 else min(1.0, PARAMS.dt_s / lag)
         wl += alpha * (out.left_rad_s - wl)
         wr += alpha * (out.right_rad_s - wr)
-        pose = integrate_wheel_deltas(pose, wl * PARAMS.dt_s, wr * PARAMS.dt_s, PARAMS.wheel_radius_m, PARAMS.wheel_separation_m)
+        pose = integrate_wheel_deltas(
+            pose, wl * PARAMS.dt_s, wr * PARAMS.dt_s, PARAMS.wheel_radius_m, PARAMS.wheel_separation_m
+        )
         poses.append(pose)
         outs.append(out)
         if out.mode == "done":
@@ -46,7 +48,9 @@ def drive(track: PathTrack, pose: PlanarPose, ticks: int = 3000, lag: float = 0.
 
 def test_projection_signs_on_a_left_arc() -> None:
     track = l_turn()
-    inside = project(track, 1.0 + 0.1 * math.sqrt(0.5), R - 0.1 * math.sqrt(0.5), hint=1)  # towards the centre
+    inside = project(
+        track, 1.0 + 0.1 * math.sqrt(0.5), R - 0.1 * math.sqrt(0.5), hint=1
+    )  # towards the centre
     assert inside.index == 1 and inside.cross_track_m > 0 and inside.curvature == pytest.approx(1 / R)
 
 
@@ -63,18 +67,18 @@ def test_follows_an_l_turn_and_stops_at_the_goal(lag: float) -> None:
 
 
 def test_turns_on_the_spot_when_facing_away() -> None:
-    poses, outs = drive(l_turn(), PlanarPose(0.0, 0.0, math.pi * 0.9))
+    _, outs = drive(l_turn(), PlanarPose(0.0, 0.0, math.pi * 0.9))
     assert outs[0].mode == "align" and outs[0].v_m_s == 0.0
     assert outs[-1].mode == "done"
 
 
 def test_recovers_from_an_offset_start() -> None:
-    poses, outs = drive(l_turn(), PlanarPose(0.0, 0.05, 0.0))
+    _, outs = drive(l_turn(), PlanarPose(0.0, 0.05, 0.0))
     assert outs[-1].mode == "done"
     later = [abs(o.cross_track_m) for o in outs[len(outs) // 2 :]]
     assert max(later) < 0.01
 
 
 def test_no_path_means_standing_still() -> None:
-    out, state = control_step(ControllerState(), 0.0, 0.0, 0.0, None, PARAMS)
+    out, _ = control_step(ControllerState(), 0.0, 0.0, 0.0, None, PARAMS)
     assert (out.left_rad_s, out.right_rad_s, out.mode) == (0.0, 0.0, "idle")

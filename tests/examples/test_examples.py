@@ -188,7 +188,12 @@ def test_external_controller_drives_fig9a_to_the_goal(mode: str, tmp_path: Path)
         k = run.keys
         tap = Tap(
             session,
-            {k.odom: Odometry, k.cmd_wheels: WheelCommand, k.controller_status: ControllerStatus, k.path: PathMessage},
+            {
+                k.odom: Odometry,
+                k.cmd_wheels: WheelCommand,
+                k.controller_status: ControllerStatus,
+                k.path: PathMessage,
+            },
         )
         try:
             run.start_example("external_controller.py")
@@ -421,11 +426,13 @@ def test_external_planner_passes_the_planner_conformance_checks(tmp_path: Path) 
             put_odom(payload)
         put_goal(encode(GoalRequest(2.0, 2.0, seq=8)))
         assert paths.wait_for(lambda p: p.goal_seq == 8).start == (0.52, 0.55)  # no bad odometry was taken
-        status = statuses.wait_for(lambda s: s.plans == 2)
         expected: dict[str, int] = {}
         for key, cases in ((k.goal, GOAL_CASES), (k.odom, ODOM_CASES)):
             for _, _, reason in cases:
                 expected[f"rejected:{key}:{reason}"] = expected.get(f"rejected:{key}:{reason}", 0) + 1
+        # Goals and odometry arrive on different keys, so the last bad odometry may be counted after
+        # the second plan: wait for the status (published once a second too) that counted them all.
+        status = statuses.wait_for(lambda s: s.plans == 2 and s.counters == expected)
         assert status.counters == expected
         assert [p.seq for p in paths.snapshot()] == [1, 2]
         assert paths.undecodable == [] and statuses.undecodable == []

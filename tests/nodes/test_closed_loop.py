@@ -24,14 +24,20 @@ from turnpath_hil.nodes.common import wait_for_liveliness
 pytestmark = pytest.mark.slow
 
 PAPER = sorted((SCENARIOS / "paper").glob("fig*.yaml"))
-LOCAL_MINIMUM = sorted(p for p in (SCENARIOS / "families").glob("*.yaml")
-                       if any(tag in p.stem for tag in ("cup", "c_shape", "trap")))
+LOCAL_MINIMUM = sorted(
+    p
+    for p in (SCENARIOS / "families").glob("*.yaml")
+    if any(tag in p.stem for tag in ("cup", "c_shape", "trap"))
+)
 
 
 def run_cli(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "turnpath_hil.cli", *args],
-        capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
     )
 
 
@@ -84,9 +90,24 @@ def test_bad_scenario_exits_2_with_the_message() -> None:
 def test_interrupting_a_run_leaves_nothing_running(sig: signal.Signals) -> None:
     port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "turnpath_hil.cli", "run", str(PAPER[0]), "--quiet", "--json",
-         "--port", str(port), "--prefix", prefix, "--speed", "0.05"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+        [
+            sys.executable,
+            "-m",
+            "turnpath_hil.cli",
+            "run",
+            str(PAPER[0]),
+            "--quiet",
+            "--json",
+            "--port",
+            str(port),
+            "--prefix",
+            prefix,
+            "--speed",
+            "0.05",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
     )
     try:
         keys = Keys(prefix)

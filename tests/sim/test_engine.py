@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from turnpath_hil.kinematics import PlanarPose, twist_to_wheels, wheels_to_twist, wrap_angle
 from turnpath_hil.robot_model import load_robot_model
 from turnpath_hil.sim.engine import OtherRobot, SimEngine, steps_for_tick
-from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels, wheels_to_twist, wrap_angle
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World

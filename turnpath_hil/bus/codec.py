@@ -20,12 +20,12 @@ import types
 import typing
 from collections import Counter
 from collections.abc import Callable
-from functools import lru_cache
+from functools import cache
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin
 
 from turnpath_hil.errors import MessageError
 
-__all__ = ["SCHEMA_VERSION", "RejectCounter", "decode", "encode", "to_wire", "from_wire"]
+__all__ = ["SCHEMA_VERSION", "RejectCounter", "decode", "encode", "from_wire", "to_wire"]
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +44,7 @@ def _reject(reason: str, detail: str) -> MessageError:
     return MessageError(reason, detail)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
@@ -138,7 +138,7 @@ def _as_float(value: int | float, where: str) -> float:
         raise _reject("out_of_range", f"{where} is beyond the float range") from None
 
 
-@lru_cache(maxsize=None)
+@cache
 def _flat_plan(cls: type) -> tuple[tuple[str, str, float, float], ...] | None:
     """For a message of scalar fields only: (name, kind, lo, hi) per field, else None.
 
@@ -151,7 +151,11 @@ def _flat_plan(cls: type) -> tuple[tuple[str, str, float, float], ...] | None:
     plan = []
     for f in _fields(cls):
         kind = _SCALARS.get(hints[f.name])
-        if kind is None or f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
+        if (
+            kind is None
+            or f.default is not dataclasses.MISSING
+            or f.default_factory is not dataclasses.MISSING
+        ):
             return None
         default = (-MAX_ABS_FLOAT, MAX_ABS_FLOAT) if kind == "float" else (0, MAX_INT)
         lo, hi = (f.metadata or {}).get("range", default)
@@ -279,7 +283,9 @@ def _value(tp: Any, value: Any, where: str, meta: Any = None) -> Any:
             return tuple(_value(args[0], v, f"{where}[{i}]", meta) for i, v in enumerate(value))
         if len(value) != len(args):
             raise _reject("bad_value", f"{where} must have {len(args)} items, got {len(value)}")
-        return tuple(_value(a, v, f"{where}[{i}]", meta) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        return tuple(
+            _value(a, v, f"{where}[{i}]", meta) for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if origin is dict:
         key_tp, val_tp = get_args(tp)
         if not isinstance(value, dict):
@@ -311,7 +317,9 @@ class RejectCounter:
             self._counts[tag] += 1
             first = self._counts[tag] == 1
         if first:
-            log.warning("%s rejected a message on %s (%s): %s (logged once per kind)", self.owner, key, reason, detail)
+            log.warning(
+                "%s rejected a message on %s (%s): %s (logged once per kind)", self.owner, key, reason, detail
+            )
 
     @property
     def total(self) -> int:
@@ -338,4 +346,3 @@ class RejectCounter:
                 return None
 
         return run
-

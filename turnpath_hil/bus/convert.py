@@ -17,8 +17,9 @@ from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, Pose2D, 
 __all__ = ["path_message", "segments_of", "world_message", "world_of"]
 
 
-def world_message(name: str, world: World, safety_radius: float, start: Pose2D,
-                  goal: tuple[float, float] | None) -> WorldMessage:
+def world_message(
+    name: str, world: World, safety_radius: float, start: Pose2D, goal: tuple[float, float] | None
+) -> WorldMessage:
     b = world.bounds
     obstacles: list[PolygonMsg | CircleMsg] = []
     for obs in world.obstacles:
@@ -26,35 +27,76 @@ def world_message(name: str, world: World, safety_radius: float, start: Pose2D,
             obstacles.append(CircleMsg(obs.center, obs.radius, obs.height))
         else:
             obstacles.append(PolygonMsg(obs.points, obs.height))
-    return WorldMessage(name, (b.xmin, b.ymin, b.xmax, b.ymax), tuple(obstacles), safety_radius,
-                        PoseMsg(start.x, start.y, start.yaw), goal)
+    return WorldMessage(
+        name,
+        (b.xmin, b.ymin, b.xmax, b.ymax),
+        tuple(obstacles),
+        safety_radius,
+        PoseMsg(start.x, start.y, start.yaw),
+        goal,
+    )
 
 
 def world_of(msg: WorldMessage) -> World:
     obstacles = tuple(
-        CircleObstacle(o.center, o.radius, o.height) if isinstance(o, CircleMsg) else PolygonObstacle(o.points, o.height)
+        CircleObstacle(o.center, o.radius, o.height)
+        if isinstance(o, CircleMsg)
+        else PolygonObstacle(o.points, o.height)
         for o in msg.obstacles
     )
     return World(Bounds(*msg.bounds), obstacles)
 
 
-def path_message(result: PlannedPath | NoPath, *, seq: int, goal_seq: int, start: tuple[float, float],
-                 goal: tuple[float, float], safety_radius: float) -> PathMessage:
+def path_message(
+    result: PlannedPath | NoPath,
+    *,
+    seq: int,
+    goal_seq: int,
+    start: tuple[float, float],
+    goal: tuple[float, float],
+    safety_radius: float,
+) -> PathMessage:
     if isinstance(result, NoPath):
-        return PathMessage(seq, goal_seq, "no_path", result.reason, start, goal, safety_radius, 0.0, 0.0,
-                           result.planning_ms, (), ())
+        return PathMessage(
+            seq,
+            goal_seq,
+            "no_path",
+            result.reason,
+            start,
+            goal,
+            safety_radius,
+            0.0,
+            0.0,
+            result.planning_ms,
+            (),
+            (),
+        )
     segments = tuple(
-        LineSegmentMsg(s.start, s.end) if isinstance(s, LineSegment)
+        LineSegmentMsg(s.start, s.end)
+        if isinstance(s, LineSegment)
         else ArcSegmentMsg(s.center, s.radius, s.start_angle, s.sweep)
         for s in result.segments
     )
-    return PathMessage(seq, goal_seq, "ok", "", start, goal, safety_radius, result.length, result.min_clearance,
-                       result.planning_ms, result.turning_points, segments)
+    return PathMessage(
+        seq,
+        goal_seq,
+        "ok",
+        "",
+        start,
+        goal,
+        safety_radius,
+        result.length,
+        result.min_clearance,
+        result.planning_ms,
+        result.turning_points,
+        segments,
+    )
 
 
 def segments_of(msg: PathMessage) -> tuple[LineSegment | ArcSegment, ...]:
     return tuple(
-        LineSegment(s.start, s.end) if isinstance(s, LineSegmentMsg)
+        LineSegment(s.start, s.end)
+        if isinstance(s, LineSegmentMsg)
         else ArcSegment(s.center, s.radius, s.start_angle, s.sweep)
         for s in msg.segments
     )

@@ -106,7 +106,9 @@ def open_session(cfg: BusConfig, close_timeout_s: float = 1.0) -> Iterator[zenoh
     except NodeError:
         raise
     except Exception as exc:
-        raise NodeError(f"cannot open Zenoh session (listen={list(cfg.listen)}, connect={list(cfg.connect)}): {exc}") from None
+        raise NodeError(
+            f"cannot open Zenoh session (listen={list(cfg.listen)}, connect={list(cfg.connect)}): {exc}"
+        ) from None
     try:
         yield session
     finally:
@@ -117,12 +119,27 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_by_default: boo
     """The flags every node shares: endpoints, config file, key prefix and robot namespace."""
     g = parser.add_argument_group("bus (Eclipse Zenoh)")
     default = "listens on" if listen_by_default else "connects to"
-    g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                   help=f"endpoint to listen on (repeatable); by default this process {default} {DEFAULT_ENDPOINT}")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
-                   help="endpoint to connect to (repeatable)")
-    g.add_argument("--zenoh-config", type=Path, metavar="FILE", default=None,
-                   help="Zenoh JSON5 config file; replaces --listen/--connect and the loopback defaults")
+    g.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        default=None,
+        help=f"endpoint to listen on (repeatable); by default this process {default} {DEFAULT_ENDPOINT}",
+    )
+    g.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        default=None,
+        help="endpoint to connect to (repeatable)",
+    )
+    g.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        default=None,
+        help="Zenoh JSON5 config file; replaces --listen/--connect and the loopback defaults",
+    )
     g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
     g.add_argument("--robot", default=DEFAULT_ROBOT, help=f"robot namespace (default {DEFAULT_ROBOT})")
 

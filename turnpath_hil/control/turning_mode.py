@@ -20,9 +20,9 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 from turnpath_hil.control.tracking import PathTrack, project
+from turnpath_hil.kinematics import twist_to_wheels
 from turnpath_hil.planner.path import ArcSegment
 from turnpath_hil.robot_model import RobotModel
-from turnpath_hil.sim.kinematics import twist_to_wheels
 
 __all__ = ["ControlOutput", "ControlParams", "ControllerState", "Mode", "control_step"]
 
@@ -48,7 +48,9 @@ class ControlParams:
     wheel_margin: float = 0.9  # use at most this share of the motor's top speed
     k_cross: float = 64.0  # [1/m²]
     k_heading: float = 3.6  # [1/s]
-    curvature_preview_s: float = 0.05  # [s] feed-forward curvature this far ahead (the wheel ramp takes ~0.1 s)
+    curvature_preview_s: float = (
+        0.05  # [s] feed-forward curvature this far ahead (the wheel ramp takes ~0.1 s)
+    )
     align_enter_rad: float = 0.5  # turn on the spot first when the heading error exceeds this
     align_exit_rad: float = 0.03
     align_gain: float = 4.0  # [1/s]
@@ -71,7 +73,9 @@ class ControlParams:
     def arc_speed(self, curvature: float) -> float:
         """Top speed [m/s] on curvature ``curvature`` with both wheels under the motor limit."""
         a = self.wheel_separation_m / 2.0
-        wheel_cap = self.wheel_margin * self.max_wheel_speed_rad_s * self.wheel_radius_m / (1.0 + a * abs(curvature))
+        wheel_cap = (
+            self.wheel_margin * self.max_wheel_speed_rad_s * self.wheel_radius_m / (1.0 + a * abs(curvature))
+        )
         lateral_cap = math.sqrt(self.max_lateral_accel_m_s2 / abs(curvature)) if curvature else math.inf
         return min(self.cruise_speed_m_s, wheel_cap, lateral_cap)
 
@@ -101,7 +105,9 @@ class ControlOutput:
     remaining_m: float
 
 
-def _limit_wheels(state: ControllerState, left: float, right: float, params: ControlParams) -> tuple[float, float]:
+def _limit_wheels(
+    state: ControllerState, left: float, right: float, params: ControlParams
+) -> tuple[float, float]:
     step = params.max_wheel_accel_rad_s2 * params.dt_s
     return (
         min(max(left, state.left_rad_s - step), state.left_rad_s + step),
@@ -109,17 +115,37 @@ def _limit_wheels(state: ControllerState, left: float, right: float, params: Con
     )
 
 
-def _emit(state: ControllerState, params: ControlParams, left: float, right: float, mode: Mode, seg: int,
-          cross: float, head: float, dist: float, remaining: float, speed: float) -> tuple[ControlOutput, ControllerState]:
+def _emit(
+    state: ControllerState,
+    params: ControlParams,
+    left: float,
+    right: float,
+    mode: Mode,
+    seg: int,
+    cross: float,
+    head: float,
+    dist: float,
+    remaining: float,
+    speed: float,
+) -> tuple[ControlOutput, ControllerState]:
     left, right = _limit_wheels(state, left, right, params)
     r, sep = params.wheel_radius_m, params.wheel_separation_m
     v, w = r * (left + right) / 2.0, r * (right - left) / sep
     out = ControlOutput(left, right, v, w, mode, seg, cross, head, dist, remaining)
-    return out, replace(state, speed_m_s=min(speed, max(v, 0.0)), mode=mode, left_rad_s=left, right_rad_s=right)
+    return out, replace(
+        state, speed_m_s=min(speed, max(v, 0.0)), mode=mode, left_rad_s=left, right_rad_s=right
+    )
 
 
-def _stop(state: ControllerState, mode: Mode, seg: int = -1, cross: float = 0.0, head: float = 0.0,
-          dist: float = 0.0, remaining: float = 0.0) -> tuple[ControlOutput, ControllerState]:
+def _stop(
+    state: ControllerState,
+    mode: Mode,
+    seg: int = -1,
+    cross: float = 0.0,
+    head: float = 0.0,
+    dist: float = 0.0,
+    remaining: float = 0.0,
+) -> tuple[ControlOutput, ControllerState]:
     """Zero wheel speeds: from standstill at once, from motion along the wheel acceleration limit."""
     out = ControlOutput(0.0, 0.0, 0.0, 0.0, mode, seg, cross, head, dist, remaining)
     return out, replace(state, speed_m_s=0.0, mode=mode, left_rad_s=0.0, right_rad_s=0.0)
@@ -164,10 +190,23 @@ def control_step(
 
     aligning = state.mode == "align" or (state.mode == "idle" and abs(heading_error) > params.align_enter_rad)
     if aligning and abs(heading_error) > params.align_exit_rad:
-        w = max(-params.max_turn_rate_rad_s, min(params.max_turn_rate_rad_s, -params.align_gain * heading_error))
+        w = max(
+            -params.max_turn_rate_rad_s, min(params.max_turn_rate_rad_s, -params.align_gain * heading_error)
+        )
         left, right = twist_to_wheels(0.0, w, params.wheel_radius_m, params.wheel_separation_m)
-        return _emit(state, params, left, right, "align", p.index, p.cross_track_m, heading_error, dist_goal,
-                     remaining, 0.0)
+        return _emit(
+            state,
+            params,
+            left,
+            right,
+            "align",
+            p.index,
+            p.cross_track_m,
+            heading_error,
+            dist_goal,
+            remaining,
+            0.0,
+        )
 
     v = min(_speed_limit(track, p.s, params), state.speed_m_s + params.max_accel_m_s2 * params.dt_s)
     v *= max(0.0, math.cos(heading_error))  # do not drive fast while pointing away from the path
@@ -184,4 +223,6 @@ def control_step(
         scale = cap / peak
         left, right, v, w = left * scale, right * scale, v * scale, w * scale
     mode: Mode = "arc" if isinstance(track.segments[p.index], ArcSegment) else "line"
-    return _emit(state, params, left, right, mode, p.index, p.cross_track_m, heading_error, dist_goal, remaining, v)
+    return _emit(
+        state, params, left, right, mode, p.index, p.cross_track_m, heading_error, dist_goal, remaining, v
+    )

@@ -69,7 +69,9 @@ def install_stop_signals() -> threading.Event:
     return stop
 
 
-def wait_for_liveliness(session: zenoh.Session, key: str, timeout_s: float, stop: threading.Event | None = None) -> bool:
+def wait_for_liveliness(
+    session: zenoh.Session, key: str, timeout_s: float, stop: threading.Event | None = None
+) -> bool:
     """Block until a liveliness token matching ``key`` is alive (or the timeout/stop); no sleeps as sync."""
     seen = threading.Event()
 
@@ -90,8 +92,9 @@ def wait_for_liveliness(session: zenoh.Session, key: str, timeout_s: float, stop
         sub.undeclare()
 
 
-def declare_publisher(session: zenoh.Session, key: str, *, droppable: bool = False,
-                      express: bool = False) -> Callable[[bytes], None]:
+def declare_publisher(
+    session: zenoh.Session, key: str, *, droppable: bool = False, express: bool = False
+) -> Callable[[bytes], None]:
     """A put function on ``key``: reliable; blocking congestion control unless ``droppable``;
     ``express`` sends each message at once instead of batching it (for the lockstep hot path)."""
     pub = session.declare_publisher(
@@ -103,7 +106,9 @@ def declare_publisher(session: zenoh.Session, key: str, *, droppable: bool = Fal
     return pub.put
 
 
-def call_service(session: zenoh.Session, key: str, payload: bytes | None = None, timeout_s: float = 2.0) -> bytes | None:
+def call_service(
+    session: zenoh.Session, key: str, payload: bytes | None = None, timeout_s: float = 2.0
+) -> bytes | None:
     """Query ``key`` and return the first good reply's payload, or None when nobody answered in time.
 
     A reply that the server sent as an error comes back as ``ServiceError``.

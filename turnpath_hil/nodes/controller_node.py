@@ -16,7 +16,14 @@ from pathlib import Path
 
 import zenoh
 
-from turnpath_hil.bus import RejectCounter, add_bus_arguments, bus_config_from_args, encode, keys_from_args, open_session
+from turnpath_hil.bus import (
+    RejectCounter,
+    add_bus_arguments,
+    bus_config_from_args,
+    encode,
+    keys_from_args,
+    open_session,
+)
 from turnpath_hil.bus.convert import segments_of
 from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import ControllerStatus, GroundTruth, Odometry, PathMessage, WheelCommand
@@ -33,8 +40,15 @@ log = logging.getLogger(__name__)
 class ControllerNode:
     """Owns the controller's subscriptions and state; :meth:`spin` runs until ``stop`` is set."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, params: ControlParams, *, pose_source: str = "odom",
-                 status_every: int = 5) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        params: ControlParams,
+        *,
+        pose_source: str = "odom",
+        status_every: int = 5,
+    ) -> None:
         self.session = session
         self.keys = keys
         self.params = params
@@ -47,8 +61,12 @@ class ControllerNode:
         decode_pose = self.rejects.decoder(pose_cls, pose_key)
         decode_path = self.rejects.decoder(PathMessage, keys.path)
         self._subs = [
-            session.declare_subscriber(pose_key, lambda s: self._offer(self._pose, decode_pose(s.payload.to_bytes()))),
-            session.declare_subscriber(keys.path, lambda s: self._offer(self._path, decode_path(s.payload.to_bytes()))),
+            session.declare_subscriber(
+                pose_key, lambda s: self._offer(self._pose, decode_pose(s.payload.to_bytes()))
+            ),
+            session.declare_subscriber(
+                keys.path, lambda s: self._offer(self._path, decode_path(s.payload.to_bytes()))
+            ),
         ]
         self._cmd = declare_publisher(session, keys.cmd_wheels, express=True)
         self._status = declare_publisher(session, keys.controller_status, droppable=True)
@@ -81,7 +99,9 @@ class ControllerNode:
         self.path_status = msg.status
         self.track = PathTrack.of(segments_of(msg)) if msg.status == "ok" and msg.segments else None
         self.state = ControllerState(speed_m_s=self.state.speed_m_s)
-        log.info("new path seq %d (%s, %.3f m, %d segments)", msg.seq, msg.status, msg.length, len(msg.segments))
+        log.info(
+            "new path seq %d (%s, %.3f m, %d segments)", msg.seq, msg.status, msg.length, len(msg.segments)
+        )
 
     def tick(self, pose: Odometry | GroundTruth) -> WheelCommand:
         """Answer one pose sample with one wheel command (and a status every few ticks)."""
@@ -119,14 +139,23 @@ class ControllerNode:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    p = subparsers.add_parser("controller", help="the turning-mode path-following controller process",
-                              description=__doc__.splitlines()[0])
+    p = subparsers.add_parser(
+        "controller",
+        help="the turning-mode path-following controller process",
+        description=__doc__.splitlines()[0],
+    )
     add_bus_arguments(p, listen_by_default=False)
     p.add_argument("--urdf", type=Path, default=None, help="robot description (default: the bundled diffbot)")
-    p.add_argument("--pose-source", choices=("odom", "ground_truth"), default="odom",
-                   help="follow the wheel-odometry pose (default, like a real robot) or the simulator's ground truth")
+    p.add_argument(
+        "--pose-source",
+        choices=("odom", "ground_truth"),
+        default="odom",
+        help="follow the wheel-odometry pose (default, like a real robot) or the simulator's ground truth",
+    )
     p.add_argument("--speed", type=float, default=0.25, help="cruise speed [m/s] (default 0.25)")
-    p.add_argument("--control-hz", type=float, default=50.0, help="the simulator's control rate [Hz] (default 50)")
+    p.add_argument(
+        "--control-hz", type=float, default=50.0, help="the simulator's control rate [Hz] (default 50)"
+    )
     p.set_defaults(handler=run_controller)
     return p
 

@@ -11,6 +11,7 @@ outside simulator or robot to connect to.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import logging
 import math
@@ -20,10 +21,9 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
-
-from contextlib import ExitStack
 
 import zenoh
 from shapely.geometry import LineString, Point
@@ -150,7 +150,10 @@ class Monitor:
             keys.controller_status: (ControllerStatus, lambda m: setattr(self, "status", m)),
             keys.path: (PathMessage, lambda m: setattr(self, "path", m)),
         }
-        self.subs = [session.declare_subscriber(key, self._handler(key, cls, sink)) for key, (cls, sink) in decoders.items()]
+        self.subs = [
+            session.declare_subscriber(key, self._handler(key, cls, sink))
+            for key, (cls, sink) in decoders.items()
+        ]
 
     def _handler(self, key: str, cls: type, sink):  # type: ignore[no-untyped-def]
         decode = self.rejects.decoder(cls, key)
@@ -188,14 +191,21 @@ def _child_argv(role: str, args: argparse.Namespace, endpoint: str, keys: Keys) 
     return [*base, *bus]
 
 
-def _measure(sc: Scenario, path: PathMessage | None, truth: list[GroundTruth],
-             goal: tuple[float, float]) -> dict[str, float]:
-    out = {"driven_length_m": 0.0, "min_clearance_m": math.nan, "max_cross_track_m": math.nan, "goal_error_m": math.nan}
+def _measure(
+    sc: Scenario, path: PathMessage | None, truth: list[GroundTruth], goal: tuple[float, float]
+) -> dict[str, float]:
+    out = {
+        "driven_length_m": 0.0,
+        "min_clearance_m": math.nan,
+        "max_cross_track_m": math.nan,
+        "goal_error_m": math.nan,
+    }
     if not truth:
         return out
     xy = [(g.x, g.y) for g in truth]
-    out["driven_length_m"] = sum(math.dist(a, b) for a, b in zip(xy, xy[1:]))
-    out["min_clearance_m"] = min(world_clearance(sc.world, x, y) for x, y in xy[:: max(1, len(xy) // 4000)] + [xy[-1]])
+    out["driven_length_m"] = sum(math.dist(a, b) for a, b in itertools.pairwise(xy))
+    sampled = [*xy[:: max(1, len(xy) // 4000)], xy[-1]]  # at most ~4000 clearance queries
+    out["min_clearance_m"] = min(world_clearance(sc.world, x, y) for x, y in sampled)
     planned = _planned(path)
     if planned is not None:
         line = LineString(planned.sample(0.005))
@@ -233,24 +243,36 @@ def _robot_outcome(m: Monitor) -> tuple[str, str] | None:
     return None
 
 
-def _drive(session: zenoh.Session, monitors: list[Monitor], goals: list[tuple[float, float]], children: Children,
-           external: dict[str, list[str]], args: argparse.Namespace, stop: threading.Event, t_wall: float,
-           show: bool) -> _Drive:
+def _drive(
+    session: zenoh.Session,
+    monitors: list[Monitor],
+    goals: list[tuple[float, float]],
+    children: Children,
+    external: dict[str, list[str]],
+    args: argparse.Namespace,
+    stop: threading.Event,
+    t_wall: float,
+    show: bool,
+) -> _Drive:
     """Wait for the parts, send each robot's goal (resent until a path answers it), watch to the end."""
     drive = _Drive()
     keys = monitors[0].keys
     waits = [("sim", keys.alive_sim), ("planner", keys.alive_planner)]
     waits += [(f"controller {m.keys.robot}", m.keys.alive_controller) for m in monitors]
     for role, key in waits:
-        outside = role.split()[0] in external and (role == "sim" or role == "planner"
-                                                   or role.split()[1] in external["controller"])
+        outside = role.split()[0] in external and (
+            role == "sim" or role == "planner" or role.split()[1] in external["controller"]
+        )
         limit = args.wall_timeout if outside else args.start_timeout
         if not wait_for_liveliness(session, key, limit, stop):
             if stop.is_set():
                 drive.outcome, drive.reason = "interrupted", "stopped by a signal"
                 return drive
             dead = children.dead()
-            raise TurnpathError(f"{role} did not come up within {limit:.0f} s" + (f" ({', '.join(dead)} exited)" if dead else ""))
+            raise TurnpathError(
+                f"{role} did not come up within {limit:.0f} s"
+                + (f" ({', '.join(dead)} exited)" if dead else "")
+            )
     if args.start_paused and call_service(session, keys.sim_service("resume"), timeout_s=5.0) is None:
         raise TurnpathError("the simulator did not answer the resume service")
     put_goal = {m.keys.robot: declare_publisher(session, m.keys.goal) for m in monitors}
@@ -267,7 +289,9 @@ def _drive(session: zenoh.Session, monitors: list[Monitor], goals: list[tuple[fl
         if now - goal_sent_wall > 1.0:
             for m, goal in zip(monitors, goals, strict=True):
                 if m.path is None or m.path.goal_seq != 1:
-                    put_goal[m.keys.robot](encode(GoalRequest(goal[0], goal[1], seq=1)))  # until a path answers
+                    put_goal[m.keys.robot](
+                        encode(GoalRequest(goal[0], goal[1], seq=1))
+                    )  # until a path answers
             goal_sent_wall = now
             if drive.started is None:
                 drive.started = (now, t_sim)
@@ -278,7 +302,10 @@ def _drive(session: zenoh.Session, monitors: list[Monitor], goals: list[tuple[fl
             drive.outcome, drive.reason = "timeout", f"goal not reached after {args.timeout:g} s of sim time"
             break
         if now > deadline_wall:
-            drive.outcome, drive.reason = "timeout", f"goal not reached after {args.wall_timeout:g} s of wall time"
+            drive.outcome, drive.reason = (
+                "timeout",
+                f"goal not reached after {args.wall_timeout:g} s of wall time",
+            )
             break
         if children.dead():
             drive.outcome, drive.reason = "failed", f"{', '.join(children.dead())} exited early"
@@ -314,8 +341,9 @@ def _robot_summary(sc: Scenario, m: Monitor, goal: tuple[float, float]) -> Robot
     )
 
 
-def run_closed_loop(sc: Scenario, args: argparse.Namespace,
-                    stop: threading.Event) -> tuple[RunSummary, list[Monitor]]:
+def run_closed_loop(
+    sc: Scenario, args: argparse.Namespace, stop: threading.Event
+) -> tuple[RunSummary, list[Monitor]]:
     """Start the parts, drive every robot to its goal, stop every child; the summary and the records."""
     base = Keys(args.prefix, args.robot)
     robots = sc.robots if len(sc.robots) > 1 else ()
@@ -329,7 +357,9 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace,
     # Our own simulator starts paused and is resumed once every part is up, so no tick passes
     # (and no watchdog fires) while the others are still starting.
     args.start_paused = args.sim == "internal"
-    outside_controllers = [k.robot for k in keys if args.controller == "external" or k.robot in args.external_controller]
+    outside_controllers = [
+        k.robot for k in keys if args.controller == "external" or k.robot in args.external_controller
+    ]
     external = {"controller": outside_controllers}
     for role in ("sim", "planner"):
         if getattr(args, role) == "external":
@@ -342,29 +372,46 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace,
     else:
         bus = BusConfig(listen=(endpoint,))
     if len(external) > 1 or outside_controllers:
-        names = ", ".join(["sim"] * ("sim" in external) + ["planner"] * ("planner" in external)
-                          + [f"controller of {r!r}" for r in outside_controllers])
-        print(f"waiting for external {names}: connect to {endpoint}, prefix {base.prefix!r} "
-              f"(keys in docs/protocol.md)", file=sys.stderr, flush=True)
+        names = ", ".join(
+            ["sim"] * ("sim" in external)
+            + ["planner"] * ("planner" in external)
+            + [f"controller of {r!r}" for r in outside_controllers]
+        )
+        print(
+            f"waiting for external {names}: connect to {endpoint}, prefix {base.prefix!r} "
+            f"(keys in docs/protocol.md)",
+            file=sys.stderr,
+            flush=True,
+        )
     t_wall = time.monotonic()
     children = Children()
     changed = threading.Event()
     with ExitStack() as stack:
         stack.callback(children.stop)
         if args.sim == "internal":
-            children.start("sim", _child_argv("sim", args, endpoint, base), logs / "sim.log" if logs else None)
+            children.start(
+                "sim", _child_argv("sim", args, endpoint, base), logs / "sim.log" if logs else None
+            )
         for k in keys:
             tag = "" if len(keys) == 1 else f"-{k.robot}"
             if args.planner == "internal":
-                children.start(f"planner{tag}", _child_argv("planner", args, endpoint, k),
-                               logs / f"planner{tag}.log" if logs else None)
+                children.start(
+                    f"planner{tag}",
+                    _child_argv("planner", args, endpoint, k),
+                    logs / f"planner{tag}.log" if logs else None,
+                )
             if k.robot not in outside_controllers:
-                children.start(f"controller{tag}", _child_argv("controller", args, endpoint, k),
-                               logs / f"controller{tag}.log" if logs else None)
+                children.start(
+                    f"controller{tag}",
+                    _child_argv("controller", args, endpoint, k),
+                    logs / f"controller{tag}.log" if logs else None,
+                )
         try:
             session = stack.enter_context(open_session(bus))
         except TurnpathError:
-            raise TurnpathError(f"the simulator did not come up on {endpoint} within {args.start_timeout:.0f} s") from None
+            raise TurnpathError(
+                f"the simulator did not come up on {endpoint} within {args.start_timeout:.0f} s"
+            ) from None
         monitors = [Monitor(session, k, changed) for k in keys]
         for m in monitors:
             stack.callback(m.close)
@@ -378,8 +425,12 @@ def run_closed_loop(sc: Scenario, args: argparse.Namespace,
     summary = RunSummary(
         scenario=sc.name,
         reached=failed is None and drive.outcome == "reached",
-        outcome=drive.outcome if drive.outcome in ("interrupted", "timeout") or failed is None else failed.outcome,
-        reason=drive.reason if drive.outcome in ("interrupted", "timeout") or failed is None else failed.reason,
+        outcome=drive.outcome
+        if drive.outcome in ("interrupted", "timeout") or failed is None
+        else failed.outcome,
+        reason=drive.reason
+        if drive.outcome in ("interrupted", "timeout") or failed is None
+        else failed.reason,
         sim_time_s=truth[-1].t if truth else 0.0,
         wall_time_s=time.monotonic() - t_wall,
         planned_length_m=sum(r.planned_length_m for r in per_robot),
@@ -402,41 +453,71 @@ def _print_summary(s: RunSummary) -> None:
     rt = s.drive_sim_s / s.drive_wall_s if s.drive_wall_s > 0 else math.nan
     lines = [
         f"{s.scenario}: {s.outcome.upper()}" + (f" ({s.reason})" if s.reason else ""),
-        f"  drove {s.drive_sim_s:.2f} s of sim time in {s.drive_wall_s:.2f} s ({rt:.1f}x real time), {s.ticks} ticks;"
-        f" {s.wall_time_s:.2f} s wall with start-up",
+        f"  drove {s.drive_sim_s:.2f} s of sim time in {s.drive_wall_s:.2f} s ({rt:.1f}x real time),"
+        f" {s.ticks} ticks; {s.wall_time_s:.2f} s wall with start-up",
         f"  planned {s.planned_length_m:.3f} m, driven {s.driven_length_m:.3f} m",
-        f"  min clearance {s.min_clearance_m:.3f} m (R = {s.safety_radius_m:.3f} m), max cross-track {s.max_cross_track_m:.4f} m",
+        f"  min clearance {s.min_clearance_m:.3f} m (R = {s.safety_radius_m:.3f} m),"
+        f" max cross-track {s.max_cross_track_m:.4f} m",
         f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
     ]
     if len(s.robots) > 1:
         for r in s.robots:
-            lines.append(f"  {r.robot}: {r.outcome}" + (f" ({r.reason})" if r.reason else "")
-                         + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
-                         f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}")
+            lines.append(
+                f"  {r.robot}: {r.outcome}"
+                + (f" ({r.reason})" if r.reason else "")
+                + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
+                f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}"
+            )
     print("\n".join(lines))
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    p = subparsers.add_parser("run", help="the closed loop: simulator + planner + controller, to the goal",
-                              description=__doc__.split("\n\n")[0])
+    p = subparsers.add_parser(
+        "run",
+        help="the closed loop: simulator + planner + controller, to the goal",
+        description=__doc__.split("\n\n")[0],
+    )
     p.add_argument("scenario", type=Path)
     p.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="override the scenario's goal [m]")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
-    p.add_argument("--png", type=Path, metavar="FILE", help="draw the scene, planned path and driven trajectory")
+    p.add_argument(
+        "--png", type=Path, metavar="FILE", help="draw the scene, planned path and driven trajectory"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
     p.add_argument("--gui", action="store_true", help="open the PyBullet window")
-    p.add_argument("--sim", choices=("internal", "external"), default="internal",
-                   help="external: leave the simulator role to outside code (another simulator, a real robot)")
-    p.add_argument("--controller", choices=("internal", "external"), default="internal",
-                   help="external: leave the controller role to outside code")
-    p.add_argument("--external-controller", action="append", default=[], metavar="ROBOT",
-                   help="leave this robot's controller to outside code (repeatable; several-robot scenarios)")
-    p.add_argument("--planner", choices=("internal", "external"), default="internal",
-                   help="external: leave the planner role to outside code")
+    p.add_argument(
+        "--sim",
+        choices=("internal", "external"),
+        default="internal",
+        help="external: leave the simulator role to outside code (another simulator, a real robot)",
+    )
+    p.add_argument(
+        "--controller",
+        choices=("internal", "external"),
+        default="internal",
+        help="external: leave the controller role to outside code",
+    )
+    p.add_argument(
+        "--external-controller",
+        action="append",
+        default=[],
+        metavar="ROBOT",
+        help="leave this robot's controller to outside code (repeatable; several-robot scenarios)",
+    )
+    p.add_argument(
+        "--planner",
+        choices=("internal", "external"),
+        default="internal",
+        help="external: leave the planner role to outside code",
+    )
     p.add_argument("--speed", type=float, default=0.25, help="controller cruise speed [m/s]")
-    p.add_argument("--timeout", type=float, default=120.0,
-                   help="give up after this much sim time [s] from the goal being sent")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=120.0,
+        help="give up after this much sim time [s] from the goal being sent",
+    )
     p.add_argument("--wall-timeout", type=float, default=300.0, help="give up after this much wall time [s]")
     p.add_argument("--start-timeout", type=float, default=30.0, help="wall seconds for the parts to come up")
     p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
@@ -490,8 +571,16 @@ def _finite_or_null(value: object) -> object:
 def _planned(path: PathMessage | None) -> PlannedPath | None:
     if path is None or path.status != "ok" or not path.segments:
         return None
-    return PlannedPath(segments_of(path), path.turning_points, path.length, path.min_clearance,
-                       path.planning_ms, path.safety_radius, path.start, path.goal)
+    return PlannedPath(
+        segments_of(path),
+        path.turning_points,
+        path.length,
+        path.min_clearance,
+        path.planning_ms,
+        path.safety_radius,
+        path.start,
+        path.goal,
+    )
 
 
 def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
@@ -504,6 +593,13 @@ def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
         truth, path = list(monitor.truth), monitor.path
     trajectory = np.array([(g.x, g.y) for g in truth]) if truth else None
     start = (truth[0].x, truth[0].y) if truth else (sc.start.x, sc.start.y)
-    viz.draw_scene(sc.world, sc.safety_radius, out, path=_planned(path), trajectory=trajectory,
-                   start=start, goal=path.goal if path is not None else sc.goal,
-                   title=f"{sc.name}: planned vs driven ({monitor.keys.robot})")
+    viz.draw_scene(
+        sc.world,
+        sc.safety_radius,
+        out,
+        path=_planned(path),
+        trajectory=trajectory,
+        start=start,
+        goal=path.goal if path is not None else sc.goal,
+        title=f"{sc.name}: planned vs driven ({monitor.keys.robot})",
+    )

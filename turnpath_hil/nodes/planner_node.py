@@ -18,12 +18,33 @@ from pathlib import Path
 
 import zenoh
 
-from turnpath_hil.bus import RejectCounter, add_bus_arguments, bus_config_from_args, decode, encode, keys_from_args, open_session
+from turnpath_hil.bus import (
+    RejectCounter,
+    add_bus_arguments,
+    bus_config_from_args,
+    decode,
+    encode,
+    keys_from_args,
+    open_session,
+)
 from turnpath_hil.bus.convert import path_message, world_message, world_of
 from turnpath_hil.bus.keys import Keys
-from turnpath_hil.bus.messages import GoalRequest, Odometry, PathMessage, PlannerStatus, PlanRequest, WorldMessage
+from turnpath_hil.bus.messages import (
+    GoalRequest,
+    Odometry,
+    PathMessage,
+    PlannerStatus,
+    PlanRequest,
+    WorldMessage,
+)
 from turnpath_hil.errors import MessageError, TurnpathError
-from turnpath_hil.nodes.common import LatestSlot, ServiceError, call_service, declare_publisher, install_stop_signals
+from turnpath_hil.nodes.common import (
+    LatestSlot,
+    ServiceError,
+    call_service,
+    declare_publisher,
+    install_stop_signals,
+)
 from turnpath_hil.planner import plan, prepare
 from turnpath_hil.scenario import load_scenario
 
@@ -48,8 +69,12 @@ class PlannerNode:
         decode_goal = self.rejects.decoder(GoalRequest, keys.goal)
         decode_odom = self.rejects.decoder(Odometry, keys.odom)
         self._subs = [
-            session.declare_subscriber(keys.goal, lambda s: self._offer(self._goal, decode_goal(s.payload.to_bytes()))),
-            session.declare_subscriber(keys.odom, lambda s: self._offer(self._odom, decode_odom(s.payload.to_bytes()))),
+            session.declare_subscriber(
+                keys.goal, lambda s: self._offer(self._goal, decode_goal(s.payload.to_bytes()))
+            ),
+            session.declare_subscriber(
+                keys.odom, lambda s: self._offer(self._odom, decode_odom(s.payload.to_bytes()))
+            ),
         ]
         self._queryables = [
             session.declare_queryable(keys.plan_service, self._enqueue),
@@ -80,8 +105,9 @@ class PlannerNode:
 
     # ---- work, all on the owning thread ----------------------------------------------------
 
-    def _plan(self, start: tuple[float, float], goal: tuple[float, float], goal_seq: int, *,
-              publish: bool = True) -> PathMessage:
+    def _plan(
+        self, start: tuple[float, float], goal: tuple[float, float], goal_seq: int, *, publish: bool = True
+    ) -> PathMessage:
         """Plan; published plans take the next ``seq``, service answers carry seq 0."""
         assert self.world is not None
         world = world_of(self.world)
@@ -91,8 +117,9 @@ class PlannerNode:
         self.last_ms = result.planning_ms
         if publish:
             self.seq += 1
-        return path_message(result, seq=self.seq if publish else 0, goal_seq=goal_seq, start=start, goal=goal,
-                            safety_radius=R)
+        return path_message(
+            result, seq=self.seq if publish else 0, goal_seq=goal_seq, start=start, goal=goal, safety_radius=R
+        )
 
     def _robot_xy(self) -> tuple[float, float]:
         odom = self._odom.peek()
@@ -107,14 +134,22 @@ class PlannerNode:
         msg = self._plan(self._robot_xy(), (self.goal.x, self.goal.y), self.goal.seq)
         self.latest = msg
         self._publish_path(encode(msg))
-        log.info("published path seq %d: %s %s %.3f m in %.2f ms", msg.seq, msg.status, msg.reason, msg.length, msg.planning_ms)
+        log.info(
+            "published path seq %d: %s %s %.3f m in %.2f ms",
+            msg.seq,
+            msg.status,
+            msg.reason,
+            msg.length,
+            msg.planning_ms,
+        )
         self.publish_status()
 
     def publish_status(self) -> None:
         state = "ready" if self.world is not None else "waiting_world"
         name = self.world.name if self.world is not None else ""
-        self._publish_status(encode(PlannerStatus(state, name, self.plans, self.last_ms,
-                                                       self.rejects.status_counters())))
+        self._publish_status(
+            encode(PlannerStatus(state, name, self.plans, self.last_ms, self.rejects.status_counters()))
+        )
 
     def _answer(self, query: zenoh.Query) -> None:
         key = str(query.key_expr)
@@ -188,10 +223,16 @@ class PlannerNode:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    p = subparsers.add_parser("planner", help="the turning-point planner service process",
-                              description=__doc__.splitlines()[0])
-    p.add_argument("scenario", nargs="?", type=Path, default=None,
-                   help="read the world from this file instead of the simulator's world service")
+    p = subparsers.add_parser(
+        "planner", help="the turning-point planner service process", description=__doc__.splitlines()[0]
+    )
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        type=Path,
+        default=None,
+        help="read the world from this file instead of the simulator's world service",
+    )
     add_bus_arguments(p, listen_by_default=False)
     p.set_defaults(handler=run_planner)
     return p

@@ -71,9 +71,9 @@ from turnpath_hil.bus.messages import (
     WorldMessage,
 )
 from turnpath_hil.errors import MessageError, NodeError, ScenarioError
+from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, OtherRobot, SimEngine
-from turnpath_hil.sim.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
 from turnpath_hil.world import CircleObstacle

@@ -32,8 +32,8 @@ import numpy as np
 import pybullet as p
 
 from turnpath_hil.errors import NodeError
+from turnpath_hil.kinematics import PlanarPose, wrap_angle
 from turnpath_hil.robot_model import RobotModel, load_robot_model
-from turnpath_hil.sim.kinematics import PlanarPose, wrap_angle
 from turnpath_hil.sim.lidar import Lidar, LidarConfig, Scan
 from turnpath_hil.sim.robot import (
     DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from turnpath_hil.sim.kinematics import PlanarPose
+from turnpath_hil.kinematics import PlanarPose
 
 __all__ = ["Lidar", "LidarConfig", "Scan"]
 

@@ -18,8 +18,8 @@ import numpy as np
 import pybullet as p
 
 from turnpath_hil.errors import RobotModelError
+from turnpath_hil.kinematics import PlanarPose, integrate_wheel_deltas
 from turnpath_hil.robot_model import RobotModel
-from turnpath_hil.sim.kinematics import PlanarPose, integrate_wheel_deltas
 
 __all__ = [
     "DEFAULT_MAX_WHEEL_ACCEL_RAD_S2",
