@@ -234,8 +234,15 @@ class Loop:
         raise AssertionError(f"no path for goal {seq}\n{self._tails()}")
 
     def call(self, service: str) -> bytes:
+        """Call a simulator service; asked again while nobody answers (a query that finds no
+        queryable ends at once, e.g. while this client is still reconnecting to a restarted sim)."""
         assert self.session is not None
-        reply = call_service(self.session, self.keys.sim_service(service), timeout_s=10.0)
+        deadline = time.monotonic() + WAIT_S
+        while True:
+            reply = call_service(self.session, self.keys.sim_service(service), timeout_s=10.0)
+            if reply is not None or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)  # back-off between attempts (the loop itself waits on the reply)
         assert reply is not None, f"no reply from {service}"
         return reply
 
@@ -517,7 +524,9 @@ def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_
         # reaches the planner after it too: the plan starts where the new simulator has the robot
         run.wait_for(lambda r: 1 in r.odom, "the new simulator's odometry")
         path = run.send_goal(seq=2)
-        assert math.dist(path.start, (run.scenario.start.x, run.scenario.start.y)) < 0.05, path.start
+        # The new simulator has the robot back at the start, 0.5 m or more from where the old one
+        # left it; the controller may already be driving its old path for a few ticks (a few cm).
+        assert math.dist(path.start, (run.scenario.start.x, run.scenario.start.y)) < 0.25, path.start
         def arrived(r: Record) -> bool:
             return bool(r.contacts) or any(st.mode == "done" for st in r.statuses[seen_statuses:])
 
