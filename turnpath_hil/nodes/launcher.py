@@ -248,7 +248,7 @@ def _drive(
     monitors: list[Monitor],
     goals: list[tuple[float, float]],
     children: Children,
-    external: dict[str, list[str]],
+    outside: list[str],
     args: argparse.Namespace,
     stop: threading.Event,
     t_wall: float,
@@ -258,12 +258,9 @@ def _drive(
     drive = _Drive()
     keys = monitors[0].keys
     waits = [("sim", keys.alive_sim), ("planner", keys.alive_planner)]
-    waits += [(f"controller {m.keys.robot}", m.keys.alive_controller) for m in monitors]
+    waits += [(f"controller of {m.keys.robot!r}", m.keys.alive_controller) for m in monitors]
     for role, key in waits:
-        outside = role.split()[0] in external and (
-            role == "sim" or role == "planner" or role.split()[1] in external["controller"]
-        )
-        limit = args.wall_timeout if outside else args.start_timeout
+        limit = args.wall_timeout if role in outside else args.start_timeout  # people start those
         if not wait_for_liveliness(session, key, limit, stop):
             if stop.is_set():
                 drive.outcome, drive.reason = "interrupted", "stopped by a signal"
@@ -360,10 +357,8 @@ def run_closed_loop(
     outside_controllers = [
         k.robot for k in keys if args.controller == "external" or k.robot in args.external_controller
     ]
-    external = {"controller": outside_controllers}
-    for role in ("sim", "planner"):
-        if getattr(args, role) == "external":
-            external[role] = []
+    outside = [r for r in ("sim", "planner") if getattr(args, r) == "external"]
+    outside += [f"controller of {r!r}" for r in outside_controllers]  # the names _drive waits under
     logs = Path(args.log_dir) if args.log_dir else None
     if logs is not None:
         logs.mkdir(parents=True, exist_ok=True)
@@ -371,14 +366,9 @@ def run_closed_loop(
         bus = BusConfig(connect=(endpoint,), connect_timeout_s=args.start_timeout)
     else:
         bus = BusConfig(listen=(endpoint,))
-    if len(external) > 1 or outside_controllers:
-        names = ", ".join(
-            ["sim"] * ("sim" in external)
-            + ["planner"] * ("planner" in external)
-            + [f"controller of {r!r}" for r in outside_controllers]
-        )
+    if outside:
         print(
-            f"waiting for external {names}: connect to {endpoint}, prefix {base.prefix!r} "
+            f"waiting for external {', '.join(outside)}: connect to {endpoint}, prefix {base.prefix!r} "
             f"(keys in docs/protocol.md)",
             file=sys.stderr,
             flush=True,
@@ -415,7 +405,7 @@ def run_closed_loop(
         monitors = [Monitor(session, k, changed) for k in keys]
         for m in monitors:
             stack.callback(m.close)
-        drive = _drive(session, monitors, goals, children, external, args, stop, t_wall, show)  # type: ignore[arg-type]
+        drive = _drive(session, monitors, goals, children, outside, args, stop, t_wall, show)  # type: ignore[arg-type]
     _progress("", show)
     if show:
         sys.stderr.write("\r")
