@@ -24,6 +24,7 @@ COMMANDS = {
     "sim": "turnpath_hil.nodes.sim_node",
     "planner": "turnpath_hil.nodes.planner_node",
     "controller": "turnpath_hil.nodes.controller_node",
+    "goal": "turnpath_hil.commands.goal",
 }
 
 
