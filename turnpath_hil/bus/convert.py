@@ -12,28 +12,30 @@ from turnpath_hil.bus.messages import (
     WorldMessage,
 )
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath
-from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, Pose2D, World
+from turnpath_hil.scenario import Scenario
+from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
 __all__ = ["path_message", "segments_of", "world_message", "world_of"]
 
 
-def world_message(
-    name: str, world: World, safety_radius: float, start: Pose2D, goal: tuple[float, float] | None
-) -> WorldMessage:
-    b = world.bounds
+def world_message(scenario: Scenario) -> WorldMessage:
+    """The world service's answer for ``scenario``: bounds, obstacles, R, start and goal (with
+    several robots, the first robot's start and goal)."""
+    b = scenario.world.bounds
     obstacles: list[PolygonMsg | CircleMsg] = []
-    for obs in world.obstacles:
+    for obs in scenario.world.obstacles:
         if isinstance(obs, CircleObstacle):
             obstacles.append(CircleMsg(obs.center, obs.radius, obs.height))
         else:
             obstacles.append(PolygonMsg(obs.points, obs.height))
+    s = scenario.start
     return WorldMessage(
-        name,
+        scenario.name,
         (b.xmin, b.ymin, b.xmax, b.ymax),
         tuple(obstacles),
-        safety_radius,
-        PoseMsg(start.x, start.y, start.yaw),
-        goal,
+        scenario.safety_radius,
+        PoseMsg(s.x, s.y, s.yaw),
+        scenario.goal,
     )
 
 

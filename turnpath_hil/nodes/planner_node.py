@@ -246,7 +246,7 @@ def run_planner(args: argparse.Namespace) -> int:
         except TurnpathError as exc:
             print(f"turnpath-hil planner: {exc}", file=sys.stderr)
             return 2
-        world = world_message(sc.name, sc.world, sc.safety_radius, sc.start, sc.goal)
+        world = world_message(sc)
     stop = install_stop_signals()
     with open_session(bus_config_from_args(args, listen_by_default=False)) as session:
         node = PlannerNode(session, keys_from_args(args), world)

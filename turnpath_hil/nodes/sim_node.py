@@ -49,17 +49,15 @@ from turnpath_hil.bus import (
     encode,
     open_session,
 )
+from turnpath_hil.bus.convert import world_message
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
 from turnpath_hil.bus.messages import (
-    CircleMsg,
     Clock,
     ContactEvent,
     GroundTruth,
     LaserScan,
     LoadRequest,
     Odometry,
-    PolygonMsg,
-    PoseMsg,
     ResetRequest,
     ServiceReply,
     SimStatus,
@@ -68,7 +66,6 @@ from turnpath_hil.bus.messages import (
     TwistCommand,
     WatchdogEvent,
     WheelCommand,
-    WorldMessage,
 )
 from turnpath_hil.errors import MessageError, NodeError, ScenarioError
 from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
@@ -76,7 +73,6 @@ from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, OtherRobot, SimEngine
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
-from turnpath_hil.world import CircleObstacle
 
 __all__ = [
     "COUNTERS",
@@ -88,7 +84,6 @@ __all__ = [
     "flat_encoder",
     "main",
     "run_sim",
-    "world_message",
 ]
 
 log = logging.getLogger(__name__)
@@ -132,27 +127,6 @@ class SimNodeConfig:
     max_ticks: int | None = None
     duration_s: float | None = None  # [sim s]
     gui: bool = False
-
-
-def world_message(scenario: Scenario) -> WorldMessage:
-    """The world service's answer: bounds, obstacles, R, start and goal of ``scenario`` (with
-    several robots, the first robot's start and goal)."""
-    b = scenario.world.bounds
-    obstacles: list[PolygonMsg | CircleMsg] = []
-    for ob in scenario.world.obstacles:
-        if isinstance(ob, CircleObstacle):
-            obstacles.append(CircleMsg(center=ob.center, radius=ob.radius, height=ob.height))
-        else:
-            obstacles.append(PolygonMsg(points=ob.points, height=ob.height))
-    s = scenario.start
-    return WorldMessage(
-        name=scenario.name,
-        bounds=(b.xmin, b.ymin, b.xmax, b.ymax),
-        obstacles=tuple(obstacles),
-        safety_radius=scenario.safety_radius,
-        start=PoseMsg(s.x, s.y, s.yaw),
-        goal=scenario.goal,
-    )
 
 
 def flat_encoder(cls: type) -> Callable[[Any], bytes]:
