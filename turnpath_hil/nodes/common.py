@@ -41,6 +41,11 @@ class LatestSlot(Generic[T]):
             self._fresh = True
             self._cond.notify_all()
 
+    def offer(self, value: T | None) -> None:
+        """:meth:`put` unless ``value`` is None (a decoder's answer to a rejected payload)."""
+        if value is not None:
+            self.put(value)
+
     def take(self, timeout: float | None = None) -> T | None:
         """The value put since the last take, waiting up to ``timeout`` seconds; else None."""
         with self._cond:

@@ -62,10 +62,10 @@ class ControllerNode:
         decode_path = self.rejects.decoder(PathMessage, keys.path)
         self._subs = [
             session.declare_subscriber(
-                pose_key, lambda s: self._offer(self._pose, decode_pose(s.payload.to_bytes()))
+                pose_key, lambda s: self._pose.offer(decode_pose(s.payload.to_bytes()))
             ),
             session.declare_subscriber(
-                keys.path, lambda s: self._offer(self._path, decode_path(s.payload.to_bytes()))
+                keys.path, lambda s: self._path.offer(decode_path(s.payload.to_bytes()))
             ),
         ]
         self._cmd = declare_publisher(session, keys.cmd_wheels, express=True)
@@ -76,11 +76,6 @@ class ControllerNode:
         self.path_status = "none"
         self.state = ControllerState()
         self.ticks = 0
-
-    @staticmethod
-    def _offer(slot: LatestSlot, value: object) -> None:  # type: ignore[type-arg]
-        if value is not None:
-            slot.put(value)
 
     def fetch_latched_path(self, timeout_s: float = 0.5) -> None:
         """Ask the planner for its current path (it answers queries on the path key)."""

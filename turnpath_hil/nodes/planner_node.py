@@ -70,10 +70,10 @@ class PlannerNode:
         decode_odom = self.rejects.decoder(Odometry, keys.odom)
         self._subs = [
             session.declare_subscriber(
-                keys.goal, lambda s: self._offer(self._goal, decode_goal(s.payload.to_bytes()))
+                keys.goal, lambda s: self._goal.offer(decode_goal(s.payload.to_bytes()))
             ),
             session.declare_subscriber(
-                keys.odom, lambda s: self._offer(self._odom, decode_odom(s.payload.to_bytes()))
+                keys.odom, lambda s: self._odom.offer(decode_odom(s.payload.to_bytes()))
             ),
         ]
         self._queryables = [
@@ -90,11 +90,6 @@ class PlannerNode:
         self.seq = time.time_ns() // 1000
         self.plans = 0
         self.last_ms = 0.0
-
-    @staticmethod
-    def _offer(slot: LatestSlot, value: object) -> None:  # type: ignore[type-arg]
-        if value is not None:
-            slot.put(value)
 
     def _enqueue(self, query: zenoh.Query) -> None:
         try:
