@@ -10,8 +10,11 @@ turnpath-hil controller          the controller process alone
 from __future__ import annotations
 
 import argparse
+import ctypes
 import importlib
 import logging
+import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -26,6 +29,27 @@ COMMANDS = {
     "controller": "turnpath_hil.nodes.controller_node",
     "goal": "turnpath_hil.commands.goal",
 }
+
+
+#: Set by the launcher in its children's environment: the pid the child must not outlive.
+PARENT_ENV = "TURNPATH_HIL_PARENT_PID"
+
+
+def tie_to_parent() -> None:
+    """Die with the launcher: when ``TURNPATH_HIL_PARENT_PID`` is set, ask the kernel for SIGTERM
+    once that parent is gone (Linux ``PR_SET_PDEATHSIG``, so SIGKILL of the launcher too), and
+    exit at once if it is gone already (it died between fork and this call)."""
+    expected = os.environ.get(PARENT_ENV)
+    if not expected:
+        return
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):
+            pass  # no prctl: the launcher's own stop is all there is
+    if str(os.getppid()) != expected:
+        os._exit(0)
 
 
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
@@ -47,6 +71,8 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    if argv is None:
+        tie_to_parent()  # a child of `run` dies with its launcher, SIGKILL included
     args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(args_list)
     args = parser.parse_args(args_list)

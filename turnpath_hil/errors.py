@@ -7,6 +7,7 @@
     ├── RobotModelError (also ValueError) the URDF lacks what the parts need
     ├── MessageError (also ValueError)    a payload on the bus failed strict decoding
     └── NodeError                         a process could not start or talk to its peers
+        └── Interrupted                   SIGINT/SIGTERM arrived while a process was starting
 
 Every message names where the problem is (file, field path, value) so a user can fix it
 without reading a traceback.
@@ -14,7 +15,7 @@ without reading a traceback.
 
 from __future__ import annotations
 
-__all__ = ["MessageError", "NodeError", "RobotModelError", "ScenarioError", "TurnpathError"]
+__all__ = ["Interrupted", "MessageError", "NodeError", "RobotModelError", "ScenarioError", "TurnpathError"]
 
 
 class TurnpathError(Exception):
@@ -40,3 +41,7 @@ class MessageError(TurnpathError, ValueError):
 
 class NodeError(TurnpathError):
     """A node (simulator, planner, controller) could not start or reach its peers."""
+
+
+class Interrupted(NodeError):
+    """A stop signal arrived while the process was still starting (e.g. connecting)."""

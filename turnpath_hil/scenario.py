@@ -25,6 +25,7 @@ from shapely.geometry import Point, Polygon
 
 from turnpath_hil.errors import RobotModelError, ScenarioError
 from turnpath_hil.robot_model import RobotModel, load_robot_model
+from turnpath_hil.verdict import DEFAULT_GOAL_TOLERANCE_M, Expect
 from turnpath_hil.world import (
     DEFAULT_OBSTACLE_HEIGHT_M,
     Bounds,
@@ -40,7 +41,19 @@ __all__ = ["RobotSpec", "Scenario", "load_scenario", "parse_scenario", "world_cl
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: Any coordinate beyond this (in metres) is taken for a typo: 100 km.
 MAX_ABS_COORDINATE_M = 1.0e5
-TOP_KEYS = ("name", "description", "units", "bounds", "obstacles", "robot", "robots", "safety_radius", "goal")
+TOP_KEYS = (
+    "name",
+    "description",
+    "units",
+    "bounds",
+    "obstacles",
+    "robot",
+    "robots",
+    "safety_radius",
+    "goal",
+    "expect",
+)
+EXPECT_KEYS = ("outcome", "goal_tolerance", "max_time", "min_clearance", "max_cross_track")
 OBSTACLE_KEYS = ("polygon", "circle", "height", "name")
 ROBOT_KEYS = ("start", "urdf")
 ROBOTS_KEYS = ("name", "start", "goal", "urdf")
@@ -86,6 +99,7 @@ class Scenario:
     urdf: Path  # robot description used for the footprint check
     description: str = ""
     robots: tuple[RobotSpec, ...] = ()  # every robot; ``start``/``goal``/``urdf`` are the first one's
+    expect: Expect = dataclasses.field(default_factory=Expect)  # what a run must show (``expect:``)
 
     @property
     def robot(self) -> RobotModel:
@@ -229,6 +243,7 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
             ),
         )
 
+    expect = _expect(r, top.get("expect", {}))
     first = robots[0]
     return Scenario(
         name=name,
@@ -240,6 +255,35 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
         urdf=first.urdf,
         description=description,
         robots=robots,
+        expect=expect,
+    )
+
+
+def _expect(r: _Reader, raw: Any) -> Expect:
+    """The ``expect:`` block: lengths in the file's units, times in seconds of sim time."""
+    block = r.mapping({} if raw is None else raw, "expect", EXPECT_KEYS)
+    outcome = block.get("outcome", "reached")
+    if outcome not in ("reached", "no_path"):
+        raise r.fail("expect.outcome", f"must be reached or no_path, got {_show(outcome)}")
+
+    def positive(key: str, *, length: bool) -> float | None:
+        if key not in block:
+            return None
+        value = r.number(block[key], f"expect.{key}", length=length)
+        if value <= 0:
+            raise r.fail(f"expect.{key}", f"must be positive, got {_show(block[key])}")
+        return value
+
+    tolerance = positive("goal_tolerance", length=True)
+    max_time = positive("max_time", length=False)
+    if max_time is not None and max_time > 1.0e7:
+        raise r.fail("expect.max_time", f"must be at most 1e7 s, got {_show(block['max_time'])}")
+    return Expect(
+        outcome=outcome,
+        goal_tolerance_m=DEFAULT_GOAL_TOLERANCE_M if tolerance is None else tolerance,
+        max_time_s=max_time,
+        min_clearance_m=positive("min_clearance", length=True),
+        max_cross_track_m=positive("max_cross_track", length=True),
     )
 
 

@@ -153,6 +153,7 @@ def _flat_plan(cls: type) -> tuple[tuple[str, str, float, float], ...] | None:
         kind = _SCALARS.get(hints[f.name])
         if (
             kind is None
+            or "max_len" in (f.metadata or {})
             or f.default is not dataclasses.MISSING
             or f.default_factory is not dataclasses.MISSING
         ):
@@ -253,8 +254,9 @@ def _value(tp: Any, value: Any, where: str, meta: Any = None) -> Any:
     if tp is str:
         if not isinstance(value, str):
             raise _reject("bad_type", f"{where} must be a string, got {type(value).__name__}")
-        if len(value) > MAX_STR:
-            raise _reject("too_large", f"{where} longer than {MAX_STR} characters")
+        longest = (meta or {}).get("max_len", MAX_STR)
+        if len(value) > longest:
+            raise _reject("too_large", f"{where} longer than {longest} characters")
         return value
     if origin is Literal:
         if value not in get_args(tp) or isinstance(value, bool):

@@ -76,6 +76,11 @@ class Keys:
         return self._r("srv/teleport")
 
     @property
+    def robot_service(self) -> str:
+        """The robot's description (RobotDescription), served by the simulator."""
+        return self._r("srv/robot")
+
+    @property
     def clock(self) -> str:
         return f"{self.prefix}/sim/clock"
 

@@ -29,6 +29,7 @@ __all__ = [
     "PolygonMsg",
     "PoseMsg",
     "ResetRequest",
+    "RobotDescription",
     "ServiceReply",
     "SimStatus",
     "StepRequest",
@@ -145,6 +146,23 @@ class SimStatus:
     t: float  # [s]
     scenario: str
     counters: dict[str, int]  # commands, missed_deadlines, watchdog_events, contacts, rejected:<key>:<reason>
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """Reply of ``P/N/srv/robot``: the robot as the simulator drives it, so a controller needs
+    neither our docs nor our URDF. ``urdf`` is the robot's URDF text as loaded."""
+
+    MAX_BYTES: ClassVar[int] = 1024 * 1024
+    name: str  # the robot's namespace N
+    wheel_radius_m: float  # [m] r of the seed paper
+    wheel_separation_m: float  # [m] 2a: distance between the wheels' contact points
+    max_wheel_speed_rad_s: float  # [rad/s] wheel speed limit; commands beyond it are saturated
+    max_wheel_accel_rad_s2: float  # [rad/s²] motor acceleration limit; 0 = unlimited
+    max_wheel_torque_nm: float  # [N m] motor torque limit
+    footprint_radius_m: float  # [m] smallest base_link-centred circle holding the robot
+    control_hz: int  # control ticks per sim second (lockstep: one command per tick)
+    urdf: str = field(metadata={"max_len": 512 * 1024})
 
 
 # ---- world description (the simulator's world service) -----------------------------------------

@@ -16,11 +16,12 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
 from turnpath_hil.bus.keys import DEFAULT_PREFIX, DEFAULT_ROBOT, Keys
-from turnpath_hil.errors import NodeError
+from turnpath_hil.errors import Interrupted, NodeError
 
 __all__ = [
     "DEFAULT_ENDPOINT",
@@ -29,6 +30,7 @@ __all__ = [
     "bus_config_from_args",
     "close_bounded",
     "keys_from_args",
+    "listening_endpoints",
     "open_session",
     "zenoh_config",
 ]
@@ -68,6 +70,11 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     # A client retries its router for ever instead of failing at start: peers may start in any order.
+    if any(_port_zero(e) for e in cfg.listen):
+        # The OS picks the port; the session reads what it got from its own admin space
+        # (read-only), see listening_endpoints().
+        conf.insert_json5("adminspace/enabled", "true")
+        conf.insert_json5("adminspace/permissions", '{"read": true, "write": false}')
     if cfg.mode == "client":
         timeout_ms = -1 if cfg.connect_timeout_s is None else int(cfg.connect_timeout_s * 1000)
         conf.insert_json5("connect/timeout_ms", str(timeout_ms))
@@ -94,16 +101,72 @@ def close_bounded(session: zenoh.Session, timeout_s: float = 1.0) -> bool:
     return True
 
 
+def _port_zero(endpoint: str) -> bool:
+    """``tcp/127.0.0.1:0`` style: let the OS choose the port."""
+    return endpoint.startswith(("tcp/", "tls/", "udp/", "quic/")) and endpoint.split("#")[0].endswith(":0")
+
+
+def listening_endpoints(session: zenoh.Session, timeout_s: float = 2.0) -> list[str]:
+    """The endpoints ``session`` really listens on (a ``:0`` port resolved to the one the OS gave).
+
+    Needs the session's admin space, which :func:`zenoh_config` switches on (read-only) exactly
+    when a listen endpoint has port 0.
+    """
+    zid = str(session.zid())
+    for reply in session.get(f"@/{zid}/*", timeout=timeout_s):
+        if reply.ok is None or str(reply.ok.key_expr).count("/") != 2:
+            continue
+        try:
+            data = json.loads(reply.ok.payload.to_bytes())
+        except ValueError:
+            continue
+        if isinstance(data, dict) and isinstance(data.get("locators"), list):
+            return [str(x) for x in data["locators"]]
+    raise NodeError("the Zenoh session did not report its listening endpoints")
+
+
+def _open(conf: zenoh.Config, stop: threading.Event | None) -> zenoh.Session:
+    """``zenoh.open``, but a set ``stop`` event ends the wait at once (SIGTERM during a pending
+    first connection: the handler only sets the event, and the main thread must be free to see it)."""
+    if stop is None:
+        return zenoh.open(conf)
+    box: list[Any] = []
+    done = threading.Event()
+
+    def run() -> None:
+        try:
+            box.append(zenoh.open(conf))
+        except Exception as exc:  # handed to the waiting thread
+            box.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name="zenoh-open", daemon=True).start()
+    while not done.wait(0.05):
+        if stop.is_set():
+            raise Interrupted("stopped while the Zenoh session was still connecting")
+    if isinstance(box[0], Exception):
+        raise box[0]
+    return box[0]  # type: ignore[no-any-return]
+
+
 @contextmanager
-def open_session(cfg: BusConfig, close_timeout_s: float = 1.0) -> Iterator[zenoh.Session]:
-    """Open a Zenoh session for ``cfg`` and close it (bounded) on every way out."""
+def open_session(
+    cfg: BusConfig, close_timeout_s: float = 1.0, stop: threading.Event | None = None
+) -> Iterator[zenoh.Session]:
+    """Open a Zenoh session for ``cfg`` and close it (bounded) on every way out.
+
+    With ``stop``, setting the event while the first connection is still pending raises
+    :class:`~turnpath_hil.errors.Interrupted` at once (the half-open session is left to process
+    exit, which the caller is about to do).
+    """
     global _log_ready
     if not _log_ready:
         zenoh.init_log_from_env_or("error")
         _log_ready = True
     try:
-        session = zenoh.open(zenoh_config(cfg))
-    except NodeError:
+        session = _open(zenoh_config(cfg), stop)
+    except (NodeError, Interrupted):
         raise
     except Exception as exc:
         raise NodeError(

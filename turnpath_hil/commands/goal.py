@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 
+from turnpath_hil.argtypes import finite_float, positive_float
 from turnpath_hil.bus import (
     RejectCounter,
     add_bus_arguments,
@@ -34,10 +35,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="send a goal to a running planner and print its path",
         description=__doc__.splitlines()[0],
     )
-    p.add_argument("x", type=float, help="goal x [m]")
-    p.add_argument("y", type=float, help="goal y [m]")
+    p.add_argument("x", type=finite_float, help="goal x [m]")
+    p.add_argument("y", type=finite_float, help="goal y [m]")
     p.add_argument(
-        "--timeout", type=float, default=10.0, help="wall seconds to wait for the path (default 10)"
+        "--timeout", type=positive_float, default=10.0, help="wall seconds to wait for the path (default 10)"
     )
     p.add_argument("--json", action="store_true", help="print the path message as JSON")
     add_bus_arguments(p, listen_by_default=False)

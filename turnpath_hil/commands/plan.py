@@ -12,6 +12,7 @@ import math
 import sys
 from typing import Any
 
+from turnpath_hil.argtypes import finite_float
 from turnpath_hil.errors import ScenarioError
 
 __all__ = ["add_parser", "run_plan"]
@@ -27,8 +28,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         description="Plan the shortest path with clearance >= R (seed paper §4, exact) for a scenario.",
     )
     p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML file")
-    p.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"), help="start [m], overrides the file")
-    p.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="goal [m], overrides the file")
+    p.add_argument(
+        "--start", nargs=2, type=finite_float, metavar=("X", "Y"), help="start [m], overrides the file"
+    )
+    p.add_argument(
+        "--goal", nargs=2, type=finite_float, metavar=("X", "Y"), help="goal [m], overrides the file"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object (SI units, radians)")
     p.add_argument("--png", metavar="FILE", help="draw the scene and the path into a PNG")
     p.set_defaults(handler=run_plan)

@@ -12,10 +12,12 @@ import logging
 import math
 import sys
 import threading
+import time
 from pathlib import Path
 
 import zenoh
 
+from turnpath_hil.argtypes import positive_float
 from turnpath_hil.bus import (
     RejectCounter,
     add_bus_arguments,
@@ -26,13 +28,26 @@ from turnpath_hil.bus import (
 )
 from turnpath_hil.bus.convert import segments_of
 from turnpath_hil.bus.keys import Keys
-from turnpath_hil.bus.messages import ControllerStatus, GroundTruth, Odometry, PathMessage, WheelCommand
+from turnpath_hil.bus.messages import (
+    ControllerStatus,
+    GroundTruth,
+    Odometry,
+    PathMessage,
+    RobotDescription,
+    WheelCommand,
+)
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
-from turnpath_hil.errors import TurnpathError
-from turnpath_hil.nodes.common import LatestSlot, declare_publisher, install_stop_signals
+from turnpath_hil.errors import Interrupted, NodeError, TurnpathError
+from turnpath_hil.nodes.common import (
+    LatestSlot,
+    ServiceError,
+    call_service,
+    declare_publisher,
+    install_stop_signals,
+)
 from turnpath_hil.robot_model import load_robot_model
 
-__all__ = ["ControllerNode", "add_parser", "run_controller"]
+__all__ = ["ControllerNode", "add_parser", "fetch_robot", "params_from", "run_controller"]
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +91,7 @@ class ControllerNode:
         self.path_status = "none"
         self.state = ControllerState()
         self.ticks = 0
+        self.last_tick = -1
 
     def fetch_latched_path(self, timeout_s: float = 0.5) -> None:
         """Ask the planner for its current path (it answers queries on the path key)."""
@@ -86,10 +102,11 @@ class ControllerNode:
                     self._path.put(msg)
                 return
 
-    def _take_path(self) -> None:
+    def _take_path(self) -> bool:
+        """Follow a newer path if one arrived; True when it did."""
         msg = self._path.take(0.0)
         if msg is None or msg.seq <= self.path_seq:
-            return  # follow the newest plan only
+            return False  # follow the newest plan only
         self.path_seq = msg.seq
         self.path_status = msg.status
         self.track = PathTrack.of(segments_of(msg)) if msg.status == "ok" and msg.segments else None
@@ -97,6 +114,7 @@ class ControllerNode:
         log.info(
             "new path seq %d (%s, %.3f m, %d segments)", msg.seq, msg.status, msg.length, len(msg.segments)
         )
+        return True
 
     def tick(self, pose: Odometry | GroundTruth) -> WheelCommand:
         """Answer one pose sample with one wheel command (and a status every few ticks)."""
@@ -105,27 +123,38 @@ class ControllerNode:
         cmd = WheelCommand(pose.tick, out.left_rad_s, out.right_rad_s)
         self._cmd(encode(cmd))
         self.ticks += 1
+        self.last_tick = pose.tick
         if self.ticks % self.status_every == 0 or out.mode == "done":
-            mode = "no_path" if self.path_status == "no_path" else out.mode
             distance = out.distance_to_goal_m if self.track is not None else math.nan
-            status = ControllerStatus(
-                tick=pose.tick,
-                mode=mode,  # type: ignore[arg-type]
-                segment_index=out.segment_index,
-                cross_track_m=out.cross_track_m,
-                heading_error_rad=out.heading_error_rad,
-                distance_to_goal_m=distance if math.isfinite(distance) else -1.0,
-                path_seq=self.path_seq,
-                counters=self.rejects.status_counters(),
+            self._publish_status(
+                out.mode, out.segment_index, out.cross_track_m, out.heading_error_rad, distance
             )
-            self._status(encode(status))
         return cmd
 
+    def _publish_status(
+        self, mode: str, segment_index: int, cross_track_m: float, heading_error_rad: float, distance: float
+    ) -> None:
+        status = ControllerStatus(
+            tick=max(self.last_tick, 0),
+            mode="no_path" if self.path_status == "no_path" else mode,  # type: ignore[arg-type]
+            segment_index=segment_index,
+            cross_track_m=cross_track_m,
+            heading_error_rad=heading_error_rad,
+            distance_to_goal_m=distance if math.isfinite(distance) else -1.0,
+            path_seq=self.path_seq,
+            counters=self.rejects.status_counters(),
+        )
+        self._status(encode(status))
+
     def spin(self, stop: threading.Event) -> None:
+        """Answer every pose; between poses, take a new path at once and say so in a status (so a
+        launcher that holds the clock until the controller has its path can start it)."""
         while not stop.is_set():
-            pose = self._pose.take(0.1)
+            pose = self._pose.take(0.02)
             if pose is not None:
                 self.tick(pose)
+            elif self._take_path():
+                self._publish_status(self.state.mode, self.state.segment_index, 0.0, 0.0, math.nan)
 
     def close(self) -> None:
         self._token.undeclare()
@@ -140,34 +169,99 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description=__doc__.splitlines()[0],
     )
     add_bus_arguments(p, listen_by_default=False)
-    p.add_argument("--urdf", type=Path, default=None, help="robot description (default: the bundled diffbot)")
+    p.add_argument(
+        "--urdf",
+        type=Path,
+        default=None,
+        help="robot description; default: ask the simulator's robot service P/N/srv/robot",
+    )
     p.add_argument(
         "--pose-source",
         choices=("odom", "ground_truth"),
         default="odom",
         help="follow the wheel-odometry pose (default, like a real robot) or the simulator's ground truth",
     )
-    p.add_argument("--speed", type=float, default=0.25, help="cruise speed [m/s] (default 0.25)")
+    p.add_argument("--speed", type=positive_float, default=0.25, help="cruise speed [m/s] (default 0.25)")
     p.add_argument(
-        "--control-hz", type=float, default=50.0, help="the simulator's control rate [Hz] (default 50)"
+        "--control-hz",
+        type=positive_float,
+        default=None,
+        help="the simulator's control rate [Hz] (default: from the robot service, 50 with --urdf)",
     )
     p.set_defaults(handler=run_controller)
     return p
 
 
-def run_controller(args: argparse.Namespace) -> int:
-    try:
-        model = load_robot_model(args.urdf)
-        params = ControlParams.for_robot(model, cruise_speed_m_s=args.speed, dt_s=1.0 / args.control_hz)
-    except TurnpathError as exc:
-        print(f"turnpath-hil controller: {exc}", file=sys.stderr)
-        return 2
-    stop = install_stop_signals()
-    with open_session(bus_config_from_args(args, listen_by_default=False)) as session:
-        node = ControllerNode(session, keys_from_args(args), params, pose_source=args.pose_source)
+def fetch_robot(
+    session: zenoh.Session, keys: Keys, stop: threading.Event, timeout_s: float | None = None
+) -> RobotDescription | None:
+    """Ask ``P/N/srv/robot`` until the simulator answers (or ``stop``/``timeout_s``); None then."""
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    decode_robot = RejectCounter("controller").decoder(RobotDescription, keys.robot_service)
+    while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
         try:
-            node.fetch_latched_path()
-            node.spin(stop)
-        finally:
-            node.close()
+            raw = call_service(session, keys.robot_service, timeout_s=0.5)
+        except ServiceError as exc:
+            log.warning("robot service: %s", exc)
+            raw = None
+        robot = decode_robot(raw) if raw is not None else None
+        if robot is not None:
+            return robot
+        stop.wait(0.1)
+    return None
+
+
+def params_from(robot: RobotDescription, speed_m_s: float, control_hz: float | None) -> ControlParams:
+    """Control parameters for the robot the simulator drives (its wheels, track and limits)."""
+    hz = control_hz if control_hz is not None else float(robot.control_hz)
+    overrides = {"cruise_speed_m_s": speed_m_s, "dt_s": 1.0 / hz}
+    if robot.max_wheel_accel_rad_s2 > 0:
+        overrides["max_wheel_accel_rad_s2"] = min(
+            ControlParams.max_wheel_accel_rad_s2, robot.max_wheel_accel_rad_s2
+        )
+    return ControlParams(
+        wheel_radius_m=robot.wheel_radius_m,
+        wheel_separation_m=robot.wheel_separation_m,
+        max_wheel_speed_rad_s=robot.max_wheel_speed_rad_s,
+        **overrides,
+    )
+
+
+def run_controller(args: argparse.Namespace) -> int:
+    params = None
+    if args.urdf is not None:
+        try:
+            model = load_robot_model(args.urdf)
+            hz = args.control_hz if args.control_hz is not None else 50.0
+            params = ControlParams.for_robot(model, cruise_speed_m_s=args.speed, dt_s=1.0 / hz)
+        except TurnpathError as exc:
+            print(f"turnpath-hil controller: {exc}", file=sys.stderr)
+            return 2
+    stop = install_stop_signals()
+    keys = keys_from_args(args)
+    try:
+        with open_session(bus_config_from_args(args, listen_by_default=False), stop=stop) as session:
+            if params is None:
+                robot = fetch_robot(session, keys, stop)
+                if robot is None:
+                    return 0  # stopped before the simulator answered
+                params = params_from(robot, args.speed, args.control_hz)
+                log.info(
+                    "robot %s: r = %.4f m, 2a = %.4f m, wheels <= %.2f rad/s",
+                    robot.name,
+                    robot.wheel_radius_m,
+                    robot.wheel_separation_m,
+                    robot.max_wheel_speed_rad_s,
+                )
+            node = ControllerNode(session, keys, params, pose_source=args.pose_source)
+            try:
+                node.fetch_latched_path()
+                node.spin(stop)
+            finally:
+                node.close()
+    except Interrupted:
+        return 0
+    except NodeError as exc:
+        print(f"turnpath-hil controller: {exc}", file=sys.stderr)
+        return 1
     return 0

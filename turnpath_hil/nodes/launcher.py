@@ -1,54 +1,120 @@
-"""The main job: ``turnpath-hil run SCENARIO`` starts simulator, planner and controller as three
-OS processes on a private loopback Zenoh network, sends the goal, and ends when the goal is
-reached, on a collision, or on a timeout. Lockstep by default.
+"""The main job: ``turnpath-hil run SCENARIO`` starts simulator, planner and controller as OS
+processes on a private loopback Zenoh network, sends the goal, and judges the run from the
+simulator's ground truth (:mod:`turnpath_hil.verdict`). Lockstep by default.
 
-The simulator is the hub: it listens on a free 127.0.0.1 port and the launcher, planner and
-controller connect to it as Zenoh clients, so commands and odometry cross one hop only and nothing
-else opens a listening socket. With ``--sim external`` the launcher listens instead, for the
-outside simulator or robot to connect to.
+The handshake, in order (docs/protocol.md, "Under run"):
+
+1. The simulator listens on ``tcp/127.0.0.1:0`` (the OS picks a free port, so no other process
+   can take it between choosing and binding), starts paused, and writes the endpoint it got to a
+   pipe the launcher reads. A run uses a key prefix of its own (``turnpath-<8 hex>``).
+2. The launcher opens a plain Zenoh client session to that endpoint; only then does it print the
+   endpoint and start the planner(s) and controller(s), which connect to the same endpoint.
+3. It waits for every liveliness token (sim, planner, each robot's controller) within
+   ``--start-timeout``; a child that exits meanwhile ends the run at once with its last log lines.
+4. It sends each robot's goal while the simulator is still paused, waits for the path, and for
+   each controller to say (ControllerStatus ``path_seq``) that it holds it (an outside controller
+   that publishes no status gets ``path_grace_s`` of wall time); then it resumes the simulator.
+   So no tick passes while a goal, a plan or its delivery is in flight: runs repeat bit for bit.
+5. It judges every robot from ground truth until each has a verdict, pauses the simulator, and
+   stops every child (SIGTERM, then SIGKILL; the children also die with the launcher).
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
+import dataclasses
+import hashlib
 import json
 import logging
 import math
+import os
+import secrets
+import select
 import signal
-import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
-from contextlib import ExitStack
-from dataclasses import asdict, dataclass
+from contextlib import ExitStack, suppress
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any, Literal
 
+import numpy as np
 import zenoh
-from shapely.geometry import LineString, Point
 
-from turnpath_hil.bus import BusConfig, Keys, RejectCounter, encode, open_session
+from turnpath_hil.argtypes import finite_float, port_number, positive_float
+from turnpath_hil.bus import BusConfig, Keys, RejectCounter, decode, encode, open_session
 from turnpath_hil.bus.convert import segments_of
-from turnpath_hil.bus.keys import DEFAULT_PREFIX, DEFAULT_ROBOT
+from turnpath_hil.bus.keys import DEFAULT_ROBOT
 from turnpath_hil.bus.messages import (
     ContactEvent,
     ControllerStatus,
     GoalRequest,
     GroundTruth,
     PathMessage,
+    SimStatus,
     WatchdogEvent,
 )
-from turnpath_hil.errors import TurnpathError
-from turnpath_hil.nodes.common import call_service, declare_publisher, wait_for_liveliness
+from turnpath_hil.bus.session import listening_endpoints
+from turnpath_hil.cli import PARENT_ENV
+from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
+from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
 from turnpath_hil.planner.path import PlannedPath
-from turnpath_hil.scenario import Scenario, load_scenario, world_clearance
+from turnpath_hil.scenario import Scenario, load_scenario
+from turnpath_hil.verdict import Check, Metrics, RobotJudge, checks_for, measure, time_limit
 
-__all__ = ["RunSummary", "add_parser", "run_run"]
+__all__ = ["RobotSummary", "RunConfig", "RunSummary", "add_parser", "run_closed_loop", "run_run"]
 
 log = logging.getLogger(__name__)
 
 STOP_GRACE_S = 1.5  # SIGTERM, then SIGKILL after this: all children are gone within 2 s
+GOAL_RESEND_S = 1.0  # a goal nobody answered is sent again after this much wall time
+TAIL_LINES = 6  # a dead child's last log lines in the reason
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything ``run`` can be told, validated on construction; the CLI's defaults come from here."""
+
+    speed_m_s: float = 0.25  # cruise speed of our controller [m/s]; also the time limit's speed
+    goal: tuple[float, float] | None = None  # overrides the scenario's goal [m]
+    timeout_s: float | None = None  # [sim s] of the drive; None: expect.max_time, else from the plan
+    wall_timeout_s: float = 300.0  # [wall s] for the whole run
+    start_timeout_s: float = 30.0  # [wall s] for every part to come up
+    path_grace_s: float = 1.0  # [wall s] for a controller that publishes no status to take its path
+    tick_deadline_s: float = 2.0  # [wall s] lockstep wait for a tick's command (the sim's --tick-deadline)
+    port: int | None = None  # hub port on 127.0.0.1; None: the OS picks one as it binds
+    prefix: str | None = None  # key prefix; None: a fresh one for this run
+    robot: str = DEFAULT_ROBOT  # robot namespace of a one-robot scenario
+    realtime: bool = False
+    gui: bool = False
+    sim: Literal["internal", "external"] = "internal"
+    planner: Literal["internal", "external"] = "internal"
+    controller: Literal["internal", "external"] = "internal"
+    external_controllers: tuple[str, ...] = ()  # robots whose controller is outside code
+    log_dir: Path | None = None  # each child's log as DIR/<role>.log (else a private temp dir)
+    child_log_level: str = "WARNING"
+    progress: bool = False  # a progress line on stderr
+
+    def __post_init__(self) -> None:
+        for name in ("speed_m_s", "wall_timeout_s", "start_timeout_s", "path_grace_s", "tick_deadline_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"RunConfig.{name} must be a positive finite number, got {value!r}")
+        if self.timeout_s is not None and not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
+            raise ValueError(f"RunConfig.timeout_s must be positive and finite, got {self.timeout_s!r}")
+        if self.port is not None and not 1 <= self.port <= 65535:
+            raise ValueError(f"RunConfig.port must be in 1..65535, got {self.port!r}")
+        if self.goal is not None and not all(math.isfinite(v) for v in self.goal):
+            raise ValueError(f"RunConfig.goal must be finite, got {self.goal!r}")
+        for name in ("sim", "planner", "controller"):
+            if getattr(self, name) not in ("internal", "external"):
+                raise ValueError(
+                    f"RunConfig.{name} must be internal or external, got {getattr(self, name)!r}"
+                )
+        Keys(self.prefix or "p", self.robot)  # raises ValueError for a bad prefix or robot name
 
 
 @dataclass
@@ -57,26 +123,33 @@ class RobotSummary:
 
     robot: str
     reached: bool
-    outcome: str  # reached | no_path | collision | timeout | interrupted | failed
+    outcome: str  # reached | stopped_short | no_path | collision | timeout | interrupted | failed
     reason: str
+    controller_done: bool  # the controller said "done" (reported, decides nothing)
     planned_length_m: float
     driven_length_m: float
     min_clearance_m: float  # robot centre vs the raw obstacles and walls
     max_cross_track_m: float  # ground truth vs the planned path
-    goal_error_m: float
+    goal_error_m: float  # ground truth vs the scenario's goal
+    time_limit_s: float  # [sim s] of the drive
+    drive_sim_s: float  # [sim s] from the start of the drive to the verdict
     contacts: int
     watchdog_events: int
+    ticks: int  # the tick the verdict fell on
 
 
 @dataclass
 class RunSummary:
     """What ``run --json`` prints. With several robots the top-level metrics are the worst (or
-    the total) over the robots, and ``robots`` lists each one."""
+    the total) over the robots, and ``robots`` lists each one. ``passed`` is the exit code's
+    basis: every entry of ``checks`` held."""
 
     scenario: str
+    passed: bool
     reached: bool
     outcome: str
     reason: str
+    checks: list[dict[str, Any]]
     sim_time_s: float
     wall_time_s: float
     planned_length_m: float
@@ -86,35 +159,55 @@ class RunSummary:
     goal_error_m: float
     contacts: int
     watchdog_events: int
+    missed_deadlines: int  # lockstep ticks whose command came late (a run with misses may not repeat)
     safety_radius_m: float
     ticks: int
-    drive_sim_s: float  # sim time from the goal being sent to the end
+    drive_sim_s: float  # sim time from the start of the drive to the last verdict
     drive_wall_s: float  # wall time of the same span (the lockstep loop's own speed)
+    controller_done: bool
+    truth_sha256: str  # over the ground-truth payloads up to each robot's verdict, in order
+    endpoint: str
+    prefix: str
+    lost: list[str]  # parts that went away during the drive (e.g. "planner")
     robots: list[RobotSummary]
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+# ---- children -------------------------------------------------------------------------------------
 
 
 class Children:
-    """The child processes of one run; :meth:`stop` ends them all within 2 s, on every path."""
+    """The child processes of one run; :meth:`stop` ends them all within 2 s, on every path.
 
-    def __init__(self) -> None:
+    Each child's stdout and stderr go to ``<log_dir>/<name>.log``; :meth:`tail` reads its last lines
+    for the reason of a run that a dying child ended.
+    """
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
-    def start(self, name: str, argv: list[str], log_file: Path | None) -> None:
-        out = open(log_file, "wb") if log_file is not None else subprocess.DEVNULL  # noqa: SIM115
-        try:
-            self.procs[name] = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
-        finally:
-            if log_file is not None:
-                out.close()  # type: ignore[union-attr]
+    def start(self, name: str, argv: list[str], pass_fds: tuple[int, ...] = ()) -> None:
+        env = dict(os.environ)
+        env[PARENT_ENV] = str(os.getpid())  # the child asks the kernel to end it with us
+        with open(self.log_dir / f"{name}.log", "wb") as out:
+            self.procs[name] = subprocess.Popen(
+                argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out, env=env, pass_fds=pass_fds
+            )
 
     def dead(self) -> list[str]:
         return [name for name, p in self.procs.items() if p.poll() is not None]
+
+    def tail(self, name: str) -> str:
+        try:
+            lines = (self.log_dir / f"{name}.log").read_text("utf-8", "replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(line.strip() for line in lines[-TAIL_LINES:])
+
+    def death_reason(self, name: str) -> str:
+        code = self.procs[name].returncode
+        tail = self.tail(name)
+        return f"{name} exited with code {code}" + (f": {tail}" if tail else " (no output)")
 
     def stop(self) -> None:
         for p in self.procs.values():
@@ -129,37 +222,70 @@ class Children:
                 p.wait(1.0)
 
 
+class _End(Exception):
+    """Ends a run early with an outcome of the whole run (failed, interrupted, timeout)."""
+
+    def __init__(self, outcome: str, reason: str) -> None:
+        super().__init__(reason)
+        self.outcome = outcome
+        self.reason = reason
+
+
+# ---- what the launcher watches ----------------------------------------------------------------------
+
+
 class Monitor:
-    """Collects what the launcher watches; callbacks only append under a lock."""
+    """One robot's traffic as the launcher sees it; callbacks only append under a lock."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, changed: threading.Event) -> None:
         self.keys = keys
         self.lock = threading.Lock()
         self.rejects = RejectCounter("launcher")
         self.truth: list[GroundTruth] = []
+        self.truth_raw: list[bytes] = []
         self.contacts: list[ContactEvent] = []
         self.watchdogs: list[WatchdogEvent] = []
         self.status: ControllerStatus | None = None
+        self.statuses_done: set[int] = set()  # path seqs the controller said "done" on
         self.path: PathMessage | None = None
         self.changed = changed
-        self.outcome: tuple[str, str] | None = None  # (outcome, reason) once this robot is finished
+        decode_truth = self.rejects.decoder(GroundTruth, keys.ground_truth)
+
+        def on_truth(sample: zenoh.Sample) -> None:
+            raw = sample.payload.to_bytes()
+            msg = decode_truth(raw)
+            if msg is not None:
+                with self.lock:
+                    self.truth.append(msg)
+                    self.truth_raw.append(raw)
+                changed.set()
+
         decoders = {
-            keys.ground_truth: (GroundTruth, self.truth.append),
             keys.contacts: (ContactEvent, self.contacts.append),
             keys.watchdog: (WatchdogEvent, self.watchdogs.append),
-            keys.controller_status: (ControllerStatus, lambda m: setattr(self, "status", m)),
-            keys.path: (PathMessage, lambda m: setattr(self, "path", m)),
+            keys.controller_status: (ControllerStatus, self._on_status),
+            keys.path: (PathMessage, self._on_path),
         }
-        self.subs = [
+        self.subs = [session.declare_subscriber(keys.ground_truth, on_truth)]
+        self.subs += [
             session.declare_subscriber(key, self._handler(key, cls, sink))
             for key, (cls, sink) in decoders.items()
         ]
 
-    def _handler(self, key: str, cls: type, sink):  # type: ignore[no-untyped-def]
-        decode = self.rejects.decoder(cls, key)
+    def _on_status(self, msg: ControllerStatus) -> None:
+        self.status = msg
+        if msg.mode == "done":
+            self.statuses_done.add(msg.path_seq)
+
+    def _on_path(self, msg: PathMessage) -> None:
+        if msg.goal_seq == 1 and (self.path is None or msg.seq >= self.path.seq):
+            self.path = msg
+
+    def _handler(self, key: str, cls: type, sink: Any) -> Any:
+        decode_one = self.rejects.decoder(cls, key)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            msg = decode(sample.payload.to_bytes())
+            msg = decode_one(sample.payload.to_bytes())
             if msg is not None:
                 with self.lock:
                     sink(msg)
@@ -167,395 +293,141 @@ class Monitor:
 
         return on_sample
 
+    def controller_holds(self, seq: int) -> bool:
+        with self.lock:
+            return self.status is not None and self.status.path_seq >= seq
+
     def close(self) -> None:
         for sub in self.subs:
             sub.undeclare()
 
 
-def _child_argv(role: str, args: argparse.Namespace, endpoint: str, keys: Keys) -> list[str]:
-    """argv of one child; the planner and controller serve the robot namespace of ``keys``."""
-    base = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", args.child_log_level, role]
-    bus = ["--connect", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
-    if role == "sim":
-        bus[0] = "--listen"
-        argv = [*base, str(args.scenario), *bus, "--mode", "realtime" if args.realtime else "lockstep"]
-        if args.gui:
-            argv.append("--gui")
-        if args.start_paused:
-            argv.append("--start-paused")
-        return argv
-    if role == "controller":
-        return [*base, *bus, "--speed", str(args.speed)]
-    if args.sim == "external":  # no world service to ask: the planner reads the scenario itself
-        return [*base, str(args.scenario), *bus]
-    return [*base, *bus]
+class Tokens:
+    """Liveliness tokens: which are alive now, and which went away after being seen."""
+
+    def __init__(self, session: zenoh.Session, keys: list[str], changed: threading.Event) -> None:
+        self.lock = threading.Lock()
+        self.alive: set[str] = set()
+        self.lost: set[str] = set()
+        self.subs = []
+        for key in keys:
+
+            def on_token(sample: zenoh.Sample, key: str = key) -> None:
+                with self.lock:
+                    if sample.kind == zenoh.SampleKind.PUT:
+                        self.alive.add(key)
+                    elif key in self.alive:
+                        self.alive.discard(key)
+                        self.lost.add(key)
+                changed.set()
+
+            self.subs.append(session.liveliness().declare_subscriber(key, on_token, history=True))
+
+    def missing(self, keys: list[str]) -> list[str]:
+        with self.lock:
+            return [k for k in keys if k not in self.alive]
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
 
 
-def _measure(
-    sc: Scenario, path: PathMessage | None, truth: list[GroundTruth], goal: tuple[float, float]
-) -> dict[str, float]:
-    out = {
-        "driven_length_m": 0.0,
-        "min_clearance_m": math.nan,
-        "max_cross_track_m": math.nan,
-        "goal_error_m": math.nan,
-    }
-    if not truth:
-        return out
-    xy = [(g.x, g.y) for g in truth]
-    out["driven_length_m"] = sum(math.dist(a, b) for a, b in itertools.pairwise(xy))
-    sampled = [*xy[:: max(1, len(xy) // 4000)], xy[-1]]  # at most ~4000 clearance queries
-    out["min_clearance_m"] = min(world_clearance(sc.world, x, y) for x, y in sampled)
-    planned = _planned(path)
-    if planned is not None:
-        line = LineString(planned.sample(0.005))
-        out["max_cross_track_m"] = max(line.distance(Point(x, y)) for x, y in xy)
-        out["goal_error_m"] = math.dist(xy[-1], planned.goal)
-    else:
-        out["goal_error_m"] = math.dist(xy[-1], goal)
-    return out
-
-
-def _progress(text: str, enabled: bool) -> None:
-    if enabled:
-        sys.stderr.write("\r" + text.ljust(78)[:78])
-        sys.stderr.flush()
+# ---- the run ----------------------------------------------------------------------------------------
 
 
 @dataclass
-class _Drive:
-    outcome: str = "failed"  # of the whole run: interrupted | timeout | failed, else from the robots
+class _Robot:
+    keys: Keys
+    goal: tuple[float, float]
+    external: bool
+    monitor: Monitor | None = None
+    judge: RobotJudge | None = None
+    fed: int = 0  # ground-truth samples fed to the judge
+    counted: int = 0  # samples behind the verdict (for the metrics and the hash)
+    limit_s: float = math.nan
+
+
+@dataclass
+class _State:
+    outcome: str = ""  # of the whole run when it ended early: failed | interrupted | timeout
     reason: str = ""
-    started: tuple[float, float] | None = None  # (wall, sim) when the goals first went out
-    ended: float = 0.0  # wall
+    endpoint: str = ""
+    drive: tuple[float, float] | None = None  # (wall, sim) when the drive started
+    ended_wall: float = 0.0
+    lost: list[str] = field(default_factory=list)
+    missed_deadlines: int = 0
 
 
-def _robot_outcome(m: Monitor) -> tuple[str, str] | None:
-    with m.lock:
-        path = m.path if m.path is not None and m.path.goal_seq == 1 else None
-        status, contact = m.status, (m.contacts[0] if m.contacts else None)
-    if path is not None and path.status == "no_path":
-        return "no_path", path.reason
-    if contact is not None:
-        return "collision", contact.other
-    if path is not None and status is not None and status.path_seq == path.seq and status.mode == "done":
-        return "reached", ""
-    return None
+def _child_argv(role: str, cfg: RunConfig, sc: Scenario, endpoint: str, keys: Keys) -> list[str]:
+    base = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level, role]
+    bus = ["--connect", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
+    if role == "sim":
+        argv = [*base, str(sc.source), "--listen", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
+        argv += ["--mode", "realtime" if cfg.realtime else "lockstep", "--start-paused"]
+        argv += ["--tick-deadline", repr(cfg.tick_deadline_s)]
+        return [*argv, "--gui"] if cfg.gui else argv
+    if role == "controller":
+        return [*base, *bus, "--speed", repr(cfg.speed_m_s)]
+    if cfg.sim == "external":  # no world service to ask: the planner reads the scenario itself
+        return [*base, str(sc.source), *bus]
+    return [*base, *bus]
 
 
-def _drive(
-    session: zenoh.Session,
-    monitors: list[Monitor],
-    goals: list[tuple[float, float]],
-    children: Children,
-    outside: list[str],
-    args: argparse.Namespace,
-    stop: threading.Event,
-    t_wall: float,
-    show: bool,
-) -> _Drive:
-    """Wait for the parts, send each robot's goal (resent until a path answers it), watch to the end."""
-    drive = _Drive()
-    keys = monitors[0].keys
-    waits = [("sim", keys.alive_sim), ("planner", keys.alive_planner)]
-    waits += [(f"controller of {m.keys.robot!r}", m.keys.alive_controller) for m in monitors]
-    for role, key in waits:
-        limit = args.wall_timeout if role in outside else args.start_timeout  # people start those
-        if not wait_for_liveliness(session, key, limit, stop):
+def _read_ready(fd: int, children: Children, deadline: float, stop: threading.Event) -> str:
+    """The endpoint the simulator wrote to its ready pipe (it listens there by then)."""
+    buf = b""
+    try:
+        while b"\n" not in buf:
             if stop.is_set():
-                drive.outcome, drive.reason = "interrupted", "stopped by a signal"
-                return drive
-            dead = children.dead()
-            raise TurnpathError(
-                f"{role} did not come up within {limit:.0f} s"
-                + (f" ({', '.join(dead)} exited)" if dead else "")
-            )
-    if args.start_paused and call_service(session, keys.sim_service("resume"), timeout_s=5.0) is None:
-        raise TurnpathError("the simulator did not answer the resume service")
-    put_goal = {m.keys.robot: declare_publisher(session, m.keys.goal) for m in monitors}
-    goal_sent_wall = 0.0
-    deadline_wall = t_wall + args.wall_timeout
-    changed = monitors[0].changed
-    while not stop.is_set():
-        now = time.monotonic()
-        lasts = [m.truth[-1] if m.truth else None for m in monitors]
-        t_sim = max((g.t for g in lasts if g is not None), default=0.0)
-        for m in monitors:
-            if m.outcome is None:
-                m.outcome = _robot_outcome(m)
-        if now - goal_sent_wall > 1.0:
-            for m, goal in zip(monitors, goals, strict=True):
-                if m.path is None or m.path.goal_seq != 1:
-                    put_goal[m.keys.robot](
-                        encode(GoalRequest(goal[0], goal[1], seq=1))
-                    )  # until a path answers
-            goal_sent_wall = now
-            if drive.started is None:
-                drive.started = (now, t_sim)
-        if all(m.outcome is not None for m in monitors):
-            drive.outcome = "reached" if all(m.outcome[0] == "reached" for m in monitors) else "failed"  # type: ignore[index]
-            break
-        if drive.started is not None and t_sim - drive.started[1] > args.timeout:
-            drive.outcome, drive.reason = "timeout", f"goal not reached after {args.timeout:g} s of sim time"
-            break
-        if now > deadline_wall:
-            drive.outcome, drive.reason = (
-                "timeout",
-                f"goal not reached after {args.wall_timeout:g} s of wall time",
-            )
-            break
-        if children.dead():
-            drive.outcome, drive.reason = "failed", f"{', '.join(children.dead())} exited early"
-            break
-        if lasts[0] is not None:
-            togo = math.dist((lasts[0].x, lasts[0].y), goals[0])
-            _progress(f"sim {t_sim:6.2f} s  |  {togo:5.2f} m to goal  |  wall {now - t_wall:5.1f} s", show)
-        changed.wait(0.05)
-        changed.clear()
-    else:
-        drive.outcome, drive.reason = "interrupted", "stopped by a signal"
-    drive.ended = time.monotonic()
-    for m in monitors:
-        if m.outcome is None:
-            m.outcome = (drive.outcome, drive.reason)
-    return drive
-
-
-def _robot_summary(sc: Scenario, m: Monitor, goal: tuple[float, float]) -> RobotSummary:
-    with m.lock:
-        truth, path = list(m.truth), m.path
-        n_contacts, n_watchdog = len(m.contacts), len(m.watchdogs)
-    outcome, reason = m.outcome or ("failed", "")
-    return RobotSummary(
-        robot=m.keys.robot,
-        reached=outcome == "reached",
-        outcome=outcome,
-        reason=reason,
-        planned_length_m=path.length if path is not None else 0.0,
-        contacts=n_contacts,
-        watchdog_events=n_watchdog,
-        **_measure(sc, path, truth, goal),
-    )
-
-
-def run_closed_loop(
-    sc: Scenario, args: argparse.Namespace, stop: threading.Event
-) -> tuple[RunSummary, list[Monitor]]:
-    """Start the parts, drive every robot to its goal, stop every child; the summary and the records."""
-    base = Keys(args.prefix, args.robot)
-    robots = sc.robots if len(sc.robots) > 1 else ()
-    keys = [base.for_robot(r.name) for r in robots] or [base]
-    goals = [r.goal for r in robots] or [tuple(args.goal) if args.goal else sc.goal]
-    for k, goal in zip(keys, goals, strict=True):
-        if goal is None:
-            raise TurnpathError(f"{sc.source}: goal: no goal for robot {k.robot!r}; pass --goal X Y")
-    endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
-    show = not args.quiet and not args.json and sys.stderr.isatty()
-    # Our own simulator starts paused and is resumed once every part is up, so no tick passes
-    # (and no watchdog fires) while the others are still starting.
-    args.start_paused = args.sim == "internal"
-    outside_controllers = [
-        k.robot for k in keys if args.controller == "external" or k.robot in args.external_controller
-    ]
-    outside = [r for r in ("sim", "planner") if getattr(args, r) == "external"]
-    outside += [f"controller of {r!r}" for r in outside_controllers]  # the names _drive waits under
-    logs = Path(args.log_dir) if args.log_dir else None
-    if logs is not None:
-        logs.mkdir(parents=True, exist_ok=True)
-    if args.sim == "internal":
-        bus = BusConfig(connect=(endpoint,), connect_timeout_s=args.start_timeout)
-    else:
-        bus = BusConfig(listen=(endpoint,))
-    if outside:
-        print(
-            f"waiting for external {', '.join(outside)}: connect to {endpoint}, prefix {base.prefix!r} "
-            f"(keys in docs/protocol.md)",
-            file=sys.stderr,
-            flush=True,
-        )
-    t_wall = time.monotonic()
-    children = Children()
-    changed = threading.Event()
-    with ExitStack() as stack:
-        stack.callback(children.stop)
-        if args.sim == "internal":
-            children.start(
-                "sim", _child_argv("sim", args, endpoint, base), logs / "sim.log" if logs else None
-            )
-        for k in keys:
-            tag = "" if len(keys) == 1 else f"-{k.robot}"
-            if args.planner == "internal":
-                children.start(
-                    f"planner{tag}",
-                    _child_argv("planner", args, endpoint, k),
-                    logs / f"planner{tag}.log" if logs else None,
-                )
-            if k.robot not in outside_controllers:
-                children.start(
-                    f"controller{tag}",
-                    _child_argv("controller", args, endpoint, k),
-                    logs / f"controller{tag}.log" if logs else None,
-                )
-        try:
-            session = stack.enter_context(open_session(bus))
-        except TurnpathError:
-            raise TurnpathError(
-                f"the simulator did not come up on {endpoint} within {args.start_timeout:.0f} s"
-            ) from None
-        monitors = [Monitor(session, k, changed) for k in keys]
-        for m in monitors:
-            stack.callback(m.close)
-        drive = _drive(session, monitors, goals, children, outside, args, stop, t_wall, show)  # type: ignore[arg-type]
-    _progress("", show)
-    if show:
-        sys.stderr.write("\r")
-    per_robot = [_robot_summary(sc, m, g) for m, g in zip(monitors, goals, strict=True)]  # type: ignore[arg-type]
-    truth = monitors[0].truth
-    failed = next((r for r in per_robot if not r.reached), None)
-    summary = RunSummary(
-        scenario=sc.name,
-        reached=failed is None and drive.outcome == "reached",
-        outcome=drive.outcome
-        if drive.outcome in ("interrupted", "timeout") or failed is None
-        else failed.outcome,
-        reason=drive.reason
-        if drive.outcome in ("interrupted", "timeout") or failed is None
-        else failed.reason,
-        sim_time_s=truth[-1].t if truth else 0.0,
-        wall_time_s=time.monotonic() - t_wall,
-        planned_length_m=sum(r.planned_length_m for r in per_robot),
-        driven_length_m=sum(r.driven_length_m for r in per_robot),
-        min_clearance_m=min(r.min_clearance_m for r in per_robot),
-        max_cross_track_m=max(r.max_cross_track_m for r in per_robot),
-        goal_error_m=max(r.goal_error_m for r in per_robot),
-        contacts=sum(r.contacts for r in per_robot),
-        watchdog_events=sum(r.watchdog_events for r in per_robot),
-        safety_radius_m=sc.safety_radius,
-        ticks=truth[-1].tick if truth else 0,
-        drive_sim_s=(truth[-1].t - drive.started[1]) if truth and drive.started else 0.0,
-        drive_wall_s=(drive.ended - drive.started[0]) if drive.started else 0.0,
-        robots=per_robot,
-    )
-    return summary, monitors
-
-
-def _print_summary(s: RunSummary) -> None:
-    rt = s.drive_sim_s / s.drive_wall_s if s.drive_wall_s > 0 else math.nan
-    lines = [
-        f"{s.scenario}: {s.outcome.upper()}" + (f" ({s.reason})" if s.reason else ""),
-        f"  drove {s.drive_sim_s:.2f} s of sim time in {s.drive_wall_s:.2f} s ({rt:.1f}x real time),"
-        f" {s.ticks} ticks; {s.wall_time_s:.2f} s wall with start-up",
-        f"  planned {s.planned_length_m:.3f} m, driven {s.driven_length_m:.3f} m",
-        f"  min clearance {s.min_clearance_m:.3f} m (R = {s.safety_radius_m:.3f} m),"
-        f" max cross-track {s.max_cross_track_m:.4f} m",
-        f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
-    ]
-    if len(s.robots) > 1:
-        for r in s.robots:
-            lines.append(
-                f"  {r.robot}: {r.outcome}"
-                + (f" ({r.reason})" if r.reason else "")
-                + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
-                f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}"
-            )
-    print("\n".join(lines))
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    p = subparsers.add_parser(
-        "run",
-        help="the closed loop: simulator + planner + controller, to the goal",
-        description=__doc__.split("\n\n")[0],
-    )
-    p.add_argument("scenario", type=Path)
-    p.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="override the scenario's goal [m]")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
-    p.add_argument(
-        "--png", type=Path, metavar="FILE", help="draw the scene, planned path and driven trajectory"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress line")
-    p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
-    p.add_argument("--gui", action="store_true", help="open the PyBullet window")
-    p.add_argument(
-        "--sim",
-        choices=("internal", "external"),
-        default="internal",
-        help="external: leave the simulator role to outside code (another simulator, a real robot)",
-    )
-    p.add_argument(
-        "--controller",
-        choices=("internal", "external"),
-        default="internal",
-        help="external: leave the controller role to outside code",
-    )
-    p.add_argument(
-        "--external-controller",
-        action="append",
-        default=[],
-        metavar="ROBOT",
-        help="leave this robot's controller to outside code (repeatable; several-robot scenarios)",
-    )
-    p.add_argument(
-        "--planner",
-        choices=("internal", "external"),
-        default="internal",
-        help="external: leave the planner role to outside code",
-    )
-    p.add_argument("--speed", type=float, default=0.25, help="controller cruise speed [m/s]")
-    p.add_argument(
-        "--timeout",
-        type=float,
-        default=120.0,
-        help="give up after this much sim time [s] from the goal being sent",
-    )
-    p.add_argument("--wall-timeout", type=float, default=300.0, help="give up after this much wall time [s]")
-    p.add_argument("--start-timeout", type=float, default=30.0, help="wall seconds for the parts to come up")
-    p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
-    p.add_argument("--prefix", default=DEFAULT_PREFIX, help="key prefix")
-    p.add_argument("--robot", default=DEFAULT_ROBOT, help="robot namespace")
-    p.add_argument("--log-dir", default=None, help="write each child's log to DIR/<role>.log")
-    p.add_argument("--child-log-level", default="WARNING", help="log level of the child processes")
-    p.set_defaults(handler=run_run, start_paused=False)
-    return p
-
-
-def run_run(args: argparse.Namespace) -> int:
-    try:
-        sc = load_scenario(args.scenario)
-    except TurnpathError as exc:
-        print(f"turnpath-hil run: {exc}", file=sys.stderr)
-        return 2
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        summary, monitors = run_closed_loop(sc, args, stop)
-    except TurnpathError as exc:
-        print(f"turnpath-hil run: {exc}", file=sys.stderr)
-        return 1
+                raise _End("interrupted", "stopped by a signal")
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise _End("failed", "the simulator did not report its endpoint within the start timeout")
+            ready, _, _ = select.select([fd], [], [], min(left, 0.1))
+            if ready:
+                chunk = os.read(fd, 65536)
+                if not chunk:
+                    break  # the simulator closed the pipe without a line: it is exiting
+                buf += chunk
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    if args.json:
-        # Strict JSON: a metric that could not be measured (no path, no motion) is null, not NaN.
-        print(json.dumps(_finite_or_null(asdict(summary)), allow_nan=False))
-    else:
-        _print_summary(summary)
-    if args.png is not None:
-        _draw(sc, monitors[0], args.png)
-    if summary.outcome == "interrupted":
-        return 130
-    return 0 if summary.reached and summary.contacts == 0 else 1
+        os.close(fd)
+    if b"\n" not in buf:
+        proc = children.procs["sim"]
+        with suppress(subprocess.TimeoutExpired):
+            proc.wait(1.0)
+        raise _End(
+            "failed", children.death_reason("sim") if proc.poll() is not None else "sim closed its pipe"
+        )
+    endpoints = json.loads(buf.split(b"\n", 1)[0])["endpoints"]
+    return next((e for e in endpoints if e.startswith("tcp/127.0.0.1:")), endpoints[0])
 
 
-def _finite_or_null(value: object) -> object:
-    """Strict JSON: a metric that could not be measured (no path, no motion) is null, not NaN."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite_or_null(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite_or_null(v) for v in value]
-    return value
+def _check_alive(children: Children, stop: threading.Event, allowed_dead: tuple[str, ...] = ()) -> None:
+    if stop.is_set():
+        raise _End("interrupted", "stopped by a signal")
+    for name in children.dead():
+        if not name.startswith(allowed_dead):
+            raise _End("failed", children.death_reason(name))
+
+
+def _wait(
+    what: str,
+    ready: Any,
+    children: Children,
+    stop: threading.Event,
+    deadline: float,
+    changed: threading.Event,
+) -> bool:
+    """Wait until ``ready()`` (True) or ``deadline`` (False); a dead child or a signal ends the run."""
+    while not ready():
+        _check_alive(children, stop)
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        changed.wait(min(left, 0.1))
+        changed.clear()
+    log.debug("ready: %s", what)
+    return True
 
 
 def _planned(path: PathMessage | None) -> PlannedPath | None:
@@ -573,10 +445,423 @@ def _planned(path: PathMessage | None) -> PlannedPath | None:
     )
 
 
+def run_closed_loop(
+    sc: Scenario, cfg: RunConfig, stop: threading.Event | None = None
+) -> tuple[RunSummary, list[Monitor]]:
+    """Start the parts, drive every robot to its goal, judge it, stop every child.
+
+    Never raises for what happens to the run (a part that does not come up, dies, or a signal):
+    those end as outcome ``failed``/``interrupted`` in the summary. Returns the summary and the
+    per-robot records.
+    """
+    stop = stop or threading.Event()
+    t_wall = time.monotonic()
+    prefix = cfg.prefix or f"turnpath-{secrets.token_hex(4)}"
+    base = Keys(prefix, cfg.robot)
+    several = len(sc.robots) > 1
+    specs = sc.robots if several else ()
+    keys = [base.for_robot(r.name) for r in specs] or [base]
+    goals = [r.goal for r in specs] or [cfg.goal if cfg.goal is not None else sc.goal]
+    robots = []
+    for k, goal in zip(keys, goals, strict=True):
+        if goal is None:
+            raise TurnpathError(f"{sc.source}: goal: no goal for robot {k.robot!r}; pass --goal X Y")
+        external = cfg.controller == "external" or k.robot in cfg.external_controllers
+        robots.append(_Robot(k, (float(goal[0]), float(goal[1])), external))
+    state = _State()
+    changed = threading.Event()
+    with ExitStack() as stack:
+        if cfg.log_dir is not None:
+            cfg.log_dir.mkdir(parents=True, exist_ok=True)
+            log_dir = cfg.log_dir
+        else:
+            log_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="turnpath-run-")))
+        children = Children(log_dir)
+        stack.callback(children.stop)
+        try:
+            session = _start(sc, cfg, base, robots, children, stack, stop, state, t_wall)
+            _drive(session, sc, cfg, base, robots, children, stop, state, changed, stack, t_wall)
+        except _End as end:
+            state.outcome, state.reason = end.outcome, end.reason
+        except Interrupted:
+            state.outcome, state.reason = "interrupted", "stopped by a signal"
+        except NodeError as exc:
+            state.outcome, state.reason = "failed", str(exc)
+        if not state.ended_wall:
+            state.ended_wall = time.monotonic()
+        # The children stop here (ExitStack), before the summary is computed.
+    summary = _summarise(sc, cfg, robots, state, prefix, t_wall)
+    return summary, [r.monitor for r in robots if r.monitor is not None]
+
+
+def _start(
+    sc: Scenario,
+    cfg: RunConfig,
+    base: Keys,
+    robots: list[_Robot],
+    children: Children,
+    stack: ExitStack,
+    stop: threading.Event,
+    state: _State,
+    t_wall: float,
+) -> zenoh.Session:
+    """Steps 1-2 of the handshake: the hub, the launcher's own session, the other children."""
+    deadline = t_wall + cfg.start_timeout_s
+    listen = f"tcp/127.0.0.1:{cfg.port or 0}"
+    if cfg.sim == "internal":
+        r, w = os.pipe()
+        try:
+            argv = [*_child_argv("sim", cfg, sc, listen, base), "--ready-fd", str(w)]
+            children.start("sim", argv, pass_fds=(w,))
+        finally:
+            os.close(w)
+        state.endpoint = _read_ready(r, children, deadline, stop)
+        bus = BusConfig(connect=(state.endpoint,), connect_timeout_s=max(deadline - time.monotonic(), 0.1))
+        session = stack.enter_context(open_session(bus, stop=stop))
+    else:
+        session = stack.enter_context(open_session(BusConfig(listen=(listen,)), stop=stop))
+        state.endpoint = next(e for e in listening_endpoints(session) if e.startswith("tcp/"))
+    for r_ in robots:
+        tag = "" if len(robots) == 1 else f"-{r_.keys.robot}"
+        if cfg.planner == "internal":
+            children.start(f"planner{tag}", _child_argv("planner", cfg, sc, state.endpoint, r_.keys))
+        if not r_.external:
+            children.start(f"controller{tag}", _child_argv("controller", cfg, sc, state.endpoint, r_.keys))
+    outside = [role for role in ("sim", "planner") if getattr(cfg, role) == "external"]
+    outside += [f"controller of {r_.keys.robot!r}" for r_ in robots if r_.external]
+    if outside:
+        # Printed only now: a plain client session to the endpoint has just succeeded.
+        print(
+            f"waiting for external {', '.join(outside)}: connect to {state.endpoint}, prefix {base.prefix!r}"
+            " (keys in docs/protocol.md)",
+            file=sys.stderr,
+            flush=True,
+        )
+    return session
+
+
+def _drive(
+    session: zenoh.Session,
+    sc: Scenario,
+    cfg: RunConfig,
+    base: Keys,
+    robots: list[_Robot],
+    children: Children,
+    stop: threading.Event,
+    state: _State,
+    changed: threading.Event,
+    stack: ExitStack,
+    t_wall: float,
+) -> None:
+    """Steps 3-5 of the handshake: tokens, goals, paths, the clock, the verdicts."""
+    for r in robots:
+        r.monitor = Monitor(session, r.keys, changed)
+        stack.callback(r.monitor.close)
+    expected = {base.alive_sim: "simulator", base.alive_planner: "planner"}
+    for r in robots:
+        expected[r.keys.alive_controller] = f"controller of {r.keys.robot!r}"
+    tokens = Tokens(session, list(expected), changed)
+    stack.callback(tokens.close)
+    start_deadline = t_wall + cfg.start_timeout_s
+    if not _wait(
+        "tokens", lambda: not tokens.missing(list(expected)), children, stop, start_deadline, changed
+    ):
+        missing = tokens.missing(list(expected))
+        raise _End(
+            "failed",
+            "; ".join(f"no liveliness token on {k} (the {expected[k]} never declared it)" for k in missing)
+            + f" within the start timeout of {cfg.start_timeout_s:g} s",
+        )
+    wall_deadline = t_wall + cfg.wall_timeout_s
+    put_goal = {r.keys.robot: declare_publisher(session, r.keys.goal) for r in robots}
+    sent = 0.0
+
+    def paths_in() -> bool:
+        nonlocal sent
+        if time.monotonic() - sent > GOAL_RESEND_S:  # resent until a path answers (idempotent)
+            for r in robots:
+                if r.monitor is not None and r.monitor.path is None:
+                    put_goal[r.keys.robot](encode(GoalRequest(r.goal[0], r.goal[1], seq=1)))
+            sent = time.monotonic()
+        return all(r.monitor is not None and r.monitor.path is not None for r in robots)
+
+    if not _wait("paths", paths_in, children, stop, wall_deadline, changed):
+        raise _End("timeout", f"no path within the wall timeout of {cfg.wall_timeout_s:g} s")
+    driving = []
+    for r in robots:
+        assert r.monitor is not None and r.monitor.path is not None
+        path = r.monitor.path
+        limit = cfg.timeout_s or sc.expect.max_time_s
+        if limit is None:
+            cruise = min(cfg.speed_m_s, 0.9 * _robot_top_speed(sc, r))
+            limit = time_limit(path.length, cruise)
+        r.limit_s = limit
+        r.judge = RobotJudge(r.goal, sc.expect.goal_tolerance_m, limit_s=limit)  # t0: the first sample
+        if path.status == "no_path":
+            r.judge.decide("no_path", path.reason, 0)
+        else:
+            driving.append(r)
+    if not driving:
+        state.ended_wall = time.monotonic()
+        return
+    # Hold the clock until every controller has its path (an outside one that says nothing gets a grace).
+    grace_deadline = time.monotonic() + cfg.path_grace_s
+    for r in driving:
+        seq = r.monitor.path.seq  # type: ignore[union-attr]
+        holds = r.monitor.controller_holds  # type: ignore[union-attr]
+        limit_at = grace_deadline if r.external else time.monotonic() + cfg.start_timeout_s
+        if (
+            not _wait(
+                "controller path", lambda holds=holds, seq=seq: holds(seq), children, stop, limit_at, changed
+            )
+            and not r.external
+        ):
+            raise _End("failed", f"the controller of {r.keys.robot!r} never reported holding path {seq}")
+    if cfg.sim == "internal":
+        try:
+            reply = call_service(session, base.sim_service("resume"), timeout_s=5.0)
+        except ServiceError as exc:
+            raise _End("failed", f"the simulator refused to resume: {exc}") from None
+        if reply is None:
+            raise _End("failed", "the simulator did not answer the resume service")
+    state.drive = (time.monotonic(), 0.0)
+    own_controllers = {f"controller{'' if len(robots) == 1 else '-' + r.keys.robot}": r for r in robots}
+    outside_tokens = {r.keys.alive_controller: r for r in robots if r.external}
+    while True:
+        _judge_new_samples(robots)
+        if all(r.judge is not None and r.judge.outcome is not None for r in robots):
+            break
+        if stop.is_set():
+            raise _End("interrupted", "stopped by a signal")
+        for name in children.dead():
+            if name.startswith("planner"):  # the path is out: the drive can go on without it
+                if name not in state.lost:
+                    state.lost.append(name)
+                    log.warning("%s", children.death_reason(name))
+            elif name in own_controllers or name == "sim":
+                raise _End("failed", children.death_reason(name))
+        with tokens.lock:
+            gone = [k for k in tokens.lost if k in outside_tokens]
+        if gone:
+            raise _End("failed", f"the outside controller's liveliness token {gone[0]} went away")
+        if time.monotonic() > wall_deadline:
+            raise _End("timeout", f"no verdict within the wall timeout of {cfg.wall_timeout_s:g} s")
+        _progress(robots, state, cfg)
+        changed.wait(0.05)
+        changed.clear()
+    state.ended_wall = time.monotonic()
+    if cfg.sim == "internal":
+        _finish_sim(session, base, state)
+
+
+def _robot_top_speed(sc: Scenario, r: _Robot) -> float:
+    spec = next((s for s in sc.robots if s.name == r.keys.robot), sc.robots[0] if sc.robots else None)
+    model = spec.model if spec is not None else sc.robot
+    return float(model.max_speed_m_s)
+
+
+def _finish_sim(session: zenoh.Session, base: Keys, state: _State) -> None:
+    """Stop the clock and read the simulator's counters (best effort: the verdict is already in)."""
+    try:
+        call_service(session, base.sim_service("pause"), timeout_s=2.0)
+        raw = call_service(session, base.sim_service("status"), timeout_s=2.0)
+        if raw is not None:
+            state.missed_deadlines = int(decode(SimStatus, raw).counters.get("missed_deadlines", 0))
+    except (ServiceError, MessageError) as exc:
+        log.warning("simulator status at the end: %s", exc)
+
+
+def _judge_new_samples(robots: list[_Robot]) -> None:
+    """Feed every robot's judge the samples whose tick is complete (the next one has arrived, so
+    every message of that tick, contacts included, has arrived too: one publisher, in order)."""
+    for r in robots:
+        m, judge = r.monitor, r.judge
+        if m is None or judge is None or judge.outcome is not None:
+            continue
+        with m.lock:
+            new = m.truth[r.fed : max(len(m.truth) - 1, r.fed)]
+            contacts = list(m.contacts)
+        for g in new:
+            hit = next((c for c in contacts if c.tick <= g.tick), None)
+            if hit is not None:
+                judge.decide("collision", hit.other, hit.tick)
+            judge.feed(g.tick, g.t, g.x, g.y, g.vx, g.vy, g.w_rad_s)
+            r.fed += 1
+            if judge.outcome is not None:
+                break
+        r.counted = r.fed
+
+
+def _progress(robots: list[_Robot], state: _State, cfg: RunConfig) -> None:
+    if not cfg.progress:
+        return
+    m = robots[0].monitor
+    if m is None or not m.truth:
+        return
+    g = m.truth[-1]
+    togo = math.hypot(g.x - robots[0].goal[0], g.y - robots[0].goal[1])
+    sys.stderr.write(f"\rsim {g.t:6.2f} s  |  {togo:5.2f} m to goal".ljust(78)[:78])
+    sys.stderr.flush()
+
+
+# ---- the summary ------------------------------------------------------------------------------------
+
+
+def _robot_summary(sc: Scenario, r: _Robot, state: _State, digest: Any) -> tuple[RobotSummary, list[Check]]:
+    m, judge = r.monitor, r.judge
+    truth: list[GroundTruth] = []
+    path = None
+    n_contacts = n_watchdog = 0
+    done = False
+    if m is not None:
+        with m.lock:
+            n = r.counted if judge is not None and judge.outcome is not None else len(m.truth)
+            truth, raw = m.truth[:n], m.truth_raw[:n]
+            last_tick = truth[-1].tick if truth else 0
+            path = m.path
+            n_contacts = sum(1 for c in m.contacts if c.tick <= last_tick)
+            n_watchdog = sum(1 for w in m.watchdogs if w.tick <= last_tick)
+            done = path is not None and path.seq in m.statuses_done
+        for payload in raw:
+            digest.update(payload + b"\n")
+    if judge is not None and judge.outcome is not None:
+        outcome, reason = judge.outcome, judge.reason
+    else:
+        outcome, reason = state.outcome or "failed", state.reason
+    planned = _planned(path)
+    metrics = (
+        measure(
+            sc.world,
+            np.array([(g.x, g.y) for g in truth]).reshape(-1, 2),
+            r.goal,
+            planned.sample(0.005) if planned is not None else None,
+        )
+        if truth
+        else Metrics()
+    )
+    t0 = judge.t0 if judge is not None and judge.t0 is not None else (truth[0].t if truth else 0.0)
+    drive_s = truth[-1].t - t0 if truth else 0.0
+    checks = checks_for(sc.expect, r.keys.robot, outcome, metrics, drive_s, r.limit_s, n_contacts)
+    summary = RobotSummary(
+        robot=r.keys.robot,
+        reached=outcome == "reached",
+        outcome=outcome,
+        reason=reason,
+        controller_done=done,
+        planned_length_m=path.length if path is not None else 0.0,
+        driven_length_m=metrics.driven_length_m,
+        min_clearance_m=metrics.min_clearance_m,
+        max_cross_track_m=metrics.max_cross_track_m,
+        goal_error_m=metrics.goal_error_m,
+        time_limit_s=r.limit_s,
+        drive_sim_s=drive_s,
+        contacts=n_contacts,
+        watchdog_events=n_watchdog,
+        ticks=truth[-1].tick if truth else 0,
+    )
+    return summary, checks
+
+
+def _summarise(
+    sc: Scenario, cfg: RunConfig, robots: list[_Robot], state: _State, prefix: str, t_wall: float
+) -> RunSummary:
+    digest = hashlib.sha256()
+    per_robot, checks = [], []
+    for r in robots:
+        s, c = _robot_summary(sc, r, state, digest)
+        per_robot.append(s)
+        checks.extend(c)
+    if state.outcome:  # the whole run ended early
+        outcome, reason = state.outcome, state.reason
+        checks.append(Check("run", "complete", state.outcome, False))
+    else:
+        worst = next((s for s in per_robot if s.outcome != sc.expect.outcome), per_robot[0])
+        outcome, reason = worst.outcome, worst.reason
+    if state.lost:
+        reason = (reason + "; " if reason else "") + ", ".join(state.lost) + " exited during the drive"
+    passed = all(c.passed for c in checks)
+    sim_time = max(s.drive_sim_s for s in per_robot)
+    return RunSummary(
+        scenario=sc.name,
+        passed=passed,
+        reached=all(s.reached for s in per_robot),
+        outcome=outcome,
+        reason=reason,
+        checks=[asdict(c) for c in checks],
+        sim_time_s=sim_time,
+        wall_time_s=time.monotonic() - t_wall,
+        planned_length_m=sum(s.planned_length_m for s in per_robot),
+        driven_length_m=sum(s.driven_length_m for s in per_robot),
+        min_clearance_m=min(s.min_clearance_m for s in per_robot),
+        max_cross_track_m=max(s.max_cross_track_m for s in per_robot),
+        goal_error_m=max(s.goal_error_m for s in per_robot),
+        contacts=sum(s.contacts for s in per_robot),
+        watchdog_events=sum(s.watchdog_events for s in per_robot),
+        missed_deadlines=state.missed_deadlines,
+        safety_radius_m=sc.safety_radius,
+        ticks=max(s.ticks for s in per_robot),
+        drive_sim_s=sim_time,
+        drive_wall_s=(state.ended_wall - state.drive[0]) if state.drive else 0.0,
+        controller_done=all(s.controller_done for s in per_robot),
+        truth_sha256=digest.hexdigest(),
+        endpoint=state.endpoint,
+        prefix=prefix,
+        lost=list(state.lost),
+        robots=per_robot,
+    )
+
+
+def _safe(text: str) -> str:
+    """Printable for a terminal: control characters and lone surrogates escaped."""
+    return "".join(
+        ch
+        if ch.isprintable() and not 0xD800 <= ord(ch) <= 0xDFFF
+        else ch.encode("unicode_escape", "backslashreplace").decode("ascii")
+        for ch in text
+    )
+
+
+def _print_summary(s: RunSummary) -> None:
+    rt = s.drive_sim_s / s.drive_wall_s if s.drive_wall_s > 0 else math.nan
+    lines = [
+        f"{_safe(s.scenario)}: {s.outcome.upper()}"
+        + (f" ({_safe(s.reason)})" if s.reason else "")
+        + ("" if s.passed else "  [FAILED]"),
+        f"  drove {s.drive_sim_s:.2f} s of sim time in {s.drive_wall_s:.2f} s ({rt:.1f}x real time),"
+        f" {s.ticks} ticks; {s.wall_time_s:.2f} s wall with start-up",
+        f"  planned {s.planned_length_m:.3f} m, driven {s.driven_length_m:.3f} m",
+        f"  min clearance {s.min_clearance_m:.3f} m (R = {s.safety_radius_m:.3f} m),"
+        f" max cross-track {s.max_cross_track_m:.4f} m",
+        f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
+    ]
+    for c in s.checks:
+        if not c["passed"]:
+            who = f"{_safe(c['robot'])}: " if c["robot"] else ""
+            lines.append(f"  check failed: {who}{c['check']} = {c['value']} (limit {c['limit']})")
+    if len(s.robots) > 1:
+        for r in s.robots:
+            lines.append(
+                f"  {_safe(r.robot)}: {r.outcome}"
+                + (f" ({_safe(r.reason)})" if r.reason else "")
+                + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
+                f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}"
+            )
+    print("\n".join(lines))
+
+
+def _finite_or_null(value: object) -> object:
+    """Strict JSON: a metric that could not be measured (no path, no motion) is null, not NaN."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
 def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
     """The first robot's planned path and driven trajectory over the scene."""
-    import numpy as np
-
     from turnpath_hil import viz
 
     with monitor.lock:
@@ -591,5 +876,177 @@ def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
         trajectory=trajectory,
         start=start,
         goal=path.goal if path is not None else sc.goal,
-        title=f"{sc.name}: planned vs driven ({monitor.keys.robot})",
+        title=_safe(f"{sc.name}: planned vs driven ({monitor.keys.robot})"),
     )
+
+
+# ---- the command ------------------------------------------------------------------------------------
+
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(RunConfig)}
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+    d = _DEFAULTS
+    p = subparsers.add_parser(
+        "run",
+        help="the closed loop: simulator + planner + controller, to the goal",
+        description=__doc__.split("\n\n")[0],
+    )
+    p.add_argument("scenario", type=Path)
+    p.add_argument(
+        "--goal", nargs=2, type=finite_float, metavar=("X", "Y"), help="override the scenario's goal [m]"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    p.add_argument(
+        "--png", type=Path, metavar="FILE", help="draw the scene, planned path and driven trajectory"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
+    p.add_argument("--gui", action="store_true", help="open the PyBullet window")
+    for role, what in (
+        ("sim", "the simulator role to outside code (another simulator, a real robot)"),
+        ("controller", "the controller role to outside code"),
+        ("planner", "the planner role to outside code"),
+    ):
+        p.add_argument(
+            f"--{role}", choices=("internal", "external"), default=d[role], help=f"external: leave {what}"
+        )
+    p.add_argument(
+        "--external-controller",
+        action="append",
+        default=[],
+        metavar="ROBOT",
+        help="leave this robot's controller to outside code (repeatable; several-robot scenarios)",
+    )
+    p.add_argument(
+        "--speed",
+        type=positive_float,
+        default=d["speed_m_s"],
+        help=f"controller cruise speed [m/s] (default {d['speed_m_s']:g}); also the time limit's speed",
+    )
+    p.add_argument(
+        "--timeout",
+        type=positive_float,
+        default=None,
+        help="sim seconds the drive may take (default: expect.max_time, else 20 s + 3 x length / speed)",
+    )
+    p.add_argument(
+        "--wall-timeout",
+        type=positive_float,
+        default=d["wall_timeout_s"],
+        help=f"give up after this much wall time [s] (default {d['wall_timeout_s']:g})",
+    )
+    p.add_argument(
+        "--start-timeout",
+        type=positive_float,
+        default=d["start_timeout_s"],
+        help=f"wall seconds for every part to come up (default {d['start_timeout_s']:g})",
+    )
+    p.add_argument(
+        "--path-grace",
+        type=positive_float,
+        default=d["path_grace_s"],
+        help="wall seconds an outside controller that publishes no status gets to take its path"
+        f" before the clock starts (default {d['path_grace_s']:g})",
+    )
+    p.add_argument(
+        "--tick-deadline",
+        type=positive_float,
+        default=d["tick_deadline_s"],
+        help="lockstep: wall seconds the simulator waits for a tick's command"
+        f" (default {d['tick_deadline_s']:g})",
+    )
+    p.add_argument(
+        "--port", type=port_number, default=None, help="hub port on 127.0.0.1 (default: the OS picks one)"
+    )
+    p.add_argument("--prefix", default=None, help="key prefix (default: a fresh turnpath-<8 hex> per run)")
+    p.add_argument("--robot", default=d["robot"], help="robot namespace")
+    p.add_argument("--log-dir", type=Path, default=None, help="write each child's log to DIR/<role>.log")
+    p.add_argument("--child-log-level", default=d["child_log_level"], help="log level of the child processes")
+    p.set_defaults(handler=run_run)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    return RunConfig(
+        speed_m_s=args.speed,
+        goal=tuple(args.goal) if args.goal else None,  # type: ignore[arg-type]
+        timeout_s=args.timeout,
+        wall_timeout_s=args.wall_timeout,
+        start_timeout_s=args.start_timeout,
+        path_grace_s=args.path_grace,
+        tick_deadline_s=args.tick_deadline,
+        port=args.port,
+        prefix=args.prefix,
+        robot=args.robot,
+        realtime=args.realtime,
+        gui=args.gui,
+        sim=args.sim,
+        planner=args.planner,
+        controller=args.controller,
+        external_controllers=tuple(args.external_controller),
+        log_dir=args.log_dir,
+        child_log_level=args.child_log_level,
+        progress=not args.quiet and not args.json and sys.stderr.isatty(),
+    )
+
+
+def _writable(target: Path, *, directory: bool) -> str | None:
+    """None when ``target`` can be written, else why not (checked before the run, never after)."""
+    try:
+        if directory:
+            target.mkdir(parents=True, exist_ok=True)
+            probe = target / f".turnpath-probe-{os.getpid()}"
+            probe.write_bytes(b"")
+            probe.unlink()
+        else:
+            parent = target.parent if str(target.parent) else Path(".")
+            if target.is_dir():
+                return "is a directory"
+            if not parent.is_dir():
+                return f"its folder {parent} does not exist"
+            if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+                return "is not writable"
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def run_run(args: argparse.Namespace) -> int:
+    """``turnpath-hil run``: 0 when every check passed, 1 when one failed, 2 for bad input, 130 on
+    a signal."""
+    try:
+        sc = load_scenario(args.scenario)
+        cfg = config_from_args(args)
+    except (TurnpathError, ValueError) as exc:
+        print(f"turnpath-hil run: {_safe(str(exc))}", file=sys.stderr)
+        return 2
+    for flag, target, directory in (("--png", args.png, False), ("--log-dir", args.log_dir, True)):
+        problem = _writable(target, directory=directory) if target is not None else None
+        if problem:
+            print(f"turnpath-hil run: {flag} {_safe(str(target))}: {problem}", file=sys.stderr)
+            return 2
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        summary, monitors = run_closed_loop(sc, cfg, stop)
+    except TurnpathError as exc:
+        print(f"turnpath-hil run: {_safe(str(exc))}", file=sys.stderr)
+        return 2
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if cfg.progress:
+        sys.stderr.write("\r" + " " * 78 + "\r")
+    if args.json:
+        print(json.dumps(_finite_or_null(asdict(summary)), allow_nan=False))
+    else:
+        _print_summary(summary)
+    if args.png is not None and monitors:
+        try:
+            _draw(sc, monitors[0], args.png)
+        except OSError as exc:  # checked before the run; a verdict is never changed by a drawing
+            print(f"turnpath-hil run: --png {_safe(str(args.png))}: {exc}", file=sys.stderr)
+    if summary.outcome == "interrupted":
+        return 130
+    return 0 if summary.passed else 1

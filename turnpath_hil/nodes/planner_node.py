@@ -37,7 +37,7 @@ from turnpath_hil.bus.messages import (
     PlanRequest,
     WorldMessage,
 )
-from turnpath_hil.errors import MessageError, TurnpathError
+from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
 from turnpath_hil.nodes.common import (
     LatestSlot,
     ServiceError,
@@ -197,6 +197,8 @@ class PlannerNode:
                     self.replan()
                 self.publish_status()  # once a second too, so rejection counts show without a plan
             goal = self._goal.take(0.0)
+            if goal is not None and goal == self.goal and self.latest is not None:
+                goal = None  # a repeat of the goal already answered (a launcher's resend): no replan
             if goal is not None:
                 self.goal = goal
                 if self.world is None:
@@ -243,10 +245,16 @@ def run_planner(args: argparse.Namespace) -> int:
             return 2
         world = world_message(sc)
     stop = install_stop_signals()
-    with open_session(bus_config_from_args(args, listen_by_default=False)) as session:
-        node = PlannerNode(session, keys_from_args(args), world)
-        try:
-            node.spin(stop, world_from_sim=world is None)
-        finally:
-            node.close()
+    try:
+        with open_session(bus_config_from_args(args, listen_by_default=False), stop=stop) as session:
+            node = PlannerNode(session, keys_from_args(args), world)
+            try:
+                node.spin(stop, world_from_sim=world is None)
+            finally:
+                node.close()
+    except Interrupted:
+        return 0
+    except NodeError as exc:
+        print(f"turnpath-hil planner: {exc}", file=sys.stderr)
+        return 1
     return 0

@@ -24,6 +24,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import queue
 import signal
 import sys
@@ -39,6 +40,7 @@ from typing import Any, Literal
 import numpy as np
 import zenoh
 
+from turnpath_hil.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 from turnpath_hil.bus import (
     SCHEMA_VERSION,
     Keys,
@@ -59,6 +61,7 @@ from turnpath_hil.bus.messages import (
     LoadRequest,
     Odometry,
     ResetRequest,
+    RobotDescription,
     ServiceReply,
     SimStatus,
     StepRequest,
@@ -67,7 +70,8 @@ from turnpath_hil.bus.messages import (
     WatchdogEvent,
     WheelCommand,
 )
-from turnpath_hil.errors import MessageError, NodeError, ScenarioError
+from turnpath_hil.bus.session import listening_endpoints
+from turnpath_hil.errors import Interrupted, MessageError, NodeError, ScenarioError
 from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, OtherRobot, SimEngine
@@ -88,8 +92,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Services under ``<prefix>/sim/srv/<name>``; teleport lives under the robot's namespace.
-SERVICES = ("reset", "pause", "resume", "step", "load", "status", "world", "teleport")
+#: Services under ``<prefix>/sim/srv/<name>``; teleport and robot live under the robot's namespace.
+SERVICES = ("reset", "pause", "resume", "step", "load", "status", "world", "teleport", "robot")
+ROBOT_SERVICES = ("teleport", "robot")
 #: Always present in the status counters (0 until they happen); services add ``srv:<name>``.
 COUNTERS = (
     "ticks",
@@ -247,6 +252,7 @@ class SimNode:
         if config.lidar is not None:
             self._scan_every = max(1, round(config.control_hz / config.lidar.rate_hz))
         self._world_payload = encode(world_message(scenario))
+        self._robot_payloads: dict[int, bytes] = {}
         self._declared: list[Any] = []
         try:
             self._declare()
@@ -297,11 +303,15 @@ class SimNode:
             def on_teleport(query: zenoh.Query, i: int = i) -> None:
                 put(("srv", "teleport", query, i))
 
+            def on_robot(query: zenoh.Query, i: int = i) -> None:
+                put(("srv", "robot", query, i))
+
             self._declared.append(s.declare_subscriber(rk.cmd_wheels, on_wheels))
             self._declared.append(s.declare_subscriber(rk.cmd_twist, on_twist))
             self._declared.append(s.declare_queryable(rk.teleport, on_teleport))
+            self._declared.append(s.declare_queryable(rk.robot_service, on_robot))
         for name in SERVICES:
-            if name == "teleport":
+            if name in ROBOT_SERVICES:
                 continue  # per robot, above
 
             def on_query(query: zenoh.Query, name: str = name) -> None:
@@ -591,7 +601,8 @@ class SimNode:
         return decode(cls, raw)
 
     def _service(self, name: str, query: Any, index: int = 0) -> None:
-        key = self.robots[index].keys.teleport if name == "teleport" else self.keys.sim_service(name)
+        rk = self.robots[index].keys
+        key = {"teleport": rk.teleport, "robot": rk.robot_service}.get(name, self.keys.sim_service(name))
         cls = {
             "reset": ResetRequest,
             "step": StepRequest,
@@ -609,6 +620,8 @@ class SimNode:
         e = self.engine
         if name == "status":
             self._reply(query, ok=True, payload=encode(self.status()))
+        elif name == "robot":
+            self._reply(query, ok=True, payload=self._robot_payload(index))
         elif name == "world":
             self._reply(query, ok=True, payload=self._world_payload)
         elif name == "pause":
@@ -693,6 +706,27 @@ class SimNode:
         log.info("loaded scenario %s from %s", scenario.name, path)
         self._reply(query, ok=True)
 
+    def robot_description(self, index: int = 0) -> RobotDescription:
+        """What ``P/N/srv/robot`` answers for robot ``index``: the model the engine drives."""
+        m = self.engine.models[index]
+        return RobotDescription(
+            name=self.robots[index].keys.robot,
+            wheel_radius_m=m.wheel_radius_m,
+            wheel_separation_m=m.wheel_separation_m,
+            max_wheel_speed_rad_s=m.max_wheel_speed_rad_s,
+            max_wheel_accel_rad_s2=self.config.max_wheel_accel_rad_s2,
+            max_wheel_torque_nm=m.max_wheel_torque_nm,
+            footprint_radius_m=m.footprint_radius_m,
+            control_hz=self.config.control_hz,
+            urdf=Path(m.urdf_path).read_text(encoding="utf-8", errors="replace"),
+        )
+
+    def _robot_payload(self, index: int) -> bytes:
+        cached = self._robot_payloads.get(index)
+        if cached is None:
+            cached = self._robot_payloads[index] = encode(self.robot_description(index))
+        return cached
+
     def status(self) -> SimStatus:
         """Mode, pause state, time and every counter (``rejected:<key>:<reason>`` included)."""
         counters = dict(self.counters)
@@ -731,29 +765,6 @@ def _stop_signals(node_ref: list[SimNode]) -> Iterator[threading.Event]:
             signal.signal(s, h)
 
 
-def _positive(kind: Callable[[str], Any]) -> Callable[[str], Any]:
-    def parse(text: str) -> Any:
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        return value
-
-    return parse
-
-
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be zero or positive, got {text!r}")
-    return value
-
-
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``sim`` on the CLI's sub-parsers."""
     p = subparsers.add_parser(
@@ -769,13 +780,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="lockstep (default): wait each tick for the command carrying it; realtime: wall clock",
     )
     p.add_argument("--gui", action="store_true", help="open the PyBullet window (default: headless DIRECT)")
-    p.add_argument("--physics-hz", type=_positive(int), default=240, help="physics rate [Hz] (default 240)")
-    p.add_argument(
-        "--control-hz", type=_positive(int), default=50, help="control tick rate [Hz] (default 50)"
-    )
+    p.add_argument("--physics-hz", type=positive_int, default=240, help="physics rate [Hz] (default 240)")
+    p.add_argument("--control-hz", type=positive_int, default=50, help="control tick rate [Hz] (default 50)")
     p.add_argument(
         "--tick-deadline",
-        type=_positive(float),
+        type=positive_float,
         default=0.5,
         metavar="S",
         help="lockstep: wall seconds to wait for a tick's command (default 0.5)",
@@ -788,68 +797,80 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--cmd-timeout",
-        type=_positive(float),
+        type=positive_float,
         default=0.25,
         metavar="S",
         help="watchdog: sim seconds without a valid command before the wheels stop (default 0.25)",
     )
     p.add_argument(
         "--rtf",
-        type=_positive(float),
+        type=positive_float,
         default=1.0,
         help="realtime: real-time factor, sim seconds per wall second (default 1)",
     )
     p.add_argument(
-        "--lidar-beams", type=_positive(int), default=360, help="lidar beams per sweep (default 360)"
+        "--lidar-beams", type=positive_int, default=360, help="lidar beams per sweep (default 360)"
     )
     p.add_argument(
-        "--lidar-range", type=_positive(float), default=3.5, metavar="M", help="lidar range [m] (3.5)"
+        "--lidar-range", type=positive_float, default=3.5, metavar="M", help="lidar range [m] (3.5)"
     )
     p.add_argument(
         "--lidar-rate",
-        type=_non_negative,
+        type=non_negative_float,
         default=5.0,
         metavar="HZ",
         help="lidar sweeps per sim second, 0 = no lidar (default 5)",
     )
-    p.add_argument("--encoder-ticks", type=int, default=4096, help="encoder ticks per wheel turn, 0 = ideal")
+    p.add_argument(
+        "--encoder-ticks", type=non_negative_int, default=4096, help="encoder ticks per wheel turn, 0 = ideal"
+    )
     p.add_argument(
         "--encoder-noise",
-        type=_non_negative,
+        type=non_negative_float,
         default=0.0,
         metavar="RAD",
         help="std of white noise per wheel per tick on the encoder increments [rad] (default 0)",
     )
     p.add_argument(
         "--wheel-slip",
-        type=_non_negative,
+        type=non_negative_float,
         default=0.0,
         metavar="FRAC",
         help="std of the relative slip the encoders do not see (default 0)",
     )
     p.add_argument(
         "--wheel-accel",
-        type=_non_negative,
+        type=non_negative_float,
         default=DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
         metavar="RAD_S2",
         help=f"motor acceleration limit [rad/s^2], 0 = unlimited ({DEFAULT_MAX_WHEEL_ACCEL_RAD_S2:g})",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise generator (default 0)")
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed of the encoder noise generator (default 0)"
+    )
     p.add_argument(
         "--solver-iterations",
-        type=_positive(int),
+        type=positive_int,
         default=DEFAULT_SOLVER_ITERATIONS,
         help=f"physics solver iterations per step (default {DEFAULT_SOLVER_ITERATIONS}; fewer is faster "
         "and less exact, see docs/simulator.md)",
     )
     p.add_argument("--start-paused", action="store_true", help="start paused; the resume service starts time")
-    p.add_argument("--max-ticks", type=_positive(int), default=None, help="exit after this many ticks")
+    p.add_argument("--max-ticks", type=positive_int, default=None, help="exit after this many ticks")
     p.add_argument(
         "--duration",
-        type=_positive(float),
+        type=positive_float,
         default=None,
         metavar="S",
         help="exit after this much sim time [s]",
+    )
+    p.add_argument(
+        "--ready-fd",
+        type=non_negative_int,
+        default=None,
+        metavar="FD",
+        help='once serving, write one JSON line {"endpoints": [...]} (the endpoints really listened on,'
+        " a :0 port resolved) to this inherited file descriptor and close it (used by `run`)",
     )
     add_bus_arguments(p, listen_by_default=True)
     p.set_defaults(handler=run_sim)
@@ -907,10 +928,12 @@ def run_sim(args: argparse.Namespace) -> int:
     nodes: list[SimNode] = []
     with _stop_signals(nodes) as stop:
         try:
-            with open_session(bus) as session, SimNode(session, keys, scenario, config) as node:
+            with open_session(bus, stop=stop) as session, SimNode(session, keys, scenario, config) as node:
                 nodes.append(node)
                 if stop.is_set():
                     return 0
+                if args.ready_fd is not None:
+                    _announce(session, args.ready_fd)
                 log.info(
                     "sim %s: %s mode, listening %s, connecting %s",
                     scenario.name,
@@ -919,9 +942,18 @@ def run_sim(args: argparse.Namespace) -> int:
                     list(bus.connect),
                 )
                 return node.run()
+        except Interrupted:
+            return 0
         except NodeError as exc:
             print(f"turnpath-hil sim: {exc}", file=sys.stderr)
             return 1
+
+
+def _announce(session: zenoh.Session, fd: int) -> None:
+    """Tell the launcher where this simulator really listens (a ``:0`` port resolved)."""
+    line = json.dumps({"endpoints": listening_endpoints(session)}) + "\n"
+    with os.fdopen(fd, "w", encoding="utf-8") as out:
+        out.write(line)
 
 
 def main(argv: list[str] | None = None) -> int:

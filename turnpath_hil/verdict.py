@@ -1,0 +1,262 @@
+"""The verdict of a closed-loop run, from the simulator's ground truth alone (pure: no network).
+
+Nothing a part under test says decides the outcome: the controller's ``done`` is reported, never
+trusted. A robot has
+
+* **reached** its goal at the first tick at which its ground-truth position has been within the
+  goal tolerance *and* it has been at rest (``|v| < 1 cm/s`` and ``|ω| < 0.05 rad/s``) for every
+  sample of the last ``REST_HOLD_S`` = 0.2 s of sim time;
+* **stopped_short** when it has been at rest, away from the goal, for ``STALL_S`` = 5 s of sim
+  time (after the drive started; a robot that never moved stops short too);
+* collided (**collision**) at the tick of its first contact;
+* **timeout** when the drive's sim time passes the time limit (:func:`time_limit`);
+* **no_path** when the planner answered its goal with a typed refusal (the drive never starts).
+
+Every sample is judged on the samples up to it only, so the tick at which the verdict falls, and
+so every metric measured up to it, is a function of the ground-truth stream: the same stream
+gives the same verdict, whatever the wall clock did.
+
+>>> judge = RobotJudge(goal=(1.0, 0.0), tolerance_m=0.05, limit_s=60.0)
+>>> for k in range(20):
+...     judge.feed(k, k * 0.02, 1.0, 0.01, 0.0, 0.0, 0.0)
+>>> judge.outcome, judge.tick
+('reached', 10)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from turnpath_hil.geometry.clearance import ClearanceField
+from turnpath_hil.world import CircleObstacle, World
+
+__all__ = [
+    "DEFAULT_GOAL_TOLERANCE_M",
+    "REST_HOLD_S",
+    "REST_SPEED_M_S",
+    "REST_TURN_RAD_S",
+    "STALL_S",
+    "Check",
+    "Expect",
+    "Metrics",
+    "RobotJudge",
+    "checks_for",
+    "measure",
+    "time_limit",
+]
+
+DEFAULT_GOAL_TOLERANCE_M = 0.05
+REST_SPEED_M_S = 0.01  # |v| below this ...
+REST_TURN_RAD_S = 0.05  # ... and |ω| below this ...
+REST_HOLD_S = 0.2  # ... for this long of sim time: at rest
+STALL_S = 5.0  # at rest away from the goal this long: stopped short
+#: The time limit without ``max_time``: TIME_BASE_S + TIME_FACTOR x planned length / cruise speed.
+TIME_BASE_S = 20.0
+TIME_FACTOR = 3.0
+
+Outcome = Literal["reached", "stopped_short", "collision", "timeout", "no_path", "failed", "interrupted"]
+
+
+@dataclass(frozen=True)
+class Expect:
+    """A scenario's ``expect:`` block in SI units; the defaults are what a run expects without one."""
+
+    outcome: Literal["reached", "no_path"] = "reached"
+    goal_tolerance_m: float = DEFAULT_GOAL_TOLERANCE_M
+    max_time_s: float | None = None  # [s] sim time of the drive; None: from the plan (time_limit)
+    min_clearance_m: float | None = None  # [m] robot centre to the raw obstacles and walls
+    max_cross_track_m: float | None = None  # [m] ground truth to the planned path
+
+
+def time_limit(planned_length_m: float, cruise_speed_m_s: float) -> float:
+    """Sim seconds a drive may take: ``20 s + 3 x length / cruise speed``.
+
+    The factor 3 covers braking, turning on the spot at the start and the arcs' lower speed; the
+    20 s the approach to rest at the goal. The limit grows with the path, so no path a controller
+    can drive at its cruise speed times out.
+
+    >>> time_limit(10.0, 0.25)
+    140.0
+    """
+    if not (cruise_speed_m_s > 0 and math.isfinite(planned_length_m)):
+        return TIME_BASE_S
+    return TIME_BASE_S + TIME_FACTOR * max(planned_length_m, 0.0) / cruise_speed_m_s
+
+
+@dataclass
+class RobotJudge:
+    """Judges one robot from its ground-truth samples, fed in tick order (:meth:`feed`)."""
+
+    goal: tuple[float, float]
+    tolerance_m: float
+    limit_s: float  # [s] of sim time from t0
+    t0: float | None = None  # [s] sim time the drive started; None: that of the first sample
+    outcome: Outcome | None = None
+    reason: str = ""
+    tick: int = -1  # the tick the verdict fell on (-1 while undecided)
+    _rest_since: float | None = None  # sim time the current rest began (any position)
+    _near_rest_since: float | None = None  # ... the current rest within tolerance began
+    _moved: bool = False
+
+    def decide(self, outcome: Outcome, reason: str, tick: int) -> None:
+        """Settle the verdict (the first decision stands)."""
+        if self.outcome is None:
+            self.outcome, self.reason, self.tick = outcome, reason, tick
+
+    def feed(self, tick: int, t: float, x: float, y: float, vx: float, vy: float, w: float) -> None:
+        """One ground-truth sample; settles the verdict once the rules above say so."""
+        if self.outcome is not None:
+            return
+        if self.t0 is None:
+            self.t0 = t
+        at_rest = math.hypot(vx, vy) < REST_SPEED_M_S and abs(w) < REST_TURN_RAD_S
+        error = math.hypot(x - self.goal[0], y - self.goal[1])
+        near = error <= self.tolerance_m
+        if not at_rest:
+            self._moved = True
+            self._rest_since = self._near_rest_since = None
+        else:
+            if self._rest_since is None:
+                self._rest_since = t
+            if not near:
+                self._near_rest_since = None
+            elif self._near_rest_since is None:
+                self._near_rest_since = t
+        eps = 1e-9
+        if self._near_rest_since is not None and t - self._near_rest_since >= REST_HOLD_S - eps:
+            self.decide("reached", "", tick)
+        elif (
+            self._rest_since is not None and not near and t - max(self._rest_since, self.t0) >= STALL_S - eps
+        ):
+            what = "stopped" if self._moved else "never moved"
+            self.decide(
+                "stopped_short",
+                f"{what} {error:.3f} m from the goal (tolerance {self.tolerance_m:g} m): at rest for"
+                f" {STALL_S:g} s of sim time",
+                tick,
+            )
+        elif t - self.t0 > self.limit_s + eps:
+            self.decide("timeout", f"goal not reached after {self.limit_s:.1f} s of sim time", tick)
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """What a drive measured, from ground truth (NaN where it could not be measured)."""
+
+    driven_length_m: float = 0.0
+    min_clearance_m: float = math.nan
+    max_cross_track_m: float = math.nan
+    goal_error_m: float = math.nan
+
+
+def _clearance_field(world: World) -> ClearanceField:
+    polys = tuple(shapely.Polygon(o.points) for o in world.obstacles if not isinstance(o, CircleObstacle))
+    circles = [o for o in world.obstacles if isinstance(o, CircleObstacle)]
+    centers = np.array([c.center for c in circles], dtype=float).reshape(-1, 2)
+    radii = np.array([c.radius for c in circles], dtype=float)
+    return ClearanceField(world.bounds, polys, centers, radii)
+
+
+def measure(
+    world: World,
+    xy: NDArray[np.float64] | Sequence[tuple[float, float]],
+    goal: tuple[float, float],
+    path_points: NDArray[np.float64] | None = None,
+) -> Metrics:
+    """Metrics of the ground-truth track ``xy`` (n x 2): vectorised, one STRtree query per point.
+
+    ``path_points`` is the planned path sampled densely (5 mm), for the cross-track error.
+
+    >>> from turnpath_hil.world import Bounds
+    >>> m = measure(World(Bounds(0, 0, 4, 4), ()), [(1.0, 1.0), (2.0, 1.0)], (2.0, 1.02))
+    >>> round(m.driven_length_m, 3), round(m.min_clearance_m, 3), round(m.goal_error_m, 3)
+    (1.0, 1.0, 0.02)
+    """
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(pts) == 0:
+        return Metrics()
+    driven = float(np.sum(np.hypot(*np.diff(pts, axis=0).T))) if len(pts) > 1 else 0.0
+    clearance = float(np.min(_clearance_field(world).point_clearance(pts)))
+    cross = math.nan
+    if path_points is not None and len(path_points) > 1:
+        line = shapely.LineString(path_points)
+        cross = float(np.max(shapely.distance(line, shapely.points(pts))))
+    error = float(math.hypot(pts[-1, 0] - goal[0], pts[-1, 1] - goal[1]))
+    return Metrics(driven, clearance, cross, error)
+
+
+@dataclass(frozen=True)
+class Check:
+    """One expectation: its limit, what was measured, and whether it held."""
+
+    check: str  # outcome | goal_error_m | sim_time_s | min_clearance_m | max_cross_track_m | contacts | ...
+    limit: float | str
+    value: float | str | None
+    passed: bool
+    robot: str = ""
+
+
+def _le(value: float, limit: float) -> bool:
+    return math.isfinite(value) and value <= limit + 1e-12
+
+
+def checks_for(
+    expect: Expect,
+    robot: str,
+    outcome: str,
+    metrics: Metrics,
+    drive_s: float,
+    limit_s: float,
+    contacts: int,
+) -> list[Check]:
+    """Every expectation of ``expect`` checked against one robot's outcome and metrics.
+
+    >>> cs = checks_for(Expect(), "r", "reached", Metrics(1.0, 0.3, 0.01, 0.004), 9.0, 30.0, 0)
+    >>> [(c.check, c.passed) for c in cs]
+    [('outcome', True), ('goal_error_m', True), ('sim_time_s', True), ('contacts', True)]
+    """
+    out = [Check("outcome", expect.outcome, outcome, outcome == expect.outcome, robot)]
+    if expect.outcome == "no_path":
+        moved = metrics.driven_length_m
+        out.append(Check("driven_length_m", 0.01, moved, moved < 0.01, robot))
+    else:
+        out.append(
+            Check(
+                "goal_error_m",
+                expect.goal_tolerance_m,
+                metrics.goal_error_m,
+                _le(metrics.goal_error_m, expect.goal_tolerance_m),
+                robot,
+            )
+        )
+        out.append(Check("sim_time_s", limit_s, drive_s, drive_s <= limit_s + 1e-9, robot))
+        if expect.min_clearance_m is not None:
+            c = metrics.min_clearance_m
+            out.append(
+                Check(
+                    "min_clearance_m",
+                    expect.min_clearance_m,
+                    c,
+                    math.isfinite(c) and c >= expect.min_clearance_m,
+                    robot,
+                )
+            )
+        if expect.max_cross_track_m is not None:
+            out.append(
+                Check(
+                    "max_cross_track_m",
+                    expect.max_cross_track_m,
+                    metrics.max_cross_track_m,
+                    _le(metrics.max_cross_track_m, expect.max_cross_track_m),
+                    robot,
+                )
+            )
+    out.append(Check("contacts", 0, contacts, contacts == 0, robot))
+    return out
