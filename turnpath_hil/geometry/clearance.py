@@ -55,36 +55,40 @@ class ClearanceField:
     def __init__(
         self,
         bounds: Bounds,
-        polygons: tuple[Polygon, ...],
+        polygons: tuple[Polygon, ...] | NDArray[np.object_],
         circle_centers: NDArray[np.float64],
         circle_radii: NDArray[np.float64],
     ) -> None:
         self.bounds = bounds
-        self.polygons = tuple(polygons)
-        self.tree = shapely.STRtree(list(self.polygons)) if self.polygons else None
+        self.polygons = np.asarray(polygons, dtype=object).reshape(-1)
+        self.tree = shapely.STRtree(self.polygons) if len(self.polygons) else None
         self.circle_centers = np.asarray(circle_centers, dtype=float).reshape(-1, 2)
         self.circle_radii = np.asarray(circle_radii, dtype=float).reshape(-1)
-        starts, ends, owner = [], [], []
-        for k, poly in enumerate(self.polygons):
-            for ring in [poly.exterior, *poly.interiors]:
-                c = np.asarray(ring.coords, dtype=float)
-                starts.append(c[:-1])
-                ends.append(c[1:])
-                owner.append(np.full(len(c) - 1, k))
-        self.edge_a = np.concatenate(starts) if starts else np.zeros((0, 2))
-        self.edge_b = np.concatenate(ends) if ends else np.zeros((0, 2))
-        edge_owner = np.concatenate(owner) if owner else np.zeros(0, dtype=int)
-        # Edges of polygon k: self.edge_a[self._edge_slices[k]].
-        bounds = np.searchsorted(edge_owner, np.arange(len(self.polygons) + 1))
-        self._edge_slices = [slice(int(bounds[k]), int(bounds[k + 1])) for k in range(len(self.polygons))]
+        # Every ring edge at once (O(V) vectorised): consecutive points of one closed ring.
+        if len(self.polygons):
+            rings, ring_owner = shapely.get_rings(self.polygons, return_index=True)
+            coords, ring = shapely.get_coordinates(rings, return_index=True)
+            same = ring[1:] == ring[:-1]
+            self.edge_a = coords[:-1][same]
+            self.edge_b = coords[1:][same]
+            edge_owner = ring_owner[ring[:-1][same]]
+        else:
+            self.edge_a = self.edge_b = np.zeros((0, 2))
+            edge_owner = np.zeros(0, dtype=np.int64)
+        # Edges of polygon k: self.edge_a[self._edge_lo[k]:self._edge_lo[k + 1]].
+        self._edge_lo = np.searchsorted(edge_owner, np.arange(len(self.polygons) + 1))
         self._circle_tree = (
             shapely.STRtree(shapely.points(self.circle_centers)) if len(self.circle_radii) else None
         )
-        self._circle_list = [
-            (float(x), float(y), float(r))
-            for (x, y), r in zip(self.circle_centers.tolist(), self.circle_radii.tolist(), strict=True)
-        ]
         self._r_max = float(self.circle_radii.max()) if len(self.circle_radii) else 0.0
+
+    def _near_circles(self, geom: shapely.Geometry | NDArray[np.object_], reach: float) -> NDArray[np.int64]:
+        """Circle obstacles whose rim may come within ``reach`` of ``geom`` (STRtree on centres).
+
+        For an array of geometries: the (geometry, circle) index pairs, shape (2, k)."""
+        if self._circle_tree is None:
+            return np.zeros((2, 0), dtype=np.int64) if isinstance(geom, np.ndarray) else np.zeros(0, np.int64)
+        return self._circle_tree.query(geom, predicate="dwithin", distance=reach + self._r_max)
 
     # -- walls ---------------------------------------------------------------------------------
     def wall_clearance(self, pts: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -142,9 +146,12 @@ class ClearanceField:
             ok[cand[np.unique(hits[0])]] = False
         if len(self.circle_radii) and ok.any():
             cand = np.flatnonzero(ok)
-            dc = point_segment_distance(self.circle_centers[None, :, :], a[cand, None, :], b[cand, None, :])
-            bad = ((dc - self.circle_radii[None, :]) < limit).any(axis=1)
-            ok[cand[bad]] = False
+            lines = shapely.linestrings(np.stack([a[cand], b[cand]], axis=1))
+            seg, circ = self._near_circles(lines, limit)
+            if len(seg):
+                k = cand[seg]
+                dc = point_segment_distance(self.circle_centers[circ], a[k], b[k]) - self.circle_radii[circ]
+                ok[k[dc < limit]] = False
         return ok
 
     def _near_edges(
@@ -156,15 +163,20 @@ class ClearanceField:
         polys = self.tree.query(shapely.points(c), predicate="dwithin", distance=reach).tolist()
         if not polys:
             return [], np.zeros((0, 2)), np.zeros((0, 2))
-        a = np.concatenate([self.edge_a[self._edge_slices[k]] for k in polys])
-        b = np.concatenate([self.edge_b[self._edge_slices[k]] for k in polys])
-        return polys, a, b
+        lo, hi = self._edge_lo[polys], self._edge_lo[np.asarray(polys) + 1]
+        idx = np.concatenate([np.arange(x, y) for x, y in zip(lo.tolist(), hi.tolist(), strict=True)])
+        return polys, self.edge_a[idx], self.edge_b[idx]
 
     def _local_clearance(
-        self, pts: NDArray[np.float64], polys: list[int], a: NDArray[np.float64], b: NDArray[np.float64]
+        self,
+        pts: NDArray[np.float64],
+        polys: list[int],
+        a: NDArray[np.float64],
+        b: NDArray[np.float64],
+        circles: NDArray[np.int64],
     ) -> NDArray[np.float64]:
         """Clearance of points on a circle, looking only at the nearby polygons (edges ``a``-``b``),
-        the circle obstacles and the walls: enough to decide "< R" (see :meth:`free_arcs`)."""
+        the nearby circle obstacles and the walls: enough to decide "< R" (see :meth:`free_arcs`)."""
         best = self.wall_clearance(pts)
         if len(a):
             d = point_segment_distance(pts[:, None, :], a[None, :, :], b[None, :, :])
@@ -172,9 +184,9 @@ class ClearanceField:
             for k in polys:
                 inside = shapely.contains_xy(self.polygons[k], pts[:, 0], pts[:, 1])
                 best = np.where(inside, 0.0, best)
-        if len(self.circle_radii):
-            diff = pts[:, None, :] - self.circle_centers[None, :, :]
-            dc = np.hypot(diff[..., 0], diff[..., 1]) - self.circle_radii[None, :]
+        if len(circles):
+            diff = pts[:, None, :] - self.circle_centers[None, circles, :]
+            dc = np.hypot(diff[..., 0], diff[..., 1]) - self.circle_radii[None, circles]
             best = np.minimum(best, np.maximum(dc.min(axis=1), 0.0))
         return best
 
@@ -189,9 +201,8 @@ class ClearanceField:
                 return False
         line = shapely.LineString([a, b]) if a != b else shapely.Point(a)
         if self._circle_tree is not None:
-            near = self._circle_tree.query(line, predicate="dwithin", distance=limit + self._r_max)
-            for k in near.tolist():
-                cx, cy, r = self._circle_list[k]
+            for k in self._near_circles(line, limit).tolist():
+                (cx, cy), r = self.circle_centers[k].tolist(), float(self.circle_radii[k])
                 if _scalar_point_segment((cx, cy), a, b) - r < limit:
                     return False
         near_polygon = self.tree is not None and len(
@@ -221,9 +232,11 @@ class ClearanceField:
         # boundary of the inflated edge: the offset line only touches it there).
         bases = [np.array([[bd.xmin + R, 0], [bd.xmax - R, 0], [0, bd.ymin + R], [0, bd.ymax - R]], float)]
         dirs = [np.array([[0, 1], [0, 1], [1, 0], [1, 0]], float)]
-        # Circles (centre, radius): edge ends with R, circle obstacles with r + R.
-        centres = [self.circle_centers]
-        radii = [self.circle_radii + R]
+        # Circles (centre, radius): edge ends with R, nearby circle obstacles with r + R (a farther
+        # one cannot come within R of the circle).
+        circles = self._near_circles(shapely.points(c), reach)
+        centres = [self.circle_centers[circles]]
+        radii = [self.circle_radii[circles] + R]
         polys, a, b = self._near_edges(c, reach)
         if len(a):
             near = point_segment_distance(c[None, :], a, b) < reach
@@ -243,13 +256,14 @@ class ClearanceField:
         )
         brk = np.unique(np.mod(angles, 2 * np.pi))
         if len(brk) == 0:
-            free = self._local_clearance(c[None, :] + rho * np.array([[1.0, 0.0]]), polys, a, b)[0] >= R - tol
+            probe = c[None, :] + rho * np.array([[1.0, 0.0]])
+            free = self._local_clearance(probe, polys, a, b, circles)[0] >= R - tol
             return np.array([[0.0, 2 * np.pi]]) if free else np.zeros((0, 2))
         lo = brk
         hi = np.append(brk[1:], brk[0] + 2 * np.pi)
         mid = 0.5 * (lo + hi)
         pts = c[None, :] + rho * np.stack([np.cos(mid), np.sin(mid)], axis=1)
-        free = self._local_clearance(pts, polys, a, b) >= R - tol
+        free = self._local_clearance(pts, polys, a, b, circles) >= R - tol
         if free.all():
             return np.array([[0.0, 2 * np.pi]])
         # Merge runs of free pieces, cyclically, starting after a blocked piece.

@@ -9,6 +9,7 @@ a shortest path never bends at a reflex corner.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -27,6 +28,7 @@ __all__ = [
     "dangerous_gaps",
     "merge_polygons",
     "raw_obstacle_geometry",
+    "raw_polygons",
 ]
 
 #: Polygon resolution used when a circle obstacle must become a shapely polygon (drawing and the
@@ -59,6 +61,38 @@ def merge_polygons(world: World) -> tuple[Polygon, ...]:
     return tuple(shapely.orient_polygons(parts, exterior_cw=False).tolist())
 
 
+def raw_polygons(world: World) -> NDArray[np.object_]:
+    """The polygon obstacles as valid shapely polygons, material on the left of every ring.
+
+    No union (unlike :func:`merge_polygons`): built in O(V) vectorised calls, it is what the planner
+    uses. Distances to the raw polygons equal distances to their union, and every convex corner of
+    the union is a convex corner of a raw polygon (docs/planner.md, "Scaling"), so nothing is lost.
+    A self-intersecting polygon is split into valid parts by ``make_valid``.
+
+    >>> from turnpath_hil.world import Bounds
+    >>> a = PolygonObstacle(((0, 0), (1, 0), (1, 1), (0, 1)))
+    >>> b = PolygonObstacle(((0.5, 0), (2, 0), (2, 1), (0.5, 1)))
+    >>> [round(p.area, 6) for p in raw_polygons(World(Bounds(-5, -5, 5, 5), (a, b)))]
+    [1.0, 1.5]
+    """
+    shapes = [o.points for o in world.obstacles if isinstance(o, PolygonObstacle)]
+    if not shapes:
+        return np.empty(0, dtype=object)
+    counts = np.fromiter(map(len, shapes), dtype=np.int64, count=len(shapes))
+    flat = itertools.chain.from_iterable(itertools.chain.from_iterable(shapes))
+    coords = np.fromiter(flat, dtype=float, count=2 * int(counts.sum())).reshape(-1, 2)
+    index = np.repeat(np.arange(len(shapes)), counts)
+    polys = shapely.polygons(shapely.linearrings(coords, indices=index))
+    bad = ~shapely.is_valid(polys)
+    if bad.any():
+        polys[bad] = shapely.make_valid(polys[bad])
+        # make_valid may return multi-parts or collections (with stray lines): flatten fully.
+        while (multi := np.isin(shapely.get_type_id(polys), (4, 6, 7))).any():
+            polys = np.concatenate([polys[~multi], shapely.get_parts(polys[multi])])
+        polys = polys[(shapely.get_type_id(polys) == 3) & (shapely.area(polys) > 0)]
+    return shapely.orient_polygons(polys, exterior_cw=False)
+
+
 @dataclass(frozen=True)
 class DangerCircles:
     """Danger circles of §4.2: radius R around every convex corner, radius r + R around circles.
@@ -85,7 +119,7 @@ def _convex_corners(polygons: tuple[Polygon, ...], eps: float) -> NDArray[np.flo
     Rows ``(x, y, cone_start, cone_sweep)``: the cone is the counter-clockwise range between the
     outward normals of the two edges that meet at the corner.
     """
-    rings = shapely.get_rings(np.asarray(polygons, dtype=object))
+    rings = shapely.get_rings(np.asarray(polygons, dtype=object).reshape(-1))
     coords, ring = shapely.get_coordinates(rings, return_index=True)
     # Drop each ring's closing point.
     last = np.append(ring[1:] != ring[:-1], True)
@@ -112,9 +146,9 @@ def _convex_corners(polygons: tuple[Polygon, ...], eps: float) -> NDArray[np.flo
 
 
 def danger_circles(
-    merged: tuple[Polygon, ...], circles: tuple[CircleObstacle, ...], R: float
+    merged: tuple[Polygon, ...] | NDArray[np.object_], circles: tuple[CircleObstacle, ...], R: float
 ) -> DangerCircles:
-    """Danger circles of the merged polygons' convex corners and of the circle obstacles.
+    """Danger circles of the (merged or raw, oriented) polygons' convex corners and of the circles.
 
     Holes count too: oriented polygons have clockwise holes, so the material is on their left.
 
@@ -123,10 +157,12 @@ def danger_circles(
     >>> len(dc), round(float(dc.cone_sweep[0]), 6)
     (4, 1.570796)
     """
-    c = _convex_corners(merged, 1e-12) if merged else np.zeros((0, 4))
+    c = _convex_corners(merged, 1e-12) if len(merged) else np.zeros((0, 4))
     blocks = [np.column_stack([c[:, :2], np.full(len(c), R), c[:, 2:], np.ones(len(c))])]
-    for disc in circles:
-        blocks.append(np.array([[disc.center[0], disc.center[1], disc.radius + R, 0.0, 2 * math.pi, 0.0]]))
+    if circles:
+        disc = np.array([(d.center[0], d.center[1], d.radius + R) for d in circles], dtype=float)
+        ones = np.ones(len(circles))
+        blocks.append(np.column_stack([disc, 0.0 * ones, 2 * math.pi * ones, 0.0 * ones]))
     arr = np.concatenate(blocks)
     return DangerCircles(
         centers=arr[:, :2].copy(),

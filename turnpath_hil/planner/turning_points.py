@@ -22,6 +22,7 @@ Paper → code:
 
 from __future__ import annotations
 
+import collections
 import functools
 import heapq
 import itertools
@@ -42,10 +43,10 @@ from turnpath_hil.geometry import (
     ccw_delta,
     danger_circles,
     directed_tangents,
-    merge_polygons,
     raw_obstacle_geometry,
 )
-from turnpath_hil.geometry.obstacles import free_component_of
+from turnpath_hil.geometry.obstacles import free_component_of, raw_polygons
+from turnpath_hil.geometry.visibility import BlockerIndex
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath, Segment
 from turnpath_hil.world import CircleObstacle, World
 
@@ -85,30 +86,76 @@ def _in_cone(
 class PreparedWorld:
     """Everything about (world, R) that does not depend on start and goal, built once and reused.
 
-    Caches (filled lazily, shared by all queries): the free arcs of each danger circle and the legs
-    leaving each (circle, orientation). A planner service keeps one per world.
+    Built at once (O(V) vectorised, enough for the straight-line test and the end-point checks):
+    the raw polygons and the :class:`ClearanceField` with its STRtrees. Built when a search first
+    needs them: the danger circles, their STRtree and the blocker index of
+    :mod:`turnpath_hil.geometry.visibility`. Filled per circle the search reaches (shared by all
+    later queries): its free arcs and its clear legs. ``exhaustive=True`` offers every circle as a
+    leg target, as before the visibility bound (a test oracle and the benchmark's "before").
     """
 
-    def __init__(self, world: World, R: float) -> None:
+    def __init__(self, world: World, R: float, exhaustive: bool = False) -> None:
         if not R > 0:
             raise ValueError(f"safety_radius must be > 0, got {R}")
         t0 = time.perf_counter()
         self.world = world
         self.R = float(R)
-        self.merged = merge_polygons(world)
+        self.exhaustive = exhaustive
+        self.polygons = raw_polygons(world)
         self.circle_obstacles = tuple(o for o in world.obstacles if isinstance(o, CircleObstacle))
-        self.circles: DangerCircles = danger_circles(self.merged, self.circle_obstacles, self.R)
         self.field = ClearanceField(
             world.bounds,
-            self.merged,
+            self.polygons,
             np.array([c.center for c in self.circle_obstacles], dtype=float).reshape(-1, 2),
             np.array([c.radius for c in self.circle_obstacles], dtype=float),
         )
         self._free: dict[int, NDArray[np.float64]] = {}
         self._out: dict[tuple[int, int], _OutEdges] = {}
-        self._clear: dict[tuple[int, int, int, int], bool] = {}
         self._raw_free: shapely.Geometry | None = None
         self.prepare_ms = (time.perf_counter() - t0) * 1e3
+
+    @functools.cached_property
+    def circles(self) -> DangerCircles:
+        """§4.2: danger circles at every convex corner of the raw polygons and around every circle."""
+        return danger_circles(self.polygons, self.circle_obstacles, self.R)
+
+    @functools.cached_property
+    def _circle_tree(self) -> shapely.STRtree:
+        return shapely.STRtree(shapely.points(self.circles.centers))
+
+    @functools.cached_property
+    def _rho_max(self) -> float:
+        return float(self.circles.radii.max()) if len(self.circles) else 0.0
+
+    @functools.cached_property
+    def blockers(self) -> BlockerIndex:
+        """Open discs no leg may enter: radius R at every polygon vertex, r + R around circles."""
+        f = self.field
+        return BlockerIndex(
+            self.world.bounds,
+            np.concatenate([f.edge_a, f.circle_centers]),
+            np.concatenate([np.full(len(f.edge_a), self.R), f.circle_radii + self.R]),
+            self.R,
+        )
+
+    def _targets(
+        self, center: NDArray[np.float64], rho: float, orient: int
+    ) -> tuple[NDArray[np.int64], float]:
+        """Circles that a clear leg leaving (center, rho, orient) may reach, and the legs' length bound.
+
+        Exact: a longer leg enters a blocker or leaves the box (:meth:`BlockerIndex.tangent_reach`),
+        and a circle farther than ``reach + rho + rho_j`` cannot be touched by a shorter one.
+        """
+        n = len(self.circles)
+        if self.exhaustive or n == 0:
+            return np.arange(n), math.inf
+        reach = self.blockers.tangent_reach((float(center[0]), float(center[1])), rho, orient)
+        if not math.isfinite(reach):
+            return np.arange(n), math.inf
+        near = self._circle_tree.query(
+            shapely.points(center), predicate="dwithin", distance=reach + rho + self._rho_max
+        )
+        return np.sort(near), reach
 
     # -- §4.2: free parts of the danger circles ------------------------------------------------
     def free_arcs(self, i: int) -> NDArray[np.float64]:
@@ -135,24 +182,33 @@ class PreparedWorld:
 
     # -- §4.4.2: legs between turning points -------------------------------------------------
     def out_edges(self, i: int, orient: int) -> _OutEdges:
+        """The clear legs leaving circle i with winding ``orient`` (tangent, in both cones, checked).
+
+        Only the circles within the visibility bound are candidates (:meth:`_targets`), and the
+        surviving legs are collision-checked in one vectorised call, so each (circle, winding)
+        costs O(local) once, whatever the size of the world.
+        """
         key = (i, orient)
         cached = self._out.get(key)
         if cached is not None:
             return cached
         dc = self.circles
-        n = len(dc)
-        j = np.concatenate([np.arange(n), np.arange(n)])
-        o2 = np.concatenate([np.ones(n, dtype=np.int64), -np.ones(n, dtype=np.int64)])
-        keep = j != i
-        j, o2 = j[keep], o2[keep]
         ci = dc.centers[i]
+        near, reach = self._targets(ci, float(dc.radii[i]), orient)
+        near = near[near != i]
+        m = len(near)
+        j = np.concatenate([near, near])
+        o2 = np.concatenate([np.ones(m, dtype=np.int64), -np.ones(m, dtype=np.int64)])
         t1, t2, ok = directed_tangents(ci[None, :], orient * dc.radii[i], dc.centers[j], o2 * dc.radii[j])
         dep = np.arctan2(t1[:, 1] - ci[1], t1[:, 0] - ci[0])
         arr = np.arctan2(t2[:, 1] - dc.centers[j, 1], t2[:, 0] - dc.centers[j, 0])
         ok &= _in_cone(dep, dc.cone_start[i], dc.cone_sweep[i])
         ok &= _in_cone(arr, dc.cone_start[j], dc.cone_sweep[j])
+        seg = t2 - t1
+        length = np.hypot(seg[:, 0], seg[:, 1])
+        ok &= length <= reach * (1 + 1e-12) + 1e-12
         idx = np.flatnonzero(ok)
-        seg = t2[idx] - t1[idx]
+        idx = idx[self.field.segments_clear(t1[idx], t2[idx], self.R, TOL)]
         edges = _OutEdges(
             target=j[idx],
             target_orient=o2[idx],
@@ -160,42 +216,38 @@ class PreparedWorld:
             arrive_angle=arr[idx],
             depart_point=t1[idx],
             arrive_point=t2[idx],
-            length=np.hypot(seg[:, 0], seg[:, 1]),
+            length=length[idx],
         )
         self._out[key] = edges
         return edges
 
-    def leg_clear(self, key: tuple[int, int, int, int], a: Point, b: Point) -> bool:
-        """Collision check of the circle-to-circle leg ``key``, cached (it depends on the world only)."""
-        ok = self._clear.get(key)
-        if ok is None:
-            ok = self.field.segment_clear(a, b, self.R, TOL)
-            self._clear[key] = ok
-        return ok
-
     def point_legs(self, p: NDArray[np.float64], towards: bool) -> tuple[NDArray[np.float64], ...]:
-        """Legs between the point ``p`` and every danger circle (both orientations).
+        """Legs between the point ``p`` and the danger circles it may see (both orientations).
 
-        ``towards=True``: from p to the circles (start legs); False: from the circles to p (goal legs).
+        ``towards=True``: from p to the circles (start legs); False: from the circles to p (goal legs;
+        reversed, they are rays from p too, so one visibility bound serves both).
         Returns (circle, orientation, angle on circle, tangent point, length) arrays of the candidate
-        legs (tangent and in the corner's cone; not yet collision-checked).
+        legs (tangent, in the corner's cone and within the bound; not yet collision-checked).
         """
         dc = self.circles
-        n = len(dc)
-        j = np.concatenate([np.arange(n), np.arange(n)])
-        o = np.concatenate([np.ones(n, dtype=np.int64), -np.ones(n, dtype=np.int64)])
-        if n == 0:
+        near, reach = self._targets(p, 0.0, 1)
+        m = len(near)
+        if m == 0:
             empty = np.zeros(0)
             return empty.astype(np.int64), empty.astype(np.int64), empty, np.zeros((0, 2)), empty
+        j = np.concatenate([near, near])
+        o = np.concatenate([np.ones(m, dtype=np.int64), -np.ones(m, dtype=np.int64)])
         if towards:
             _, t, ok = directed_tangents(p[None, :], 0.0, dc.centers[j], o * dc.radii[j])
         else:
             t, _, ok = directed_tangents(dc.centers[j], o * dc.radii[j], p[None, :], 0.0)
         ang = np.arctan2(t[:, 1] - dc.centers[j, 1], t[:, 0] - dc.centers[j, 0])
         ok &= _in_cone(ang, dc.cone_start[j], dc.cone_sweep[j])
+        seg = t - p[None, :]
+        length = np.hypot(seg[:, 0], seg[:, 1])
+        ok &= length <= reach * (1 + 1e-12) + 1e-12
         idx = np.flatnonzero(ok)
-        seg = t[idx] - p[None, :]
-        return j[idx], o[idx], ang[idx], t[idx], np.hypot(seg[:, 0], seg[:, 1])
+        return j[idx], o[idx], ang[idx], t[idx], length[idx]
 
     # -- "no path": why -------------------------------------------------------------------------
     def raw_free_space(self) -> shapely.Geometry:
@@ -206,15 +258,34 @@ class PreparedWorld:
         return self._raw_free
 
 
-@functools.lru_cache(maxsize=16)
+#: The last few worlds prepared, by identity first (hashing a world of 10^5 obstacles costs more
+#: than the straight-line query), then by equality (World is frozen and hashable).
+_PREPARED: collections.OrderedDict[tuple[int, float], tuple[World, PreparedWorld]] = collections.OrderedDict()
+_PREPARED_MAX = 16
+
+
 def prepare(world: World, safety_radius: float) -> PreparedWorld:
-    """The per-world, per-R structures, cached (World is frozen and hashable).
+    """The per-world, per-R structures, cached (the last 16 worlds).
 
     >>> from turnpath_hil.world import Bounds
     >>> prepare(World(Bounds(0, 0, 3, 3)), 0.2) is prepare(World(Bounds(0, 0, 3, 3)), 0.2)
     True
     """
-    return PreparedWorld(world, safety_radius)
+    R = float(safety_radius)
+    hit = _PREPARED.get((id(world), R))
+    if hit is not None and hit[0] is world:
+        _PREPARED.move_to_end((id(world), R))
+        return hit[1]
+    return _prepare_equal(world, R)
+
+
+@functools.lru_cache(maxsize=_PREPARED_MAX)
+def _prepare_equal(world: World, R: float) -> PreparedWorld:
+    pw = PreparedWorld(world, R)
+    _PREPARED[(id(world), R)] = (world, pw)
+    while len(_PREPARED) > _PREPARED_MAX:
+        _PREPARED.popitem(last=False)
+    return pw
 
 
 # Node keys: (pred circle, pred orient, circle, orient) name the leg that arrives at the node;
@@ -301,12 +372,8 @@ def _search(
         if key[2] == -2:
             log.debug("A*: goal after %d expansions", expansions)
             return nodes, key
-        # Lazy collision check of the leg that reaches this node.
-        if key[0] >= 0:
-            ok = pw.leg_clear(key, node.depart_point, node.arrive_point)
-        else:
-            ok = pw.field.segment_clear(node.depart_point, node.arrive_point, pw.R, TOL)
-        if not ok:
+        # Lazy collision check of a start leg (legs between circles are checked by out_edges).
+        if key[0] < 0 and not pw.field.segment_clear(node.depart_point, node.arrive_point, pw.R, TOL):
             continue
         expansions += 1
         i, oi = node.circle, node.orient

@@ -1,0 +1,149 @@
+"""How far a tangent leg can reach: a sub-linear bound that keeps the planner exact at scale.
+
+A leg that leaves a danger circle (centre c, radius ρ, winding o) runs along a tangent ray
+``t(φ) + λ u(φ)`` with ``t(φ) = c + ρ e(φ)`` and ``u(φ) = o e(φ + π/2)``; from a point (ρ = 0) the
+rays go in every direction. A *blocker* is an open disc that no leg may enter: the disc of radius R
+around any polygon vertex, the disc of radius r + R around a circle obstacle. For one blocker
+(q, s) at distance d from c, the rays that meet it in front of their start (foot of q at λ >= 0)
+form one interval of φ, and such a ray enters it before λ = d. Outside the shrunk box (a wall moved
+in by R) no leg may go either; a wall's rays form an interval too.
+
+:func:`tangent_reach` grows a radius ``reach`` (doubling) until the intervals of the blockers within
+``reach`` of c, plus the walls reached within ``reach``, cover the whole circle of φ: then every leg
+longer than ``reach`` enters a blocker or leaves the box, so it cannot be clear, and only danger
+circles within ``reach + ρ + ρ_j`` of c need to be looked at. The claim "blocked" is only made
+where it is true (blocker radii shrunk by :data:`SHRINK`), so the bound is exact, never a guess; it
+is merely loose where blockers are sparse (then it grows to the box diagonal: every circle).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from turnpath_hil.world import Bounds
+
+__all__ = ["BlockerIndex", "covers_circle", "tangent_ray_intervals"]
+
+TWO_PI = 2.0 * math.pi
+#: Blocker radii are shrunk by this much [m], so that a ray called blocked really comes closer
+#: than R - 1e-9 (the planner's tolerance) to an obstacle.
+SHRINK = 1e-7
+
+
+def tangent_ray_intervals(
+    center: tuple[float, float], rho: float, orient: int, q: NDArray[np.float64], s: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Intervals ``[lo, hi]`` of φ whose tangent ray meets the disc (q_k, s_k) in front of its start.
+
+    With q - c = d e(β): the ray's line is at signed distance ``d cos(φ - β) - ρ`` from q, and q's
+    foot lies at ``λ = o d sin(β - φ)``; both conditions together give one interval per disc.
+
+    >>> lo, hi = tangent_ray_intervals((0.0, 0.0), 0.0, 1, np.array([[2.0, 0.0]]), np.array([1.0]))
+    >>> [round(float(x + math.pi / 2), 4) for x in (lo[0], hi[0])]  # rays within ±30° of +x
+    [-0.5236, 0.5236]
+    """
+    dv = q - np.asarray(center, dtype=float)[None, :]
+    d = np.hypot(dv[:, 0], dv[:, 1])
+    beta = np.arctan2(dv[:, 1], dv[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a_lo = np.arccos(np.clip(np.where(d > 0, (rho - s) / d, -1.0), -1.0, 1.0))
+        a_hi = np.arccos(np.clip(np.where(d > 0, (rho + s) / d, 1.0), -1.0, 1.0))
+    if orient > 0:
+        return beta - a_lo, beta - a_hi
+    return beta + a_hi, beta + a_lo
+
+
+def _wall_intervals(
+    center: tuple[float, float], rho: float, orient: int, bounds: Bounds, R: float, reach: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """φ whose tangent ray is sure to leave the box shrunk by R before ``λ = reach``.
+
+    A ray leaves through the wall with outward normal n = e(ν) at ``λ <= (w - n·c + ρ) / (n·u)``,
+    so ``n·u >= k = (w - n·c + ρ) / reach`` is enough; ``n·u = o cos(φ + o π/2 - ν)``.
+    """
+    cx, cy = center
+    walls = (  # (ν, w - n·c)
+        (math.pi, cx - (bounds.xmin + R)),
+        (0.0, bounds.xmax - R - cx),
+        (-math.pi / 2, cy - (bounds.ymin + R)),
+        (math.pi / 2, bounds.ymax - R - cy),
+    )
+    lo, hi = [], []
+    for nu, gap in walls:
+        k = max((gap + rho) / reach, 1e-12)
+        if k >= 1.0:
+            continue
+        mid = nu - orient * math.pi / 2
+        half = math.acos(k)
+        lo.append(mid - half)
+        hi.append(mid + half)
+    return np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+
+
+def covers_circle(lo: NDArray[np.float64], hi: NDArray[np.float64]) -> bool:
+    """True when the closed intervals ``[lo_k, hi_k]`` (any real angles) cover the whole circle.
+
+    >>> covers_circle(np.array([0.0, 3.0]), np.array([3.5, 6.5]))
+    True
+    >>> covers_circle(np.array([0.0, 3.0]), np.array([2.9, 6.5]))
+    False
+    """
+    width = hi - lo
+    keep = width >= 0
+    lo, width = lo[keep], width[keep]
+    if len(lo) == 0:
+        return False
+    if width.max() >= TWO_PI:
+        return True
+    lo = np.mod(lo, TWO_PI)
+    hi = lo + width
+    wrap = hi > TWO_PI
+    lo = np.concatenate([lo, lo[wrap] - TWO_PI])
+    hi = np.concatenate([hi, hi[wrap] - TWO_PI])
+    order = np.argsort(lo, kind="stable")
+    lo, hi = lo[order], hi[order]
+    reach = np.maximum.accumulate(hi)
+    return bool(lo[0] <= 0.0 and (lo[1:] <= reach[:-1]).all() and reach[-1] >= TWO_PI)
+
+
+class BlockerIndex:
+    """The blockers of one world (vertex discs, inflated circle obstacles) in an STRtree.
+
+    >>> idx = BlockerIndex(Bounds(0, 0, 10, 10), np.array([[5.0, 5.0]]), np.array([0.3]), 0.2)
+    >>> round(idx.tangent_reach((1.0, 1.0), 0.0, 1), 3)  # open box: the walls bound every ray
+    14.142
+    """
+
+    def __init__(self, bounds: Bounds, centers: NDArray[np.float64], radii: NDArray[np.float64], R: float):
+        self.bounds = bounds
+        self.R = float(R)
+        self.centers = np.asarray(centers, dtype=float).reshape(-1, 2)
+        self.radii = np.maximum(np.asarray(radii, dtype=float).reshape(-1) - SHRINK, 0.0)
+        self.tree = shapely.STRtree(shapely.points(self.centers)) if len(self.radii) else None
+        self.diagonal = math.hypot(bounds.width, bounds.height)
+        spacing = math.sqrt(bounds.width * bounds.height / max(len(self.radii), 1))
+        #: First radius tried: a few mean blocker spacings (at least 4R).
+        self.first_reach = min(max(4.0 * self.R, 4.0 * spacing), self.diagonal)
+
+    def tangent_reach(self, center: tuple[float, float], rho: float, orient: int) -> float:
+        """A length no clear leg leaving (center, rho) with winding ``orient`` exceeds [m].
+
+        ``math.inf`` when even the box diagonal does not close every direction (then the box
+        bounds the legs anyway).
+        """
+        reach = self.first_reach
+        while True:
+            wlo, whi = _wall_intervals(center, rho, orient, self.bounds, self.R, reach)
+            if self.tree is not None:
+                near = self.tree.query(shapely.points(center), predicate="dwithin", distance=reach)
+                blo, bhi = tangent_ray_intervals(center, rho, orient, self.centers[near], self.radii[near])
+                wlo, whi = np.concatenate([wlo, blo]), np.concatenate([whi, bhi])
+            if covers_circle(wlo, whi):
+                return reach
+            if reach >= 2.0 * self.diagonal:
+                return math.inf
+            reach *= 2.0
