@@ -24,9 +24,10 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from turnpath_hil.geometry.clearance import point_segment_distance
 from turnpath_hil.world import Bounds
 
-__all__ = ["BlockerIndex", "covers_circle", "tangent_ray_intervals"]
+__all__ = ["BINS", "BlockerIndex", "bin_of", "covers_circle", "tangent_ray_intervals"]
 
 TWO_PI = 2.0 * math.pi
 #: Blocker radii are shrunk by this much [m], so that a ray called blocked really comes closer
@@ -49,12 +50,16 @@ def tangent_ray_intervals(
     dv = q - np.asarray(center, dtype=float)[None, :]
     d = np.hypot(dv[:, 0], dv[:, 1])
     beta = np.arctan2(dv[:, 1], dv[:, 0])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a_lo = np.arccos(np.clip(np.where(d > 0, (rho - s) / d, -1.0), -1.0, 1.0))
-        a_hi = np.arccos(np.clip(np.where(d > 0, (rho + s) / d, 1.0), -1.0, 1.0))
-    if orient > 0:
-        return beta - a_lo, beta - a_hi
-    return beta + a_hi, beta + a_lo
+    safe_d = np.where(d > 0, d, 1.0)
+    a_lo = np.arccos(np.clip((rho - s) / safe_d, -1.0, 1.0))
+    a_hi = np.arccos(np.clip((rho + s) / safe_d, -1.0, 1.0))
+    lo, hi = (beta - a_lo, beta - a_hi) if orient > 0 else (beta + a_hi, beta + a_lo)
+    # A disc centred on c is at distance ρ from every tangent line: it blocks all of them if ρ < s,
+    # none otherwise (a corner's own disc, and the copies of that vertex in other polygons).
+    centred = d == 0
+    lo = np.where(centred, 0.0, lo)
+    hi = np.where(centred, np.where(s > rho, TWO_PI, -1.0), hi)
+    return lo, hi
 
 
 def _wall_intervals(
@@ -110,6 +115,38 @@ def covers_circle(lo: NDArray[np.float64], hi: NDArray[np.float64]) -> bool:
     return bool(lo[0] <= 0.0 and (lo[1:] <= reach[:-1]).all() and reach[-1] >= TWO_PI)
 
 
+#: Angular bins of :meth:`BlockerIndex.direction_bound`.
+BINS = 1024
+
+
+def _bin_bound(
+    lo: NDArray[np.float64], hi: NDArray[np.float64], dist: NDArray[np.float64], reach: float
+) -> NDArray[np.float64]:
+    """Per bin, the smallest ``dist`` of an interval that contains the whole bin (else ``reach``).
+
+    >>> h = _bin_bound(np.array([0.0]), np.array([math.pi]), np.array([2.0]), 5.0)
+    >>> float(h[0]), float(h[BINS // 2 - 1]), float(h[BINS // 2])
+    (2.0, 2.0, 5.0)
+    """
+    step = TWO_PI / BINS
+    width = hi - lo
+    start = np.mod(lo, TWO_PI)
+    first = np.ceil(start / step).astype(np.int64)
+    last = np.floor((start + np.minimum(width, TWO_PI)) / step).astype(np.int64) - 1
+    count = np.where(width > 0, np.maximum(last - first + 1, 0), 0)
+    h = np.full(BINS, reach)
+    if count.sum():
+        offs = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        cells = (np.repeat(first, count) + offs) % BINS
+        np.minimum.at(h, cells, np.repeat(dist, count))
+    return h
+
+
+def bin_of(phi: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The bin of :meth:`BlockerIndex.direction_bound` that holds the angle φ."""
+    return np.floor(np.mod(phi, TWO_PI) / (TWO_PI / BINS)).astype(np.int64) % BINS
+
+
 class BlockerIndex:
     """The blockers of one world (vertex discs, inflated circle obstacles) in an STRtree.
 
@@ -132,18 +169,55 @@ class BlockerIndex:
     def tangent_reach(self, center: tuple[float, float], rho: float, orient: int) -> float:
         """A length no clear leg leaving (center, rho) with winding ``orient`` exceeds [m].
 
-        ``math.inf`` when even the box diagonal does not close every direction (then the box
-        bounds the legs anyway).
+        ``math.inf`` when even twice the box diagonal does not close every direction (then the
+        box bounds the legs anyway).
+        """
+        return self.reach_and_blockers(center, rho, orient)[0]
+
+    def reach_and_blockers(
+        self, center: tuple[float, float], rho: float, orient: int
+    ) -> tuple[float, NDArray[np.int64]]:
+        """:meth:`tangent_reach` and the blockers within it (indices), for :meth:`blocked`."""
+        reach, near, _ = self.direction_bound(center, rho, orient)
+        return reach, near
+
+    def direction_bound(
+        self, center: tuple[float, float], rho: float, orient: int
+    ) -> tuple[float, NDArray[np.int64], NDArray[np.float64]]:
+        """``(reach, blockers within it, H)``: ``H[k]`` bounds the length of a clear leg whose
+        tangent angle φ lies in bin k (``[k, k + 1] * 2π / BINS``).
+
+        A bin lying wholly inside the interval of a blocker at distance d from c gets ``H <= d``
+        (such a ray enters the blocker before its foot, at λ <= d), inside a wall's interval
+        ``H <= reach``; a leg longer than its bin's H cannot be clear.
         """
         reach = self.first_reach
+        none = np.zeros(0, dtype=np.int64)
+        c = np.asarray(center, dtype=float)
         while True:
             wlo, whi = _wall_intervals(center, rho, orient, self.bounds, self.R, reach)
+            lo, hi, dist = wlo, whi, np.full(len(wlo), reach)
+            near = none
             if self.tree is not None:
                 near = self.tree.query(shapely.points(center), predicate="dwithin", distance=reach)
-                blo, bhi = tangent_ray_intervals(center, rho, orient, self.centers[near], self.radii[near])
-                wlo, whi = np.concatenate([wlo, blo]), np.concatenate([whi, bhi])
-            if covers_circle(wlo, whi):
-                return reach
+                q = self.centers[near]
+                blo, bhi = tangent_ray_intervals(center, rho, orient, q, self.radii[near])
+                lo, hi = np.concatenate([lo, blo]), np.concatenate([hi, bhi])
+                dist = np.concatenate([dist, np.hypot(q[:, 0] - c[0], q[:, 1] - c[1])])
+            if covers_circle(lo, hi):
+                return reach, near, _bin_bound(lo, hi, dist, reach)
             if reach >= 2.0 * self.diagonal:
-                return math.inf
+                return math.inf, near, np.full(BINS, math.inf)
             reach *= 2.0
+
+    def blocked(
+        self, a: NDArray[np.float64], b: NDArray[np.float64], which: NDArray[np.int64]
+    ) -> NDArray[np.bool_]:
+        """True where segment a[k]-b[k] enters one of the blockers ``which``: surely not clear.
+
+        A cheap numpy pre-filter before the exact (GEOS) check; False proves nothing.
+        """
+        if len(which) == 0 or len(a) == 0:
+            return np.zeros(len(a), dtype=bool)
+        d = point_segment_distance(self.centers[which][None, :, :], a[:, None, :], b[:, None, :])
+        return (d < self.radii[which][None, :]).any(axis=1)

@@ -46,7 +46,7 @@ from turnpath_hil.geometry import (
     raw_obstacle_geometry,
 )
 from turnpath_hil.geometry.obstacles import free_component_of, raw_polygons
-from turnpath_hil.geometry.visibility import BlockerIndex
+from turnpath_hil.geometry.visibility import BINS, BlockerIndex, bin_of
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath, Segment
 from turnpath_hil.world import CircleObstacle, World
 
@@ -140,22 +140,25 @@ class PreparedWorld:
 
     def _targets(
         self, center: NDArray[np.float64], rho: float, orient: int
-    ) -> tuple[NDArray[np.int64], float]:
-        """Circles that a clear leg leaving (center, rho, orient) may reach, and the legs' length bound.
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
+        """Circles that a clear leg leaving (center, rho, orient) may reach, the legs' length bound
+        per tangent-angle bin, and the blockers within reach (for :meth:`BlockerIndex.blocked`).
 
-        Exact: a longer leg enters a blocker or leaves the box (:meth:`BlockerIndex.tangent_reach`),
-        and a circle farther than ``reach + rho + rho_j`` cannot be touched by a shorter one.
+        Exact: a longer leg enters a blocker or leaves the box (:meth:`BlockerIndex.direction_bound`),
+        and a circle farther than ``max(H) + rho + rho_j`` cannot be touched by a shorter one.
         """
         n = len(self.circles)
+        none = np.zeros(0, dtype=np.int64)
         if self.exhaustive or n == 0:
-            return np.arange(n), math.inf
-        reach = self.blockers.tangent_reach((float(center[0]), float(center[1])), rho, orient)
+            return np.arange(n), np.full(BINS, math.inf), none
+        c = (float(center[0]), float(center[1]))
+        reach, blockers, bound = self.blockers.direction_bound(c, rho, orient)
         if not math.isfinite(reach):
-            return np.arange(n), math.inf
+            return np.arange(n), bound, none
         near = self._circle_tree.query(
-            shapely.points(center), predicate="dwithin", distance=reach + rho + self._rho_max
+            shapely.points(center), predicate="dwithin", distance=float(bound.max()) + rho + self._rho_max
         )
-        return np.sort(near), reach
+        return np.sort(near), bound, blockers
 
     # -- §4.2: free parts of the danger circles ------------------------------------------------
     def free_arcs(self, i: int) -> NDArray[np.float64]:
@@ -194,7 +197,7 @@ class PreparedWorld:
             return cached
         dc = self.circles
         ci = dc.centers[i]
-        near, reach = self._targets(ci, float(dc.radii[i]), orient)
+        near, bound, _ = self._targets(ci, float(dc.radii[i]), orient)
         near = near[near != i]
         m = len(near)
         j = np.concatenate([near, near])
@@ -206,7 +209,7 @@ class PreparedWorld:
         ok &= _in_cone(arr, dc.cone_start[j], dc.cone_sweep[j])
         seg = t2 - t1
         length = np.hypot(seg[:, 0], seg[:, 1])
-        ok &= length <= reach * (1 + 1e-12) + 1e-12
+        ok &= length <= bound[bin_of(dep)] * (1 + 1e-12) + 1e-12
         idx = np.flatnonzero(ok)
         idx = idx[self.field.segments_clear(t1[idx], t2[idx], self.R, TOL)]
         edges = _OutEdges(
@@ -230,7 +233,7 @@ class PreparedWorld:
         legs (tangent, in the corner's cone and within the bound; not yet collision-checked).
         """
         dc = self.circles
-        near, reach = self._targets(p, 0.0, 1)
+        near, bound, blockers = self._targets(p, 0.0, 1)
         m = len(near)
         if m == 0:
             empty = np.zeros(0)
@@ -245,8 +248,11 @@ class PreparedWorld:
         ok &= _in_cone(ang, dc.cone_start[j], dc.cone_sweep[j])
         seg = t - p[None, :]
         length = np.hypot(seg[:, 0], seg[:, 1])
-        ok &= length <= reach * (1 + 1e-12) + 1e-12
+        # Seen from p both kinds are rays leaving p (u = e(φ + π/2) for winding +1).
+        phi = np.arctan2(seg[:, 1], seg[:, 0]) - np.pi / 2
+        ok &= length <= bound[bin_of(phi)] * (1 + 1e-12) + 1e-12
         idx = np.flatnonzero(ok)
+        idx = idx[~self.blockers.blocked(np.broadcast_to(p, t[idx].shape), t[idx], blockers)]
         return j[idx], o[idx], ang[idx], t[idx], length[idx]
 
     # -- "no path": why -------------------------------------------------------------------------
