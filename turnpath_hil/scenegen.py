@@ -13,7 +13,7 @@ import yaml
 
 from turnpath_hil.world import Bounds, CircleObstacle, Obstacle, PolygonObstacle, World
 
-__all__ = ["random_polygon", "random_world", "scenario_dict", "write_scenario"]
+__all__ = ["random_polygon", "random_triangles", "random_world", "scenario_dict", "write_scenario"]
 
 
 def random_polygon(
@@ -69,6 +69,36 @@ def random_world(
         else:
             obstacles.append(random_polygon(rng, center, r))
     return World(Bounds(0.0, 0.0, size_m, size_m), tuple(obstacles))
+
+
+def random_triangles(
+    rng: np.random.Generator,
+    n_obstacles: int,
+    size_m: float,
+    radius_m: float,
+    keep_free_segment: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    keep_free_radius_m: float = 0.5,
+) -> World:
+    """A square world of ``n_obstacles`` tiny random triangles, drawn vectorised (10^6 in seconds).
+
+    Triangles whose centre lies within ``keep_free_radius_m + radius_m`` of ``keep_free_segment``
+    are left out (so the world may hold fewer than asked): its two ends then see each other.
+
+    >>> w = random_triangles(np.random.default_rng(3), 100, 10.0, 0.05, ((1.0, 5.0), (9.0, 5.0)))
+    >>> w == random_triangles(np.random.default_rng(3), 100, 10.0, 0.05, ((1.0, 5.0), (9.0, 5.0)))
+    True
+    """
+    centre = rng.uniform(radius_m, size_m - radius_m, (n_obstacles, 2))
+    angle = rng.uniform(0, 2 * math.pi, (n_obstacles, 1)) + np.array([0.0, 2.1, 4.2])[None, :]
+    pts = np.round(centre[:, None, :] + radius_m * np.stack([np.cos(angle), np.sin(angle)], axis=2), 6)
+    if keep_free_segment is not None:
+        a, b = (np.asarray(p, dtype=float) for p in keep_free_segment)
+        ab = b - a
+        t = np.clip(((centre - a) @ ab) / float(ab @ ab), 0.0, 1.0)
+        d = np.hypot(*(centre - a - t[:, None] * ab).T)
+        pts = pts[d > keep_free_radius_m + radius_m]
+    obstacles = tuple(PolygonObstacle(tuple(map(tuple, tri))) for tri in pts.tolist())
+    return World(Bounds(0.0, 0.0, size_m, size_m), obstacles)
 
 
 def scenario_dict(

@@ -81,6 +81,9 @@ class ClearanceField:
             shapely.STRtree(shapely.points(self.circle_centers)) if len(self.circle_radii) else None
         )
         self._r_max = float(self.circle_radii.max()) if len(self.circle_radii) else 0.0
+        # Piece length for tree queries of long segments: a few mean obstacle spacings.
+        area = max(bounds.width * bounds.height, 1e-12)
+        self._piece = max(4.0 * math.sqrt(area / max(len(self.polygons), 1)), 1e-3)
 
     def _near_circles(self, geom: shapely.Geometry | NDArray[np.object_], reach: float) -> NDArray[np.int64]:
         """Circle obstacles whose rim may come within ``reach`` of ``geom`` (STRtree on centres).
@@ -122,10 +125,12 @@ class ClearanceField:
         b = np.asarray(b, dtype=float).reshape(-1, 2)
         best = np.minimum(self.wall_clearance(a), self.wall_clearance(b))
         if self.tree is not None and len(a):
-            lines = shapely.linestrings(np.stack([a, b], axis=1))
+            # In pieces (see segments_clear): the nearest-neighbour search of a long line is slow.
+            pa, pb, owner = _pieces(a, b, self._piece)
+            lines = shapely.linestrings(np.stack([pa, pb], axis=1))
             idx, dist = self.tree.query_nearest(lines, return_distance=True, all_matches=False)
             d = np.full(len(a), np.inf)
-            d[idx[0]] = dist
+            np.minimum.at(d, owner[idx[0]], dist)
             best = np.minimum(best, d)
         if len(self.circle_radii) and len(a):
             dc = point_segment_distance(self.circle_centers[None, :, :], a[:, None, :], b[:, None, :])
@@ -140,10 +145,13 @@ class ClearanceField:
         ok = (self.wall_clearance(a) >= limit) & (self.wall_clearance(b) >= limit)
         if self.tree is not None and ok.any():
             cand = np.flatnonzero(ok)
-            lines = shapely.linestrings(np.stack([a[cand], b[cand]], axis=1))
+            # Long segments go to the tree in pieces of at most PIECE_R * R: the tree prunes by
+            # bounding boxes, and a long diagonal's box would hold most of a big world.
+            pa, pb, owner = _pieces(a[cand], b[cand], max(PIECE_R * R, 1e-3))
+            lines = shapely.linestrings(np.stack([pa, pb], axis=1))
             hits = self.tree.query(lines, predicate="dwithin", distance=limit * (1 - 1e-12))
             # dwithin is "distance <= d"; scale down so that exactly-tangent lines stay free.
-            ok[cand[np.unique(hits[0])]] = False
+            ok[cand[np.unique(owner[hits[0]])]] = False
         if len(self.circle_radii) and ok.any():
             cand = np.flatnonzero(ok)
             lines = shapely.linestrings(np.stack([a[cand], b[cand]], axis=1))
@@ -286,6 +294,32 @@ class ClearanceField:
         res = np.asarray(out, dtype=float).reshape(-1, 2)
         shift = np.floor(res[:, 0] / (2 * np.pi)) * 2 * np.pi
         return res - shift[:, None]
+
+
+#: Longest piece [in units of R] a segment is cut into for the STRtree query.
+PIECE_R = 8.0
+
+
+def _pieces(
+    a: NDArray[np.float64], b: NDArray[np.float64], piece: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Segments a[k]-b[k] cut into equal pieces no longer than ``piece``; owner index per piece.
+
+    >>> pa, pb, owner = _pieces(np.array([[0.0, 0.0]]), np.array([[3.0, 0.0]]), 1.0)
+    >>> pa[:, 0].tolist(), pb[:, 0].tolist(), owner.tolist()
+    ([0.0, 1.0, 2.0], [1.0, 2.0, 3.0], [0, 0, 0])
+    """
+    length = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
+    count = np.maximum(np.ceil(length / piece), 1).astype(np.int64)
+    if count.max(initial=1) == 1:
+        return a, b, np.arange(len(a))
+    owner = np.repeat(np.arange(len(a)), count)
+    k = np.arange(len(owner)) - np.repeat(np.cumsum(count) - count, count)
+    n = count[owner]
+    d = b[owner] - a[owner]
+    pa = a[owner] + d * (k / n)[:, None]
+    pb = np.where((k + 1 == n)[:, None], b[owner], a[owner] + d * ((k + 1) / n)[:, None])
+    return pa, pb, owner
 
 
 def _scalar_point_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:

@@ -321,7 +321,6 @@ def _search(
     that pass their first obstacle on the left (turning clockwise around it) / on the right
     (counter-clockwise): the paper's two lists (§4.5); 0 = both.
     """
-    dc = pw.circles
     sp = (float(s[0]), float(s[1]))
     tp = (float(t[0]), float(t[1]))
     nodes: dict[Key, _Node] = {}
@@ -335,6 +334,7 @@ def _search(
         nodes[key] = _Node(-2, 0, 0.0, tp, None, 0.0, sp, float(np.hypot(*(t - s))))
         return nodes, key
 
+    dc = pw.circles  # built here, on the first query that needs turning points
     j, o, ang, pts, length = pw.point_legs(s, towards=True)
     if first_side:
         # Passing left of the first obstacle = keeping it on the right = turning clockwise (-1).
@@ -465,7 +465,6 @@ def _build_path(
     segments: list[Segment] = []
     turning: list[Point] = []
     pos = s
-    dc = pw.circles
     for k, node in enumerate(chain):
         if node.circle == -2:
             break
@@ -476,8 +475,8 @@ def _build_path(
         sweep_abs = float(
             ccw_delta(node.arrive_angle, depart) if node.orient > 0 else ccw_delta(depart, node.arrive_angle)
         )
-        c = (float(dc.centers[node.circle, 0]), float(dc.centers[node.circle, 1]))
-        rho = float(dc.radii[node.circle])
+        c = (float(pw.circles.centers[node.circle, 0]), float(pw.circles.centers[node.circle, 1]))
+        rho = float(pw.circles.radii[node.circle])
         if sweep_abs * rho > 1e-12:
             arc = ArcSegment(c, rho, node.arrive_angle, node.orient * sweep_abs)
             segments.append(arc)
