@@ -4,6 +4,7 @@ Run from the repository root::
 
     PYTHONPATH=. python bench/planner.py              # everything (about 5 minutes on 2 cores)
     PYTHONPATH=. python bench/planner.py --no-ompl    # skip OMPL
+    PYTHONPATH=. python bench/planner.py --scale      # only the scaling table (200..10,000, 650k line)
 
 Prints Markdown tables: one row per scenario family and planner, then planning time against
 obstacle count with the fitted growth exponent (log-log least squares). Timings are wall-clock on
@@ -16,8 +17,12 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
+import math
 import os
+import resource
 import statistics
+import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,7 +38,7 @@ from tests.planner._check import sampled_clearance  # noqa: E402
 from turnpath_hil.planner import NoPath, PlannedPath, plan, plan_reference  # noqa: E402
 from turnpath_hil.planner.turning_points import PreparedWorld  # noqa: E402
 from turnpath_hil.scenario import load_scenario  # noqa: E402
-from turnpath_hil.scenegen import random_world  # noqa: E402
+from turnpath_hil.scenegen import random_triangles, random_world  # noqa: E402
 from turnpath_hil.world import CircleObstacle, World  # noqa: E402
 
 SC = REPO / "scenarios"
@@ -278,6 +283,128 @@ def fit_exponent(ns: list[int], ts: list[float]) -> float:
     return float(np.polyfit(x, y, 1)[0])
 
 
+#: Scaling family: the issue's 2,000 random polygons in 20 x 20 m (5 per m², radii 0.05-0.15 m,
+#: 10 % circles, R = 0.2 m), other sizes at the same density (side 20 m * sqrt(n / 2000)).
+SCALE_SIZES = (200, 500, 1000, 2000, 5000, 10000)
+SCALE_DENSITY = 5.0  # obstacles per m²
+
+
+def scale_case(n: int, seed: int) -> Case:
+    side = math.sqrt(n / SCALE_DENSITY)
+    s, g = (0.5, side / 2), (side - 0.5, side / 2)
+    world = random_world(
+        np.random.default_rng(seed),
+        n,
+        size_m=side,
+        obstacle_radius_m=(0.05, 0.15),
+        circle_fraction=0.1,
+        keep_free=(s, g),
+        keep_free_radius_m=0.4,
+    )
+    return Case(f"scale_{n}/seed{seed}", world, s, g, 0.2)
+
+
+def _rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def scale_one(n: int, seed: int, exhaustive: bool) -> dict[str, object]:
+    """One scene in this (fresh) process: prepare, cold query, warm queries, peak RSS."""
+    base = _rss_mb()
+    if n == 0:  # the line of 650,000 tiny triangles whose start sees its goal
+        s, g = (1.0, 200.0), (399.0, 203.0)
+        t0 = time.perf_counter()
+        world = random_triangles(np.random.default_rng(seed), 650_000, 400.0, 0.02, (s, g), 0.3)
+        case = Case("line_650k", world, s, g, 0.2)
+        world_s = time.perf_counter() - t0
+    else:
+        case, world_s = scale_case(n, seed), 0.0
+    world_mb = _rss_mb()
+    t0 = time.perf_counter()
+    pw = PreparedWorld(case.world, case.R, exhaustive=exhaustive)
+    prep = (time.perf_counter() - t0) * 1e3
+    t0 = time.perf_counter()
+    res = plan(case.world, case.start, case.goal, case.R, prepared=pw)
+    cold = (time.perf_counter() - t0) * 1e3
+    warm = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        plan(case.world, case.start, case.goal, case.R, prepared=pw)
+        warm.append((time.perf_counter() - t0) * 1e3)
+    return {
+        "n": len(case.world.obstacles),
+        "seed": seed,
+        "prepare_ms": prep,
+        "cold_ms": cold,
+        "warm_ms": statistics.median(warm),
+        "length": res.length if isinstance(res, PlannedPath) else None,
+        "segments": len(res.segments) if isinstance(res, PlannedPath) else 0,
+        "base_mb": base,
+        "world_mb": world_mb,
+        "peak_mb": _rss_mb(),
+        "world_s": world_s,
+    }
+
+
+def _run_one(n: int, seed: int, exhaustive: bool = False) -> dict[str, object]:
+    cmd = [sys.executable, __file__, "--one", str(n), str(seed)] + (["--exhaustive"] if exhaustive else [])
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=REPO).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def scale_table(seeds: int, big_seeds: int, compare_up_to: int) -> list[str]:
+    """The scaling table: each scene in its own process (so peak RSS is that scene's)."""
+    lines = [
+        "| obstacles | world [m] | scenes (with a path) | prepare [ms] | cold query [ms] | warm query [ms] "
+        "| peak RSS [MB] | RSS above bare process [MB] | length / exhaustive |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    fits: dict[str, dict[int, float]] = {"cold": {}, "warm": {}, "rss+": {}}
+    for n in SCALE_SIZES:
+        runs = []
+        for k in range(seeds if n <= 2000 else big_seeds):
+            print(f"scale {n} seed {k}", file=sys.stderr, flush=True)
+            r = _run_one(n, n + 1000 * k)
+            if n <= compare_up_to:
+                ex = _run_one(n, n + 1000 * k, exhaustive=True)
+                if r["length"] is not None and ex["length"] is not None:
+                    r["ratio"] = r["length"] / ex["length"]
+            runs.append(r)
+
+        def med(key: str, runs: list[dict[str, object]] = runs) -> float:
+            return statistics.median(float(r[key]) for r in runs)  # type: ignore[arg-type]
+
+        above = statistics.median(float(r["peak_mb"]) - float(r["base_mb"]) for r in runs)  # type: ignore[arg-type]
+        ratios = [float(r["ratio"]) for r in runs if "ratio" in r]  # type: ignore[arg-type]
+        ratio = f"{max(ratios):.6f} (max)" if ratios else "-"
+        side = math.sqrt(n / SCALE_DENSITY)
+        lines.append(
+            f"| {n} | {side:.1f} | {len(runs)} ({sum(r['length'] is not None for r in runs)}) "
+            f"| {med('prepare_ms'):.1f} | {med('cold_ms'):.1f} "
+            f"| {med('warm_ms'):.1f} | {med('peak_mb'):.0f} | {above:.0f} | {ratio} |"
+        )
+        fits["cold"][n], fits["warm"][n], fits["rss+"][n] = med("cold_ms"), med("warm_ms"), above
+    lines += ["", "| quantity | growth exponent k over 200-10,000 (y ~ n^k) |", "|---|---|"]
+    for name, pts in fits.items():
+        ns = sorted(pts)
+        lines.append(f"| {name} | {fit_exponent(ns, [pts[n] for n in ns]):.2f} |")
+    print("line 650k", file=sys.stderr, flush=True)
+    big = _run_one(0, 1)
+    lines += [
+        "",
+        "| straight line, 650k tiny triangles in 400 m | value |",
+        "|---|---|",
+        f"| obstacles | {big['n']} |",
+        f"| building the World [s] (excluded) | {float(big['world_s']):.1f} |",  # type: ignore[arg-type]
+        f"| PreparedWorld (raw polygons, STRtrees) [ms] | {float(big['prepare_ms']):.0f} |",  # type: ignore[arg-type]
+        f"| first query [ms] | {float(big['cold_ms']):.2f} |",  # type: ignore[arg-type]
+        f"| query, median of 5 [ms] | {float(big['warm_ms']):.2f} |",  # type: ignore[arg-type]
+        f"| segments of the answer | {big['segments']} |",
+        f"| RSS after the World / peak [MB] | {float(big['world_mb']):.0f} / {float(big['peak_mb']):.0f} |",  # type: ignore[arg-type]
+    ]
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-ompl", dest="ompl", action="store_false", help="skip OMPL even if installed")
@@ -285,7 +412,19 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=40, help="warm repetitions per case")
     ap.add_argument("--seeds", type=int, default=5, help="random scenes per obstacle count")
     ap.add_argument("--ref-scenes-200", type=int, default=1, help="random-200 scenes given to the reference")
+    ap.add_argument("--scale", action="store_true", help="only the scaling table")
+    ap.add_argument("--scale-seeds", type=int, default=3, help="scenes per size up to 2,000")
+    ap.add_argument("--scale-big-seeds", type=int, default=1, help="scenes per size for 5,000 and 10,000")
+    ap.add_argument("--compare-up-to", type=int, default=500, help="largest size also run exhaustively")
+    ap.add_argument("--one", nargs=2, type=int, metavar=("N", "SEED"), help=argparse.SUPPRESS)
+    ap.add_argument("--exhaustive", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.one:
+        print(json.dumps(scale_one(args.one[0], args.one[1], args.exhaustive)))
+        return 0
+    if args.scale:
+        print("\n".join(scale_table(args.scale_seeds, args.scale_big_seeds, args.compare_up_to)))
+        return 0
     if args.ompl and not ompl_available():
         print("OMPL not available")
         args.ompl = False
