@@ -289,8 +289,8 @@ SCALE_SIZES = (200, 500, 1000, 2000, 5000, 10000)
 SCALE_DENSITY = 5.0  # obstacles per m²
 
 
-def scale_case(n: int, seed: int) -> Case:
-    side = math.sqrt(n / SCALE_DENSITY)
+def scale_case(n: int, seed: int, density: float = SCALE_DENSITY) -> Case:
+    side = math.sqrt(n / density)
     s, g = (0.5, side / 2), (side - 0.5, side / 2)
     world = random_world(
         np.random.default_rng(seed),
@@ -308,7 +308,7 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def scale_one(n: int, seed: int, exhaustive: bool) -> dict[str, object]:
+def scale_one(n: int, seed: int, exhaustive: bool, density: float = SCALE_DENSITY) -> dict[str, object]:
     """One scene in this (fresh) process: prepare, cold query, warm queries, peak RSS."""
     base = _rss_mb()
     if n == 0:  # the line of 650,000 tiny triangles whose start sees its goal
@@ -318,7 +318,7 @@ def scale_one(n: int, seed: int, exhaustive: bool) -> dict[str, object]:
         case = Case("line_650k", world, s, g, 0.2)
         world_s = time.perf_counter() - t0
     else:
-        case, world_s = scale_case(n, seed), 0.0
+        case, world_s = scale_case(n, seed, density), 0.0
     world_mb = _rss_mb()
     t0 = time.perf_counter()
     pw = PreparedWorld(case.world, case.R, exhaustive=exhaustive)
@@ -346,13 +346,16 @@ def scale_one(n: int, seed: int, exhaustive: bool) -> dict[str, object]:
     }
 
 
-def _run_one(n: int, seed: int, exhaustive: bool = False) -> dict[str, object]:
-    cmd = [sys.executable, __file__, "--one", str(n), str(seed)] + (["--exhaustive"] if exhaustive else [])
+def _run_one(n: int, seed: int, exhaustive: bool = False, density: float = SCALE_DENSITY) -> dict:
+    cmd = [sys.executable, __file__, "--one", str(n), str(seed), "--density", str(density)]
+    cmd += ["--exhaustive"] if exhaustive else []
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=REPO).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
-def scale_table(seeds: int, big_seeds: int, compare_up_to: int) -> list[str]:
+def scale_table(
+    seeds: int, big_seeds: int, compare_up_to: int, density: float, line: bool = True
+) -> list[str]:
     """The scaling table: each scene in its own process (so peak RSS is that scene's)."""
     lines = [
         "| obstacles | world [m] | scenes (with a path) | prepare [ms] | cold query [ms] | warm query [ms] "
@@ -364,9 +367,9 @@ def scale_table(seeds: int, big_seeds: int, compare_up_to: int) -> list[str]:
         runs = []
         for k in range(seeds if n <= 2000 else big_seeds):
             print(f"scale {n} seed {k}", file=sys.stderr, flush=True)
-            r = _run_one(n, n + 1000 * k)
+            r = _run_one(n, n + 1000 * k, density=density)
             if n <= compare_up_to:
-                ex = _run_one(n, n + 1000 * k, exhaustive=True)
+                ex = _run_one(n, n + 1000 * k, exhaustive=True, density=density)
                 if r["length"] is not None and ex["length"] is not None:
                     r["ratio"] = r["length"] / ex["length"]
             runs.append(r)
@@ -377,7 +380,7 @@ def scale_table(seeds: int, big_seeds: int, compare_up_to: int) -> list[str]:
         above = statistics.median(float(r["peak_mb"]) - float(r["base_mb"]) for r in runs)  # type: ignore[arg-type]
         ratios = [float(r["ratio"]) for r in runs if "ratio" in r]  # type: ignore[arg-type]
         ratio = f"{max(ratios):.6f} (max)" if ratios else "-"
-        side = math.sqrt(n / SCALE_DENSITY)
+        side = math.sqrt(n / density)
         lines.append(
             f"| {n} | {side:.1f} | {len(runs)} ({sum(r['length'] is not None for r in runs)}) "
             f"| {med('prepare_ms'):.1f} | {med('cold_ms'):.1f} "
@@ -389,7 +392,9 @@ def scale_table(seeds: int, big_seeds: int, compare_up_to: int) -> list[str]:
         ns = sorted(pts)
         lines.append(f"| {name} | {fit_exponent(ns, [pts[n] for n in ns]):.2f} |")
     print("line 650k", file=sys.stderr, flush=True)
-    big = _run_one(0, 1)
+    big = _run_one(0, 1) if line else {}
+    if not line:
+        return lines
     lines += [
         "",
         "| straight line, 650k tiny triangles in 400 m | value |",
@@ -416,14 +421,19 @@ def main() -> int:
     ap.add_argument("--scale-seeds", type=int, default=3, help="scenes per size up to 2,000")
     ap.add_argument("--scale-big-seeds", type=int, default=1, help="scenes per size for 5,000 and 10,000")
     ap.add_argument("--compare-up-to", type=int, default=500, help="largest size also run exhaustively")
+    ap.add_argument("--no-line", dest="line", action="store_false", help="skip the 650k straight line")
+    ap.add_argument("--density", type=float, default=SCALE_DENSITY, help="scaling family [obstacles/m²]")
     ap.add_argument("--one", nargs=2, type=int, metavar=("N", "SEED"), help=argparse.SUPPRESS)
     ap.add_argument("--exhaustive", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(scale_one(args.one[0], args.one[1], args.exhaustive)))
+        print(json.dumps(scale_one(args.one[0], args.one[1], args.exhaustive, args.density)))
         return 0
     if args.scale:
-        print("\n".join(scale_table(args.scale_seeds, args.scale_big_seeds, args.compare_up_to)))
+        table = scale_table(
+            args.scale_seeds, args.scale_big_seeds, args.compare_up_to, args.density, args.line
+        )
+        print("\n".join(table))
         return 0
     if args.ompl and not ompl_available():
         print("OMPL not available")
