@@ -47,6 +47,7 @@ def test_every_documented_key_exists_in_code() -> None:
         k.planner_status,
         k.controller_status,
         k.teleport,
+        k.robot_service,
         k.plan_service,
         k.alive_sim,
         k.alive_planner,
