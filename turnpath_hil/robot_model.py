@@ -59,14 +59,26 @@ def _floats(text: str | None, n: int, where: str) -> tuple[float, ...]:
     return values
 
 
+def _number(element: ET.Element, attr: str, where: str) -> float:
+    """``element``'s attribute ``attr`` as a float; NaN when absent (the positivity check names
+    the field), a :class:`RobotModelError` naming the element and the value when not a number."""
+    text = element.get(attr)
+    if text is None:
+        return math.nan
+    try:
+        return float(text)
+    except ValueError:
+        raise RobotModelError(f"{where}/{element.tag}@{attr}: must be a number, got {text!r}") from None
+
+
 def _shape_extent(geometry: ET.Element, where: str) -> tuple[float, float]:
     """(horizontal radius, half length along the shape's own axis) of a URDF collision geometry."""
     cyl = geometry.find("cylinder")
     if cyl is not None:
-        return float(cyl.get("radius", "nan")), float(cyl.get("length", "nan")) / 2.0
+        return _number(cyl, "radius", where), _number(cyl, "length", where) / 2.0
     sphere = geometry.find("sphere")
     if sphere is not None:
-        r = float(sphere.get("radius", "nan"))
+        r = _number(sphere, "radius", where)
         return r, r
     box = geometry.find("box")
     if box is not None:
@@ -104,11 +116,13 @@ def _load(path: Path) -> RobotModel:
             raise RobotModelError(
                 f"{path}: the link of {joint_name!r} needs a sphere or cylinder collision shape"
             )
-        radius = float(shape.get("radius", "nan"))
+        where = f"{path}: {child.get('link') if child is not None else joint_name}/collision"
+        radius = _number(shape, "radius", where)
         limit = joint.find("limit")
         if limit is None:
             raise RobotModelError(f"{path}: {joint_name!r} needs <limit effort=... velocity=...>")
-        return y, radius, float(limit.get("velocity", "nan")), float(limit.get("effort", "nan"))
+        velocity = _number(limit, "velocity", f"{path}: {joint_name}")
+        return y, radius, velocity, _number(limit, "effort", f"{path}: {joint_name}")
 
     y_left, r_left, v_left, t_left = wheel(LEFT_WHEEL_JOINT)
     y_right, r_right, v_right, t_right = wheel(RIGHT_WHEEL_JOINT)

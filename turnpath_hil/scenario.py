@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import json
 import math
 import os
 import re
@@ -20,10 +21,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import shapely
 import yaml
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Polygon
 
 from turnpath_hil.errors import RobotModelError, ScenarioError
+from turnpath_hil.limits import (
+    CLEARANCE_TOL_M,
+    MAX_ABS_COORDINATE_M,
+    MAX_ABS_FLOAT,
+    MAX_FILE_BYTES,
+    MAX_OBSTACLES,
+    MAX_POLYGON_VERTICES,
+    MAX_STR,
+    MAX_VERTICES,
+)
 from turnpath_hil.robot_model import RobotModel, load_robot_model
 from turnpath_hil.world import (
     DEFAULT_OBSTACLE_HEIGHT_M,
@@ -38,8 +51,6 @@ from turnpath_hil.world import (
 __all__ = ["RobotSpec", "Scenario", "load_scenario", "parse_scenario", "world_clearance"]
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
-#: Any coordinate beyond this (in metres) is taken for a typo: 100 km.
-MAX_ABS_COORDINATE_M = 1.0e5
 TOP_KEYS = ("name", "description", "units", "bounds", "obstacles", "robot", "robots", "safety_radius", "goal")
 OBSTACLE_KEYS = ("polygon", "circle", "height", "name")
 ROBOT_KEYS = ("start", "urdf")
@@ -57,6 +68,175 @@ _Loader.add_implicit_resolver(
     re.compile(r"^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
     list("-+0123456789."),
 )
+
+#: A plain scalar that YAML (with the resolver above) and JSON read as the same int or float.
+_NUMBER = re.compile(r"-?(?:0|[1-9][0-9]*)(\.[0-9]+)?([eE][-+]?[0-9]+)?")
+#: Below this size a YAML syntax error is re-read by the pure-Python parser for its wording.
+_CANONICAL_ERROR_BYTES = 1024 * 1024
+
+
+class _NotPlain(Exception):
+    """The document uses a YAML feature the event reader leaves to the full loader (tags, merges)."""
+
+
+def _read_yaml(text: str) -> Any:
+    """``yaml.load(text, Loader=_Loader)``, built from libyaml's events without the node tree.
+
+    The full loader composes every scalar into a node before constructing it: a 5.6 MB file of
+    60,000 obstacles took 8 s and 530 MB that way (libyaml's parser), 26 s and 750 MB in pure
+    Python. Reading events keeps only the result (docs/benchmarks.md, "Loading scenarios"). The
+    value is the full loader's: plain numbers in the form JSON shares with YAML are converted
+    directly, every other scalar through the loader's own resolver and constructors, and a
+    document with explicit tags or merge keys is handed to the full loader.
+    """
+    try:
+        fast = _split_obstacles(text)
+        if fast is not None:
+            rest, obstacles = fast
+            data = _read_events(rest)
+            if isinstance(data, dict) and data.get("obstacles") == _SENTINEL:
+                data["obstacles"] = obstacles
+                return data
+        return _read_events(text)
+    except _NotPlain:
+        return yaml.load(text, Loader=_Loader)
+    except yaml.YAMLError:
+        if len(text) <= _CANONICAL_ERROR_BYTES:
+            return yaml.load(text, Loader=_Loader)  # raises, worded as the pure-Python parser words it
+        raise
+
+
+def _read_events(text: str) -> Any:
+    from yaml._yaml import CParser  # libyaml, shipped with PyYAML's wheels
+
+    parser = CParser(text)
+    helper = _Loader("")
+    constructors = helper.yaml_constructors
+    number = _NUMBER.fullmatch
+    anchors: dict[str, Any] = {}
+    # Open collections: (container, pending key or _NO_KEY); a mapping alternates key, value.
+    stack: list[list[Any]] = []
+    root: Any = None
+    documents = 0
+
+    def add(value: Any) -> None:
+        nonlocal root
+        if not stack:
+            root = value
+            return
+        top = stack[-1]
+        container = top[0]
+        if type(container) is list:
+            container.append(value)
+        elif top[1] is _NO_KEY:
+            try:
+                hash(value)
+            except TypeError:
+                raise _NotPlain from None  # the full loader words the error
+            top[1] = value
+        else:
+            container[top[1]] = value
+            top[1] = _NO_KEY
+
+    while True:
+        event = parser.get_event()
+        kind = type(event)
+        if kind is yaml.ScalarEvent:
+            value_text = event.value
+            if event.tag is not None and event.tag != "!":
+                raise _NotPlain
+            match = number(value_text) if event.implicit[0] else None
+            if match is not None:
+                value: Any = float(value_text) if match[1] or match[2] else int(value_text)
+            else:
+                tag = helper.resolve(yaml.ScalarNode, value_text, event.implicit)
+                construct = constructors.get(tag)
+                if construct is None:
+                    raise _NotPlain  # e.g. the merge key '<<'
+                value = construct(helper, yaml.ScalarNode(tag, value_text, style=event.style))
+            if event.anchor is not None:
+                anchors[event.anchor] = value
+            add(value)
+        elif kind is yaml.SequenceStartEvent or kind is yaml.MappingStartEvent:
+            if event.tag is not None and event.tag != "!":
+                raise _NotPlain
+            container: Any = [] if kind is yaml.SequenceStartEvent else {}
+            if event.anchor is not None:
+                anchors[event.anchor] = container
+            add(container)
+            stack.append([container, _NO_KEY])
+        elif kind is yaml.SequenceEndEvent or kind is yaml.MappingEndEvent:
+            stack.pop()
+        elif kind is yaml.AliasEvent:
+            if event.anchor not in anchors:
+                raise _NotPlain
+            add(anchors[event.anchor])
+        elif kind is yaml.DocumentStartEvent:
+            documents += 1
+            if documents > 1:
+                raise _NotPlain  # the full loader says "expected a single document"
+        elif kind is yaml.StreamEndEvent:
+            return root
+
+
+_NO_KEY = object()
+
+# The obstacles block of a big world, one obstacle per line in flow style, read line by line:
+#   obstacles:
+#     - polygon: [[1.0, 2.0], [1.5, 2.0], [1.5, 2.5]]
+#       height: 0.3
+#     - circle: [3.0, 3.0, 0.2]
+# Numbers in the form JSON shares with YAML, so json.loads reads each value as YAML does.
+_SENTINEL = "__turnpath_hil_obstacles_block__"
+_NUM = r"-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?"
+_PAIR = rf"\[ *{_NUM} *, *{_NUM} *\]"
+_VALUE = rf"\[ *{_PAIR}(?: *, *{_PAIR})* *\]|\[ *{_NUM} *, *{_NUM} *, *{_NUM} *\]|{_NUM}"
+_BLOCK_LINE = re.compile(rf"( *)(- )?(polygon|circle|height): +({_VALUE})(?: +#.*)? *")
+_OBSTACLES_KEY = re.compile(r"^obstacles: *(?:#.*)?$", re.M)
+
+
+def _split_obstacles(text: str) -> tuple[str, list[dict[str, Any]]] | None:
+    """(the text with its obstacles block replaced by a placeholder, the block's items), or None
+    when the file has no block in exactly the one-obstacle-per-line form above."""
+    keys = list(_OBSTACLES_KEY.finditer(text))
+    if len(keys) != 1 or _SENTINEL in text:
+        return None
+    head_end = keys[0].end()
+    lines = text[head_end + 1 :].split("\n") if head_end < len(text) else []
+    items: list[dict[str, Any]] = []
+    slots: list[tuple[dict[str, Any], str]] = []
+    values: list[str] = []
+    indent = -1
+    used = 0
+    match = _BLOCK_LINE.fullmatch
+    for line in lines:
+        m = match(line)
+        if m is None:
+            stripped = line.strip()
+            if not stripped or stripped.startswith("#"):
+                used += 1
+                continue
+            if line[0] in " -\t":
+                return None  # some other shape inside the block: leave it to the YAML reader
+            break  # the next top-level key
+        spaces, dash, key, value = m.groups()
+        if dash:
+            if indent < 0:
+                indent = len(spaces)
+            elif len(spaces) != indent:
+                return None
+            items.append({})
+        elif not items or len(spaces) != indent + 2:
+            return None
+        slots.append((items[-1], key))
+        values.append(value)
+        used += 1
+    if not items:
+        return None
+    for (item, key), value in zip(slots, json.loads("[" + ",".join(values) + "]"), strict=True):
+        item[key] = value  # in file order: a repeated key keeps its last value, as in YAML
+    rest = lines[used:]
+    return text[: keys[0].start()] + f"obstacles: {_SENTINEL}\n" + "\n".join(rest), items
 
 
 @dataclass(frozen=True)
@@ -116,14 +296,31 @@ class _Reader:
     def number(self, value: Any, path: str, *, length: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(path, f"must be a number, got {_show(value)}")
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer literal beyond the float range
+            number = math.inf
         if not math.isfinite(number):
             raise self.fail(path, f"must be finite, got {_show(value)}")
         if length:
             number *= self.scale
             if abs(number) > MAX_ABS_COORDINATE_M:
                 raise self.fail(path, f"is beyond ±{MAX_ABS_COORDINATE_M:g} m, got {_show(value)}")
+        elif abs(number) > MAX_ABS_FLOAT:
+            raise self.fail(path, f"is beyond ±{MAX_ABS_FLOAT:g}, got {_show(value)}")
         return number
+
+    def string(self, value: Any, path: str, *, name: bool = False) -> str:
+        """A str of at most MAX_STR characters; a ``name`` also printable on one line."""
+        if not isinstance(value, str) or (name and not value):
+            raise self.fail(path, f"must be a {'non-empty ' if name else ''}string, got {_show(value)}")
+        if len(value) > MAX_STR:
+            raise self.fail(path, f"is longer than {MAX_STR} characters, got {len(value)}")
+        if name and not value.isprintable():
+            raise self.fail(path, f"must not hold control characters or lone surrogates, got {_show(value)}")
+        if not name and any("\ud800" <= ch <= "\udfff" for ch in value):
+            raise self.fail(path, f"must not hold lone surrogates, got {_show(value)}")
+        return value
 
     def numbers(
         self, value: Any, path: str, n: int, what: str, *, lengths: int | None = None
@@ -135,7 +332,7 @@ class _Reader:
 
 
 def _show(value: Any) -> str:
-    text = repr(value)
+    text = repr(value)  # repr escapes control characters and surrogates: the message stays printable
     return text if len(text) <= 80 else text[:77] + "..."
 
 
@@ -156,12 +353,8 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
         raise r.fail("units", f"must be one of m, cm, mm, got {_show(units)}")
     r.scale = UNITS[units]
 
-    name = top.get("name", Path(label).stem)
-    if not isinstance(name, str) or not name:
-        raise r.fail("name", f"must be a non-empty string, got {_show(name)}")
-    description = top.get("description", "")
-    if not isinstance(description, str):
-        raise r.fail("description", f"must be a string, got {_show(description)}")
+    name = r.string(top.get("name", Path(label).stem), "name", name=True)
+    description = r.string(top.get("description", ""), "description")
 
     xmin, ymin, xmax, ymax = r.numbers(top["bounds"], "bounds", 4, "xmin, ymin, xmax, ymax", lengths=4)
     if not (xmin < xmax and ymin < ymax):
@@ -173,13 +366,14 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
         raw_obstacles = []
     if not isinstance(raw_obstacles, list):
         raise r.fail("obstacles", f"must be a list, got {_show(raw_obstacles)}")
-    obstacles = tuple(_obstacle(r, item, f"obstacles[{i}]", bounds) for i, item in enumerate(raw_obstacles))
+    obstacles, polygons = _obstacles(r, raw_obstacles, bounds)
 
     safety_radius = r.number(top["safety_radius"], "safety_radius", length=True)
     if safety_radius <= 0:
         raise r.fail("safety_radius", f"must be positive, got {_show(top['safety_radius'])}")
 
     world = World(bounds=bounds, obstacles=obstacles)
+    clearance = _Clearance(world, polygons)
     if ("robot" in top) == ("robots" in top):
         raise r.fail("robot", "give exactly one of 'robot' (with a top-level 'goal') or 'robots' (a list)")
     if "robots" in top:
@@ -193,7 +387,7 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
                 r,
                 item,
                 f"robots[{i}]",
-                world,
+                clearance,
                 safety_radius,
                 base_dir,
                 None,
@@ -220,7 +414,7 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
                 r,
                 top["robot"],
                 "robot",
-                world,
+                clearance,
                 safety_radius,
                 base_dir,
                 top.get("goal"),
@@ -247,7 +441,7 @@ def _robot(
     r: _Reader,
     raw: Any,
     path: str,
-    world: World,
+    clearance: _Clearance,
     safety_radius: float,
     base_dir: Path | None,
     top_goal: Any,
@@ -281,13 +475,158 @@ def _robot(
             f"must exceed the robot's footprint radius {model.footprint_radius_m:g} m, "
             f"got {_show(raw_radius)} ({safety_radius:g} m)",
         )
-    _check_clear(r, world, (sx, sy), safety_radius, f"{path}.start", robot["start"])
+    _check_clear(r, clearance, (sx, sy), safety_radius, f"{path}.start", robot["start"])
     goal_raw, goal_path = (robot.get("goal"), f"{path}.goal") if named else (top_goal, "goal")
     goal = None
     if goal_raw is not None:
         goal = r.numbers(goal_raw, goal_path, 2, "x, y", lengths=2)
-        _check_clear(r, world, goal, safety_radius, goal_path, goal_raw)
+        _check_clear(r, clearance, goal, safety_radius, goal_path, goal_raw)
     return RobotSpec(name=name, start=Pose2D(sx, sy, syaw), goal=goal, urdf=urdf)  # type: ignore[arg-type]
+
+
+_NUMERIC = (int, float)
+_POLYGON_ITEM_KEYS = frozenset({"polygon", "height", "name"})
+
+
+def _obstacles(r: _Reader, items: list[Any], bounds: Bounds) -> tuple[tuple[Obstacle, ...], Any]:
+    """Validate every obstacle; the same result and the same first error as :func:`_obstacle`
+    applied to each in turn, in time linear in the points (a 50 MB file: docs/benchmarks.md).
+    Also returns the shapely polygons of the polygon obstacles, in order, for the clearance checks.
+
+    Plain polygon items (the bulk of a big world) are checked together: their points in one numpy
+    array, their shapes in vectorised shapely calls. Anything else, and any item a bulk check
+    flags, goes through :func:`_obstacle`, which words the error; bulk checks only decide *which*
+    item fails first.
+    """
+    if len(items) > MAX_OBSTACLES:
+        raise r.fail("obstacles", f"has more than {MAX_OBSTACLES} obstacles, got {len(items)}")
+    out: list[Obstacle | None] = [None] * len(items)
+    bulk: list[int] = []  # indices of plain polygons
+    heights: list[float] = []
+    counts: list[int] = []
+    flat: list[Any] = []
+    vertices = 0
+    stop: tuple[int, ScenarioError] | None = None  # the first error outside the bulk checks
+    for i, item in enumerate(items):
+        raw = item.get("polygon") if type(item) is dict else None
+        if type(raw) is list:
+            vertices += len(raw)
+            if vertices > MAX_VERTICES:
+                problem = f"brings the points of all polygons past {MAX_VERTICES}, got {vertices}"
+                stop = (i, r.fail(f"obstacles[{i}].polygon", problem))
+                break
+        height = _plain_height(r, item, raw)
+        if height is not None:
+            for point in raw:  # type: ignore[union-attr]
+                if type(point) is not list or len(point) != 2:
+                    height = None
+                    break
+                if type(point[0]) not in _NUMERIC or type(point[1]) not in _NUMERIC:
+                    height = None
+                    break
+        if height is None:
+            try:
+                out[i] = _obstacle(r, item, f"obstacles[{i}]", bounds)
+            except ScenarioError as exc:
+                stop = (i, exc)
+                break
+            continue
+        bulk.append(i)
+        heights.append(height)
+        counts.append(len(raw))  # type: ignore[arg-type]
+        for point in raw:  # type: ignore[union-attr]
+            flat += point
+    limit = len(items) if stop is None else stop[0]
+    bad, shapes = _bulk_polygons(r, flat, counts, heights, bulk, out)
+    for k in bad:
+        if bulk[k] < limit:
+            _obstacle(r, items[bulk[k]], f"obstacles[{bulk[k]}]", bounds)  # raises with the exact wording
+            raise AssertionError(f"obstacles[{bulk[k]}]: flagged by the bulk checks only")  # pragma: no cover
+    if stop is not None:
+        raise stop[1]
+    geoms = np.empty(len(out), dtype=object)
+    geoms[bulk] = shapes
+    is_polygon = np.fromiter((isinstance(o, PolygonObstacle) for o in out), dtype=bool, count=len(out))
+    others = [i for i in np.flatnonzero(is_polygon).tolist() if geoms[i] is None]
+    if others:
+        geoms[others] = list(_polygon_array([out[i].points for i in others]))  # type: ignore[union-attr]
+    return tuple(out), geoms[is_polygon]  # type: ignore[arg-type]
+
+
+def _plain_height(r: _Reader, item: Any, raw: Any) -> float | None:
+    """The height of a plain polygon item (a dict of polygon, height, name of the usual types), else None."""
+    if type(raw) is not list or not 3 <= len(raw) <= MAX_POLYGON_VERTICES:
+        return None
+    if not item.keys() <= _POLYGON_ITEM_KEYS:
+        return None
+    name = item.get("name", "")
+    if type(name) is not str or len(name) > MAX_STR or not name.isprintable():
+        return None
+    if "height" not in item:
+        return DEFAULT_OBSTACLE_HEIGHT_M
+    height = item["height"]
+    if type(height) not in _NUMERIC:
+        return None
+    value = _float(height) * r.scale
+    return value if math.isfinite(value) and 0 < value <= MAX_ABS_COORDINATE_M else None
+
+
+def _float(value: float) -> float:
+    """``float(value)``, or inf for an integer beyond the float range."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
+
+
+def _bulk_polygons(
+    r: _Reader, flat: list[Any], counts: list[int], heights: list[float], index: list[int], out: list[Any]
+) -> list[int]:
+    """Fill ``out[index[k]]`` for each plain polygon that passes; return the positions k that
+    fail and the shapely polygons of all (None where one failed)."""
+    shapes = np.full(len(counts), None, dtype=object)
+    if not counts:
+        return [], shapes
+    n = np.asarray(counts, dtype=np.int64)
+    try:
+        xy = np.array(flat, dtype=float)
+    except OverflowError:  # an integer beyond the float range somewhere: it becomes inf and fails
+        xy = np.array([_float(v) for v in flat], dtype=float)
+    xy = xy.reshape(-1, 2) * r.scale
+    owner = np.repeat(np.arange(len(n)), n)
+    bad = np.zeros(len(n), dtype=bool)
+    with np.errstate(invalid="ignore"):
+        out_of_range = ~(np.abs(xy) <= MAX_ABS_COORDINATE_M).all(axis=1)  # NaN and inf fail too
+    bad[owner[out_of_range]] = True
+    first = np.cumsum(n) - n
+    last = first + n - 1
+    closed = (xy[first] == xy[last]).all(axis=1)  # a closed ring written out in full: drop its last point
+    keep = np.ones(len(xy), dtype=bool)
+    keep[last[closed]] = False
+    xy, owner = xy[keep], owner[keep]
+    n = n - closed
+    bad |= n < 3
+    first = np.cumsum(n) - n
+    nxt = np.arange(len(xy)) + 1
+    nxt[first + n - 1] = first  # the point after a ring's last is its first
+    repeated = (xy == xy[nxt]).all(axis=1)
+    bad[owner[repeated]] = True
+    good = np.flatnonzero(~bad)
+    if len(good):
+        take = np.repeat(~bad, n)
+        polys = _polygons_of(xy[take], n[good])
+        simple = shapely.is_simple(shapely.get_exterior_ring(polys))
+        shape_bad = ~(shapely.is_valid(polys) & simple & (shapely.area(polys) > 0))
+        bad[good[shape_bad]] = True
+        shapes[good] = polys
+        points = xy.tolist()
+        for k in np.flatnonzero(~bad).tolist():
+            s0 = int(first[k])
+            out[index[k]] = PolygonObstacle(
+                points=tuple(tuple(p) for p in points[s0 : s0 + int(n[k])]),
+                height=heights[k],  # type: ignore[misc]
+            )
+    return np.flatnonzero(bad).tolist(), shapes
 
 
 def _obstacle(r: _Reader, item: Any, path: str, bounds: Bounds) -> Obstacle:
@@ -300,8 +639,8 @@ def _obstacle(r: _Reader, item: Any, path: str, bounds: Bounds) -> Obstacle:
         height = r.number(obs["height"], f"{path}.height", length=True)
         if height <= 0:
             raise r.fail(f"{path}.height", f"must be positive, got {_show(obs['height'])}")
-    if "name" in obs and not isinstance(obs["name"], str):
-        raise r.fail(f"{path}.name", f"must be a string, got {_show(obs['name'])}")
+    if "name" in obs:
+        r.string(obs["name"], f"{path}.name")
 
     if kinds[0] == "circle":
         cx, cy, radius = r.numbers(obs["circle"], f"{path}.circle", 3, "cx, cy, radius", lengths=3)
@@ -318,6 +657,8 @@ def _obstacle(r: _Reader, item: Any, path: str, bounds: Bounds) -> Obstacle:
         points = points[:-1]  # a closed ring written out in full
     if len(points) < 3:
         raise r.fail(where, f"needs at least 3 points, got {len(points)}")
+    if len(points) > MAX_POLYGON_VERTICES:
+        raise r.fail(where, f"has more than {MAX_POLYGON_VERTICES} points, got {len(points)}")
     for i in range(len(points)):
         if points[i] == points[(i + 1) % len(points)]:
             raise r.fail(
@@ -339,30 +680,64 @@ def world_clearance(world: World, x: float, y: float) -> float:
     >>> round(world_clearance(w, 1.0, 2.0), 3)
     0.5
     """
-    b = world.bounds
-    wall = min(x - b.xmin, b.xmax - x, y - b.ymin, b.ymax - y)
-    p = Point(x, y)
-    best = wall
-    for obs in world.obstacles:
-        if isinstance(obs, CircleObstacle):
-            d = math.hypot(x - obs.center[0], y - obs.center[1]) - obs.radius
-        else:
-            poly = Polygon(obs.points)
-            d = 0.0 if poly.covers(p) else poly.exterior.distance(p)
-        best = min(best, d)
-    return best
+    return _Clearance(world).at(x, y)
 
 
-def _check_clear(r: _Reader, world: World, xy: Sequence[float], radius: float, path: str, raw: Any) -> None:
+class _Clearance:
+    """Every obstacle of a world as arrays (one shapely polygon array, circle columns), so that a
+    clearance query is a few vectorised calls instead of a Python loop over the obstacles."""
+
+    def __init__(self, world: World, polygons: Any = None) -> None:
+        """``polygons``: the shapely polygons of the world's polygon obstacles, if already built."""
+        self.bounds = world.bounds
+        if polygons is None:
+            polygons = _polygon_array([o.points for o in world.obstacles if isinstance(o, PolygonObstacle)])
+        circles = [o for o in world.obstacles if isinstance(o, CircleObstacle)]
+        self.polygons = polygons
+        columns = [(c.center[0], c.center[1], c.radius) for c in circles]
+        self.circles = np.array(columns, dtype=float).reshape(-1, 3)
+
+    def at(self, x: float, y: float) -> float:
+        b = self.bounds
+        best = min(x - b.xmin, b.xmax - x, y - b.ymin, b.ymax - y)
+        if len(self.polygons):  # the distance to a polygon (its area) is 0 inside it
+            best = min(best, float(shapely.distance(self.polygons, shapely.points(x, y)).min()))
+        if len(self.circles):
+            c = self.circles
+            best = min(best, float((np.hypot(x - c[:, 0], y - c[:, 1]) - c[:, 2]).min()))
+        return best
+
+
+def _polygon_array(rings: Sequence[Sequence[tuple[float, float]]]) -> Any:
+    """shapely polygons of ``rings`` (each open, at least 3 points), built in one call."""
+    if not rings:
+        return np.empty(0, dtype=object)
+    counts = np.fromiter((len(ring) for ring in rings), dtype=np.int64, count=len(rings))
+    coords = np.array([xy for ring in rings for xy in ring], dtype=float).reshape(-1, 2)
+    return _polygons_of(coords, counts)
+
+
+def _polygons_of(coords: Any, counts: Any) -> Any:
+    """shapely polygons from stacked open rings: ``coords`` (sum(counts), 2), ``counts`` per ring."""
+    first = np.cumsum(counts) - counts
+    closed = np.insert(coords, np.cumsum(counts), coords[first], axis=0)  # repeat each first point
+    closed_ring = np.repeat(np.arange(len(counts)), counts + 1)
+    return shapely.polygons(shapely.linearrings(closed, indices=closed_ring))
+
+
+def _check_clear(
+    r: _Reader, clearance: _Clearance, xy: Sequence[float], radius: float, path: str, raw: Any
+) -> None:
     x, y = xy[0], xy[1]
-    if not world.bounds.contains(x, y):
-        raise r.fail(path, f"lies outside the bounds {_show(_bounds_list(world.bounds))}, got {_show(raw)}")
-    clearance = world_clearance(world, x, y)
-    if clearance < radius:
-        if clearance <= 0:
+    if not clearance.bounds.contains(x, y):
+        bounds = _show(_bounds_list(clearance.bounds))
+        raise r.fail(path, f"lies outside the bounds {bounds}, got {_show(raw)}")
+    distance = clearance.at(x, y)
+    if distance < radius - CLEARANCE_TOL_M:  # the planner's tolerance: exactly R (up to rounding) is clear
+        if distance <= 0:
             what = "lies inside an obstacle"
         else:
-            what = f"is {clearance:.4g} m from an obstacle or wall, closer than safety_radius {radius:g} m"
+            what = f"is {distance:.4g} m from an obstacle or wall, closer than safety_radius {radius:g} m"
         raise r.fail(path, f"{what}, got {_show(raw)}")
 
 
@@ -370,22 +745,41 @@ def _bounds_list(b: Bounds) -> list[float]:
     return [b.xmin, b.ymin, b.xmax, b.ymax]
 
 
-def load_scenario(path: str | os.PathLike[str]) -> Scenario:
-    """Read and validate a scenario file; raise :class:`ScenarioError` naming file, field and value."""
+def load_scenario(path: str | os.PathLike[str], *, for_bus: bool = True) -> Scenario:
+    """Read and validate a scenario file; raise :class:`ScenarioError` naming file, field and value.
+
+    ``for_bus`` (the default): the world must also fit the simulator's world message on the bus
+    (``run``, ``sim``, the planner service). ``turnpath-hil plan`` passes False: it plans on this
+    host and takes any world within the file limits of :mod:`turnpath_hil.limits`.
+    """
     p = Path(path)
     label = p.name
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)  # never more: a huge file or /dev/zero costs no more than this
     except FileNotFoundError:
         raise ScenarioError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
         raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(f"{label}: the file is larger than {MAX_FILE_BYTES} bytes (the limit)")
     try:
-        data = yaml.load(text, Loader=_Loader)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    del raw
+    try:
+        data = _read_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1} column {mark.column + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ScenarioError(f"{label}: invalid YAML{where}: {problem}") from None
+    del text
     scenario = parse_scenario(data, label=label, base_dir=p.resolve().parent)
-    return dataclasses.replace(scenario, source=p.resolve())
+    scenario = dataclasses.replace(scenario, source=p.resolve())
+    if for_bus:
+        from turnpath_hil.bus.convert import check_world_message  # the bus loads zenoh: only when asked
+
+        check_world_message(scenario)
+    return scenario

@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike
 
 from turnpath_hil.geometry import cspace_obstacles, raw_obstacle_geometry
 from turnpath_hil.planner.path import ArcSegment, NoPath, PlannedPath
+from turnpath_hil.text import printable
 from turnpath_hil.world import World
 
 __all__ = ["draw_scene"]
@@ -122,7 +123,7 @@ def draw_scene(
     ax.set_ylabel("y [m]")
     ax.grid(True, lw=0.3, alpha=0.5)
     if title:
-        ax.set_title(title)
+        ax.set_title(printable(title))  # a name from a file: no escapes, no lone surrogates
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
     fig.tight_layout()
     out = Path(out_png)

@@ -24,18 +24,15 @@ from functools import cache
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin
 
 from turnpath_hil.errors import MessageError
+from turnpath_hil.limits import DEFAULT_MESSAGE_BYTES, MAX_ABS_FLOAT, MAX_INT, MAX_ITEMS, MAX_STR
 
 __all__ = ["SCHEMA_VERSION", "RejectCounter", "decode", "encode", "from_wire", "to_wire"]
 
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
-DEFAULT_MAX_BYTES = 64 * 1024
-#: Any float on the wire beyond this magnitude is rejected (a typo or an attack, never a robot).
-MAX_ABS_FLOAT = 1.0e9
-MAX_INT = 2**53
-MAX_STR = 4096
-MAX_ITEMS = 100_000
+#: Bytes of any message type without a ``MAX_BYTES`` of its own; every limit is in :mod:`turnpath_hil.limits`.
+DEFAULT_MAX_BYTES = DEFAULT_MESSAGE_BYTES
 
 T = TypeVar("T")
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.messages import (
     ArcSegmentMsg,
     CircleMsg,
@@ -11,11 +12,17 @@ from turnpath_hil.bus.messages import (
     PoseMsg,
     WorldMessage,
 )
+from turnpath_hil.errors import ScenarioError
+from turnpath_hil.limits import MAX_ITEMS, MAX_STR
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath
 from turnpath_hil.scenario import Scenario
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
-__all__ = ["path_message", "segments_of", "world_message", "world_of"]
+__all__ = ["check_world_message", "path_message", "segments_of", "world_message", "world_of", "world_payload"]
+
+#: Bytes a float takes in the compact JSON at most (``-1.2345678901234567e-100``), an upper bound
+#: that lets :func:`check_world_message` skip the encoding for every world far from the limit.
+_FLOAT_BYTES = 24
 
 
 def world_message(scenario: Scenario) -> WorldMessage:
@@ -37,6 +44,42 @@ def world_message(scenario: Scenario) -> WorldMessage:
         PoseMsg(s.x, s.y, s.yaw),
         scenario.goal,
     )
+
+
+def world_payload(scenario: Scenario) -> bytes:
+    """The encoded world message of ``scenario`` (what the world service sends), or a
+    :class:`~turnpath_hil.errors.ScenarioError` naming the file when it would not fit on the bus."""
+    payload = encode(world_message(scenario))
+    _check_size(scenario, len(payload))
+    return payload
+
+
+def check_world_message(scenario: Scenario) -> None:
+    """Raise :class:`~turnpath_hil.errors.ScenarioError` if the world message of ``scenario`` is
+    larger than the bus carries (``WorldMessage.MAX_BYTES``) or has more obstacles than a list
+    on the wire holds (``MAX_ITEMS``). Encodes only a world whose upper bound is near the limit."""
+    obstacles = scenario.world.obstacles
+    label = scenario.source.name if scenario.source is not None else scenario.name
+    if len(obstacles) > MAX_ITEMS:
+        raise ScenarioError(
+            f"{label}: obstacles: the bus's world message holds at most {MAX_ITEMS} obstacles, "
+            f"got {len(obstacles)} (turnpath-hil plan takes up to the file limits)"
+        )
+    f = _FLOAT_BYTES
+    bound = 200 + 12 * MAX_STR + 6 * f  # version, name (escaped), bounds, R, start, goal
+    for obs in obstacles:
+        bound += 50 + 3 * f if isinstance(obs, CircleObstacle) else 45 + f + len(obs.points) * (3 + 2 * f)
+    if bound > WorldMessage.MAX_BYTES:
+        _check_size(scenario, len(encode(world_message(scenario))))
+
+
+def _check_size(scenario: Scenario, size: int) -> None:
+    if size > WorldMessage.MAX_BYTES:
+        label = scenario.source.name if scenario.source is not None else scenario.name
+        raise ScenarioError(
+            f"{label}: obstacles: the world message would be {size} bytes, over the bus's limit of "
+            f"{WorldMessage.MAX_BYTES} (turnpath-hil plan takes up to the file limits)"
+        )
 
 
 def world_of(msg: WorldMessage) -> World:

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar, Literal
 
+from turnpath_hil.limits import PATH_MESSAGE_BYTES, SCAN_MESSAGE_BYTES, WORLD_MESSAGE_BYTES
+
 __all__ = [
     "ArcSegmentMsg",
     "CircleMsg",
@@ -118,7 +120,7 @@ class ContactEvent:
 class LaserScan:
     """A planar scan from the robot's lidar, counter-clockwise from ``angle_min`` (robot frame)."""
 
-    MAX_BYTES: ClassVar[int] = 256 * 1024
+    MAX_BYTES: ClassVar[int] = SCAN_MESSAGE_BYTES
     tick: int
     t: float  # [s]
     angle_min: float  # [rad] relative to the robot's heading
@@ -176,7 +178,7 @@ class PoseMsg:
 class WorldMessage:
     """Everything a planner needs, so it needs no file: bounds, obstacles, R, start and goal."""
 
-    MAX_BYTES: ClassVar[int] = 4 * 1024 * 1024
+    MAX_BYTES: ClassVar[int] = WORLD_MESSAGE_BYTES
     name: str
     bounds: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax [m]
     obstacles: tuple[PolygonMsg | CircleMsg, ...]
@@ -225,7 +227,7 @@ class ArcSegmentMsg:
 class PathMessage:
     """A planned path (``status == "ok"``) or a typed refusal (``"no_path"`` with ``reason``)."""
 
-    MAX_BYTES: ClassVar[int] = 1024 * 1024
+    MAX_BYTES: ClassVar[int] = PATH_MESSAGE_BYTES
     seq: int  # increases with every plan the planner publishes
     goal_seq: int  # the GoalRequest.seq it answers
     status: Literal["ok", "no_path"]

@@ -13,6 +13,7 @@ import sys
 from typing import Any
 
 from turnpath_hil.errors import ScenarioError
+from turnpath_hil.text import printable
 
 __all__ = ["add_parser", "run_plan"]
 
@@ -49,7 +50,7 @@ def run_plan(args: argparse.Namespace) -> int:
     from turnpath_hil.scenario import load_scenario
 
     try:
-        scenario = load_scenario(args.scenario)
+        scenario = load_scenario(args.scenario, for_bus=False)  # plans here: no world message to fit
         start = _finite_pair("start", args.start) or (scenario.start.x, scenario.start.y)
         goal = _finite_pair("goal", args.goal) or scenario.goal
         if goal is None:
@@ -57,13 +58,13 @@ def run_plan(args: argparse.Namespace) -> int:
                 f"{scenario.source or args.scenario}: goal: the file names no goal; pass --goal X Y"
             )
     except ScenarioError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(exc)}", file=sys.stderr)
         return 2
     result = plan(scenario.world, start, goal, scenario.safety_radius)
     if args.json:
         print(json.dumps(path_to_json(result)))
     elif isinstance(result, NoPath):
-        print(f"no path ({result.reason}): {result.detail} [{result.planning_ms:.2f} ms]")
+        print(f"no path ({result.reason}): {printable(result.detail)} [{result.planning_ms:.2f} ms]")
     else:
         print(
             f"path: {result.length:.3f} m, {len(result.turning_points)} turning points, "

@@ -46,6 +46,7 @@ from turnpath_hil.geometry import (
     raw_obstacle_geometry,
 )
 from turnpath_hil.geometry.obstacles import free_component_of
+from turnpath_hil.limits import CLEARANCE_TOL_M
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath, Segment
 from turnpath_hil.world import CircleObstacle, World
 
@@ -55,7 +56,7 @@ log = logging.getLogger(__name__)
 
 #: Absolute clearance tolerance [m]: a leg at distance R - TOL from an obstacle still counts as safe
 #: (tangent legs are at exactly R up to rounding).
-TOL = 1e-9
+TOL = CLEARANCE_TOL_M  # the one tolerance, shared with the scenario loader (turnpath_hil/limits.py)
 #: Angular tolerance [rad] for cone and free-arc membership.
 ANG_TOL = 1e-9
 
