@@ -35,3 +35,31 @@ def test_missing_wheel_joint_is_a_clear_error(tmp_path: Path) -> None:
     f.write_text(DEFAULT_URDF.read_text().replace('name="left_wheel_joint"', 'name="lw"'))
     with pytest.raises(RobotModelError, match="needs a continuous joint named 'left_wheel_joint'"):
         load_robot_model(f)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (
+            '<sphere radius="0.033"/>',
+            '<sphere radius="big"/>',
+            "left_wheel/collision/sphere@radius: must be a number, got 'big'",
+        ),
+        (
+            'velocity="',
+            'velocity="fast" x="',
+            "left_wheel_joint/limit@velocity: must be a number, got 'fast'",
+        ),
+    ],
+    ids=["wheel-radius", "wheel-velocity"],
+)
+def test_a_non_numeric_attribute_is_one_line_naming_file_element_and_value(
+    tmp_path: Path, old: str, new: str, message: str
+) -> None:
+    text = DEFAULT_URDF.read_text()
+    assert old in text
+    f = tmp_path / "bad.urdf"
+    f.write_text(text.replace(old, new, 1))
+    with pytest.raises(RobotModelError) as info:
+        load_robot_model(f)
+    assert str(info.value) == f"{f.resolve()}: {message}"
