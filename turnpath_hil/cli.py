@@ -71,6 +71,15 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one sub-command; its exit code. Ctrl-C at any point (imports, parsing, the command)
+    ends with 130 (128 + SIGINT) and no traceback."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     if argv is None:
         tie_to_parent()  # a child of `run` dies with its launcher, SIGKILL included
     args_list = list(sys.argv[1:] if argv is None else argv)

@@ -47,6 +47,7 @@ from turnpath_hil.geometry import (
 )
 from turnpath_hil.geometry.obstacles import free_component_of, raw_polygons
 from turnpath_hil.geometry.visibility import BINS, BlockerIndex, bin_of
+from turnpath_hil.limits import CLEARANCE_TOL_M
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath, Segment
 from turnpath_hil.world import CircleObstacle, World
 
@@ -56,7 +57,7 @@ log = logging.getLogger(__name__)
 
 #: Absolute clearance tolerance [m]: a leg at distance R - TOL from an obstacle still counts as safe
 #: (tangent legs are at exactly R up to rounding).
-TOL = 1e-9
+TOL = CLEARANCE_TOL_M  # the one tolerance, shared with the scenario loader (turnpath_hil/limits.py)
 #: Angular tolerance [rad] for cone and free-arc membership.
 ANG_TOL = 1e-9
 
