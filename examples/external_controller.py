@@ -8,8 +8,17 @@ on the goal, and answers every odometry sample with one ``cmd/wheels`` carrying 
 is what the simulator's lockstep mode waits for; in realtime mode the simulator applies whichever
 command is newest, so the same code works there too.
 
-    turnpath-hil run scenarios/paper/fig9a.yaml --controller external --port 7447 &
-    python examples/external_controller.py --connect tcp/127.0.0.1:7447
+    turnpath-hil run scenarios/paper/fig9a.yaml --controller external
+    # it prints: waiting for external controller of 'robot': connect to ENDPOINT, prefix 'P' ...
+    python examples/external_controller.py --connect ENDPOINT --prefix P
+
+The robot's wheel radius, separation and limits come from the simulator's robot service
+``P/N/srv/robot`` (docs/protocol.md, "Minimal controller"), unless ``--urdf`` or the ``--wheel-*``
+flags say otherwise. Flags to see how ``run`` judges a controller that misbehaves (the verdict
+comes from ground truth, whatever the controller says): ``--stop-after TICK`` stops driving at
+that tick, ``--claim-done`` then says "done" anyway, ``--no-status`` publishes no ControllerStatus
+at all, ``--no-token`` never declares the liveliness token, ``--connect-delay S`` waits before
+connecting.
 
 Pure pursuit (Coulter 1992): steer on the circle through the robot, tangent to its heading, that
 meets the path one lookahead distance ``L`` ahead: curvature ``κ = 2 y / L²`` with ``y`` the lateral
@@ -328,6 +337,23 @@ def params_from_urdf(path: str, base: Params) -> Params:
     )
 
 
+def fetch_robot(session: zenoh.Session, ns: str, stop: threading.Event) -> dict | None:
+    """The RobotDescription from ``<ns>/srv/robot``, asked until the simulator answers (or stop)."""
+    fields = {"name", "wheel_radius_m", "wheel_separation_m", "max_wheel_speed_rad_s"}
+    while not stop.is_set():
+        for reply in session.get(f"{ns}/srv/robot", timeout=1.0):
+            if reply.ok is None:
+                continue
+            try:
+                msg = json.loads(reply.ok.payload.to_bytes())
+            except ValueError:
+                continue
+            if isinstance(msg, dict) and msg.get("v") == SCHEMA_VERSION and fields <= set(msg):
+                return msg
+        stop.wait(0.1)
+    return None
+
+
 # ---- the process -------------------------------------------------------------------------------
 
 
@@ -358,15 +384,20 @@ def main() -> int:
     ap.add_argument("--prefix", default="turnpath")
     ap.add_argument("--robot", default="robot")
     ap.add_argument("--urdf", default=None, help="read wheel radius, separation and limit from this URDF")
-    ap.add_argument("--wheel-radius", type=float, default=0.033, help="[m], as in urdf/diffbot.urdf")
-    ap.add_argument("--wheel-separation", type=float, default=0.16, help="[m] (2a)")
-    ap.add_argument("--max-wheel-speed", type=float, default=10.0, help="[rad/s] motor limit")
+    ap.add_argument("--wheel-radius", type=float, default=None, help="[m] (default: the robot service)")
+    ap.add_argument("--wheel-separation", type=float, default=None, help="[m] (2a)")
+    ap.add_argument("--max-wheel-speed", type=float, default=None, help="[rad/s] motor limit")
     ap.add_argument("--speed", type=float, default=0.25, help="cruise speed [m/s]")
     ap.add_argument("--lookahead", type=float, default=0.12, help="pure-pursuit lookahead distance [m]")
     ap.add_argument("--pose-source", choices=("odom", "ground_truth"), default="odom")
     ap.add_argument(
         "--control-hz", type=float, default=50.0, help="assumed tick rate before two samples arrive"
     )
+    ap.add_argument("--stop-after", type=int, default=None, metavar="TICK", help="stop driving at this tick")
+    ap.add_argument("--claim-done", action="store_true", help="with --stop-after: say done when stopping")
+    ap.add_argument("--no-status", action="store_true", help="publish no ControllerStatus")
+    ap.add_argument("--no-token", action="store_true", help="never declare the liveliness token")
+    ap.add_argument("--connect-delay", type=float, default=0.0, metavar="S", help="wait before connecting")
     ap.add_argument("--log-level", default="WARNING")
     args = ap.parse_args()
     logging.basicConfig(
@@ -375,18 +406,21 @@ def main() -> int:
     if not args.listen and not args.connect:
         args.connect = ["tcp/127.0.0.1:7447"]
     params = Params(
-        wheel_radius_m=args.wheel_radius,
-        wheel_separation_m=args.wheel_separation,
-        max_wheel_speed_rad_s=args.max_wheel_speed,
+        wheel_radius_m=args.wheel_radius or 0.033,
+        wheel_separation_m=args.wheel_separation or 0.16,
+        max_wheel_speed_rad_s=args.max_wheel_speed or 10.0,
         cruise_speed_m_s=args.speed,
         lookahead_m=args.lookahead,
     )
     if args.urdf:
         params = params_from_urdf(args.urdf, params)
+    ask_robot = not args.urdf and None in (args.wheel_radius, args.wheel_separation, args.max_wheel_speed)
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    if stop.wait(args.connect_delay):
+        return 0
 
     ns = f"{args.prefix}/{args.robot}"
     pose_key, fields = (
@@ -406,6 +440,20 @@ def main() -> int:
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(session_config(args.listen, args.connect))
     try:
+        if ask_robot:
+            robot = fetch_robot(session, ns, stop)
+            if robot is None:
+                return 0
+            params = Params(
+                **{
+                    **params.__dict__,
+                    "wheel_radius_m": args.wheel_radius or robot["wheel_radius_m"],
+                    "wheel_separation_m": args.wheel_separation or robot["wheel_separation_m"],
+                    "max_wheel_speed_rad_s": args.max_wheel_speed or robot["max_wheel_speed_rad_s"],
+                }
+            )
+            args.control_hz = float(robot["control_hz"])
+            log.info("robot %s: %s", robot["name"], params)
         subscribers = [  # held for the session's life
             session.declare_subscriber(
                 pose_key, lambda s: offer(poses, pose_key, parse_message(s.payload.to_bytes(), fields))
@@ -422,7 +470,7 @@ def main() -> int:
         status_pub = session.declare_publisher(
             f"{ns}/controller/status", congestion_control=zenoh.CongestionControl.DROP
         )
-        token = session.liveliness().declare_token(f"{ns}/alive/controller")
+        token = None if args.no_token else session.liveliness().declare_token(f"{ns}/alive/controller")
         for reply in session.get(f"{ns}/path", timeout=0.5):  # the planner's latest path, if it has one
             if reply.ok is not None:
                 offer(paths, f"{ns}/path", parse_path(reply.ok.payload.to_bytes()))
@@ -430,10 +478,20 @@ def main() -> int:
 
         tracker = Tracker()
         path_seq, path_status, last_t, ticks = -1, "none", None, 0
+
+        def publish_status(tick: int, status: dict) -> None:
+            if args.no_status:
+                return
+            if path_status == "no_path":
+                status["mode"] = "no_path"
+            status_pub.put(
+                json.dumps(
+                    {"v": SCHEMA_VERSION, "tick": tick, **status, "path_seq": path_seq}, allow_nan=False
+                )
+            )
+
         while not stop.is_set():
-            pose = poses.take(0.1)
-            if pose is None:
-                continue
+            pose = poses.take(0.02)
             new = paths.take(0.0)
             if new is not None and new["seq"] > path_seq:  # a controller follows the highest seq
                 try:
@@ -443,9 +501,17 @@ def main() -> int:
                 else:
                     path_seq, path_status = new["seq"], new["status"]
                     log.info("following path seq %d (%s)", path_seq, path_status)
+                    idle = {"mode": "idle", "segment_index": 0, "cross_track_m": 0.0}
+                    idle |= {"heading_error_rad": 0.0, "distance_to_goal_m": -1.0}
+                    publish_status(0 if pose is None else pose["tick"], idle)  # "I hold path seq"
+            if pose is None:
+                continue
             dt = 1.0 / args.control_hz if last_t is None else min(max(pose["t"] - last_t, 0.0), 0.1)
             last_t = pose["t"]
             v, w, status = control(tracker, pose["x"], pose["y"], pose["yaw"], dt, params)
+            if args.stop_after is not None and pose["tick"] >= args.stop_after:
+                v = w = 0.0
+                status["mode"] = "done" if args.claim_done else "line"
             left, right = wheel_speeds(v, w, params)
             cmd.put(
                 json.dumps(
@@ -454,15 +520,9 @@ def main() -> int:
             )
             ticks += 1
             if ticks % 5 == 0 or status["mode"] == "done":
-                if path_status == "no_path":
-                    status["mode"] = "no_path"
-                status_pub.put(
-                    json.dumps(
-                        {"v": SCHEMA_VERSION, "tick": pose["tick"], **status, "path_seq": path_seq},
-                        allow_nan=False,
-                    )
-                )
-        token.undeclare()
+                publish_status(pose["tick"], status)
+        if token is not None:
+            token.undeclare()
         for sub in subscribers:
             sub.undeclare()
     finally:

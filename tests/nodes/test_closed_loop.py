@@ -104,6 +104,7 @@ def test_interrupting_a_run_leaves_nothing_running(sig: signal.Signals) -> None:
             prefix,
             "--speed",
             "0.05",
+            "--realtime",  # a drive of ~45 s: the signal surely comes mid-drive
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -111,7 +112,7 @@ def test_interrupting_a_run_leaves_nothing_running(sig: signal.Signals) -> None:
     )
     try:
         keys = Keys(prefix)
-        with open_session(BusConfig(connect=(f"tcp/127.0.0.1:{port}",))) as session:
+        with open_session(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), connect_timeout_s=60.0)) as session:
             assert wait_for_liveliness(session, keys.alive_controller, 60.0), "controller never came up"
         kids = child_pids(proc.pid)
         assert len(kids) == 3, kids

@@ -58,7 +58,7 @@ from turnpath_hil.bus.messages import (
     WatchdogEvent,
 )
 from turnpath_hil.bus.session import listening_endpoints
-from turnpath_hil.cli import PARENT_ENV
+from turnpath_hil.cli import PARENT_ENV, log_level
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
 from turnpath_hil.planner.path import PlannedPath
@@ -962,7 +962,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--prefix", default=None, help="key prefix (default: a fresh turnpath-<8 hex> per run)")
     p.add_argument("--robot", default=d["robot"], help="robot namespace")
     p.add_argument("--log-dir", type=Path, default=None, help="write each child's log to DIR/<role>.log")
-    p.add_argument("--child-log-level", default=d["child_log_level"], help="log level of the child processes")
+    p.add_argument(
+        "--child-log-level",
+        type=log_level,
+        default=d["child_log_level"],
+        help="log level of the child processes",
+    )
     p.set_defaults(handler=run_run)
     return p
 
