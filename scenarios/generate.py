@@ -83,7 +83,9 @@ def _rect(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
     return [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
 
 
-def _family(name: str, desc: str, bounds: list[float], obstacles: list[dict], start, goal, R=0.22) -> None:
+def _family(
+    name: str, desc: str, bounds: list[float], obstacles: list[dict], start, goal, R=0.22, expect=None
+) -> None:
     data = {
         "name": name,
         "description": desc,
@@ -94,6 +96,8 @@ def _family(name: str, desc: str, bounds: list[float], obstacles: list[dict], st
         "safety_radius": R,
         "goal": list(goal),
     }
+    if expect is not None:
+        data["expect"] = expect  # what `run` must show: e.g. a proved no-path and no motion
     write_scenario(HERE / "families" / f"{name}.yaml", data)
 
 
@@ -202,6 +206,7 @@ def families() -> None:
             ],
             (2.0, 0.8),
             (2.0, 3.2),
+            expect={"outcome": "no_path"} if width < 2 * R else None,
         )
     w = 2 * R - eps
     _family(
@@ -227,6 +232,7 @@ def families() -> None:
         ],
         (0.5, 0.5),
         (2.1, 2.1),
+        expect={"outcome": "no_path"},
     )
     _family(
         "enclosed_by_gaps",
@@ -240,6 +246,7 @@ def families() -> None:
         ],
         (0.5, 0.5),
         (2.2, 2.2),
+        expect={"outcome": "no_path"},
     )
     # Maze: 4 x 3.5 m, two long walls and a stub make a serpentine, corridors ~1.2 m wide.
     walls = [

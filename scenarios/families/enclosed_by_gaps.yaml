@@ -27,3 +27,4 @@ robot:
   start: [0.5, 0.5, 0.7854]
 safety_radius: 0.22
 goal: [2.2, 2.2]
+expect: {outcome: no_path}

@@ -18,3 +18,4 @@ robot:
   start: [2.0, 0.8, 1.5708]
 safety_radius: 0.22
 goal: [2.0, 3.2]
+expect: {outcome: no_path}

@@ -69,13 +69,27 @@ def test_robot_reaches_the_goal_without_contact(scenario: Path) -> None:
     assert summary["driven_length_m"] >= summary["planned_length_m"] * 0.98
 
 
-def test_no_path_exits_1_with_the_planners_reason_and_the_robot_never_moves() -> None:
-    scenario = SCENARIOS / "families" / "enclosed_goal.yaml"
-    done = run_cli("run", str(scenario), "--json", "--quiet", "--prefix", f"t{uuid.uuid4().hex[:8]}")
+def test_an_expected_no_path_passes_and_the_robot_never_moves() -> None:
+    scenario = SCENARIOS / "families" / "enclosed_goal.yaml"  # expect: {outcome: no_path}
+    done = run_cli("run", str(scenario), "--json", "--quiet")
+    assert done.returncode == 0, done.stdout + done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["outcome"] == "no_path" and summary["reason"] == "goal_enclosed"
+    assert summary["driven_length_m"] == 0.0 and summary["ticks"] == 0
+    assert summary["passed"] is True
+
+
+def test_an_unexpected_no_path_exits_1_with_the_planners_reason(tmp_path: Path) -> None:
+    text = (SCENARIOS / "families" / "enclosed_goal.yaml").read_text()
+    scenario = tmp_path / "enclosed_goal.yaml"
+    scenario.write_text(text.replace("expect: {outcome: no_path}\n", ""))
+    done = run_cli("run", str(scenario), "--json", "--quiet")
     assert done.returncode == 1, done.stderr
     summary = json.loads(done.stdout)
     assert summary["outcome"] == "no_path" and summary["reason"] == "goal_enclosed"
-    assert summary["driven_length_m"] < 1e-3
+    failed = [c for c in summary["checks"] if not c["passed"]]
+    assert [c["check"] for c in failed] == ["outcome", "goal_error_m"]
+    assert summary["driven_length_m"] == 0.0
 
 
 def test_bad_scenario_exits_2_with_the_message() -> None:
