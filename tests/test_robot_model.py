@@ -63,3 +63,26 @@ def test_a_non_numeric_attribute_is_one_line_naming_file_element_and_value(
     with pytest.raises(RobotModelError) as info:
         load_robot_model(f)
     assert str(info.value) == f"{f.resolve()}: {message}"
+
+
+def test_a_missing_mesh_file_is_refused_by_the_loader_naming_the_element(tmp_path) -> None:
+    """PyBullet refuses a URDF whose mesh file is missing; the loader says so first (exit 2)."""
+    import pytest
+
+    from turnpath_hil.errors import RobotModelError
+    from turnpath_hil.robot_model import DEFAULT_URDF, load_robot_model
+
+    text = DEFAULT_URDF.read_text()
+    box = '<geometry><cylinder radius="0.1" length="0.08"/></geometry>'
+    assert box in text
+    bad = tmp_path / "mesh.urdf"
+    bad.write_text(text.replace(box, '<geometry><mesh filename="meshes/base.stl"/></geometry>', 1))
+    with pytest.raises(RobotModelError, match=r"base_link/visual/geometry/mesh@filename: file not found"):
+        load_robot_model(bad)
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "base.stl").write_text("solid x\nendsolid x\n")
+    assert load_robot_model(bad).wheel_radius_m == 0.033
+    pkg = tmp_path / "pkg.urdf"
+    pkg.write_text(text.replace(box, '<geometry><mesh filename="package://robot/base.stl"/></geometry>', 1))
+    with pytest.raises(RobotModelError, match="package:// URIs are not resolved"):
+        load_robot_model(pkg)

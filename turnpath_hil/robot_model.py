@@ -95,6 +95,7 @@ def _load(path: Path) -> RobotModel:
         raise RobotModelError(f"{path}: cannot read URDF: {exc}") from None
     joints = {j.get("name"): j for j in root.findall("joint")}
     links = {lk.get("name"): lk for lk in root.findall("link")}
+    _check_meshes(path, links)
 
     def wheel(joint_name: str) -> tuple[float, float, float, float]:
         joint = joints.get(joint_name)
@@ -186,6 +187,25 @@ def _load(path: Path) -> RobotModel:
         if not (math.isfinite(value) and value > 0):
             raise RobotModelError(f"{path}: {field} must be a positive number, got {value}")
     return model
+
+
+def _check_meshes(path: Path, links: dict[str | None, ET.Element]) -> None:
+    """Every mesh file the URDF names must exist: PyBullet refuses the whole robot otherwise
+    ("Cannot load URDF file"), so the loader refuses it first, naming the element."""
+    for name, link in links.items():
+        for kind in ("visual", "collision"):
+            for mesh in link.findall(f"{kind}/geometry/mesh"):
+                filename = mesh.get("filename", "")
+                where = f"{path}: {name}/{kind}/geometry/mesh@filename"
+                if filename.startswith("package://"):
+                    raise RobotModelError(
+                        f"{where}: package:// URIs are not resolved; give a path relative to the URDF,"
+                        f" got {filename!r}"
+                    )
+                local = Path(filename.removeprefix("file://"))
+                target = local if local.is_absolute() else path.parent / local
+                if not filename or not target.is_file():
+                    raise RobotModelError(f"{where}: file not found, got {filename!r}")
 
 
 def load_robot_model(path: str | os.PathLike[str] | None = None) -> RobotModel:
