@@ -933,7 +933,7 @@ def run_sim(args: argparse.Namespace) -> int:
                 if stop.is_set():
                     return 0
                 if args.ready_fd is not None:
-                    _announce(session, args.ready_fd)
+                    _announce(session, args.ready_fd, bus.listen)
                 log.info(
                     "sim %s: %s mode, listening %s, connecting %s",
                     scenario.name,
@@ -949,9 +949,10 @@ def run_sim(args: argparse.Namespace) -> int:
             return 1
 
 
-def _announce(session: zenoh.Session, fd: int) -> None:
+def _announce(session: zenoh.Session, fd: int, listen: tuple[str, ...]) -> None:
     """Tell the launcher where this simulator really listens (a ``:0`` port resolved)."""
-    line = json.dumps({"endpoints": listening_endpoints(session)}) + "\n"
+    endpoints = listening_endpoints(session) if any(e.endswith(":0") for e in listen) else list(listen)
+    line = json.dumps({"endpoints": endpoints}) + "\n"
     with os.fdopen(fd, "w", encoding="utf-8") as out:
         out.write(line)
 
