@@ -186,8 +186,14 @@ def measure(
     clearance = float(np.min(_clearance_field(world).point_clearance(pts)))
     cross = math.nan
     if path_points is not None and len(path_points) > 1:
-        line = shapely.LineString(path_points)
-        cross = float(np.max(shapely.distance(line, shapely.points(pts))))
+        # Distance to the nearest of the path's short segments, found through an STRtree: the
+        # same number as the distance to the whole polyline, in O(n log m) instead of O(n m).
+        pp = np.asarray(path_points, dtype=float)
+        segments = shapely.linestrings(np.stack([pp[:-1], pp[1:]], axis=1))
+        _, dist = shapely.STRtree(segments).query_nearest(
+            shapely.points(pts), return_distance=True, all_matches=False
+        )
+        cross = float(np.max(dist))
     error = float(math.hypot(pts[-1, 0] - goal[0], pts[-1, 1] - goal[1]))
     return Metrics(driven, clearance, cross, error)
 
