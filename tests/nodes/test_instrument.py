@@ -379,3 +379,58 @@ def test_sixteen_concurrent_runs_next_to_a_standalone_simulator_each_report_thei
         else:
             assert s["driven_length_m"] == pytest.approx(s["planned_length_m"], rel=0.05), (sc.name, s)
     assert len(prefixes) == len(results)
+
+
+def test_a_planner_lost_after_the_path_is_out_does_not_abort_the_drive() -> None:
+    import zenoh
+
+    from turnpath_hil.bus import BusConfig, Keys, open_session
+
+    port, prefix = free_port(), f"lost{os.getpid()}"
+    with launch(str(FIG9A), "--realtime", "--port", str(port), "--prefix", prefix) as run:
+        got_path = threading.Event()
+        cfg = BusConfig(connect=(f"tcp/127.0.0.1:{port}",), connect_timeout_s=60.0)
+        with open_session(cfg) as session:
+            sub = session.declare_subscriber(Keys(prefix).path, lambda _s: got_path.set())
+            try:
+                assert got_path.wait(60), "".join(run.stderr)
+            finally:
+                sub.undeclare()
+        assert isinstance(session, zenoh.Session)
+        planner = next(
+            pid
+            for pid in descendants(run.proc.pid)
+            if b"planner" in Path(f"/proc/{pid}/cmdline").read_bytes()
+        )
+        os.kill(planner, signal.SIGKILL)
+        code, s = run.summary()
+    assert code == 0, (s["outcome"], s["reason"])
+    assert s["outcome"] == "reached"
+    assert s["lost"] == ["planner"]
+    assert "planner exited during the drive" in s["reason"]
+
+
+@pytest.mark.parametrize(
+    ("flag", "make"),
+    [
+        ("--png", lambda tmp: tmp / "no-such-folder" / "run.png"),
+        ("--log-dir", lambda tmp: tmp / "a-file"),
+    ],
+    ids=["png", "log-dir"],
+)
+def test_an_unwritable_output_is_refused_before_the_run(flag: str, make, tmp_path: Path) -> None:
+    target = make(tmp_path)
+    if flag == "--log-dir":
+        target.write_text("a file, not a folder")
+    t0 = time.monotonic()
+    done = subprocess.run(
+        cli("run", str(FIG9A), flag, str(target), "--json"),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
+    assert done.returncode == 2, done.stderr
+    assert flag in done.stderr and "Traceback" not in done.stderr
+    assert done.stdout == ""  # refused before anything ran
+    assert time.monotonic() - t0 < 60

@@ -63,6 +63,7 @@ from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathEr
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
 from turnpath_hil.planner.path import PlannedPath
 from turnpath_hil.scenario import Scenario, load_scenario
+from turnpath_hil.text import printable
 from turnpath_hil.verdict import Check, Metrics, RobotJudge, checks_for, measure, time_limit
 
 __all__ = ["RobotSummary", "RunConfig", "RunSummary", "add_parser", "run_closed_loop", "run_run"]
@@ -417,10 +418,12 @@ def _wait(
     stop: threading.Event,
     deadline: float,
     changed: threading.Event,
+    allowed_dead: tuple[str, ...] = (),
 ) -> bool:
-    """Wait until ``ready()`` (True) or ``deadline`` (False); a dead child or a signal ends the run."""
+    """Wait until ``ready()`` (True) or ``deadline`` (False); a dead child (but those named in
+    ``allowed_dead``) or a signal ends the run."""
     while not ready():
-        _check_alive(children, stop)
+        _check_alive(children, stop, allowed_dead)
         left = deadline - time.monotonic()
         if left <= 0:
             return False
@@ -612,7 +615,13 @@ def _drive(
         limit_at = grace_deadline if r.external else time.monotonic() + cfg.start_timeout_s
         if (
             not _wait(
-                "controller path", lambda holds=holds, seq=seq: holds(seq), children, stop, limit_at, changed
+                "controller path",
+                lambda holds=holds, seq=seq: holds(seq),
+                children,
+                stop,
+                limit_at,
+                changed,
+                allowed_dead=("planner",),  # the path is out: the drive does not need it any more
             )
             and not r.external
         ):
@@ -811,21 +820,11 @@ def _summarise(
     )
 
 
-def _safe(text: str) -> str:
-    """Printable for a terminal: control characters and lone surrogates escaped."""
-    return "".join(
-        ch
-        if ch.isprintable() and not 0xD800 <= ord(ch) <= 0xDFFF
-        else ch.encode("unicode_escape", "backslashreplace").decode("ascii")
-        for ch in text
-    )
-
-
 def _print_summary(s: RunSummary) -> None:
     rt = s.drive_sim_s / s.drive_wall_s if s.drive_wall_s > 0 else math.nan
     lines = [
-        f"{_safe(s.scenario)}: {s.outcome.upper()}"
-        + (f" ({_safe(s.reason)})" if s.reason else "")
+        f"{printable(s.scenario)}: {s.outcome.upper()}"
+        + (f" ({printable(s.reason)})" if s.reason else "")
         + ("" if s.passed else "  [FAILED]"),
         f"  drove {s.drive_sim_s:.2f} s of sim time in {s.drive_wall_s:.2f} s ({rt:.1f}x real time),"
         f" {s.ticks} ticks; {s.wall_time_s:.2f} s wall with start-up",
@@ -836,13 +835,13 @@ def _print_summary(s: RunSummary) -> None:
     ]
     for c in s.checks:
         if not c["passed"]:
-            who = f"{_safe(c['robot'])}: " if c["robot"] else ""
+            who = f"{printable(c['robot'])}: " if c["robot"] else ""
             lines.append(f"  check failed: {who}{c['check']} = {c['value']} (limit {c['limit']})")
     if len(s.robots) > 1:
         for r in s.robots:
             lines.append(
-                f"  {_safe(r.robot)}: {r.outcome}"
-                + (f" ({_safe(r.reason)})" if r.reason else "")
+                f"  {printable(r.robot)}: {r.outcome}"
+                + (f" ({printable(r.reason)})" if r.reason else "")
                 + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
                 f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}"
             )
@@ -876,7 +875,7 @@ def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
         trajectory=trajectory,
         start=start,
         goal=path.goal if path is not None else sc.goal,
-        title=_safe(f"{sc.name}: planned vs driven ({monitor.keys.robot})"),
+        title=printable(f"{sc.name}: planned vs driven ({monitor.keys.robot})"),
     )
 
 
@@ -1024,19 +1023,19 @@ def run_run(args: argparse.Namespace) -> int:
         sc = load_scenario(args.scenario)
         cfg = config_from_args(args)
     except (TurnpathError, ValueError) as exc:
-        print(f"turnpath-hil run: {_safe(str(exc))}", file=sys.stderr)
+        print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2
     for flag, target, directory in (("--png", args.png, False), ("--log-dir", args.log_dir, True)):
         problem = _writable(target, directory=directory) if target is not None else None
         if problem:
-            print(f"turnpath-hil run: {flag} {_safe(str(target))}: {problem}", file=sys.stderr)
+            print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
             return 2
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         summary, monitors = run_closed_loop(sc, cfg, stop)
     except TurnpathError as exc:
-        print(f"turnpath-hil run: {_safe(str(exc))}", file=sys.stderr)
+        print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2
     finally:
         for sig, handler in previous.items():
@@ -1051,7 +1050,7 @@ def run_run(args: argparse.Namespace) -> int:
         try:
             _draw(sc, monitors[0], args.png)
         except OSError as exc:  # checked before the run; a verdict is never changed by a drawing
-            print(f"turnpath-hil run: --png {_safe(str(args.png))}: {exc}", file=sys.stderr)
+            print(f"turnpath-hil run: --png {printable(str(args.png))}: {exc}", file=sys.stderr)
     if summary.outcome == "interrupted":
         return 130
     return 0 if summary.passed else 1
