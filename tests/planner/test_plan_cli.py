@@ -71,8 +71,10 @@ def test_bad_input_exits_2_without_traceback(capsys, tmp_path):
     )
     assert run([str(bad)]) == 2
     assert "bad.yaml" in capsys.readouterr().err
-    assert run([str(PAPER), "--goal", "nan", "1"]) == 2
-    assert "--goal: must be finite" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # refused by the flag's type (turnpath_hil/argtypes.py)
+        run([str(PAPER), "--goal", "nan", "1"])
+    assert exc.value.code == 2
+    assert "--goal: must be a finite number, got 'nan'" in capsys.readouterr().err
 
 
 def test_png_is_written(tmp_path, capsys):
