@@ -4,6 +4,13 @@ Gets the world from the simulator's world service (or a scenario file), listens 
 the robot's odometry, publishes turning-point paths on the robot's path key, answers plan queries,
 and answers queries on the path key itself with the latest path (so a controller that starts late
 gets it without waiting for a replan). Polls the world service and replans when the world changed.
+
+Plans run on one worker thread (:class:`PlanWorker`), so the owning loop keeps answering path
+queries and publishing :class:`PlannerStatus` (state ``planning``) while a long plan runs. The
+worker builds one :class:`World` and one :class:`PreparedWorld` per world message, when the world
+arrives, and keeps them: every plan on that world reuses their caches (danger circles, free arcs,
+legs). A newer goal supersedes an older one: the older plan's result is dropped, never published,
+and a goal still waiting behind a newer one is not planned at all.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ import queue
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import zenoh
@@ -45,18 +53,121 @@ from turnpath_hil.nodes.common import (
     declare_publisher,
     install_stop_signals,
 )
-from turnpath_hil.planner import plan, prepare
+from turnpath_hil.planner import NoPath, PlannedPath, PreparedWorld, plan
 from turnpath_hil.scenario import load_scenario
 
-__all__ = ["PlannerNode", "add_parser", "run_planner"]
+__all__ = ["PlanWorker", "PlannerNode", "add_parser", "run_planner"]
 
 log = logging.getLogger(__name__)
 
 WORLD_POLL_S = 1.0
+#: Plan-service requests waiting for the worker at most; more are answered ``busy``.
+SERVICE_BACKLOG = 64
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class PlanJob:
+    """One plan for the worker: a goal of the node (``query`` None) or a plan-service request."""
+
+    world: WorldMessage
+    start: Point  # [m]
+    goal: Point  # [m]
+    goal_seq: int
+    generation: int  # goal jobs: the node's goal generation when submitted (service jobs: 0)
+    query: zenoh.Query | None = None
+
+
+@dataclass(frozen=True)
+class PlanDone:
+    """A job back from the worker: its result, or None when it was skipped as superseded."""
+
+    job: PlanJob
+    result: PlannedPath | NoPath | None
+    error: str = ""  # set when planning raised (result None)
+
+
+class PlanWorker:
+    """One daemon thread that plans, one job at a time, off the node's loop.
+
+    The node's loop puts jobs in and takes :class:`PlanDone` out (:meth:`take_done`); the worker
+    never touches Zenoh. It owns the planning state: the :class:`World` and :class:`PreparedWorld`
+    of the last world message it saw, built by :meth:`load` as soon as the world arrives (by
+    identity of the message: one build per world, so ``prepare``'s per-world caches are kept).
+    Goal jobs older than :attr:`latest_generation` are skipped unplanned: a newer goal is waiting.
+    The thread is a daemon: a stop signal need not wait for a long plan to end.
+    """
+
+    def __init__(self) -> None:
+        self._jobs: queue.Queue[PlanJob | WorldMessage | None] = queue.Queue()
+        self._done: queue.Queue[PlanDone] = queue.Queue()
+        self._loaded: WorldMessage | None = None
+        self._prepared: PreparedWorld | None = None
+        #: Written by the node's loop before it submits a goal job; read by the worker.
+        self.latest_generation = 0
+        self._thread = threading.Thread(target=self._run, name="planner-worker", daemon=True)
+        self._thread.start()
+
+    def load(self, world: WorldMessage) -> None:
+        """Build the world's :class:`PreparedWorld` now, before any plan needs it."""
+        self._jobs.put(world)
+
+    def submit(self, job: PlanJob) -> None:
+        self._jobs.put(job)
+
+    def take_done(self, timeout: float = 0.0) -> PlanDone | None:
+        try:
+            return self._done.get(timeout=timeout) if timeout > 0 else self._done.get_nowait()
+        except queue.Empty:
+            return None
+
+    def close(self) -> list[PlanJob]:
+        """Stop after the running job; returns the jobs that will not run (their queries to drop)."""
+        left: list[PlanJob] = []
+        while True:
+            try:
+                item = self._jobs.get_nowait()
+            except queue.Empty:
+                break
+            if isinstance(item, PlanJob):
+                left.append(item)
+        self._jobs.put(None)
+        return left
+
+    def _prepared_for(self, world: WorldMessage) -> PreparedWorld:
+        if world is not self._loaded or self._prepared is None:
+            t0 = time.perf_counter()
+            # A PreparedWorld of its own (not prepare()'s cache of 16), so the last world's is freed.
+            self._prepared = PreparedWorld(world_of(world), world.safety_radius)
+            self._loaded = world
+            log.info("prepared world %r in %.1f ms", world.name, (time.perf_counter() - t0) * 1e3)
+        return self._prepared
+
+    def _run(self) -> None:
+        while True:
+            item = self._jobs.get()
+            if item is None:
+                return
+            if isinstance(item, WorldMessage):
+                self._prepared_for(item)
+                continue
+            if item.query is None and item.generation < self.latest_generation:
+                self._done.put(PlanDone(item, None))
+                continue
+            try:
+                pw = self._prepared_for(item.world)
+                result = plan(pw.world, item.start, item.goal, pw.R, prepared=pw)
+            except (TurnpathError, ValueError) as exc:
+                log.error("plan %s -> %s failed: %s", item.start, item.goal, exc)
+                self._done.put(PlanDone(item, None, str(exc)))
+                continue
+            self._done.put(PlanDone(item, result))
 
 
 class PlannerNode:
-    """Owns the planner's subscriptions, queryables and the current world; :meth:`spin` runs it."""
+    """Owns the planner's subscriptions, queryables, the current world and its :class:`PlanWorker`;
+    :meth:`spin` runs the loop (all Zenoh traffic stays on the loop's thread)."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, world: WorldMessage | None) -> None:
         self.session = session
@@ -90,6 +201,15 @@ class PlannerNode:
         self.seq = time.time_ns() // 1000
         self.plans = 0
         self.last_ms = 0.0
+        self.superseded = 0
+        self._generation = 0  # of the current goal; a goal job of an older one is stale
+        self._goal_in_flight = False  # a job for the current goal is with the worker
+        self._jobs_in_flight = 0  # goal and service jobs with the worker, stale ones included
+        self._service_in_flight = 0
+        self._state = ""
+        self.worker = PlanWorker()
+        if world is not None:
+            self.worker.load(world)
 
     def _enqueue(self, query: zenoh.Query) -> None:
         try:
@@ -100,23 +220,12 @@ class PlannerNode:
 
     # ---- work, all on the owning thread ----------------------------------------------------
 
-    def _plan(
-        self, start: tuple[float, float], goal: tuple[float, float], goal_seq: int, *, publish: bool = True
-    ) -> PathMessage:
-        """Plan; published plans take the next ``seq``, service answers carry seq 0."""
-        assert self.world is not None
-        world = world_of(self.world)
-        R = self.world.safety_radius
-        result = plan(world, start, goal, R, prepared=prepare(world, R))
-        self.plans += 1
-        self.last_ms = result.planning_ms
-        if publish:
-            self.seq += 1
-        return path_message(
-            result, seq=self.seq if publish else 0, goal_seq=goal_seq, start=start, goal=goal, safety_radius=R
-        )
+    def _submit(self, job: PlanJob) -> None:
+        self._jobs_in_flight += 1
+        self.worker.submit(job)
+        self._publish_status_if_changed()
 
-    def _robot_xy(self) -> tuple[float, float]:
+    def _robot_xy(self) -> Point:
         odom = self._odom.peek()
         if odom is not None:
             return (odom.x, odom.y)
@@ -124,45 +233,102 @@ class PlannerNode:
         return (self.world.start.x, self.world.start.y)
 
     def replan(self) -> None:
+        """Plan the current goal from the robot's pose (on the worker); supersedes any older plan."""
         if self.goal is None or self.world is None:
             return
-        msg = self._plan(self._robot_xy(), (self.goal.x, self.goal.y), self.goal.seq)
-        self.latest = msg
-        self._publish_path(encode(msg))
-        log.info(
-            "published path seq %d: %s %s %.3f m in %.2f ms",
-            msg.seq,
-            msg.status,
-            msg.reason,
-            msg.length,
-            msg.planning_ms,
-        )
+        self._generation += 1
+        self.worker.latest_generation = self._generation
+        self._goal_in_flight = True
+        goal = (self.goal.x, self.goal.y)
+        self._submit(PlanJob(self.world, self._robot_xy(), goal, self.goal.seq, self._generation))
+
+    def _finish(self, done: PlanDone) -> None:
+        """Publish or answer what the worker planned (or drop it, when a newer goal superseded it)."""
+        job = done.job
+        self._jobs_in_flight -= 1
+        if done.result is not None:
+            self.plans += 1
+            self.last_ms = done.result.planning_ms
+        R = job.world.safety_radius
+        if job.query is not None:
+            self._service_in_flight -= 1
+            try:
+                if done.result is None:
+                    job.query.reply_err(f"planning failed: {done.error}".encode())
+                else:
+                    msg = path_message(
+                        done.result, seq=0, goal_seq=0, start=job.start, goal=job.goal, safety_radius=R
+                    )
+                    job.query.reply(self.keys.plan_service, encode(msg))
+            finally:
+                job.query.drop()
+        elif job.generation != self._generation:
+            self.superseded += 1
+            log.info("dropped the plan for goal seq %d: a newer goal superseded it", job.goal_seq)
+        else:
+            self._goal_in_flight = False
+            if done.result is not None:
+                self.seq += 1
+                msg = path_message(
+                    done.result,
+                    seq=self.seq,
+                    goal_seq=job.goal_seq,
+                    start=job.start,
+                    goal=job.goal,
+                    safety_radius=R,
+                )
+                self.latest = msg
+                self._publish_path(encode(msg))
+                log.info(
+                    "published path seq %d: %s %s %.3f m in %.2f ms",
+                    msg.seq,
+                    msg.status,
+                    msg.reason,
+                    msg.length,
+                    msg.planning_ms,
+                )
         self.publish_status()
 
+    def _status_state(self) -> str:
+        if self.world is None:
+            return "waiting_world"
+        return "planning" if self._jobs_in_flight > 0 else "ready"
+
     def publish_status(self) -> None:
-        state = "ready" if self.world is not None else "waiting_world"
+        self._state = self._status_state()
         name = self.world.name if self.world is not None else ""
         self._publish_status(
-            encode(PlannerStatus(state, name, self.plans, self.last_ms, self.rejects.status_counters()))
+            encode(PlannerStatus(self._state, name, self.plans, self.last_ms, self.rejects.status_counters()))
         )
 
-    def _answer(self, query: zenoh.Query) -> None:
+    def _publish_status_if_changed(self) -> None:
+        if self._status_state() != self._state:
+            self.publish_status()
+
+    def _answer(self, query: zenoh.Query) -> bool:
+        """Answer a query now, or hand it to the worker (True: the query is kept, not to be dropped)."""
         key = str(query.key_expr)
         if key == self.keys.path:
             if self.latest is not None:
                 query.reply(self.keys.path, encode(self.latest))
-            return
+            return False
         if self.world is None:
             query.reply_err(b"no world yet")
-            return
+            return False
         payload = query.payload.to_bytes() if query.payload is not None else b""
         try:
             request = decode(PlanRequest, payload)
         except MessageError as exc:
             self.rejects.add(key, exc.reason, exc.detail)
             query.reply_err(f"rejected: {exc}".encode())
-            return
-        query.reply(self.keys.plan_service, encode(self._plan(request.start, request.goal, 0, publish=False)))
+            return False
+        if self._service_in_flight >= SERVICE_BACKLOG:
+            self.rejects.add(key, "busy", "plan requests backlog full")
+            query.reply_err(b"busy")
+            return False
+        self._service_in_flight += 1
+        self._submit(PlanJob(self.world, request.start, request.goal, 0, 0, query))
+        return True
 
     def refresh_world(self, from_sim: bool) -> bool:
         """Re-read the world from the simulator; True when it changed (or first arrived)."""
@@ -183,6 +349,7 @@ class PlannerNode:
         if world == self.world:
             return False
         self.world = world
+        self.worker.load(world)
         log.info("world %r: %d obstacles, R = %.3f m", world.name, len(world.obstacles), world.safety_radius)
         return True
 
@@ -197,23 +364,32 @@ class PlannerNode:
                     self.replan()
                 self.publish_status()  # once a second too, so rejection counts show without a plan
             goal = self._goal.take(0.0)
-            if goal is not None and goal == self.goal and self.latest is not None:
-                goal = None  # a repeat of the goal already answered (a launcher's resend): no replan
+            if goal is not None and goal == self.goal and (self.latest is not None or self._goal_in_flight):
+                goal = None  # a repeat of the goal already answered or in work (a launcher's resend)
             if goal is not None:
                 self.goal = goal
                 if self.world is None:
                     self.refresh_world(world_from_sim)
                 self.replan()
+            done = self.worker.take_done()
+            while done is not None:
+                self._finish(done)
+                done = self.worker.take_done()
             try:
                 query = self._queries.get(timeout=0.02)
             except queue.Empty:
                 continue
+            kept = False
             try:
-                self._answer(query)
+                kept = self._answer(query)
             finally:
-                query.drop()  # finalise now: the querier's get() ends without waiting for its timeout
+                if not kept:
+                    query.drop()  # finalise now: the querier's get() ends without waiting for its timeout
 
     def close(self) -> None:
+        for job in self.worker.close():
+            if job.query is not None:
+                job.query.drop()
         self._token.undeclare()
         for entity in (*self._subs, *self._queryables):
             entity.undeclare()
