@@ -75,8 +75,8 @@ class ClearanceField:
         else:
             self.edge_a = self.edge_b = np.zeros((0, 2))
             edge_owner = np.zeros(0, dtype=np.int64)
-        # Edges of polygon k: self.edge_a[self._edge_lo[k]:self._edge_lo[k + 1]].
-        self._edge_lo = np.searchsorted(edge_owner, np.arange(len(self.polygons) + 1))
+        #: Edges of polygon k: ``edge_a[edge_lo[k]:edge_lo[k + 1]]``.
+        self.edge_lo = np.searchsorted(edge_owner, np.arange(len(self.polygons) + 1))
         self._circle_tree = (
             shapely.STRtree(shapely.points(self.circle_centers)) if len(self.circle_radii) else None
         )
@@ -171,7 +171,7 @@ class ClearanceField:
         polys = self.tree.query(shapely.points(c), predicate="dwithin", distance=reach).tolist()
         if not polys:
             return [], np.zeros((0, 2)), np.zeros((0, 2))
-        lo, hi = self._edge_lo[polys], self._edge_lo[np.asarray(polys) + 1]
+        lo, hi = self.edge_lo[polys], self.edge_lo[np.asarray(polys) + 1]
         idx = np.concatenate([np.arange(x, y) for x, y in zip(lo.tolist(), hi.tolist(), strict=True)])
         return polys, self.edge_a[idx], self.edge_b[idx]
 
@@ -189,9 +189,8 @@ class ClearanceField:
         if len(a):
             d = point_segment_distance(pts[:, None, :], a[None, :, :], b[None, :, :])
             best = np.minimum(best, d.min(axis=1))
-            for k in polys:
-                inside = shapely.contains_xy(self.polygons[k], pts[:, 0], pts[:, 1])
-                best = np.where(inside, 0.0, best)
+            inside = shapely.contains_xy(self.polygons[polys][:, None], pts[None, :, 0], pts[None, :, 1])
+            best = np.where(inside.any(axis=0), 0.0, best)
         if len(circles):
             diff = pts[:, None, :] - self.circle_centers[None, circles, :]
             dc = np.hypot(diff[..., 0], diff[..., 1]) - self.circle_radii[None, circles]

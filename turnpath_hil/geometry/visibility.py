@@ -117,6 +117,8 @@ def covers_circle(lo: NDArray[np.float64], hi: NDArray[np.float64]) -> bool:
 
 #: Angular bins of :meth:`BlockerIndex.direction_bound`.
 BINS = 1024
+#: Doubling levels of :meth:`BlockerIndex.direction_bound` served by one tree query.
+LOOKAHEAD = 3
 
 
 def _bin_bound(
@@ -194,20 +196,27 @@ class BlockerIndex:
         reach = self.first_reach
         none = np.zeros(0, dtype=np.int64)
         c = np.asarray(center, dtype=float)
+        queried = -1.0  # blockers within `queried` of c are in near / blo, bhi, bd
+        near, blo, bhi, bd = none, np.zeros(0), np.zeros(0), np.zeros(0)
         while True:
-            wlo, whi = _wall_intervals(center, rho, orient, self.bounds, self.R, reach)
-            lo, hi, dist = wlo, whi, np.full(len(wlo), reach)
-            near = none
-            if self.tree is not None:
-                near = self.tree.query(shapely.points(center), predicate="dwithin", distance=reach)
+            if self.tree is not None and reach > queried:
+                # One tree query and one interval computation for this level and the next
+                # LOOKAHEAD - 1 ones; each level then takes the blockers within its reach.
+                queried = reach * 2.0 ** (LOOKAHEAD - 1)
+                near = self.tree.query(shapely.box(*(c - queried), *(c + queried)))
                 q = self.centers[near]
+                bd = np.hypot(q[:, 0] - c[0], q[:, 1] - c[1])
+                keep = bd <= queried
+                near, q, bd = near[keep], q[keep], bd[keep]
                 blo, bhi = tangent_ray_intervals(center, rho, orient, q, self.radii[near])
-                lo, hi = np.concatenate([lo, blo]), np.concatenate([hi, bhi])
-                dist = np.concatenate([dist, np.hypot(q[:, 0] - c[0], q[:, 1] - c[1])])
+            wlo, whi = _wall_intervals(center, rho, orient, self.bounds, self.R, reach)
+            within = bd <= reach
+            lo, hi = np.concatenate([wlo, blo[within]]), np.concatenate([whi, bhi[within]])
             if covers_circle(lo, hi):
-                return reach, near, _bin_bound(lo, hi, dist, reach)
+                dist = np.concatenate([np.full(len(wlo), reach), bd[within]])
+                return reach, near[within], _bin_bound(lo, hi, dist, reach)
             if reach >= 2.0 * self.diagonal:
-                return math.inf, near, np.full(BINS, math.inf)
+                return math.inf, near[within], np.full(BINS, math.inf)
             reach *= 2.0
 
     def blocked(

@@ -129,14 +129,29 @@ class PreparedWorld:
 
     @functools.cached_property
     def blockers(self) -> BlockerIndex:
-        """Open discs no leg may enter: radius R at every polygon vertex, r + R around circles."""
+        """Open discs no leg may enter: r + R around circles; for a polygon, R around each vertex,
+        or one disc (p, R + δ) around an inner point p at distance δ from its boundary.
+
+        The one disc is inside the polygon dilated by R (a point closer than R + δ to p is closer
+        than R to the disc (p, δ), which lies in the polygon), so it is a valid blocker. It is used
+        for compact polygons (every vertex within R + δ of p: the vertex discs stick out little):
+        one blocker instead of 3-7 makes the visibility bound several times cheaper.
+        """
         f = self.field
-        return BlockerIndex(
-            self.world.bounds,
-            np.concatenate([f.edge_a, f.circle_centers]),
-            np.concatenate([np.full(len(f.edge_a), self.R), f.circle_radii + self.R]),
-            self.R,
-        )
+        centers, radii = [f.circle_centers], [f.circle_radii + self.R]
+        if len(f.polygons):
+            inner = shapely.centroid(f.polygons)
+            delta = shapely.distance(inner, shapely.boundary(f.polygons))
+            inside = shapely.contains(f.polygons, inner)
+            pxy = shapely.get_coordinates(inner).reshape(-1, 2)
+            owner = np.repeat(np.arange(len(f.polygons)), np.diff(f.edge_lo))
+            spread = np.zeros(len(f.polygons))
+            np.maximum.at(spread, owner, np.hypot(*(f.edge_a - pxy[owner]).T))
+            compact = inside & (delta > 0) & (spread <= delta + self.R)
+            vertex = ~compact[owner]
+            centers += [pxy[compact], f.edge_a[vertex]]
+            radii += [delta[compact] + self.R, np.full(int(vertex.sum()), self.R)]
+        return BlockerIndex(self.world.bounds, np.concatenate(centers), np.concatenate(radii), self.R)
 
     def _targets(
         self, center: NDArray[np.float64], rho: float, orient: int
