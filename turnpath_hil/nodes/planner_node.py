@@ -150,7 +150,10 @@ class PlanWorker:
             if item is None:
                 return
             if isinstance(item, WorldMessage):
-                self._prepared_for(item)
+                try:
+                    self._prepared_for(item)
+                except (TurnpathError, ValueError) as exc:  # reported again by the first plan on it
+                    log.error("world %r: %s", item.name, exc)
                 continue
             if item.query is None and item.generation < self.latest_generation:
                 self._done.put(PlanDone(item, None))
