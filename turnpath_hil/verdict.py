@@ -25,10 +25,11 @@ gives the same verdict, whatever the wall clock did.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
 
 import numpy as np
 import shapely
@@ -47,8 +48,14 @@ __all__ = [
     "Expect",
     "Metrics",
     "RobotJudge",
+    "RobotRecord",
+    "RobotSummary",
+    "RunFacts",
+    "RunSummary",
     "checks_for",
+    "feed",
     "measure",
+    "summarise",
     "time_limit",
 ]
 
@@ -266,3 +273,199 @@ def checks_for(
             )
     out.append(Check("contacts", 0, contacts, contacts == 0, robot))
     return out
+
+
+def feed(judge: RobotJudge, samples: Sequence[Any], contacts: Sequence[Any]) -> int:
+    """Feed ``samples`` (ground truth: ``tick, t, x, y, vx, vy, w_rad_s``) in order, a contact
+    (``tick, other``) with a tick at or before a sample's deciding *collision* first. Returns how
+    many samples were fed (it stops at the verdict)."""
+    fed = 0
+    for g in samples:
+        if judge.outcome is not None:
+            break
+        hit = next((c for c in contacts if c.tick <= g.tick), None)
+        if hit is not None:
+            judge.decide("collision", hit.other, hit.tick)
+        judge.feed(g.tick, g.t, g.x, g.y, g.vx, g.vy, g.w_rad_s)
+        fed += 1
+    return fed
+
+
+@dataclass
+class RobotRecord:
+    """Everything seen of one robot, ground truth cut at its verdict, for :func:`summarise`."""
+
+    robot: str
+    goal: tuple[float, float]
+    truth: Sequence[Any] = ()  # ground-truth samples (tick, t, x, y, vx, vy, w_rad_s) in tick order
+    truth_raw: Sequence[bytes] = ()  # the same samples as received (the run's fingerprint)
+    contacts: Sequence[Any] = ()  # (tick, other)
+    watchdogs: Sequence[Any] = ()  # (tick, ...)
+    planned_length_m: float = 0.0
+    planned_points: NDArray[np.float64] | None = None  # the planned path sampled every 5 mm
+    controller_done: bool = False
+    limit_s: float = math.nan
+    judge: RobotJudge | None = None
+
+
+@dataclass(frozen=True)
+class RunFacts:
+    """What the process around the run knows: how it ended if it ended early, wall times, where."""
+
+    outcome: str = ""  # "" when every robot got a verdict; else failed | interrupted | timeout
+    reason: str = ""
+    lost: tuple[str, ...] = ()
+    missed_deadlines: int = 0
+    wall_time_s: float = 0.0
+    drive_wall_s: float = 0.0
+    endpoint: str = ""
+    prefix: str = ""
+
+
+@dataclass
+class RobotSummary:
+    """One robot's outcome and metrics, measured on the simulator's ground truth."""
+
+    robot: str
+    reached: bool
+    outcome: str  # reached | stopped_short | no_path | collision | timeout | interrupted | failed
+    reason: str
+    controller_done: bool  # the controller said "done" (reported, decides nothing)
+    planned_length_m: float
+    driven_length_m: float
+    min_clearance_m: float  # robot centre vs the raw obstacles and walls
+    max_cross_track_m: float  # ground truth vs the planned path
+    goal_error_m: float  # ground truth vs the scenario's goal
+    time_limit_s: float  # [sim s] of the drive
+    drive_sim_s: float  # [sim s] from the start of the drive to the verdict
+    contacts: int
+    watchdog_events: int
+    ticks: int  # the tick the verdict fell on
+
+
+@dataclass
+class RunSummary:
+    """What ``run --json`` prints. With several robots the top-level metrics are the worst (or
+    the total) over the robots, and ``robots`` lists each one. ``passed`` is the exit code's
+    basis: every entry of ``checks`` held."""
+
+    scenario: str
+    passed: bool
+    reached: bool
+    outcome: str
+    reason: str
+    checks: list[dict[str, Any]]
+    sim_time_s: float
+    wall_time_s: float
+    planned_length_m: float
+    driven_length_m: float
+    min_clearance_m: float
+    max_cross_track_m: float
+    goal_error_m: float
+    contacts: int
+    watchdog_events: int
+    missed_deadlines: int  # lockstep ticks whose command came late (a run with misses may not repeat)
+    safety_radius_m: float
+    ticks: int
+    drive_sim_s: float  # sim time from the start of the drive to the last verdict
+    drive_wall_s: float  # wall time of the same span (the lockstep loop's own speed)
+    controller_done: bool
+    truth_sha256: str  # over the ground-truth payloads up to each robot's verdict, in order
+    endpoint: str
+    prefix: str
+    lost: list[str]  # parts that went away during the drive (e.g. "planner")
+    robots: list[RobotSummary]
+
+
+def _robot_summary(
+    world: World, expect: Expect, rec: RobotRecord, facts: RunFacts, digest: Any
+) -> tuple[RobotSummary, list[Check]]:
+    judge, truth = rec.judge, list(rec.truth)
+    last_tick = truth[-1].tick if truth else 0
+    n_contacts = sum(1 for c in rec.contacts if c.tick <= last_tick)
+    n_watchdog = sum(1 for w in rec.watchdogs if w.tick <= last_tick)
+    for payload in rec.truth_raw:
+        digest.update(payload + b"\n")
+    if judge is not None and judge.outcome is not None:
+        outcome, reason = str(judge.outcome), judge.reason
+    else:
+        outcome, reason = facts.outcome or "failed", facts.reason
+    xy = np.array([(g.x, g.y) for g in truth], dtype=float).reshape(-1, 2)
+    metrics = measure(world, xy, rec.goal, rec.planned_points) if truth else Metrics()
+    t0 = judge.t0 if judge is not None and judge.t0 is not None else (truth[0].t if truth else 0.0)
+    drive_s = truth[-1].t - t0 if truth else 0.0
+    checks = checks_for(expect, rec.robot, outcome, metrics, drive_s, rec.limit_s, n_contacts)
+    summary = RobotSummary(
+        robot=rec.robot,
+        reached=outcome == "reached",
+        outcome=outcome,
+        reason=reason,
+        controller_done=rec.controller_done,
+        planned_length_m=rec.planned_length_m,
+        driven_length_m=metrics.driven_length_m,
+        min_clearance_m=metrics.min_clearance_m,
+        max_cross_track_m=metrics.max_cross_track_m,
+        goal_error_m=metrics.goal_error_m,
+        time_limit_s=rec.limit_s,
+        drive_sim_s=drive_s,
+        contacts=n_contacts,
+        watchdog_events=n_watchdog,
+        ticks=last_tick,
+    )
+    return summary, checks
+
+
+def summarise(
+    name: str,
+    world: World,
+    expect: Expect,
+    safety_radius_m: float,
+    records: Sequence[RobotRecord],
+    facts: RunFacts = RunFacts(),
+) -> RunSummary:
+    """The run's summary from what was recorded: the one implementation behind ``run``,
+    ``launch`` and ``simulate``. A function of its inputs only (wall times come in ``facts``)."""
+    digest = hashlib.sha256()
+    per_robot: list[RobotSummary] = []
+    checks: list[Check] = []
+    for rec in records:
+        s, c = _robot_summary(world, expect, rec, facts, digest)
+        per_robot.append(s)
+        checks.extend(c)
+    if facts.outcome:  # the whole run ended early
+        outcome, reason = facts.outcome, facts.reason
+        checks.append(Check("run", "complete", facts.outcome, False))
+    else:
+        worst = next((s for s in per_robot if s.outcome != expect.outcome), per_robot[0])
+        outcome, reason = worst.outcome, worst.reason
+    if facts.lost:
+        reason = (reason + "; " if reason else "") + ", ".join(facts.lost) + " exited during the drive"
+    sim_time = max(s.drive_sim_s for s in per_robot)
+    return RunSummary(
+        scenario=name,
+        passed=all(c.passed for c in checks),
+        reached=all(s.reached for s in per_robot),
+        outcome=outcome,
+        reason=reason,
+        checks=[asdict(c) for c in checks],
+        sim_time_s=sim_time,
+        wall_time_s=facts.wall_time_s,
+        planned_length_m=sum(s.planned_length_m for s in per_robot),
+        driven_length_m=sum(s.driven_length_m for s in per_robot),
+        min_clearance_m=min(s.min_clearance_m for s in per_robot),
+        max_cross_track_m=max(s.max_cross_track_m for s in per_robot),
+        goal_error_m=max(s.goal_error_m for s in per_robot),
+        contacts=sum(s.contacts for s in per_robot),
+        watchdog_events=sum(s.watchdog_events for s in per_robot),
+        missed_deadlines=facts.missed_deadlines,
+        safety_radius_m=safety_radius_m,
+        ticks=max(s.ticks for s in per_robot),
+        drive_sim_s=sim_time,
+        drive_wall_s=facts.drive_wall_s,
+        controller_done=all(s.controller_done for s in per_robot),
+        truth_sha256=digest.hexdigest(),
+        endpoint=facts.endpoint,
+        prefix=facts.prefix,
+        lost=list(facts.lost),
+        robots=per_robot,
+    )

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import logging
 import math
@@ -64,7 +63,16 @@ from turnpath_hil.nodes.common import ServiceError, call_service, declare_publis
 from turnpath_hil.planner.path import PlannedPath
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.text import printable
-from turnpath_hil.verdict import Check, Metrics, RobotJudge, checks_for, measure, time_limit
+from turnpath_hil.verdict import (
+    RobotJudge,
+    RobotRecord,
+    RobotSummary,
+    RunFacts,
+    RunSummary,
+    feed,
+    summarise,
+    time_limit,
+)
 
 __all__ = ["RobotSummary", "RunConfig", "RunSummary", "add_parser", "run_closed_loop", "run_run"]
 
@@ -116,61 +124,6 @@ class RunConfig:
                     f"RunConfig.{name} must be internal or external, got {getattr(self, name)!r}"
                 )
         Keys(self.prefix or "p", self.robot)  # raises ValueError for a bad prefix or robot name
-
-
-@dataclass
-class RobotSummary:
-    """One robot's outcome and metrics, measured on the simulator's ground truth."""
-
-    robot: str
-    reached: bool
-    outcome: str  # reached | stopped_short | no_path | collision | timeout | interrupted | failed
-    reason: str
-    controller_done: bool  # the controller said "done" (reported, decides nothing)
-    planned_length_m: float
-    driven_length_m: float
-    min_clearance_m: float  # robot centre vs the raw obstacles and walls
-    max_cross_track_m: float  # ground truth vs the planned path
-    goal_error_m: float  # ground truth vs the scenario's goal
-    time_limit_s: float  # [sim s] of the drive
-    drive_sim_s: float  # [sim s] from the start of the drive to the verdict
-    contacts: int
-    watchdog_events: int
-    ticks: int  # the tick the verdict fell on
-
-
-@dataclass
-class RunSummary:
-    """What ``run --json`` prints. With several robots the top-level metrics are the worst (or
-    the total) over the robots, and ``robots`` lists each one. ``passed`` is the exit code's
-    basis: every entry of ``checks`` held."""
-
-    scenario: str
-    passed: bool
-    reached: bool
-    outcome: str
-    reason: str
-    checks: list[dict[str, Any]]
-    sim_time_s: float
-    wall_time_s: float
-    planned_length_m: float
-    driven_length_m: float
-    min_clearance_m: float
-    max_cross_track_m: float
-    goal_error_m: float
-    contacts: int
-    watchdog_events: int
-    missed_deadlines: int  # lockstep ticks whose command came late (a run with misses may not repeat)
-    safety_radius_m: float
-    ticks: int
-    drive_sim_s: float  # sim time from the start of the drive to the last verdict
-    drive_wall_s: float  # wall time of the same span (the lockstep loop's own speed)
-    controller_done: bool
-    truth_sha256: str  # over the ground-truth payloads up to each robot's verdict, in order
-    endpoint: str
-    prefix: str
-    lost: list[str]  # parts that went away during the drive (e.g. "planner")
-    robots: list[RobotSummary]
 
 
 # ---- children -------------------------------------------------------------------------------------
@@ -681,8 +634,8 @@ def _finish_sim(session: zenoh.Session, base: Keys, state: _State) -> None:
 
 
 def _judge_new_samples(robots: list[_Robot]) -> None:
-    """Feed every robot's judge the samples whose tick is complete (the next one has arrived, so
-    every message of that tick, contacts included, has arrived too: one publisher, in order)."""
+    """Feed every robot's judge the samples whose tick is complete: the next one has arrived, so
+    every message of that tick (contacts included) has arrived too (one publisher, in order)."""
     for r in robots:
         m, judge = r.monitor, r.judge
         if m is None or judge is None or judge.outcome is not None:
@@ -690,14 +643,7 @@ def _judge_new_samples(robots: list[_Robot]) -> None:
         with m.lock:
             new = m.truth[r.fed : max(len(m.truth) - 1, r.fed)]
             contacts = list(m.contacts)
-        for g in new:
-            hit = next((c for c in contacts if c.tick <= g.tick), None)
-            if hit is not None:
-                judge.decide("collision", hit.other, hit.tick)
-            judge.feed(g.tick, g.t, g.x, g.y, g.vx, g.vy, g.w_rad_s)
-            r.fed += 1
-            if judge.outcome is not None:
-                break
+        r.fed += feed(judge, new, contacts)
         r.counted = r.fed
 
 
@@ -716,107 +662,55 @@ def _progress(robots: list[_Robot], state: _State, cfg: RunConfig) -> None:
 # ---- the summary ------------------------------------------------------------------------------------
 
 
-def _robot_summary(sc: Scenario, r: _Robot, state: _State, digest: Any) -> tuple[RobotSummary, list[Check]]:
-    m, judge = r.monitor, r.judge
-    truth: list[GroundTruth] = []
-    path = None
-    n_contacts = n_watchdog = 0
-    done = False
-    if m is not None:
+def _records(robots: list[_Robot]) -> list[RobotRecord]:
+    """What the monitors saw, as the pure summary takes it (truth cut at each robot's verdict)."""
+    out = []
+    for r in robots:
+        m, judge = r.monitor, r.judge
+        if m is None:
+            out.append(RobotRecord(r.keys.robot, r.goal, limit_s=r.limit_s, judge=judge))
+            continue
         with m.lock:
             n = r.counted if judge is not None and judge.outcome is not None else len(m.truth)
-            truth, raw = m.truth[:n], m.truth_raw[:n]
-            last_tick = truth[-1].tick if truth else 0
             path = m.path
-            n_contacts = sum(1 for c in m.contacts if c.tick <= last_tick)
-            n_watchdog = sum(1 for w in m.watchdogs if w.tick <= last_tick)
-            done = path is not None and path.seq in m.statuses_done
-        for payload in raw:
-            digest.update(payload + b"\n")
-    if judge is not None and judge.outcome is not None:
-        outcome, reason = judge.outcome, judge.reason
-    else:
-        outcome, reason = state.outcome or "failed", state.reason
-    planned = _planned(path)
-    metrics = (
-        measure(
-            sc.world,
-            np.array([(g.x, g.y) for g in truth]).reshape(-1, 2),
-            r.goal,
-            planned.sample(0.005) if planned is not None else None,
-        )
-        if truth
-        else Metrics()
-    )
-    t0 = judge.t0 if judge is not None and judge.t0 is not None else (truth[0].t if truth else 0.0)
-    drive_s = truth[-1].t - t0 if truth else 0.0
-    checks = checks_for(sc.expect, r.keys.robot, outcome, metrics, drive_s, r.limit_s, n_contacts)
-    summary = RobotSummary(
-        robot=r.keys.robot,
-        reached=outcome == "reached",
-        outcome=outcome,
-        reason=reason,
-        controller_done=done,
-        planned_length_m=path.length if path is not None else 0.0,
-        driven_length_m=metrics.driven_length_m,
-        min_clearance_m=metrics.min_clearance_m,
-        max_cross_track_m=metrics.max_cross_track_m,
-        goal_error_m=metrics.goal_error_m,
-        time_limit_s=r.limit_s,
-        drive_sim_s=drive_s,
-        contacts=n_contacts,
-        watchdog_events=n_watchdog,
-        ticks=truth[-1].tick if truth else 0,
-    )
-    return summary, checks
+            planned = _planned(path)
+            out.append(
+                RobotRecord(
+                    robot=r.keys.robot,
+                    goal=r.goal,
+                    truth=m.truth[:n],
+                    truth_raw=m.truth_raw[:n],
+                    contacts=list(m.contacts),
+                    watchdogs=list(m.watchdogs),
+                    planned_length_m=path.length if path is not None else 0.0,
+                    planned_points=planned.sample(0.005) if planned is not None else None,
+                    controller_done=path is not None and path.seq in m.statuses_done,
+                    limit_s=r.limit_s,
+                    judge=judge,
+                )
+            )
+    return out
 
 
 def _summarise(
     sc: Scenario, cfg: RunConfig, robots: list[_Robot], state: _State, prefix: str, t_wall: float
 ) -> RunSummary:
-    digest = hashlib.sha256()
-    per_robot, checks = [], []
-    for r in robots:
-        s, c = _robot_summary(sc, r, state, digest)
-        per_robot.append(s)
-        checks.extend(c)
-    if state.outcome:  # the whole run ended early
-        outcome, reason = state.outcome, state.reason
-        checks.append(Check("run", "complete", state.outcome, False))
-    else:
-        worst = next((s for s in per_robot if s.outcome != sc.expect.outcome), per_robot[0])
-        outcome, reason = worst.outcome, worst.reason
-    if state.lost:
-        reason = (reason + "; " if reason else "") + ", ".join(state.lost) + " exited during the drive"
-    passed = all(c.passed for c in checks)
-    sim_time = max(s.drive_sim_s for s in per_robot)
-    return RunSummary(
-        scenario=sc.name,
-        passed=passed,
-        reached=all(s.reached for s in per_robot),
-        outcome=outcome,
-        reason=reason,
-        checks=[asdict(c) for c in checks],
-        sim_time_s=sim_time,
-        wall_time_s=time.monotonic() - t_wall,
-        planned_length_m=sum(s.planned_length_m for s in per_robot),
-        driven_length_m=sum(s.driven_length_m for s in per_robot),
-        min_clearance_m=min(s.min_clearance_m for s in per_robot),
-        max_cross_track_m=max(s.max_cross_track_m for s in per_robot),
-        goal_error_m=max(s.goal_error_m for s in per_robot),
-        contacts=sum(s.contacts for s in per_robot),
-        watchdog_events=sum(s.watchdog_events for s in per_robot),
-        missed_deadlines=state.missed_deadlines,
-        safety_radius_m=sc.safety_radius,
-        ticks=max(s.ticks for s in per_robot),
-        drive_sim_s=sim_time,
-        drive_wall_s=(state.ended_wall - state.drive[0]) if state.drive else 0.0,
-        controller_done=all(s.controller_done for s in per_robot),
-        truth_sha256=digest.hexdigest(),
-        endpoint=state.endpoint,
-        prefix=prefix,
-        lost=list(state.lost),
-        robots=per_robot,
+    return summarise(
+        sc.name,
+        sc.world,
+        sc.expect,
+        sc.safety_radius,
+        _records(robots),
+        RunFacts(
+            outcome=state.outcome,
+            reason=state.reason,
+            lost=tuple(state.lost),
+            missed_deadlines=state.missed_deadlines,
+            wall_time_s=time.monotonic() - t_wall,
+            drive_wall_s=(state.ended_wall - state.drive[0]) if state.drive else 0.0,
+            endpoint=state.endpoint,
+            prefix=prefix,
+        ),
     )
 
 
