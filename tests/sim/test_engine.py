@@ -280,3 +280,43 @@ def test_two_robots_have_their_own_motors_and_odometry_and_touch_as_other_robot(
         assert sim.ground_truth(0).x < sim.ground_truth(1).x
         sim.reset()
         assert [(round(sim.ground_truth(i).x, 3), sim.contacts(i)) for i in (0, 1)] == [(-1.0, ()), (0.5, ())]
+
+
+# -- isotropy: a flat floor must not care about the direction of travel -------------------------------
+HEADINGS_DEG = (0, 15, 30, 45, 60, 90, 135)
+DRIVE_M = 18.0
+CRUISE_M_S = 0.25
+#: One encoder tick of rim travel (2π/4096 x 33 mm = 0.051 mm): the resolution of the measurement, so
+#: the floor under the smallest drift in the max/min ratio (a perfect zero must not blow it up).
+DRIFT_FLOOR_M = 0.05e-3
+
+
+def straight_drift_m(heading_deg: float, **engine: float) -> float:
+    """Odometry vs ground truth [m] after driving DRIVE_M straight at ``heading_deg`` and stopping."""
+    yaw = math.radians(heading_deg)
+    x0, y0 = -DRIVE_M / 2 * math.cos(yaw), -DRIVE_M / 2 * math.sin(yaw)
+    wheel, _ = twist_to_wheels(CRUISE_M_S, 0.0, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
+    with SimEngine(World(Bounds(-10.0, -10.0, 10.0, 10.0)), PlanarPose(x0, y0, yaw), **engine) as sim:
+        sim.apply_wheel_command(wheel, wheel)
+        while math.hypot(sim.odometry().x - x0, sim.odometry().y - y0) < DRIVE_M:
+            sim.step_tick()
+            assert sim.tick < 2 * DRIVE_M / CRUISE_M_S * sim.control_hz
+        sim.apply_wheel_command(0.0, 0.0)
+        run_ticks(sim, 25)
+        odo, truth = sim.odometry(), sim.ground_truth()
+        return math.hypot(odo.x - truth.x, odo.y - truth.y)
+
+
+def test_straight_drive_drift_does_not_depend_on_the_heading() -> None:
+    drift = {deg: straight_drift_m(deg) for deg in HEADINGS_DEG}
+    shown = ", ".join(f"{deg} deg: {d * 1e3:.3f} mm" for deg, d in drift.items())
+    assert all(d < 1e-3 for d in drift.values()), shown  # under 1 mm per 18 m
+    assert max(drift.values()) / max(min(drift.values()), DRIFT_FLOOR_M) <= 2.0, shown
+
+
+def test_without_the_wheel_armature_the_drift_depends_on_the_heading() -> None:
+    # The cause (docs/robot.md): with the wheel's bare inertia the solver stops short of converging,
+    # and what it leaves over depends on how the travel lines up with Bullet's x/y friction rows.
+    along_x, oblique = (straight_drift_m(deg, wheel_armature_kg_m2=0.0) for deg in (0, 30))
+    assert oblique > 5.0 * max(along_x, DRIFT_FLOOR_M)
+    assert oblique > 1e-3

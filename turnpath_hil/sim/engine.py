@@ -37,6 +37,7 @@ from turnpath_hil.robot_model import RobotModel, load_robot_model
 from turnpath_hil.sim.lidar import Lidar, LidarConfig, Scan
 from turnpath_hil.sim.robot import (
     DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
+    DEFAULT_WHEEL_ARMATURE_KG_M2,
     BodyState,
     EncoderModel,
     Odometer,
@@ -54,8 +55,12 @@ GRAVITY_M_S2 = 9.81
 #: Solver iterations per physics step, PyBullet's default. Fewer are faster but let a robot whose
 #: wheels are commanded to zero creep: 0.01 mm/s at 50, 0.05 at 30, 0.4 at 10 (docs/simulator.md).
 DEFAULT_SOLVER_ITERATIONS = 50
-#: PyBullet's default. A looser residual (1e-4 and up) is faster but makes the creep worse.
-SOLVER_RESIDUAL_THRESHOLD = 1e-7
+#: Stop iterating once the squared impulse changes of a sweep sum to less than this [N² s²].
+#: PyBullet's default 1e-7 stops the solver short: the forces of steady driving are millinewtons,
+#: and what it leaves unsolved turned into heading-dependent odometry drift (docs/robot.md). With
+#: the wheel armature the solver reaches 1e-11 in fewer sweeps (about 35) than it took to reach
+#: 1e-7 without (43). A looser residual (1e-4 and up) is faster but lets a robot at rest creep.
+SOLVER_RESIDUAL_THRESHOLD = 1e-11
 
 
 class PoseLike(Protocol):
@@ -164,6 +169,7 @@ class SimEngine:
         rng: np.random.Generator | None = None,
         solver_iterations: int = DEFAULT_SOLVER_ITERATIONS,
         max_wheel_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
+        wheel_armature_kg_m2: float = DEFAULT_WHEEL_ARMATURE_KG_M2,
         gui: bool = False,
     ) -> None:
         if not (isinstance(physics_hz, int) and isinstance(control_hz, int) and 0 < control_hz <= physics_hz):
@@ -182,6 +188,7 @@ class SimEngine:
         self.models: tuple[RobotModel, ...] = tuple(models)
         self.model = models[0]
         self.max_wheel_accel_rad_s2 = max_wheel_accel_rad_s2
+        self.wheel_armature_kg_m2 = wheel_armature_kg_m2
         self.physics_hz = physics_hz
         self.control_hz = control_hz
         self.encoder = encoder or EncoderModel()
@@ -230,7 +237,7 @@ class SimEngine:
         self._world_bodies = build_world(self._cid, world, gui=self.gui)
         self._slots = []
         for start, model in zip(starts, self.models, strict=True):
-            robot = SimRobot(self._cid, model, start, self.max_wheel_accel_rad_s2)
+            robot = SimRobot(self._cid, model, start, self.max_wheel_accel_rad_s2, self.wheel_armature_kg_m2)
             wheels = robot.wheels()
             odometer = Odometer(
                 start,

@@ -23,6 +23,7 @@ from turnpath_hil.robot_model import RobotModel
 
 __all__ = [
     "DEFAULT_MAX_WHEEL_ACCEL_RAD_S2",
+    "DEFAULT_WHEEL_ARMATURE_KG_M2",
     "BodyState",
     "EncoderModel",
     "Odometer",
@@ -36,6 +37,13 @@ CASTER_LINK = "caster"
 #: transmit. Without a limit a step command spins a wheel up within one physics step and the tyre
 #: slips: about 7 mm of odometry error per start from rest to 0.25 m/s. 0 = unlimited.
 DEFAULT_MAX_WHEEL_ACCEL_RAD_S2 = 75.0
+#: Armature [kg m²]: the geared motor's rotor as the wheel feels it (n² J_rotor), added to each
+#: wheel link's inertia about its joint axis, 4x the bundled wheel's own m r²/2. Without it the wheel
+#: spins 20x lighter at the rim (I/r² = 0.05 kg) than the load it carries (0.5 kg), PyBullet's
+#: Gauss-Seidel solver converges slowly, and what it leaves unsolved depends on the heading,
+#: because Bullet's two friction rows of a floor contact are the world's x and y axes:
+#: odometry drifted 0.16 mm along x but 7 mm at 30 deg per 17.8 m (docs/robot.md). 0 = none.
+DEFAULT_WHEEL_ARMATURE_KG_M2 = 2.2e-4
 
 
 @dataclass(frozen=True)
@@ -155,9 +163,12 @@ class SimRobot:
         model: RobotModel,
         pose: PlanarPose,
         max_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
+        armature_kg_m2: float = DEFAULT_WHEEL_ARMATURE_KG_M2,
     ) -> None:
         if not (math.isfinite(max_accel_rad_s2) and max_accel_rad_s2 >= 0.0):
             raise ValueError(f"max_accel_rad_s2 must be >= 0 (0 = unlimited), got {max_accel_rad_s2}")
+        if not (math.isfinite(armature_kg_m2) and armature_kg_m2 >= 0.0):
+            raise ValueError(f"armature_kg_m2 must be >= 0 (0 = none), got {armature_kg_m2}")
         self._cid = cid
         self._max_accel = max_accel_rad_s2
         self.model = model
@@ -179,6 +190,9 @@ class SimRobot:
         except KeyError as exc:
             raise RobotModelError(f"{model.urdf_path}: no joint named {exc.args[0]!r}") from None
         self.caster_link = links.get(CASTER_LINK)
+        if armature_kg_m2:
+            for joint in self.wheel_joints:
+                self._add_armature(joint, armature_kg_m2)
         # base_link's URDF frame is P; PyBullet reports the base's inertial frame, so keep the offset.
         info = p.getDynamicsInfo(self.body, -1, physicsClientId=cid)
         self._inertial_pos, self._inertial_orn = info[3], info[4]
@@ -188,6 +202,21 @@ class SimRobot:
         self._target = (0.0, 0.0)  # what was commanded (clipped to the speed limit)
         self._setpoint = (math.nan, math.nan)  # what the motors track now (ramps towards the target)
         self._send((0.0, 0.0))
+
+    def _add_armature(self, joint: int, armature_kg_m2: float) -> None:
+        """Add ``armature`` about the joint axis to the wheel link's principal inertias.
+
+        PyBullet gives the joint axis in the link's inertial frame (its principal axes), the frame
+        of ``localInertiaDiagonal``; each principal inertia gains ``armature * axis_i²``: exact when
+        the axle is a principal axis (the bundled wheel has it on inertial z), the diagonal part of
+        the rank-one term otherwise.
+        """
+        cid = self._cid
+        axis = p.getJointInfo(self.body, joint, physicsClientId=cid)[13]
+        diagonal = p.getDynamicsInfo(self.body, joint, physicsClientId=cid)[2]
+        norm = math.sqrt(sum(c * c for c in axis)) or 1.0
+        new = tuple(d + armature_kg_m2 * (c / norm) ** 2 for d, c in zip(diagonal, axis, strict=True))
+        p.changeDynamics(self.body, joint, localInertiaDiagonal=new, physicsClientId=cid)
 
     # -- motors -----------------------------------------------------------------------------
     def command(self, left_rad_s: float, right_rad_s: float) -> tuple[float, float]:
