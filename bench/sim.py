@@ -1,6 +1,7 @@
 """Simulator benchmark: bare PyBullet, the lockstep loop through Zenoh, the odometry->command round trip.
 
     python bench/sim.py [--scenario scenarios/paper/fig9a.yaml] [--ticks 3000]
+    python bench/sim.py --only decompose      # just the table of section 4
 
 1. Bare physics: ``stepSimulation`` of this robot in this world (steps/s), then the engine's
    whole control tick (motors, contacts every step, encoders) in ticks/s and x real time.
@@ -9,6 +10,8 @@
 3. Round trip: this process listens like the simulator and publishes Odometry; the same trivial
    controller, connected to it, answers with a WheelCommand for that tick (strict decode, encode);
    wall time from put to arrival (median, p99).
+4. Convex decomposition of concave obstacles (``sim/decompose.py``): random star-shaped polygons
+   (about half the vertices reflex) of 100 to 2000 vertices, best of 3, with the piece count.
 
 Prints a table; the numbers go to ``docs/benchmarks.md`` (section "Simulator").
 """
@@ -121,6 +124,39 @@ def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
                     f"{best_ticks / sim.control_hz:.0f}x real time",
                 )
             )
+    return rows
+
+
+def star_polygon(n: int, seed: int) -> list[tuple[float, float]]:
+    """A random star-shaped polygon of ``n`` vertices (radii 0.3-1 m at sorted random angles)."""
+    import math
+
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    angles = np.sort(rng.uniform(0.0, 2.0 * math.pi, n))
+    radii = rng.uniform(0.3, 1.0, n)
+    return [(float(r * math.cos(a)), float(r * math.sin(a))) for r, a in zip(radii, angles, strict=True)]
+
+
+def decomposition(sizes: tuple[int, ...] = (100, 250, 500, 1000, 2000)) -> list[tuple[str, str, str]]:
+    from turnpath_hil.sim.decompose import convex_pieces
+
+    rows = []
+    for n in sizes:
+        points = star_polygon(n, seed=n)
+        best, pieces = float("inf"), 0
+        for _ in range(3):
+            t0 = time.perf_counter()
+            pieces = len(convex_pieces(points))
+            best = min(best, time.perf_counter() - t0)
+        rows.append(
+            (
+                f"convex decomposition, star polygon of {n} vertices",
+                f"{best * 1e3:,.1f} ms",
+                f"{pieces} pieces",
+            )
+        )
     return rows
 
 
@@ -258,6 +294,7 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="timed lockstep runs (default 3)")
     parser.add_argument("--steps", type=int, default=24000, help="bare physics steps per timed run")
     parser.add_argument("--log-dir", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")))
+    parser.add_argument("--only", choices=("all", "decompose"), default="all", help="run only one part")
     parser.add_argument("--role", choices=("bench", "controller"), default="bench", help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", default="", help=argparse.SUPPRESS)
     parser.add_argument("--prefix", default="bench", help=argparse.SUPPRESS)
@@ -266,9 +303,13 @@ def main() -> int:
     if args.role == "controller":
         return run_controller(args.endpoint, Keys(args.prefix, args.robot))
 
-    rows = bare_physics(args.scenario, args.steps)
-    rows += closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
-    rows += round_trip(3000, args.log_dir)
+    if args.only == "decompose":
+        rows = decomposition()
+    else:
+        rows = bare_physics(args.scenario, args.steps)
+        rows += closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
+        rows += round_trip(3000, args.log_dir)
+        rows += decomposition()
     load = os.getloadavg()[0]
     print(f"\nmachine: {os.cpu_count()} CPUs ({cpu_model()}), load average {load:.2f}")
     print(f"python {platform.python_version()}")
