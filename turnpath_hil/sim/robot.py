@@ -38,12 +38,12 @@ CASTER_LINK = "caster"
 #: slips: about 7 mm of odometry error per start from rest to 0.25 m/s. 0 = unlimited.
 DEFAULT_MAX_WHEEL_ACCEL_RAD_S2 = 75.0
 #: Armature [kg m²]: the geared motor's rotor as the wheel feels it (n² J_rotor), added to each
-#: wheel link's inertia about its joint axis, 4x the bundled wheel's own m r²/2. Without it the wheel
+#: wheel link's inertia about its joint axis, 3x the bundled wheel's own m r²/2. Without it the wheel
 #: spins 20x lighter at the rim (I/r² = 0.05 kg) than the load it carries (0.5 kg), PyBullet's
 #: Gauss-Seidel solver converges slowly, and what it leaves unsolved depends on the heading,
 #: because Bullet's two friction rows of a floor contact are the world's x and y axes:
 #: odometry drifted 0.16 mm along x but 7 mm at 30 deg per 17.8 m (docs/robot.md). 0 = none.
-DEFAULT_WHEEL_ARMATURE_KG_M2 = 2.2e-4
+DEFAULT_WHEEL_ARMATURE_KG_M2 = 1.6e-4
 
 
 @dataclass(frozen=True)
