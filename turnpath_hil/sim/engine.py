@@ -53,7 +53,7 @@ log = logging.getLogger(__name__)
 
 GRAVITY_M_S2 = 9.81
 #: Solver iterations per physics step, PyBullet's default. Fewer are faster but let a robot whose
-#: wheels are commanded to zero creep: 0.01 mm/s at 50, 0.05 at 30, 0.4 at 10 (docs/simulator.md).
+#: wheels are commanded to zero creep: 0.0001 mm/s at 50, 0.0015 at 30, 0.18 at 10 (docs/simulator.md).
 DEFAULT_SOLVER_ITERATIONS = 50
 #: Stop iterating once the squared impulse changes of a sweep sum to less than this [N² s²].
 #: PyBullet's default 1e-7 stops the solver short: the forces of steady driving are millinewtons,
