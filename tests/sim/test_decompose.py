@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from shapely.strtree import STRtree
 from turnpath_hil.sim.decompose import convex_pieces, is_convex
 
 Points = list[tuple[float, float]]
+Shape = Callable[[int, np.random.Generator], Points]
 
 
 def star(n: int, rng: np.random.Generator) -> Points:
@@ -68,7 +70,7 @@ def assert_exact_tiling(points: Points) -> list[Polygon]:
 
 @pytest.mark.parametrize("n", [10, 30, 100, 300, 1000])
 @pytest.mark.parametrize("shape", [star, comb], ids=["star", "comb"])
-def test_random_polygons_are_tiled_exactly(shape, n: int) -> None:
+def test_random_polygons_are_tiled_exactly(shape: Shape, n: int) -> None:
     rng = np.random.default_rng(n)
     for _ in range(3 if n <= 100 else 1):
         assert_exact_tiling(shape(n, rng))
@@ -76,7 +78,7 @@ def test_random_polygons_are_tiled_exactly(shape, n: int) -> None:
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 120), shape=st.sampled_from([star, comb]))
-def test_property_exact_tiling(seed: int, n: int, shape) -> None:
+def test_property_exact_tiling(seed: int, n: int, shape: Shape) -> None:
     points = shape(n, np.random.default_rng(seed))
     if not Polygon(points).is_valid:  # a star with two vertices at one angle
         return

@@ -5,8 +5,10 @@ lies inside the polygon, its corners are the polygon's own vertices, notches sta
 the triangles are merged across their shared edges by Hertel-Mehlhorn: an interior edge is
 removed when the two pieces it separates form a convex polygon. The pieces live in a half-edge
 structure, so one removal is a pointer splice and its convexity test looks only at the edge's two
-end points (the only corners that change). Triangulation is O(n log n), the merge O(n), and
-Hertel-Mehlhorn leaves at most four times the minimum number of convex pieces.
+end points (the only corners that change), so the merge is O(n). GEOS triangulates by ear
+clipping over a spatial index of the vertices, then flips to Delaunay: near-linear as measured
+(29 ms for 1,000 vertices, 62 ms for 2,000; docs/benchmarks.md). Hertel-Mehlhorn leaves at most
+four times the minimum number of convex pieces.
 
 Why the result is exact. The triangles tile the polygon (no gaps, no overlaps, nothing outside),
 and merging across an edge keeps a tiling: the union never changes. Every piece stays convex
