@@ -14,7 +14,15 @@ EXAMPLES = re.findall(r"<!-- example: (\w+) -->\s*```json\n(.*?)```", DOC, flags
 TOP_LEVEL = sorted(
     name
     for name in messages.__all__
-    if name not in {"PolygonMsg", "CircleMsg", "PoseMsg", "LineSegmentMsg", "ArcSegmentMsg"}  # only nested
+    if name
+    not in {
+        "PolygonMsg",
+        "CircleMsg",
+        "PoseMsg",
+        "LineSegmentMsg",
+        "ArcSegmentMsg",
+        "RobotGoal",
+    }  # only nested
 )
 
 
@@ -52,6 +60,9 @@ def test_every_documented_key_exists_in_code() -> None:
         k.alive_sim,
         k.alive_planner,
         k.alive_controller,
+        k.run_info,
+        k.run_end,
+        k.alive_recorder,
     } | {k.sim_service(s) for s in ("reset", "pause", "resume", "step", "load", "status", "world")}
     documented = set(re.findall(r"`(P/[A-Za-z/_]+)`", DOC))
     assert in_code == documented

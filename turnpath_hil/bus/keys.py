@@ -113,6 +113,19 @@ class Keys:
     def alive_planner(self) -> str:
         return f"{self.prefix}/alive/planner"
 
+    # the launcher (turnpath-hil run) and its recorder
+    @property
+    def run_info(self) -> str:
+        return f"{self.prefix}/run/info"
+
+    @property
+    def run_end(self) -> str:
+        return f"{self.prefix}/run/end"
+
+    @property
+    def alive_recorder(self) -> str:
+        return f"{self.prefix}/alive/recorder"
+
     # controller
     @property
     def controller_status(self) -> str:

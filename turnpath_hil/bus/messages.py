@@ -32,6 +32,9 @@ __all__ = [
     "PoseMsg",
     "ResetRequest",
     "RobotDescription",
+    "RobotGoal",
+    "RunEnd",
+    "RunInfo",
     "ServiceReply",
     "SimStatus",
     "StepRequest",
@@ -279,6 +282,42 @@ class ControllerStatus:
     distance_to_goal_m: float
     path_seq: int = field(metadata={"range": (-1, 2**53)})
     counters: dict[str, int] = field(default_factory=dict)  # optional: rejected:<key>:<reason>, ...
+
+
+# ---- the launcher (`turnpath-hil run`) ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobotGoal:
+    robot: str  # namespace N
+    goal: tuple[float, float]  # [m]
+    time_limit_s: float  # [s] of sim time the drive may take
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """Published by ``run`` on ``P/run/info`` once every path is out, before the clock starts:
+    what the run will be judged against (so a recording can be judged again without the file)."""
+
+    scenario: str  # the scenario's name
+    source: str  # the scenario file as run read it
+    expect_outcome: Literal["reached", "no_path"]
+    goal_tolerance_m: float  # [m]
+    max_time_s: float | None  # [s] as the file says (None: from the plan, see RobotGoal)
+    min_clearance_m: float | None  # [m]
+    max_cross_track_m: float | None  # [m]
+    robots: tuple[RobotGoal, ...]
+
+
+@dataclass(frozen=True)
+class RunEnd:
+    """Published by ``run`` on ``P/run/end`` when every verdict is in (or the run ended early),
+    before the parts are stopped."""
+
+    outcome: str  # "" when every robot got a verdict; else failed | interrupted | timeout
+    reason: str
+    lost: tuple[str, ...]  # parts that went away during the drive
+    missed_deadlines: int
 
 
 # ---- services ------------------------------------------------------------------------------------

@@ -53,6 +53,9 @@ from turnpath_hil.bus.messages import (
     GoalRequest,
     GroundTruth,
     PathMessage,
+    RobotGoal,
+    RunEnd,
+    RunInfo,
     SimStatus,
     WatchdogEvent,
 )
@@ -434,6 +437,7 @@ def run_closed_loop(
             log_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="turnpath-run-")))
         children = Children(log_dir)
         stack.callback(children.stop)
+        session = None
         try:
             session = _start(sc, cfg, base, robots, children, stack, stop, state, t_wall)
             _drive(session, sc, cfg, base, robots, children, stop, state, changed, stack, t_wall)
@@ -445,6 +449,12 @@ def run_closed_loop(
             state.outcome, state.reason = "failed", str(exc)
         if not state.ended_wall:
             state.ended_wall = time.monotonic()
+        if session is not None:
+            end = RunEnd(state.outcome, state.reason, tuple(state.lost), state.missed_deadlines)
+            try:
+                declare_publisher(session, base.run_end)(encode(end))
+            except Exception as exc:  # the session is going down with a signal: the summary still prints
+                log.debug("run/end: %s", exc)
         # The children stop here (ExitStack), before the summary is computed.
     summary = _summarise(sc, cfg, robots, state, prefix, t_wall)
     return summary, [r.monitor for r in robots if r.monitor is not None]
@@ -557,6 +567,17 @@ def _drive(
             r.judge.decide("no_path", path.reason, 0)
         else:
             driving.append(r)
+    info = RunInfo(
+        scenario=sc.name,
+        source=str(sc.source),
+        expect_outcome=sc.expect.outcome,
+        goal_tolerance_m=sc.expect.goal_tolerance_m,
+        max_time_s=sc.expect.max_time_s,
+        min_clearance_m=sc.expect.min_clearance_m,
+        max_cross_track_m=sc.expect.max_cross_track_m,
+        robots=tuple(RobotGoal(r.keys.robot, r.goal, r.limit_s) for r in robots),
+    )
+    declare_publisher(session, base.run_info)(encode(info))
     if not driving:
         state.ended_wall = time.monotonic()
         return
