@@ -53,6 +53,7 @@ __all__ = [
     "RunFacts",
     "RunSummary",
     "checks_for",
+    "drive_limit",
     "feed",
     "measure",
     "summarise",
@@ -95,6 +96,18 @@ def time_limit(planned_length_m: float, cruise_speed_m_s: float) -> float:
     if not (cruise_speed_m_s > 0 and math.isfinite(planned_length_m)):
         return TIME_BASE_S
     return TIME_BASE_S + TIME_FACTOR * max(planned_length_m, 0.0) / cruise_speed_m_s
+
+
+def drive_limit(
+    expect: Expect, timeout_s: float | None, planned_length_m: float, speed_m_s: float, top_speed_m_s: float
+) -> float:
+    """The drive's time limit: ``timeout_s`` (``--timeout``), else ``expect.max_time``, else
+    :func:`time_limit` at the cruise speed the robot can reach (90 % of its top speed at most)."""
+    if timeout_s is not None:
+        return timeout_s
+    if expect.max_time_s is not None:
+        return expect.max_time_s
+    return time_limit(planned_length_m, min(speed_m_s, 0.9 * top_speed_m_s))
 
 
 @dataclass

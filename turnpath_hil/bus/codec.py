@@ -26,7 +26,7 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin
 from turnpath_hil.errors import MessageError
 from turnpath_hil.limits import DEFAULT_MESSAGE_BYTES, MAX_ABS_FLOAT, MAX_INT, MAX_ITEMS, MAX_STR
 
-__all__ = ["SCHEMA_VERSION", "RejectCounter", "decode", "encode", "from_wire", "to_wire"]
+__all__ = ["SCHEMA_VERSION", "RejectCounter", "decode", "encode", "flat_encoder", "from_wire", "to_wire"]
 
 log = logging.getLogger(__name__)
 
@@ -345,3 +345,31 @@ class RejectCounter:
                 return None
 
         return run
+
+
+def flat_encoder(cls: type) -> Callable[[Any], bytes]:
+    """A fast encoder for a flat message of int and float fields, byte-identical to ``encode``.
+
+    The per-tick messages (odometry, ground truth, clock) go out 50+ times a second in lockstep;
+    a precompiled format string costs a tenth of the generic codec. Any non-finite value falls
+    back to :func:`turnpath_hil.bus.encode`, which rejects it exactly as for every other message.
+    """
+    names = [f.name for f in dataclasses.fields(cls)]
+    hints = {f.name: f.type for f in dataclasses.fields(cls)}
+    parts = []
+    for name in names:
+        kind = hints[name]
+        if kind not in ("int", "float", int, float):
+            raise TypeError(f"{cls.__name__}.{name}: only int and float fields can use the fast path")
+        parts.append(f'"{name}":' + ("%d" if kind in ("int", int) else "%r"))
+    template = f'{{"v":{SCHEMA_VERSION},' + ",".join(parts) + "}"
+    float_names = [n for n in names if hints[n] in ("float", float)]
+    isfinite = math.isfinite
+
+    def run(msg: Any) -> bytes:
+        values = tuple(getattr(msg, n) for n in names)
+        if not all(isfinite(getattr(msg, n)) for n in float_names):
+            return encode(msg)
+        return (template % values).encode()
+
+    return run

@@ -72,9 +72,9 @@ from turnpath_hil.verdict import (
     RobotSummary,
     RunFacts,
     RunSummary,
+    drive_limit,
     feed,
     summarise,
-    time_limit,
 )
 
 __all__ = ["RobotSummary", "RunConfig", "RunSummary", "add_parser", "run_closed_loop", "run_run"]
@@ -557,10 +557,7 @@ def _drive(
     for r in robots:
         assert r.monitor is not None and r.monitor.path is not None
         path = r.monitor.path
-        limit = cfg.timeout_s or sc.expect.max_time_s
-        if limit is None:
-            cruise = min(cfg.speed_m_s, 0.9 * _robot_top_speed(sc, r))
-            limit = time_limit(path.length, cruise)
+        limit = drive_limit(sc.expect, cfg.timeout_s, path.length, cfg.speed_m_s, _robot_top_speed(sc, r))
         r.limit_s = limit
         r.judge = RobotJudge(r.goal, sc.expect.goal_tolerance_m, limit_s=limit)  # t0: the first sample
         if path.status == "no_path":

@@ -33,7 +33,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -51,6 +51,7 @@ from turnpath_hil.bus import (
     encode,
     open_session,
 )
+from turnpath_hil.bus.codec import flat_encoder
 from turnpath_hil.bus.convert import world_message
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
 from turnpath_hil.bus.messages import (
@@ -132,34 +133,6 @@ class SimNodeConfig:
     max_ticks: int | None = None
     duration_s: float | None = None  # [sim s]
     gui: bool = False
-
-
-def flat_encoder(cls: type) -> Callable[[Any], bytes]:
-    """A fast encoder for a flat message of int and float fields, byte-identical to ``encode``.
-
-    The per-tick messages (odometry, ground truth, clock) go out 50+ times a second in lockstep;
-    a precompiled format string costs a tenth of the generic codec. Any non-finite value falls
-    back to :func:`turnpath_hil.bus.encode`, which rejects it exactly as for every other message.
-    """
-    names = [f.name for f in fields(cls)]
-    hints = {f.name: f.type for f in fields(cls)}
-    parts = []
-    for name in names:
-        kind = hints[name]
-        if kind not in ("int", "float", int, float):
-            raise TypeError(f"{cls.__name__}.{name}: only int and float fields can use the fast path")
-        parts.append(f'"{name}":' + ("%d" if kind in ("int", int) else "%r"))
-    template = f'{{"v":{SCHEMA_VERSION},' + ",".join(parts) + "}"
-    float_names = [n for n in names if hints[n] in ("float", float)]
-    isfinite = math.isfinite
-
-    def run(msg: Any) -> bytes:
-        values = tuple(getattr(msg, n) for n in names)
-        if not all(isfinite(getattr(msg, n)) for n in float_names):
-            return encode(msg)
-        return (template % values).encode()
-
-    return run
 
 
 def encode_scan(scan: LaserScan) -> bytes:

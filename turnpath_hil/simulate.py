@@ -1,0 +1,254 @@
+"""The closed loop in one process, no network: :func:`simulate`.
+
+The same engine (:class:`~turnpath_hil.sim.engine.SimEngine` with the simulator's defaults), the
+same planner, the same controller step and the same verdict (:mod:`turnpath_hil.verdict`) as
+``turnpath-hil run``, stepped in lockstep in one loop: each tick the controller sees the odometry
+of tick k and its wheel command is applied before the physics steps to k + 1, exactly as the
+simulator process waits for the command carrying tick k. Every value crosses the same conversions
+as on the bus (the world and the path through their wire messages, poses and commands as
+floats that JSON round-trips exactly), so a ``simulate`` of a scenario gives the ground truth of a
+lockstep ``run`` of it bit for bit (the same ``truth_sha256``) with our controller.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from turnpath_hil.bus.codec import flat_encoder
+from turnpath_hil.bus.convert import path_message, segments_of, world_message, world_of
+from turnpath_hil.bus.messages import ContactEvent, GroundTruth, PathMessage
+from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
+from turnpath_hil.planner import PlannedPath, plan, prepare
+from turnpath_hil.planner.path import NoPath
+from turnpath_hil.robot_model import RobotModel
+from turnpath_hil.scenario import Scenario
+from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
+from turnpath_hil.verdict import (
+    RobotJudge,
+    RobotRecord,
+    RunFacts,
+    RunSummary,
+    drive_limit,
+    feed,
+    summarise,
+)
+
+__all__ = ["ControllerInput", "WheelSpeeds", "simulate"]
+
+_encode_truth = flat_encoder(GroundTruth)
+PHYSICS_HZ = 240  # the simulator's defaults (turnpath-hil sim --physics-hz/--control-hz)
+CONTROL_HZ = 50
+
+
+@dataclass(frozen=True)
+class ControllerInput:
+    """What a controller callable sees each tick (the odometry of the bus, plus its path and robot)."""
+
+    robot: str  # namespace
+    tick: int
+    t: float  # [s] sim time
+    x: float  # [m] wheel odometry, world frame
+    y: float  # [m]
+    yaw: float  # [rad]
+    v_m_s: float  # [m/s] forward speed from the encoders
+    w_rad_s: float  # [rad/s]
+    path: PlannedPath | NoPath  # the planner's answer for this robot
+    model: RobotModel  # wheel radius, separation, limits
+    dt_s: float  # [s] one control tick
+
+
+@dataclass(frozen=True)
+class WheelSpeeds:
+    left_rad_s: float
+    right_rad_s: float
+
+
+#: A user controller: called once per tick, returns the wheel set-points (rad/s), e.g. a
+#: ``WheelSpeeds`` or a ``(left, right)`` tuple.
+Controller = Callable[[ControllerInput], Any]
+
+
+class _OurController:
+    """The turning-mode controller exactly as ``turnpath-hil controller`` runs it."""
+
+    def __init__(self, model: RobotModel, speed_m_s: float, control_hz: int, path: PathMessage) -> None:
+        self.params = ControlParams(
+            wheel_radius_m=model.wheel_radius_m,
+            wheel_separation_m=model.wheel_separation_m,
+            max_wheel_speed_rad_s=model.max_wheel_speed_rad_s,
+            cruise_speed_m_s=speed_m_s,
+            dt_s=1.0 / float(control_hz),
+            max_wheel_accel_rad_s2=min(ControlParams.max_wheel_accel_rad_s2, DEFAULT_MAX_WHEEL_ACCEL_RAD_S2),
+        )
+        self.track = PathTrack.of(segments_of(path)) if path.status == "ok" and path.segments else None
+        self.state = ControllerState()
+        self.done = False
+
+    def __call__(self, obs: ControllerInput) -> WheelSpeeds:
+        out, self.state = control_step(self.state, obs.x, obs.y, obs.yaw, self.track, self.params)
+        self.done = self.done or out.mode == "done"
+        return WheelSpeeds(out.left_rad_s, out.right_rad_s)
+
+
+def _other(label: object, names: list[str]) -> str:
+    """A contact's ``other`` as the simulator publishes it: wall, obstacle:<i> or robot:<name>."""
+    if label == "wall":
+        return "wall"
+    index = getattr(label, "index", None)
+    return f"robot:{names[index]}" if index is not None else f"obstacle:{label}"
+
+
+def _wheels(value: Any) -> tuple[float, float]:
+    if isinstance(value, WheelSpeeds):
+        left, right = value.left_rad_s, value.right_rad_s
+    else:
+        left, right = value
+    left, right = float(left), float(right)
+    if not (math.isfinite(left) and math.isfinite(right)):
+        raise ValueError(f"the controller returned non-finite wheel speeds ({left}, {right})")
+    return left, right
+
+
+def simulate(
+    scenario: Scenario,
+    controller: Controller | None = None,
+    *,
+    speed_m_s: float = 0.25,
+    timeout_s: float | None = None,
+    seed: int = 0,
+) -> RunSummary:
+    """Plan, drive and judge ``scenario`` in this process; the :class:`RunSummary` of ``run``.
+
+    ``controller`` (optional) replaces ours for every robot: a callable taking a
+    :class:`ControllerInput` and returning the wheel speeds. ``speed_m_s`` is our controller's
+    cruise speed and the time limit's speed; ``timeout_s`` overrides the time limit; ``seed``
+    seeds the encoder noise as ``turnpath-hil sim --seed`` does.
+    """
+    from turnpath_hil.sim.engine import SimEngine  # pybullet only when simulating
+
+    t_wall = time.monotonic()
+    specs = scenario.robots
+    several = len(specs) > 1
+    names = [r.name for r in specs] if several else ["robot"]
+    goals = [r.goal for r in specs] if several else [scenario.goal]
+    starts = [r.start for r in specs] if several else [scenario.start]
+    models = [r.model for r in specs] if several else [scenario.robot]
+    if any(g is None for g in goals):
+        raise ValueError(f"{scenario.source}: goal: every robot needs a goal to simulate")
+    wire = world_message(scenario)
+    world = world_of(wire)
+    R = wire.safety_radius
+    prepared = prepare(world, R)
+    paths: list[PathMessage] = []
+    for start, goal in zip(starts, goals, strict=True):
+        result = plan(world, (start.x, start.y), goal, R, prepared=prepared)  # type: ignore[arg-type]
+        paths.append(
+            path_message(result, seq=1, goal_seq=1, start=(start.x, start.y), goal=goal, safety_radius=R)  # type: ignore[arg-type]
+        )
+    planned = [
+        PlannedPath(
+            segments_of(m), m.turning_points, m.length, m.min_clearance, m.planning_ms, R, m.start, m.goal
+        )
+        if m.status == "ok"
+        else NoPath(m.reason, "", m.planning_ms)
+        for m in paths
+    ]
+    judges, records, steps = [], [], []
+    for i, (name, goal, path, model) in enumerate(zip(names, goals, paths, models, strict=True)):
+        top = model.max_speed_m_s
+        limit = drive_limit(scenario.expect, timeout_s, path.length, speed_m_s, top)
+        judge = RobotJudge(goal, scenario.expect.goal_tolerance_m, limit_s=limit)  # type: ignore[arg-type]
+        if path.status == "no_path":
+            judge.decide("no_path", path.reason, 0)
+        judges.append(judge)
+        p = planned[i]
+        records.append(
+            RobotRecord(
+                robot=name,
+                goal=goal,  # type: ignore[arg-type]
+                truth=[],
+                truth_raw=[],
+                contacts=[],
+                watchdogs=[],
+                planned_length_m=path.length,
+                planned_points=p.sample(0.005) if isinstance(p, PlannedPath) else None,
+                limit_s=limit,
+                judge=judge,
+            )
+        )
+        steps.append(_OurController(model, speed_m_s, CONTROL_HZ, path) if controller is None else controller)
+    drive_wall = time.monotonic()
+    if any(j.outcome is None for j in judges):
+        with SimEngine(
+            world,
+            starts,
+            models,
+            physics_hz=PHYSICS_HZ,
+            control_hz=CONTROL_HZ,
+            rng=np.random.default_rng(seed),
+        ) as engine:
+            _drive(engine, names, planned, models, judges, records, steps)
+    for rec, step in zip(records, steps, strict=True):
+        rec.controller_done = bool(getattr(step, "done", False))
+    end = time.monotonic()
+    return summarise(
+        scenario.name,
+        scenario.world,
+        scenario.expect,
+        scenario.safety_radius,
+        records,
+        RunFacts(wall_time_s=end - t_wall, drive_wall_s=end - drive_wall),
+    )
+
+
+def _drive(
+    engine: Any,
+    names: list[str],
+    planned: list[PlannedPath | NoPath],
+    models: list[RobotModel],
+    judges: list[RobotJudge],
+    records: list[RobotRecord],
+    steps: list[Controller],
+) -> None:
+    """Lockstep: publish tick k, take every robot's command for k, step to k + 1; until every
+    robot has its verdict (a sample is judged once the next tick exists, as ``run`` does)."""
+    dt = engine.control_dt_s
+    hard_stop = max(j.limit_s for j in judges) + 60.0  # the judges time out long before this
+    while True:
+        tick, t = engine.tick, engine.sim_time_s
+        for i in range(len(names)):
+            truth = engine.ground_truth(i)
+            g = GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+            rec = records[i]
+            if judges[i].outcome is None:
+                rec.truth.append(g)  # type: ignore[attr-defined]
+                rec.truth_raw.append(_encode_truth(g))  # type: ignore[attr-defined]
+                seen: set[object] = set()
+                for c in engine.contacts(i):
+                    if c.label not in seen:
+                        seen.add(c.label)
+                        other = _other(c.label, names)
+                        rec.contacts.append(ContactEvent(tick, t, c.x, c.y, other, c.normal_force_n))  # type: ignore[attr-defined]
+                # judge the previous sample now that its tick is complete
+                truth_list = rec.truth
+                if len(truth_list) >= 2:
+                    feed(judges[i], truth_list[-2:-1], rec.contacts)
+                    if judges[i].outcome is not None:
+                        del rec.truth[-1]  # type: ignore[attr-defined]
+                        del rec.truth_raw[-1]  # type: ignore[attr-defined]
+        if all(j.outcome is not None for j in judges) or t > hard_stop:
+            return
+        for i, name in enumerate(names):
+            odo = engine.odometry(i)
+            obs = ControllerInput(
+                name, tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w, planned[i], models[i], dt
+            )
+            left, right = _wheels(steps[i](obs))
+            engine.apply_wheel_command(left, right, i)
+        engine.step_tick()
