@@ -1,15 +1,139 @@
 """turnpath-hil: turning-point path planning with a PyBullet robot in the loop over Eclipse Zenoh.
 
-Layout (each part its own OS process, talking only over Zenoh):
+The library (``import turnpath_hil as th``; docs/api.md)::
+
+    sc = th.load_scenario("scenarios/paper/fig9a.yaml")   # Scenario (frozen, SI units)
+    path = th.plan(sc)                                      # PlannedPath | NoPath
+    summary = th.simulate(sc)                               # RunSummary, in one process, no network
+    summary = th.simulate(sc, controller=my_step)           # your controller as a Python callable
+    with th.launch(sc, controller="external") as run:       # the processes of `turnpath-hil run`
+        start_my_controller(run.endpoint, run.prefix)
+        summary = run.wait(timeout=120)
+
+Layout (each part its own OS process under ``run``, talking only over Zenoh):
 
 - :mod:`turnpath_hil.world`, :mod:`turnpath_hil.scenario`: the shared world model and its YAML files;
 - :mod:`turnpath_hil.kinematics`: the differential-drive kinematics of §2 (eq. 8-12), pure;
 - :mod:`turnpath_hil.geometry`, :mod:`turnpath_hil.planner`: the turning-point planner (pure);
-- :mod:`turnpath_hil.control`: the turning-mode controller and the kinematics of §2 (pure);
+- :mod:`turnpath_hil.control`: the turning-mode controller (pure);
+- :mod:`turnpath_hil.verdict`: the verdict and metrics of a run from ground truth (pure);
 - :mod:`turnpath_hil.sim`: the PyBullet world and robot (no networking);
 - :mod:`turnpath_hil.bus`: Zenoh sessions, key names and the typed wire messages;
 - :mod:`turnpath_hil.nodes`: the thin process shells (simulator, planner, controller, launcher);
 - :mod:`turnpath_hil.cli`: the ``turnpath-hil`` command.
+
+Names are imported when first used, so ``import turnpath_hil`` loads neither pybullet nor zenoh.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 __version__ = "0.1.0"
+
+#: public name -> the module that defines it
+_EXPORTS = {
+    "Bounds": "turnpath_hil.world",
+    "CircleObstacle": "turnpath_hil.world",
+    "ControlParams": "turnpath_hil.control",
+    "ControllerInput": "turnpath_hil.simulate",
+    "ControllerState": "turnpath_hil.control",
+    "Expect": "turnpath_hil.verdict",
+    "Interrupted": "turnpath_hil.errors",
+    "Launch": "turnpath_hil.nodes.launcher",
+    "MessageError": "turnpath_hil.errors",
+    "NoPath": "turnpath_hil.planner",
+    "NodeError": "turnpath_hil.errors",
+    "PathTrack": "turnpath_hil.control",
+    "PlannedPath": "turnpath_hil.planner",
+    "PolygonObstacle": "turnpath_hil.world",
+    "RobotModel": "turnpath_hil.robot_model",
+    "RobotModelError": "turnpath_hil.errors",
+    "RobotSummary": "turnpath_hil.verdict",
+    "RunConfig": "turnpath_hil.nodes.launcher",
+    "RunSummary": "turnpath_hil.verdict",
+    "Scenario": "turnpath_hil.scenario",
+    "ScenarioError": "turnpath_hil.errors",
+    "SimEngine": "turnpath_hil.sim.engine",
+    "TurnpathError": "turnpath_hil.errors",
+    "WheelSpeeds": "turnpath_hil.simulate",
+    "World": "turnpath_hil.world",
+    "control_step": "turnpath_hil.control",
+    "launch": "turnpath_hil.nodes.launcher",
+    "load_robot_model": "turnpath_hil.robot_model",
+    "load_scenario": "turnpath_hil.scenario",
+    "parse_scenario": "turnpath_hil.scenario",
+    "plan": "turnpath_hil._api",
+    "simulate": "turnpath_hil.simulate",
+}
+
+__all__ = [
+    "Bounds",
+    "CircleObstacle",
+    "ControlParams",
+    "ControllerInput",
+    "ControllerState",
+    "Expect",
+    "Interrupted",
+    "Launch",
+    "MessageError",
+    "NoPath",
+    "NodeError",
+    "PathTrack",
+    "PlannedPath",
+    "PolygonObstacle",
+    "RobotModel",
+    "RobotModelError",
+    "RobotSummary",
+    "RunConfig",
+    "RunSummary",
+    "Scenario",
+    "ScenarioError",
+    "SimEngine",
+    "TurnpathError",
+    "WheelSpeeds",
+    "World",
+    "__version__",
+    "control_step",
+    "launch",
+    "load_robot_model",
+    "load_scenario",
+    "parse_scenario",
+    "plan",
+    "simulate",
+]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'turnpath_hil' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # next time without the hook
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerly
+    from turnpath_hil._api import plan
+    from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
+    from turnpath_hil.errors import (
+        Interrupted,
+        MessageError,
+        NodeError,
+        RobotModelError,
+        ScenarioError,
+        TurnpathError,
+    )
+    from turnpath_hil.nodes.launcher import Launch, RunConfig, launch
+    from turnpath_hil.planner import NoPath, PlannedPath
+    from turnpath_hil.robot_model import RobotModel, load_robot_model
+    from turnpath_hil.scenario import Scenario, load_scenario, parse_scenario
+    from turnpath_hil.sim.engine import SimEngine
+    from turnpath_hil.simulate import ControllerInput, WheelSpeeds, simulate
+    from turnpath_hil.verdict import Expect, RobotSummary, RunSummary
+    from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World

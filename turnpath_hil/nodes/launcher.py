@@ -35,7 +35,8 @@ import sys
 import tempfile
 import threading
 import time
-from contextlib import ExitStack, suppress
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager, suppress
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -77,7 +78,16 @@ from turnpath_hil.verdict import (
     summarise,
 )
 
-__all__ = ["RobotSummary", "RunConfig", "RunSummary", "add_parser", "run_closed_loop", "run_run"]
+__all__ = [
+    "Launch",
+    "RobotSummary",
+    "RunConfig",
+    "RunSummary",
+    "add_parser",
+    "launch",
+    "run_closed_loop",
+    "run_run",
+]
 
 log = logging.getLogger(__name__)
 
@@ -313,6 +323,7 @@ class _State:
     ended_wall: float = 0.0
     lost: list[str] = field(default_factory=list)
     missed_deadlines: int = 0
+    on_ready: Callable[[str, str], None] | None = None  # (endpoint, prefix) once usable
 
 
 def _child_argv(role: str, cfg: RunConfig, sc: Scenario, endpoint: str, keys: Keys) -> list[str]:
@@ -405,7 +416,10 @@ def _planned(path: PathMessage | None) -> PlannedPath | None:
 
 
 def run_closed_loop(
-    sc: Scenario, cfg: RunConfig, stop: threading.Event | None = None
+    sc: Scenario,
+    cfg: RunConfig,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[str, str], None] | None = None,
 ) -> tuple[RunSummary, list[Monitor]]:
     """Start the parts, drive every robot to its goal, judge it, stop every child.
 
@@ -427,7 +441,7 @@ def run_closed_loop(
             raise TurnpathError(f"{sc.source}: goal: no goal for robot {k.robot!r}; pass --goal X Y")
         external = cfg.controller == "external" or k.robot in cfg.external_controllers
         robots.append(_Robot(k, (float(goal[0]), float(goal[1])), external))
-    state = _State()
+    state = _State(on_ready=on_ready)
     changed = threading.Event()
     with ExitStack() as stack:
         if cfg.log_dir is not None:
@@ -503,6 +517,8 @@ def _start(
             file=sys.stderr,
             flush=True,
         )
+    if state.on_ready is not None:
+        state.on_ready(state.endpoint, base.prefix)
     return session
 
 
@@ -789,6 +805,91 @@ def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
         goal=path.goal if path is not None else sc.goal,
         title=printable(f"{sc.name}: planned vs driven ({monitor.keys.robot})"),
     )
+
+
+# ---- the library handle -----------------------------------------------------------------------------
+
+
+class Launch:
+    """A ``turnpath-hil run`` in the background of this process: :func:`launch` returns it.
+
+    ``endpoint`` and ``prefix`` are set (and :meth:`ready` returns) once a plain client can
+    connect; ``keys(robot)`` gives a robot's key names; :meth:`wait` returns the
+    :class:`RunSummary`; :meth:`stop` ends the run early (outcome ``interrupted``).
+    """
+
+    def __init__(self, scenario: Scenario, config: RunConfig) -> None:
+        self.scenario = scenario
+        self.config = config
+        self.endpoint = ""
+        self.prefix = ""
+        self._ready = threading.Event()
+        self._stop = threading.Event()
+        self._summary: RunSummary | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="turnpath-run", daemon=True)
+
+    def _on_ready(self, endpoint: str, prefix: str) -> None:
+        self.endpoint, self.prefix = endpoint, prefix
+        self._ready.set()
+
+    def _run(self) -> None:
+        try:
+            self._summary, _ = run_closed_loop(self.scenario, self.config, self._stop, self._on_ready)
+        except BaseException as exc:  # handed to wait()
+            self._error = exc
+        finally:
+            self._ready.set()
+
+    def start(self) -> Launch:
+        self._thread.start()
+        return self
+
+    def ready(self, timeout: float | None = None) -> bool:
+        """True once the endpoint and prefix are usable (False on a timeout or an early end)."""
+        return self._ready.wait(timeout) and bool(self.endpoint)
+
+    def keys(self, robot: str = DEFAULT_ROBOT) -> Keys:
+        if not self.ready(self.config.start_timeout_s):
+            raise NodeError("the run never became ready")
+        return Keys(self.prefix, robot)
+
+    def wait(self, timeout: float | None = None) -> RunSummary:
+        """The summary once the run ended; ``TimeoutError`` if it has not within ``timeout``."""
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise TimeoutError(f"the run did not end within {timeout} s")
+        if self._error is not None:
+            raise self._error
+        assert self._summary is not None
+        return self._summary
+
+    def stop(self) -> RunSummary:
+        """End the run now (every child stopped within 2 s) and return its summary."""
+        self._stop.set()
+        return self.wait(30.0)
+
+    def __enter__(self) -> Launch:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._thread.is_alive():
+            self.stop()
+
+
+@contextmanager
+def launch(scenario: Scenario | str | os.PathLike[str], **options: Any) -> Iterator[Launch]:
+    """The processes of ``turnpath-hil run`` in the background: ``with launch(sc, controller="external")
+    as run: ...; run.wait()``. ``options`` are :class:`RunConfig` fields; every child is stopped on
+    every way out of the ``with``."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    handle = Launch(sc, RunConfig(**options)).start()
+    try:
+        handle.ready(RunConfig(**options).start_timeout_s + 30.0)
+        yield handle
+    finally:
+        if handle._thread.is_alive():
+            handle.stop()
 
 
 # ---- the command ------------------------------------------------------------------------------------

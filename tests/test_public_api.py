@@ -1,0 +1,57 @@
+"""The public API: a sorted ``__all__``, a docstring on every name, nothing heavy on import, and
+the examples of docs/api.md run as written."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+import pytest
+
+import turnpath_hil as th
+from tests.conftest import REPO
+
+
+def test_all_is_sorted_and_matches_the_exports() -> None:
+    public = [n for n in th.__all__ if n != "__version__"]
+    assert public == sorted(public)
+    assert set(public) == set(th._EXPORTS)
+
+
+@pytest.mark.parametrize("name", [n for n in th.__all__ if n != "__version__"])
+def test_every_public_name_resolves_and_has_a_docstring(name: str) -> None:
+    value = getattr(th, name)
+    assert (value.__doc__ or "").strip(), name
+
+
+def test_import_loads_neither_pybullet_nor_zenoh() -> None:
+    code = (
+        "import sys, turnpath_hil as th; sc = th.load_scenario('scenarios/paper/fig9a.yaml'); th.plan(sc);"
+        " print('pybullet' in sys.modules, 'zenoh' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.stdout.split() == ["False", "False"], out.stderr
+
+
+def test_private_modules_are_not_exported() -> None:
+    assert not [n for n in th.__all__ if n.startswith("_") and n != "__version__"]
+
+
+DOC = (REPO / "docs" / "api.md").read_text()
+BLOCKS = re.findall(r"```python\n(.*?)```", DOC, flags=re.S)
+
+
+def test_the_api_doc_has_examples() -> None:
+    assert len(BLOCKS) >= 4
+
+
+@pytest.mark.slow
+def test_the_api_doc_examples_run_as_written(tmp_path) -> None:
+    script = tmp_path / "examples.py"
+    script.write_text("\n\n".join(BLOCKS))
+    done = subprocess.run(
+        [sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "EXAMPLES OK" in done.stdout

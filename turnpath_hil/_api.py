@@ -1,0 +1,33 @@
+"""Conveniences of the public API that need a scenario (see :mod:`turnpath_hil`)."""
+
+from __future__ import annotations
+
+from turnpath_hil.planner import NoPath, PlannedPath, prepare
+from turnpath_hil.planner import plan as plan_in_world
+from turnpath_hil.scenario import Scenario
+
+__all__ = ["plan"]
+
+
+def plan(
+    scenario: Scenario,
+    *,
+    start: tuple[float, float] | None = None,
+    goal: tuple[float, float] | None = None,
+    robot: int = 0,
+) -> PlannedPath | NoPath:
+    """The turning-point path of ``scenario``'s robot ``robot``: from its start to its goal with
+    the scenario's safety radius R (``start``/``goal`` override them) [m].
+
+    >>> import turnpath_hil as th
+    >>> path = th.plan(th.load_scenario("scenarios/paper/fig9a.yaml"))
+    >>> round(path.length, 3), len(path.turning_points) > 0
+    (2.274, True)
+    """
+    spec = scenario.robots[robot]
+    s = start if start is not None else (spec.start.x, spec.start.y)
+    g = goal if goal is not None else spec.goal
+    if g is None:
+        raise ValueError(f"{scenario.source}: goal: the scenario names no goal; pass goal=(x, y)")
+    R = scenario.safety_radius
+    return plan_in_world(scenario.world, s, g, R, prepared=prepare(scenario.world, R))
