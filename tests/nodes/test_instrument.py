@@ -301,7 +301,7 @@ def test_sigterm_ends_a_part_whose_first_connection_is_pending(role: str) -> Non
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    err = proc.stderr.read() if proc.stderr else ""
+    _, err = proc.communicate()
     assert took < 2.0, f"{role} took {took:.2f} s to end after SIGTERM"
     assert "Traceback" not in err
 
