@@ -75,6 +75,7 @@ def main() -> int:
     ap.add_argument("--wheel-separation", type=float, default=0.16, help="[m] (2a)")
     ap.add_argument("--max-wheel-speed", type=float, default=10.0, help="[rad/s] motor limit")
     ap.add_argument("--control-hz", type=float, default=50.0)
+    ap.add_argument("--footprint-radius", type=float, default=0.113, help="[m] answered by srv/robot")
     ap.add_argument(
         "--tick-deadline", type=float, default=0.5, help="wall seconds to wait for each tick's command"
     )
@@ -116,6 +117,23 @@ def main() -> int:
         odom = session.declare_publisher(f"{ns}/odom")
         truth = session.declare_publisher(f"{ns}/ground_truth")
         clock = session.declare_publisher(f"{args.prefix}/sim/clock")
+        description = json.dumps(  # the robot service: what a controller needs to know (RobotDescription)
+            {
+                "v": SCHEMA_VERSION,
+                "name": args.robot,
+                "wheel_radius_m": r,
+                "wheel_separation_m": sep,
+                "max_wheel_speed_rad_s": cap,
+                "max_wheel_accel_rad_s2": 0.0,  # this stand-in's wheels follow their commands at once
+                "max_wheel_torque_nm": 1.5,
+                "footprint_radius_m": args.footprint_radius,
+                "control_hz": round(args.control_hz),
+                "urdf": "",  # no URDF behind this stand-in
+            }
+        )
+        robot_service = session.declare_queryable(
+            f"{ns}/srv/robot", lambda query: query.reply(f"{ns}/srv/robot", description)
+        )
         token = session.liveliness().declare_token(f"{args.prefix}/alive/sim")  # alive while referenced
         while not stop.is_set() and (args.max_ticks == 0 or tick < args.max_ticks):
             t = tick * dt
@@ -160,6 +178,7 @@ def main() -> int:
             yaw = (yaw + w * dt + math.pi) % (2 * math.pi) - math.pi
             tick += 1
         token.undeclare()
+        robot_service.undeclare()
     finally:
         session.close()
     return 0

@@ -200,7 +200,8 @@ def test_no_process_of_a_run_exposes_anything_beyond_loopback(sim: str) -> None:
     keys = Keys(prefix)
     launcher = subprocess.Popen(
         [sys.executable, "-m", "turnpath_hil.cli", "run", str(scenario), "--sim", sim, "--json",
-         "--quiet", "--port", str(port), "--prefix", prefix, "--speed", "0.05", "--wall-timeout", "120"],
+         "--quiet", "--port", str(port), "--prefix", prefix, "--speed", "0.05", "--wall-timeout", "120",
+         "--realtime"],  # a drive of ~45 s: the checks below surely happen mid-drive
         cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     robot: subprocess.Popen[bytes] | None = None
@@ -211,7 +212,7 @@ def test_no_process_of_a_run_exposes_anything_beyond_loopback(sim: str) -> None:
             if decode(ControllerStatus, sample.payload.to_bytes()).mode in ("align", "line", "arc"):
                 driving.set()
 
-        with open_session(BusConfig(connect=(endpoint,))) as session:
+        with open_session(BusConfig(connect=(endpoint,), connect_timeout_s=60.0)) as session:
             assert wait_for_liveliness(session, keys.alive_planner, 60.0), "planner never came up"
             if sim == "external":
                 robot = subprocess.Popen(

@@ -335,7 +335,11 @@ def _child_argv(role: str, cfg: RunConfig, sc: Scenario, endpoint: str, keys: Ke
         argv += ["--tick-deadline", repr(cfg.tick_deadline_s)]
         return [*argv, "--gui"] if cfg.gui else argv
     if role == "controller":
-        return [*base, *bus, "--speed", repr(cfg.speed_m_s)]
+        argv = [*base, *bus, "--speed", repr(cfg.speed_m_s)]
+        if cfg.sim == "external":  # an outside simulator may serve no robot service: the file's robot
+            spec = next((r for r in sc.robots if r.name == keys.robot), sc.robots[0])
+            argv += ["--urdf", str(spec.urdf)]
+        return argv
     if cfg.sim == "external":  # no world service to ask: the planner reads the scenario itself
         return [*base, str(sc.source), *bus]
     return [*base, *bus]
