@@ -468,9 +468,9 @@ def run_closed_loop(
         if not state.ended_wall:
             state.ended_wall = time.monotonic()
         if session is not None:
-            end = RunEnd(state.outcome, state.reason, tuple(state.lost), state.missed_deadlines)
+            ending = RunEnd(state.outcome, state.reason, tuple(state.lost), state.missed_deadlines)
             try:
-                declare_publisher(session, base.run_end)(encode(end))
+                declare_publisher(session, base.run_end)(encode(ending))
             except Exception as exc:  # the session is going down with a signal: the summary still prints
                 log.debug("run/end: %s", exc)
         # The children stop here (ExitStack), before the summary is computed.
