@@ -504,7 +504,9 @@ def _start(
         session = stack.enter_context(open_session(bus, stop=stop))
     else:
         session = stack.enter_context(open_session(BusConfig(listen=(listen,)), stop=stop))
-        state.endpoint = next(e for e in listening_endpoints(session) if e.startswith("tcp/"))
+        state.endpoint = (
+            listen if cfg.port else next(e for e in listening_endpoints(session) if e.startswith("tcp/"))
+        )
     for r_ in robots:
         tag = "" if len(robots) == 1 else f"-{r_.keys.robot}"
         if cfg.planner == "internal":
