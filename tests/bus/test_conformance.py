@@ -46,6 +46,7 @@ from turnpath_hil.bus.messages import (
     PlanRequest,
     PoseMsg,
     ResetRequest,
+    RobotDescription,
     ServiceReply,
     SimStatus,
     StepRequest,
@@ -244,14 +245,37 @@ class Hub:
         )
 
 
+def robot_description(name: str = "robot") -> RobotDescription:
+    """What a simulator answers on ``P/N/srv/robot`` for the bundled robot (the hub plays that part)."""
+    from turnpath_hil.robot_model import load_robot_model
+
+    m = load_robot_model()
+    return RobotDescription(
+        name=name,
+        wheel_radius_m=m.wheel_radius_m,
+        wheel_separation_m=m.wheel_separation_m,
+        max_wheel_speed_rad_s=m.max_wheel_speed_rad_s,
+        max_wheel_accel_rad_s2=75.0,
+        max_wheel_torque_nm=m.max_wheel_torque_nm,
+        footprint_radius_m=m.footprint_radius_m,
+        control_hz=50,
+        urdf=m.urdf_path.read_text(),
+    )
+
+
 @contextmanager
 def hub(tmp_path: Path) -> Iterator[Hub]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with open_session(BusConfig(listen=(endpoint,))) as session:
         h = Hub(session, endpoint, Keys(f"t{uuid.uuid4().hex[:8]}"), tmp_path)
+        robot = encode(robot_description(h.keys.robot))
+        robot_service = session.declare_queryable(
+            h.keys.robot_service, lambda q: q.reply(h.keys.robot_service, robot)
+        )
         try:
             yield h
         finally:
+            robot_service.undeclare()
             for box in h.inboxes:
                 box.close()
             for proc in h.procs.values():
@@ -451,7 +475,7 @@ def test_controller_answers_each_odometry_tick_and_follows_a_path(tmp_path: Path
         for tick in range(1, 40):
             put_odom(encode(_odom(tick)))
             cmds.wait_for(lambda c, t=tick: c.tick == t)
-        status = statuses.wait_for(lambda s: s.path_seq == 1)
+        status = statuses.wait_for(lambda s: s.path_seq == 1 and s.mode != "idle")  # idle: "I hold it"
         assert status.mode == "line" and status.segment_index == 0
         last = cmds.wait_for(lambda c: c.tick == 39)
         assert last.left_rad_s > 0.5 and last.right_rad_s == pytest.approx(last.left_rad_s, rel=0.05)
