@@ -29,6 +29,10 @@ COMMANDS = {
     "planner": "turnpath_hil.nodes.planner_node",
     "controller": "turnpath_hil.nodes.controller_node",
     "goal": "turnpath_hil.commands.goal",
+    "record": "turnpath_hil.nodes.recorder",
+    "report": "turnpath_hil.commands.report",
+    "replay": "turnpath_hil.commands.replay",
+    "view": "turnpath_hil.nodes.viewer",
 }
 
 

@@ -1,0 +1,228 @@
+"""``turnpath-hil record FILE.mcap``: every bus message of a running network into one MCAP file.
+
+Joins the bus as a client (``--connect``, default ``tcp/127.0.0.1:7447``), subscribes to
+``P/**``, asks the simulator's world service for the world, and only then declares its
+liveliness token ``P/alive/recorder`` (so ``run`` may start the clock once it sees it). It writes
+every message raw (its key as the topic) and as ROS 2 messages (:mod:`turnpath_hil.record.ros`),
+with sim-time log times. It finishes the file and exits 0 on ``RunEnd`` (``P/run/end``) or on
+SIGTERM/SIGINT. The Zenoh callback only enqueues; the main loop converts and writes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import queue
+import sys
+import threading
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import zenoh
+
+from turnpath_hil.bus import BusConfig, Keys, bus_config_from_args, open_session
+from turnpath_hil.bus.keys import DEFAULT_PREFIX
+from turnpath_hil.bus.session import DEFAULT_ENDPOINT
+from turnpath_hil.errors import Interrupted, NodeError
+from turnpath_hil.nodes.common import ServiceError, call_service, install_stop_signals
+from turnpath_hil.text import printable
+
+if TYPE_CHECKING:
+    from turnpath_hil.record.mcapfile import RecordingWriter, SimStamper
+    from turnpath_hil.record.ros import Translator
+
+__all__ = ["BusTap", "add_bus_flags", "add_parser", "fetch_world", "run_record"]
+
+log = logging.getLogger(__name__)
+
+
+class BusTap:
+    """Every sample under ``P/**`` as ``(key, payload)`` in arrival order (the callback only enqueues)."""
+
+    def __init__(self, session: zenoh.Session, prefix: str) -> None:
+        self.queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            self.queue.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+        self._sub = session.declare_subscriber(f"{prefix}/**", on_sample)
+
+    def get(self, timeout_s: float) -> tuple[str, bytes] | None:
+        try:
+            return self.queue.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def fetch_world(session: zenoh.Session, keys: Keys, stop: threading.Event) -> bytes | None:
+    """The world service's reply, asked again until the simulator answers (None on ``stop``)."""
+    key = keys.sim_service("world")
+    while not stop.is_set():
+        try:
+            raw = call_service(session, key, timeout_s=0.5)
+        except ServiceError as exc:
+            log.warning("world service: %s", exc)
+            raw = None
+        if raw is not None:
+            return raw
+        stop.wait(0.1)
+    return None
+
+
+def add_bus_flags(p: argparse.ArgumentParser, *, listen_by_default: bool = False) -> None:
+    """--connect/--listen/--zenoh-config/--prefix (no --robot: these tools take every robot)."""
+    g = p.add_argument_group("bus (Eclipse Zenoh)")
+    where = "listens on" if listen_by_default else "connects to"
+    g.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        default=None,
+        help=f"endpoint to connect to (repeatable); by default this process {where} {DEFAULT_ENDPOINT}",
+    )
+    g.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", default=None, help="endpoint to listen on"
+    )
+    g.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        default=None,
+        help="Zenoh JSON5 config file; replaces --listen/--connect and the loopback defaults",
+    )
+    g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+    p = subparsers.add_parser(
+        "record",
+        help="record every bus message of a running network into an MCAP file",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("file", type=Path, metavar="FILE.mcap")
+    add_bus_flags(p)
+    p.set_defaults(handler=run_record)
+    return p
+
+
+def _unwritable(target: Path) -> str | None:
+    parent = target.parent if str(target.parent) else Path(".")
+    if target.is_dir():
+        return "is a directory"
+    if not parent.is_dir():
+        return f"its folder {parent} does not exist"
+    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        return "is not writable"
+    return None
+
+
+def run_record(args: argparse.Namespace) -> int:
+    """0 when the file was finished (RunEnd or a signal), 1 when the bus failed, 2 for bad input."""
+    try:
+        from turnpath_hil.record.mcapfile import RecordingWriter, SimStamper
+        from turnpath_hil.record.ros import Translator
+    except ModuleNotFoundError as exc:
+        print(f"turnpath-hil record: needs {exc.name}: pip install 'turnpath-hil[record]'", file=sys.stderr)
+        return 2
+    try:
+        keys = Keys(args.prefix)
+    except ValueError as exc:
+        print(f"turnpath-hil record: --prefix: {exc}", file=sys.stderr)
+        return 2
+    problem = _unwritable(args.file)
+    if problem:
+        print(f"turnpath-hil record: {printable(str(args.file))}: {problem}", file=sys.stderr)
+        return 2
+    cfg: BusConfig = bus_config_from_args(args, listen_by_default=False)
+    stop = install_stop_signals()
+    endpoint = ",".join(cfg.connect or cfg.listen)
+    try:
+        with open(args.file, "wb") as out, open_session(cfg, stop=stop) as session:
+            writer = RecordingWriter(out, name=args.file.name, prefix=keys.prefix, endpoint=endpoint)
+            try:
+                reason = _record(
+                    session, keys, stop, writer, SimStamper(keys.prefix), Translator(keys.prefix)
+                )
+            finally:
+                writer.close({"ended_by": "interrupted"} if stop.is_set() else {})
+            log.info("recorded %d messages to %s (%s)", writer.count, args.file, reason)
+    except Interrupted:
+        return 0  # stopped while connecting: the file holds a header and nothing else
+    except NodeError as exc:
+        print(f"turnpath-hil record: {printable(str(exc))}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"turnpath-hil record: {printable(str(args.file))}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _record(
+    session: zenoh.Session,
+    keys: Keys,
+    stop: threading.Event,
+    writer: RecordingWriter,
+    stamper: SimStamper,
+    translator: Translator,
+) -> str:
+    """Subscribe, hold the world, declare the token, then write until RunEnd or ``stop``."""
+    tap = BusTap(session, keys.prefix)
+    token = None
+    try:
+        world = fetch_world(session, keys, stop)
+        if world is None:
+            return "stopped before the world service answered"
+        pending: list[tuple[str, bytes]] = [(keys.sim_service("world"), world)]
+        world_ros = translator.world(world)
+        token = session.liveliness().declare_token(keys.alive_recorder)
+
+        def write(key: str, payload: bytes, log_ns: int) -> None:
+            writer.raw(key, payload, log_ns)
+            for msg in translator.translate(key, payload):
+                writer.ros(msg, log_ns)
+
+        def flush(log_ns: int) -> None:
+            for msg in world_ros:
+                writer.ros(msg, log_ns)
+            world_ros.clear()
+            for key, payload in pending:
+                write(key, payload, log_ns)
+            pending.clear()
+
+        reason = "stopped by a signal"
+        while not stop.is_set():
+            item = tap.get(0.1)
+            if item is None:
+                continue
+            key, payload = item
+            log_ns = stamper.observe(key, payload)
+            if log_ns is None:
+                pending.append(item)  # before the first tick: stamped with its time once it comes
+            else:
+                flush(log_ns)
+                write(key, payload, log_ns)
+            if key == keys.run_end:
+                reason = "the run ended"
+                break
+        if stop.is_set():
+            for _ in range(tap.queue.qsize()):  # what had arrived before the signal
+                item = tap.queue.get()
+                log_ns = stamper.observe(*item)
+                if log_ns is None:
+                    pending.append(item)
+                else:
+                    flush(log_ns)
+                    write(*item, log_ns)
+        last = stamper.latest_ns or 0
+        flush(last)
+        for msg in translator.finish():
+            writer.ros(msg, last)
+        return reason
+    finally:
+        if token is not None:
+            token.undeclare()
+        tap.close()

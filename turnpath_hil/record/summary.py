@@ -1,0 +1,182 @@
+"""The run's summary recomputed from a recording alone, the way ``run`` computes it.
+
+The launcher (:mod:`turnpath_hil.nodes.launcher`) watches the bus and hands what it saw to
+:func:`turnpath_hil.verdict.summarise`; here the same inputs are rebuilt from the raw channels:
+
+* the world and R from the world service's reply, what is expected and each robot's goal and time
+  limit from ``RunInfo``, how the run ended (early or not, parts lost, missed deadlines) from
+  ``RunEnd``;
+* per robot: ground-truth samples fed in tick order to a fresh :class:`~turnpath_hil.verdict.RobotJudge`
+  through :func:`~turnpath_hil.verdict.feed` (a contact at or before a sample's tick decides
+  *collision* first), truth cut at the verdict, the raw payload bytes of those samples for the
+  SHA-256; the path is the latest one answering goal ``seq`` 1; ``controller_done`` is a
+  ControllerStatus in mode ``done`` for that path's ``seq``.
+
+So the outcome and every metric match ``run``'s own to the last digit; wall-clock fields
+(``wall_time_s``, ``drive_wall_s``) are not in a recording and come out 0, ``endpoint`` and
+``prefix`` are the recorder's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from turnpath_hil.bus.codec import decode
+from turnpath_hil.bus.convert import segments_of, world_of
+from turnpath_hil.bus.messages import (
+    ContactEvent,
+    ControllerStatus,
+    GroundTruth,
+    PathMessage,
+    RunEnd,
+    RunInfo,
+    WatchdogEvent,
+    WorldMessage,
+)
+from turnpath_hil.errors import MessageError
+from turnpath_hil.planner.path import PlannedPath
+from turnpath_hil.record.mcapfile import Recording, RecordingError
+from turnpath_hil.record.ros import kind_of
+from turnpath_hil.verdict import Expect, RobotJudge, RobotRecord, RunFacts, RunSummary, feed, summarise
+
+__all__ = ["planned_path", "summary_of"]
+
+PLANNED_STEP_M = 0.005  # the planned path is sampled this densely for the cross-track error (as run)
+
+
+def planned_path(path: PathMessage | None) -> PlannedPath | None:
+    """The planned path of a PathMessage, None for a refusal or an empty path."""
+    if path is None or path.status != "ok" or not path.segments:
+        return None
+    return PlannedPath(
+        segments_of(path),
+        path.turning_points,
+        path.length,
+        path.min_clearance,
+        path.planning_ms,
+        path.safety_radius,
+        path.start,
+        path.goal,
+    )
+
+
+@dataclass
+class _Seen:
+    truth: list[GroundTruth] = field(default_factory=list)
+    truth_raw: list[bytes] = field(default_factory=list)
+    contacts: list[ContactEvent] = field(default_factory=list)
+    watchdogs: list[WatchdogEvent] = field(default_factory=list)
+    done: set[int] = field(default_factory=set)
+    path: PathMessage | None = None
+
+
+def _decode(cls: type, payload: bytes) -> object | None:
+    try:
+        return decode(cls, payload)
+    except MessageError:
+        return None  # the launcher rejects what fails strict decoding too
+
+
+def summary_of(rec: Recording) -> RunSummary:
+    """The run's summary from ``rec``; :class:`RecordingError` when it lacks the world or RunInfo."""
+    world: WorldMessage | None = None
+    info: RunInfo | None = None
+    end: RunEnd | None = None
+    seen: dict[str, _Seen] = {}
+    for m in rec.raw:
+        kind = kind_of(rec.prefix, m.key)
+        if kind is None:
+            continue
+        robot, leaf = kind
+        if not robot:
+            if leaf == "sim/srv/world" and world is None:
+                world = _decode(WorldMessage, m.payload)  # type: ignore[assignment]
+            elif leaf == "run/info" and info is None:
+                info = _decode(RunInfo, m.payload)  # type: ignore[assignment]
+            elif leaf == "run/end" and end is None:
+                end = _decode(RunEnd, m.payload)  # type: ignore[assignment]
+            continue
+        if end is not None:
+            continue  # after the run's end: not part of the run
+        s = seen.setdefault(robot, _Seen())
+        if leaf == "ground_truth":
+            g = _decode(GroundTruth, m.payload)
+            if isinstance(g, GroundTruth):
+                s.truth.append(g)
+                s.truth_raw.append(m.payload)
+        elif leaf == "contacts":
+            c = _decode(ContactEvent, m.payload)
+            if isinstance(c, ContactEvent):
+                s.contacts.append(c)
+        elif leaf == "watchdog":
+            w = _decode(WatchdogEvent, m.payload)
+            if isinstance(w, WatchdogEvent):
+                s.watchdogs.append(w)
+        elif leaf == "controller/status":
+            st = _decode(ControllerStatus, m.payload)
+            if isinstance(st, ControllerStatus) and st.mode == "done":
+                s.done.add(st.path_seq)
+        elif leaf == "path":
+            p = _decode(PathMessage, m.payload)
+            if isinstance(p, PathMessage) and p.goal_seq == 1 and (s.path is None or p.seq >= s.path.seq):
+                s.path = p
+    if world is None:
+        raise RecordingError(f"{rec.path}: no world in the recording (the world service's reply is missing)")
+    if info is None:
+        raise RecordingError(
+            f"{rec.path}: no RunInfo on {rec.prefix}/run/info: recorded outside `turnpath-hil run`, or"
+            " started after its clock"
+        )
+    expect = Expect(
+        outcome=info.expect_outcome,
+        goal_tolerance_m=info.goal_tolerance_m,
+        max_time_s=info.max_time_s,
+        min_clearance_m=info.min_clearance_m,
+        max_cross_track_m=info.max_cross_track_m,
+    )
+    records = []
+    ended_early = end is None or bool(end.outcome)
+    for goal in info.robots:
+        s = seen.get(goal.robot, _Seen())
+        judge = RobotJudge(goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s)
+        if s.path is not None and s.path.status == "no_path":
+            judge.decide("no_path", s.path.reason, 0)
+        # run feeds a sample once the next one is in (its tick is complete); a run that ended
+        # early has fed every sample but the last one it saw
+        usable = s.truth[:-1] if ended_early else s.truth
+        fed = feed(judge, usable, s.contacts)
+        n = fed if judge.outcome is not None else len(s.truth)
+        planned = planned_path(s.path)
+        records.append(
+            RobotRecord(
+                robot=goal.robot,
+                goal=goal.goal,
+                truth=s.truth[:n],
+                truth_raw=s.truth_raw[:n],
+                contacts=s.contacts,
+                watchdogs=s.watchdogs,
+                planned_length_m=s.path.length if s.path is not None else 0.0,
+                planned_points=planned.sample(PLANNED_STEP_M) if planned is not None else None,
+                controller_done=s.path is not None and s.path.seq in s.done,
+                limit_s=goal.time_limit_s,
+                judge=judge,
+            )
+        )
+    if end is not None:
+        facts = RunFacts(
+            outcome=end.outcome,
+            reason=end.reason,
+            lost=end.lost,
+            missed_deadlines=end.missed_deadlines,
+            endpoint=rec.endpoint,
+            prefix=rec.prefix,
+        )
+    else:
+        undecided = any(r.judge is None or r.judge.outcome is None for r in records)
+        facts = RunFacts(
+            outcome="interrupted" if undecided else "",
+            reason="the recording ends before the run's end (no RunEnd)" if undecided else "",
+            endpoint=rec.endpoint,
+            prefix=rec.prefix,
+        )
+    return summarise(info.scenario, world_of(world), expect, world.safety_radius, records, facts)
