@@ -254,8 +254,17 @@ def read_recording(path: Path) -> Recording:
     except RecordingError:
         raise
     except Exception as exc:  # mcap raises its own errors, struct.error, EOFError, ... for bad bytes
-        what = "truncated" if footer is None and header is not None else "not an MCAP file"
-        raise RecordingError(f"{path}: {what} ({type(exc).__name__}: {exc})") from None
+        name = type(exc).__name__
+        if name == "InvalidMagic":
+            raise RecordingError(
+                f"{path}: not an MCAP file (it does not start with the MCAP magic)"
+            ) from None
+        if name == "EndOfFile":
+            raise RecordingError(
+                f"{path}: truncated: the file ends inside a record (the recorder did not finish it)"
+            ) from None
+        what = "truncated or damaged" if header is not None else "not an MCAP file"
+        raise RecordingError(f"{path}: {what} ({name}: {exc})") from None
     if header is None:
         raise RecordingError(f"{path}: not an MCAP file")
     if footer is None:

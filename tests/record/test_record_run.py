@@ -1,0 +1,191 @@
+"""A real run recorded by a real `turnpath-hil record` process, then `report`ed and `replay`ed.
+
+`run` does not wait for a recorder yet (the lead wires `run --record`), so the test holds the
+clock the protocol's way: `run --controller external` cannot start the clock before the outside
+controller's token, and the test starts that controller (our own, as a process) only once the
+recorder's token ``P/alive/recorder`` is up, i.e. once it is subscribed and holds the world. So
+the recording has every tick, and ``report --json`` must give ``run --json``'s summary.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import uuid
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SCENARIOS, free_port
+from turnpath_hil.bus import BusConfig, Keys, open_session
+from turnpath_hil.nodes.common import wait_for_liveliness
+
+pytest.importorskip("mcap")
+pytest.importorskip("mcap_ros2")
+
+pytestmark = pytest.mark.slow
+FIG9A = SCENARIOS / "paper" / "fig9a.yaml"
+#: Fields of the summary that a recording cannot know (wall clock) or that name the recorder's view.
+WALL_FIELDS = {"wall_time_s", "drive_wall_s", "endpoint", "prefix"}
+
+
+def cli(*args: str, log: Path, stdout: Path | None = None) -> subprocess.Popen[bytes]:
+    with open(log, "wb") as err, open(stdout or log, "ab") as out:
+        return subprocess.Popen(
+            [sys.executable, "-m", "turnpath_hil.cli", *args],
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=err,
+        )
+
+
+def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def recorded_run(tmp_path: Path, scenario: Path) -> tuple[dict, Path]:
+    """``run --json`` of ``scenario`` with a recorder attached before the clock; (summary, file)."""
+    port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
+    endpoint = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "run.json"
+    bus = ["--prefix", prefix]
+    run = cli("run", str(scenario), "--json", *bus, "--port", str(port), "--controller", "external",
+              log=tmp_path / "run.log", stdout=out)  # fmt: skip
+    recorder = cli(
+        "record", str(tmp_path / "run.mcap"), "--connect", endpoint, *bus, log=tmp_path / "rec.log"
+    )
+    procs = [run, recorder]
+    try:
+        with open_session(BusConfig(connect=(endpoint,), connect_timeout_s=60.0)) as session:
+            assert wait_for_liveliness(session, Keys(prefix).alive_recorder, 60.0), (
+                tmp_path / "rec.log"
+            ).read_text()
+        procs.append(cli("controller", "--connect", endpoint, *bus, log=tmp_path / "controller.log"))
+        assert run.wait(180) in (0, 1), (tmp_path / "run.log").read_text()
+        assert recorder.wait(30) == 0, (tmp_path / "rec.log").read_text()  # it ends by itself on RunEnd
+    finally:
+        stop_all(procs)
+    return json.loads(out.read_text()), tmp_path / "run.mcap"
+
+
+def report(path: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "turnpath_hil.cli", "report", str(path), "--json"],
+        capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+
+
+def reader_messages(path: Path, topic: str) -> list[bytes]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [m.data for _s, _c, m in make_reader(f).iter_messages(topics=[topic])]
+
+
+def without_wall(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in WALL_FIELDS}
+
+
+@pytest.fixture(scope="module")
+def fig9a_recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    return recorded_run(tmp_path_factory.mktemp("fig9a"), FIG9A)
+
+
+def test_report_of_the_recording_is_the_runs_own_summary(fig9a_recording: tuple[dict, Path]) -> None:
+    # When `run --record FILE` is wired, switch recorded_run() to it: the comparison stays.
+    summary, path = fig9a_recording
+    assert summary["outcome"] == "reached" and summary["ticks"] > 100
+    rep = report(path)
+    assert rep.returncode == 0, rep.stderr
+    recomputed = json.loads(rep.stdout)
+    assert without_wall(recomputed) == without_wall(summary)  # every metric to the last digit, the hash too
+    assert recomputed["prefix"] == summary["prefix"]
+
+
+def test_the_ros_channels_decode_with_an_independent_cdr_reader(fig9a_recording: tuple[dict, Path]) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    summary, path = fig9a_recording
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        s = reader.get_summary()
+        assert s is not None
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert (
+            "serialized_metadata" in meta["rosbag2"] and meta["turnpath_hil"]["prefix"] == summary["prefix"]
+        )
+        types = {
+            ch.topic: s.schemas[ch.schema_id].name
+            for ch in s.channels.values()
+            if ch.message_encoding == "cdr"
+        }
+        assert types == {
+            "/clock": "rosgraph_msgs/msg/Clock",
+            "/tf": "tf2_msgs/msg/TFMessage",
+            "/world": "visualization_msgs/msg/MarkerArray",
+            "/goals": "visualization_msgs/msg/MarkerArray",
+            "/robot/odom": "nav_msgs/msg/Odometry",
+            "/robot/ground_truth": "nav_msgs/msg/Odometry",
+            "/robot/plan": "nav_msgs/msg/Path",
+            "/robot/trajectory": "nav_msgs/msg/Path",
+            "/robot/scan": "sensor_msgs/msg/LaserScan",
+        }
+        for ch in s.channels.values():
+            if ch.message_encoding == "cdr":
+                assert s.schemas[ch.schema_id].encoding == "ros2msg"
+                assert {"offered_qos_profiles", "topic_type_hash"} <= set(ch.metadata)
+            else:
+                assert ch.message_encoding == "json" and ch.topic.startswith(summary["prefix"] + "/")
+        counts: Counter[str] = Counter()
+        last: dict[str, object] = {}
+        for _schema, channel, message, ros in reader.iter_decoded_messages(topics=list(types)):
+            counts[channel.topic] += 1
+            last[channel.topic] = ros
+            if channel.topic == "/robot/ground_truth":
+                # sim-time log times: the message's own stamp
+                assert message.log_time == ros.header.stamp.sec * 10**9 + ros.header.stamp.nanosec
+    world = last["/world"]
+    assert {m.ns for m in world.markers} >= {"walls", "obstacle_outlines", "danger_circles", "goal"}
+    assert counts["/robot/ground_truth"] >= summary["ticks"]
+    raw_odom = sum(1 for _ in reader_messages(path, f"{summary['prefix']}/robot/odom"))
+    assert counts["/robot/odom"] == raw_odom
+    trajectory, plan = last["/robot/trajectory"], last["/robot/plan"]
+    end = trajectory.poses[-1].pose.position
+    goal = plan.poses[-1].pose.position
+    assert abs(end.x - goal.x) < 0.05 and abs(end.y - goal.y) < 0.05  # the driven path ends at the goal
+    tf = last["/tf"]
+    assert [t.child_frame_id for t in tf.transforms] == ["robot/odom", "robot/base_link"]
+
+
+def test_replayed_traffic_recorded_again_reports_the_same_run(
+    fig9a_recording: tuple[dict, Path], tmp_path: Path
+) -> None:
+    summary, path = fig9a_recording
+    port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
+    endpoint = f"tcp/127.0.0.1:{port}"
+    again = tmp_path / "again.mcap"
+    replay = cli("replay", str(path), "--listen", endpoint, "--prefix", prefix, "--rate", "0",
+                 "--wait-for", "alive/recorder", log=tmp_path / "replay.log")  # fmt: skip
+    recorder = cli("record", str(again), "--connect", endpoint, "--prefix", prefix, log=tmp_path / "rec.log")
+    try:
+        assert recorder.wait(120) == 0, (tmp_path / "rec.log").read_text()
+        assert replay.wait(60) == 0, (tmp_path / "replay.log").read_text()
+    finally:
+        stop_all([replay, recorder])
+    rep = report(again)
+    assert rep.returncode == 0, rep.stderr
+    recomputed = json.loads(rep.stdout)
+    assert without_wall(recomputed) == without_wall(summary)
+    assert recomputed["prefix"] == prefix
