@@ -93,6 +93,7 @@ def run_view(args: argparse.Namespace) -> int:
     """0 after a signal, 1 when the bus or the server failed, 2 for bad input."""
     try:
         import foxglove
+        import foxglove.websocket
 
         from turnpath_hil.record.mcapfile import SimStamper
         from turnpath_hil.record.ros import Translator
@@ -107,7 +108,7 @@ def run_view(args: argparse.Namespace) -> int:
     stop = install_stop_signals()
     subscribed: queue.SimpleQueue[str] = queue.SimpleQueue()
 
-    class Listener:
+    class Listener(foxglove.websocket.ServerListener):  # type: ignore[misc]
         def on_subscribe(self, client: Any, channel: Any) -> None:
             subscribed.put(channel.topic)  # only enqueue: the main loop resends latched topics
 
