@@ -255,13 +255,13 @@ def read_recording(path: Path) -> Recording:
         raise
     except Exception as exc:  # mcap raises its own errors, struct.error, EOFError, ... for bad bytes
         name = type(exc).__name__
-        if name == "InvalidMagic":
+        if name == "InvalidMagic" or header is None:
             raise RecordingError(
                 f"{path}: not an MCAP file (it does not start with the MCAP magic)"
             ) from None
         if name == "EndOfFile":
             raise RecordingError(
-                f"{path}: truncated: the file ends inside a record (the recorder did not finish it)"
+                f"{path}: truncated: the file ends before its footer (the recorder did not finish it)"
             ) from None
         what = "truncated or damaged" if header is not None else "not an MCAP file"
         raise RecordingError(f"{path}: {what} ({name}: {exc})") from None
@@ -269,7 +269,7 @@ def read_recording(path: Path) -> Recording:
         raise RecordingError(f"{path}: not an MCAP file")
     if footer is None:
         raise RecordingError(
-            f"{path}: truncated (the MCAP file has no footer: the recorder did not finish it)"
+            f"{path}: truncated: the file ends before its footer (the recorder did not finish it)"
         )
     ours = metadata.get(METADATA_NAME)
     if ours is None or "prefix" not in ours:
