@@ -7,6 +7,7 @@ A dict may leave fields out: they take the ROS default (zero, empty string, empt
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import cache
 from typing import Any
 
@@ -49,35 +50,46 @@ def _base_default(base: str) -> Any:
     return 0.0 if base.startswith("float") else 0
 
 
-def _value(spec: tuple[Any, Any], value: Any) -> Any:
+Builder = Callable[[Any], Any]
+
+
+@cache
+def _builder(typename: str) -> Builder:
+    """A function from a dict (or None: all defaults) to the rosbags message of ``typename``,
+    planned once per type."""
+    store = _store()
+    _, fields = store.fielddefs[typename]
+    cls = store.types[typename]
+    plan = [(name, _field_builder(spec)) for name, spec in fields]
+    names = {name for name, _ in fields}
+
+    def build(data: Any) -> Any:
+        data = data or {}
+        if not names.issuperset(data):
+            raise ValueError(f"{typename}: no field {sorted(set(data) - names)[0]!r}")
+        return cls(**{name: fn(data.get(name)) for name, fn in plan})
+
+    return build
+
+
+def _field_builder(spec: tuple[Any, Any]) -> Builder:
     from rosbags.interfaces import Nodetype
 
     kind, detail = spec
     if kind == Nodetype.NAME:
-        return _build(detail, value or {})
+        return lambda v, t=detail: _builder(t)(v)
     if kind == Nodetype.BASE:
-        base = detail[0]
-        return _base_default(base) if value is None else value
+        default = _base_default(detail[0])
+        return lambda v: default if v is None else v
     inner, size = detail
-    items = list(value) if value is not None else []
-    if kind == Nodetype.ARRAY and not items:
-        items = [None] * size
+    fixed = size if kind == Nodetype.ARRAY else 0
     if inner[0] == Nodetype.BASE and inner[1][0] in _DTYPES:
-        base = inner[1][0]
-        return np.array([_base_default(base) if v is None else v for v in items], dtype=_DTYPES[base])
-    return [_value(inner, v) for v in items]
-
-
-def _build(typename: str, data: dict[str, Any]) -> Any:
-    store = _store()
-    _, fields = store.fielddefs[typename]
-    unknown = set(data) - {name for name, _ in fields}
-    if unknown:
-        raise ValueError(f"{typename}: no field {sorted(unknown)[0]!r}")
-    values = {name: _value(spec, data.get(name)) for name, spec in fields}
-    return store.types[typename](**values)
+        dtype, default = _DTYPES[inner[1][0]], _base_default(inner[1][0])
+        return lambda v: np.array(list(v) if v is not None else [default] * fixed, dtype=dtype)
+    item = _field_builder(inner)
+    return lambda v: [item(x) for x in (v if v is not None else [None] * fixed)]
 
 
 def serialize(typename: str, message: dict[str, Any]) -> bytes:
     """CDR bytes (little endian, with the 4-byte encapsulation header) of ``message``."""
-    return bytes(_store().serialize_cdr(_build(typename, message), typename))
+    return bytes(_store().serialize_cdr(_builder(typename)(message), typename))
