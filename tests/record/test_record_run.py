@@ -176,7 +176,7 @@ def test_replayed_traffic_recorded_again_reports_the_same_run(
     port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{port}"
     again = tmp_path / "again.mcap"
-    replay = cli("replay", str(path), "--listen", endpoint, "--prefix", prefix, "--rate", "0",
+    replay = cli("replay", str(path), "--listen", endpoint, "--prefix", prefix, "--fast",
                  "--wait-for", "alive/recorder", log=tmp_path / "replay.log")  # fmt: skip
     recorder = cli("record", str(again), "--connect", endpoint, "--prefix", prefix, log=tmp_path / "rec.log")
     try:

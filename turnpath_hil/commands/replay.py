@@ -1,7 +1,7 @@
 """``turnpath-hil replay FILE.mcap``: a recording's bus traffic put back on the bus.
 
 Publishes every raw message of the recording on its key, in the recorded order, paced by the
-recorded sim-time log times (``--rate`` times real time; ``--rate 0``: as fast as it can), under
+recorded sim-time log times (``--rate`` times real time; ``--fast``: as fast as it can), under
 ``--prefix`` (default: the recorded one). It also answers the world service
 (``P/sim/srv/world``) with the recorded world, so a viewer, a recorder or a planner finds its
 world. ``--keys PATTERN`` (repeatable, shell-style, relative to the prefix, e.g. ``'*/odom'``)
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import zenoh
 
-from turnpath_hil.argtypes import non_negative_float, positive_float
+from turnpath_hil.argtypes import positive_float
 from turnpath_hil.bus import Keys, bus_config_from_args, open_session
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import install_stop_signals, wait_for_liveliness
@@ -42,9 +42,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description=__doc__.splitlines()[0],
     )
     p.add_argument("file", type=Path, metavar="FILE.mcap")
-    p.add_argument(
-        "--rate", type=non_negative_float, default=1.0, help="times real time (default 1; 0: no pacing)"
-    )
+    p.add_argument("--rate", type=positive_float, default=1.0, help="times real time (default 1)")
+    p.add_argument("--fast", action="store_true", help="no pacing: every message as fast as it can")
     p.add_argument("--keys", action="append", default=None, metavar="PATTERN", help="replay only these keys")
     p.add_argument(
         "--wait-for", action="append", default=[], metavar="KEY", help="liveliness token to wait for first"
@@ -102,7 +101,7 @@ def run_replay(args: argparse.Namespace) -> int:
                         f"turnpath-hil replay: no liveliness token on {keys.prefix}/{token}", file=sys.stderr
                     )
                     return 1
-            sent = _publish(session, plan, args.rate, stop)
+            sent = _publish(session, plan, 0.0 if args.fast else args.rate, stop)
             log.info("replayed %d of %d messages", sent, len(plan))
             if queryable is not None:
                 queryable.undeclare()
@@ -117,7 +116,7 @@ def run_replay(args: argparse.Namespace) -> int:
 def _publish(
     session: zenoh.Session, plan: list[tuple[str, int, bytes]], rate: float, stop: threading.Event
 ) -> int:
-    """Put every message, paced by its log time at ``rate`` x real time; how many were sent."""
+    """Put every message, paced by its log time at ``rate`` x real time (0: unpaced); how many were sent."""
     pubs: dict[str, zenoh.Publisher] = {}
     t0_wall = time.monotonic()
     t0_log = plan[0][1] if plan else 0

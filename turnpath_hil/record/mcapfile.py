@@ -106,6 +106,7 @@ class RecordingWriter:
         self._channels: dict[str, int] = {}
         self._ros_topics: dict[str, tuple[str, int]] = {}  # topic -> (type, count)
         self._seq: dict[int, int] = {}
+        self._latched: set[str] = set()
         self._first_ns: int | None = None
         self._last_ns = 0
         self.prefix, self.endpoint = prefix, endpoint
@@ -143,6 +144,8 @@ class RecordingWriter:
             meta = {"offered_qos_profiles": _qos(msg.latched), "topic_type_hash": cdr.type_hash(msg.schema)}
             ch = self._channels[msg.topic] = self._w.register_channel(msg.topic, "cdr", schema, meta)
             self._ros_topics[msg.topic] = (msg.schema, 0)
+            if msg.latched:
+                self._latched.add(msg.topic)
         kind, n = self._ros_topics[msg.topic]
         self._ros_topics[msg.topic] = (kind, n + 1)
         self._add(ch, log_ns, cdr.serialize(msg.schema, msg.message))
@@ -165,7 +168,7 @@ class RecordingWriter:
                         "name": topic,
                         "type": kind,
                         "serialization_format": "cdr",
-                        "offered_qos_profiles": yaml.safe_load(_qos(topic in ("/world", "/goals"))),
+                        "offered_qos_profiles": yaml.safe_load(_qos(topic in self._latched)),
                         "type_description_hash": _hash(kind),
                     },
                     "message_count": n,
