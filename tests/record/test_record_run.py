@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 import uuid
 from collections import Counter
 from pathlib import Path
@@ -189,3 +190,43 @@ def test_replayed_traffic_recorded_again_reports_the_same_run(
     recomputed = json.loads(rep.stdout)
     assert without_wall(recomputed) == without_wall(summary)
     assert recomputed["prefix"] == prefix
+
+
+def test_sigterm_finishes_the_file_and_during_connect_ends_at_once(tmp_path: Path) -> None:
+    from turnpath_hil.record.mcapfile import read_recording
+
+    port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
+    endpoint = f"tcp/127.0.0.1:{port}"
+    lonely = cli("--log-level", "INFO", "record", str(tmp_path / "none.mcap"), "--connect", endpoint,
+                 "--prefix", prefix, log=tmp_path / "lonely.log")  # fmt: skip
+    sim = cli("sim", str(FIG9A), "--listen", f"tcp/127.0.0.1:{free_port()}", "--prefix", prefix,
+              log=tmp_path / "sim.log")  # fmt: skip
+    procs = [lonely, sim]
+    try:
+        deadline = time.monotonic() + 60
+        while "recording " not in (tmp_path / "lonely.log").read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)  # until its signal handlers are in (it logs once they are), under a deadline
+        lonely.terminate()  # no simulator on its endpoint: still connecting
+        assert lonely.wait(10) == 0
+        sim.terminate()
+        sim.wait(10)
+        procs = [cli("sim", str(FIG9A), "--listen", endpoint, "--prefix", prefix, log=tmp_path / "sim2.log")]
+        recorder = cli("record", str(tmp_path / "x.mcap"), "--connect", endpoint, "--prefix", prefix,
+                       log=tmp_path / "rec.log")  # fmt: skip
+        procs.append(recorder)
+        with open_session(BusConfig(connect=(endpoint,), connect_timeout_s=60.0)) as session:
+            assert wait_for_liveliness(session, Keys(prefix).alive_recorder, 60.0)
+            got = []
+            sub = session.declare_subscriber(Keys(prefix).clock, lambda s: got.append(s))
+            deadline = time.monotonic() + 60
+            while len(got) < 3 and time.monotonic() < deadline:  # lockstep, no controller: 0.5 s a tick
+                time.sleep(0.05)  # polling a counter under a deadline, not synchronisation
+            sub.undeclare()
+        recorder.terminate()
+        assert recorder.wait(30) == 0, (tmp_path / "rec.log").read_text()
+    finally:
+        stop_all(procs)
+    rec = read_recording(tmp_path / "x.mcap")  # a complete file
+    clocks = [m for m in rec.raw if m.key == f"{prefix}/sim/clock"]
+    assert rec.raw[0].key == f"{prefix}/sim/srv/world" and len(clocks) >= 1
+    assert [m.log_ns for m in clocks] == sorted(m.log_ns for m in clocks)

@@ -140,6 +140,7 @@ def run_record(args: argparse.Namespace) -> int:
     cfg: BusConfig = bus_config_from_args(args, listen_by_default=False)
     stop = install_stop_signals()
     endpoint = ",".join(cfg.connect or cfg.listen)
+    log.info("recording %s/** from %s into %s", keys.prefix, endpoint or cfg.config_file, args.file)
     try:
         with open(args.file, "wb") as out, open_session(cfg, stop=stop) as session:
             writer = RecordingWriter(out, name=args.file.name, prefix=keys.prefix, endpoint=endpoint)
