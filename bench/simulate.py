@@ -31,7 +31,8 @@ def main() -> int:
     files = args.scenarios or sorted((REPO / "scenarios" / "paper").glob("fig*.yaml"))
     print(f"# {machine_line()}")
     print(
-        f"{'scenario':<14} {'outcome':<9} {'sim s':>7} {'call s':>7} {'drive s':>8} {'x call':>7} {'x drive':>8}"
+        f"{'scenario':<14} {'outcome':<9} {'sim s':>7} {'call s':>7} {'drive s':>8}"
+        f" {'x call':>7} {'x drive':>8}"
     )
     ratios, drive_ratios, total_wall, total_sim = [], [], 0.0, 0.0
     for path in files:
@@ -54,7 +55,8 @@ def main() -> int:
     print(
         f"all {len(files)}: {total_sim:.1f} s of sim time in {total_wall:.2f} s wall"
         f" ({total_sim / total_wall:.1f}x; median per scenario {statistics.median(ratios):.1f}x call,"
-        f" {statistics.median(drive_ratios):.1f}x drive); {60 * len(files) / total_wall:.0f} scenarios per minute"
+        f" {statistics.median(drive_ratios):.1f}x drive);"
+        f" {60 * len(files) / total_wall:.0f} scenarios per minute"
     )
     return 0
 
