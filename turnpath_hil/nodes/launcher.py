@@ -309,7 +309,8 @@ class _Robot:
     external: bool
     monitor: Monitor | None = None
     judge: RobotJudge | None = None
-    fed: int = 0  # ground-truth samples fed to the judge
+    skip: int = 0  # ground-truth samples from before the drive (an outside simulator ticks early)
+    fed: int = 0  # ground-truth samples fed to the judge (from ``skip`` on)
     counted: int = 0  # samples behind the verdict (for the metrics and the hash)
     limit_s: float = math.nan
 
@@ -627,6 +628,10 @@ def _drive(
         if reply is None:
             raise _End("failed", "the simulator did not answer the resume service")
     state.drive = (time.monotonic(), 0.0)
+    for r in robots:  # judged from here: what an outside simulator published before is not the drive
+        assert r.monitor is not None
+        with r.monitor.lock:
+            r.skip = r.fed = r.counted = len(r.monitor.truth) if cfg.sim == "external" else 0
     own_controllers = {f"controller{'' if len(robots) == 1 else '-' + r.keys.robot}": r for r in robots}
     outside_tokens = {r.keys.alive_controller: r for r in robots if r.external}
     while True:
@@ -718,8 +723,8 @@ def _records(robots: list[_Robot]) -> list[RobotRecord]:
                 RobotRecord(
                     robot=r.keys.robot,
                     goal=r.goal,
-                    truth=m.truth[:n],
-                    truth_raw=m.truth_raw[:n],
+                    truth=m.truth[r.skip : n],
+                    truth_raw=m.truth_raw[r.skip : n],
                     contacts=list(m.contacts),
                     watchdogs=list(m.watchdogs),
                     planned_length_m=path.length if path is not None else 0.0,
