@@ -55,7 +55,21 @@ def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
 
 
 def recorded_run(tmp_path: Path, scenario: Path) -> tuple[dict, Path]:
-    """``run --json`` of ``scenario`` with a recorder attached before the clock; (summary, file)."""
+    """``run --json --record FILE`` of ``scenario``: the launcher starts the recorder and holds the
+    clock until its token is up; (summary, file)."""
+    out = tmp_path / "run.json"
+    run = cli("run", str(scenario), "--json", "--record", str(tmp_path / "run.mcap"), "--quiet",
+              log=tmp_path / "run.log", stdout=out)  # fmt: skip
+    try:
+        assert run.wait(180) in (0, 1), (tmp_path / "run.log").read_text()
+    finally:
+        stop_all([run])
+    return json.loads(out.read_text()), tmp_path / "run.mcap"
+
+
+def recorded_by_hand(tmp_path: Path, scenario: Path) -> tuple[dict, Path]:
+    """``run --json`` of ``scenario`` with a recorder attached by hand before the clock (an outside
+    controller holds the clock until the recorder is up); (summary, file)."""
     port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{port}"
     out = tmp_path / "run.json"
@@ -103,14 +117,20 @@ def fig9a_recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Pat
 
 
 def test_report_of_the_recording_is_the_runs_own_summary(fig9a_recording: tuple[dict, Path]) -> None:
-    # When `run --record FILE` is wired, switch recorded_run() to it: the comparison stays.
-    summary, path = fig9a_recording
+    summary, path = fig9a_recording  # run --record
     assert summary["outcome"] == "reached" and summary["ticks"] > 100
     rep = report(path)
     assert rep.returncode == 0, rep.stderr
     recomputed = json.loads(rep.stdout)
     assert without_wall(recomputed) == without_wall(summary)  # every metric to the last digit, the hash too
     assert recomputed["prefix"] == summary["prefix"]
+
+
+def test_a_recorder_attached_by_hand_records_the_whole_run_too(tmp_path: Path) -> None:
+    summary, path = recorded_by_hand(tmp_path, FIG9A)
+    rep = report(path)
+    assert rep.returncode == 0, rep.stderr
+    assert without_wall(json.loads(rep.stdout)) == without_wall(summary)
 
 
 def test_the_ros_channels_decode_with_an_independent_cdr_reader(fig9a_recording: tuple[dict, Path]) -> None:

@@ -94,6 +94,7 @@ log = logging.getLogger(__name__)
 STOP_GRACE_S = 1.5  # SIGTERM, then SIGKILL after this: all children are gone within 2 s
 GOAL_RESEND_S = 1.0  # a goal nobody answered is sent again after this much wall time
 TAIL_LINES = 6  # a dead child's last log lines in the reason
+RECORDER_FINISH_S = 60.0  # wall seconds the recorder may take to catch up and close its file
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,8 @@ class RunConfig:
     controller: Literal["internal", "external"] = "internal"
     external_controllers: tuple[str, ...] = ()  # robots whose controller is outside code
     log_dir: Path | None = None  # each child's log as DIR/<role>.log (else a private temp dir)
+    record: Path | None = None  # write the run to this MCAP file (turnpath-hil record as a child)
+    view_port: int | None = None  # serve the run live over the Foxglove WebSocket protocol on 127.0.0.1
     child_log_level: str = "WARNING"
     progress: bool = False  # a progress line on stderr
 
@@ -127,6 +130,8 @@ class RunConfig:
                 raise ValueError(f"RunConfig.{name} must be a positive finite number, got {value!r}")
         if self.timeout_s is not None and not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
             raise ValueError(f"RunConfig.timeout_s must be positive and finite, got {self.timeout_s!r}")
+        if self.view_port is not None and not 1 <= self.view_port <= 65535:
+            raise ValueError(f"RunConfig.view_port must be in 1..65535, got {self.view_port!r}")
         if self.port is not None and not 1 <= self.port <= 65535:
             raise ValueError(f"RunConfig.port must be in 1..65535, got {self.port!r}")
         if self.goal is not None and not all(math.isfinite(v) for v in self.goal):
@@ -474,6 +479,12 @@ def run_closed_loop(
                 declare_publisher(session, base.run_end)(encode(ending))
             except Exception as exc:  # the session is going down with a signal: the summary still prints
                 log.debug("run/end: %s", exc)
+            recorder = children.procs.get("recorder")
+            if recorder is not None:  # it finishes the file on RunEnd and exits by itself
+                try:
+                    recorder.wait(RECORDER_FINISH_S)
+                except subprocess.TimeoutExpired:
+                    log.warning("the recorder did not finish within %.0f s; stopping it", RECORDER_FINISH_S)
         # The children stop here (ExitStack), before the summary is computed.
     summary = _summarise(sc, cfg, robots, state, prefix, t_wall)
     return summary, [r.monitor for r in robots if r.monitor is not None]
@@ -508,6 +519,12 @@ def _start(
         state.endpoint = (
             listen if cfg.port else next(e for e in listening_endpoints(session) if e.startswith("tcp/"))
         )
+    base_argv = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level]
+    bus = ["--connect", state.endpoint, "--prefix", base.prefix]
+    if cfg.record is not None:  # before the clock starts: the launcher waits for its token
+        children.start("recorder", [*base_argv, "record", str(cfg.record), *bus])
+    if cfg.view_port is not None:
+        children.start("viewer", [*base_argv, "view", "--port", str(cfg.view_port), *bus])
     for r_ in robots:
         tag = "" if len(robots) == 1 else f"-{r_.keys.robot}"
         if cfg.planner == "internal":
@@ -547,6 +564,8 @@ def _drive(
         r.monitor = Monitor(session, r.keys, changed)
         stack.callback(r.monitor.close)
     expected = {base.alive_sim: "simulator", base.alive_planner: "planner"}
+    if cfg.record is not None:
+        expected[base.alive_recorder] = "recorder"
     for r in robots:
         expected[r.keys.alive_controller] = f"controller of {r.keys.robot!r}"
     tokens = Tokens(session, list(expected), changed)
@@ -986,6 +1005,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--robot", default=d["robot"], help="robot namespace")
     p.add_argument("--log-dir", type=Path, default=None, help="write each child's log to DIR/<role>.log")
     p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE.mcap",
+        help="record the run: every bus message plus ROS 2 topics, sim-time stamped (docs/recording.md)",
+    )
+    p.add_argument(
+        "--view",
+        type=port_number,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the run live over the Foxglove WebSocket protocol on 127.0.0.1 (default port 8765)",
+    )
+    p.add_argument(
         "--child-log-level",
         type=log_level,
         default=d["child_log_level"],
@@ -1014,6 +1049,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         controller=args.controller,
         external_controllers=tuple(args.external_controller),
         log_dir=args.log_dir,
+        record=args.record,
+        view_port=args.view,
         child_log_level=args.child_log_level,
         progress=not args.quiet and not args.json and sys.stderr.isatty(),
     )
@@ -1049,7 +1086,12 @@ def run_run(args: argparse.Namespace) -> int:
     except (TurnpathError, ValueError) as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2
-    for flag, target, directory in (("--png", args.png, False), ("--log-dir", args.log_dir, True)):
+    outputs = (
+        ("--png", args.png, False),
+        ("--log-dir", args.log_dir, True),
+        ("--record", args.record, False),
+    )
+    for flag, target, directory in outputs:
         problem = _writable(target, directory=directory) if target is not None else None
         if problem:
             print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
