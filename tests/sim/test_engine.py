@@ -32,7 +32,7 @@ def test_tick_schedule_is_5_5_5_5_4_and_exact_over_a_period() -> None:
 
 
 def test_drive_straight_one_metre_odometry_matches_ground_truth() -> None:
-    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         sim.apply_wheel_command(6.0, 6.0)
         while sim.odometry().x < 1.0:
             sim.step_tick()
@@ -48,7 +48,7 @@ def test_drive_straight_one_metre_odometry_matches_ground_truth() -> None:
 
 
 def test_spin_360_degrees_in_place() -> None:
-    with SimEngine(OPEN, PlanarPose(0.5, -0.5, 0.3)) as sim:
+    with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)]) as sim:
         sim.apply_wheel_command(-4.0, 4.0)
         turned, prev = 0.0, sim.odometry().yaw
         while turned < 2.0 * math.pi:
@@ -72,7 +72,7 @@ def test_spin_360_degrees_in_place() -> None:
 )
 def test_steady_twist_matches_eq_8_to_12(left: float, right: float, rel: float) -> None:
     v, w = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
-    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         sim.apply_wheel_command(left, right)
         run_ticks(sim, 25)  # past the spin-up
         path, turned, odo_path, odo_turned = 0.0, 0.0, 0.0, 0.0
@@ -109,7 +109,7 @@ def test_twist_wheel_round_trip(v: float, w: float) -> None:
 
 
 def test_commands_saturate_at_the_motor_limit() -> None:
-    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         assert sim.apply_wheel_command(100.0, -100.0) == (
             MODEL.max_wheel_speed_rad_s,
             -MODEL.max_wheel_speed_rad_s,
@@ -123,7 +123,7 @@ def test_commands_saturate_at_the_motor_limit() -> None:
 
 
 def test_motors_ramp_at_their_acceleration_limit_so_tyres_do_not_slip() -> None:
-    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         accel = sim.max_wheel_accel_rad_s2
         assert accel == DEFAULT_MAX_WHEEL_ACCEL_RAD_S2 > 0
         sim.apply_wheel_command(10.0, 10.0)
@@ -135,7 +135,7 @@ def test_motors_ramp_at_their_acceleration_limit_so_tyres_do_not_slip() -> None:
         sim.apply_wheel_command(0.0, 0.0)
         run_ticks(sim, 25)
         assert sim.odometry().x == pytest.approx(sim.ground_truth().x, abs=5e-4)
-    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0), max_wheel_accel_rad_s2=0.0) as sim:
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)], max_wheel_accel_rad_s2=0.0) as sim:
         sim.apply_wheel_command(10.0, 10.0)
         sim.step_tick()
         assert sim.wheels().left_speed_rad_s == pytest.approx(10.0, abs=0.05)  # unlimited: at once
@@ -146,7 +146,9 @@ def test_motors_ramp_at_their_acceleration_limit_so_tyres_do_not_slip() -> None:
 def _drive(seed: int, encoder: EncoderModel) -> list[tuple[float, ...]]:
     commands = [(5.0, 5.0)] * 40 + [(2.0, 6.0)] * 40 + [(-3.0, 3.0)] * 20
     out = []
-    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0), encoder=encoder, rng=np.random.default_rng(seed)) as sim:
+    with SimEngine(
+        OPEN, [PlanarPose(0.0, 0.0, 0.0)], encoder=encoder, rng=np.random.default_rng(seed)
+    ) as sim:
         for left, right in commands:
             sim.apply_wheel_command(left, right)
             sim.step_tick()
@@ -174,7 +176,7 @@ def test_bumping_an_obstacle_reports_one_contact_event() -> None:
     world = World(
         Bounds(-1.0, -1.0, 3.0, 1.0), (PolygonObstacle(((1.0, -0.5), (1.4, -0.5), (1.4, 0.5), (1.0, 0.5))),)
     )
-    with SimEngine(world, PlanarPose(0.0, 0.0, 0.0)) as sim:
+    with SimEngine(world, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         sim.apply_wheel_command(8.0, 8.0)
         begun = []
         for _ in range(200):
@@ -193,7 +195,7 @@ def test_bumping_an_obstacle_reports_one_contact_event() -> None:
 
 def test_lidar_sees_the_walls_at_the_right_range() -> None:
     world = World(Bounds(0.0, 0.0, 3.0, 2.0))
-    with SimEngine(world, PlanarPose(1.0, 0.5, 0.0), lidar=LidarConfig(beams=360, range_max_m=3.5)) as sim:
+    with SimEngine(world, [PlanarPose(1.0, 0.5, 0.0)], lidar=LidarConfig(beams=360, range_max_m=3.5)) as sim:
         scan = sim.scan()
         ahead = round((0.0 - scan.angle_min_rad) / scan.angle_increment_rad)
         left = round((math.pi / 2 - scan.angle_min_rad) / scan.angle_increment_rad)
@@ -208,7 +210,7 @@ def test_lidar_sees_the_walls_at_the_right_range() -> None:
 
 def test_lidar_sees_a_cylinder_and_reports_range_max_for_no_hit() -> None:
     world = World(Bounds(-10.0, -10.0, 10.0, 10.0), (CircleObstacle((1.5, 0.0), 0.25),))
-    with SimEngine(world, PlanarPose(0.0, 0.0, 0.0), lidar=LidarConfig(beams=4, range_max_m=3.0)) as sim:
+    with SimEngine(world, [PlanarPose(0.0, 0.0, 0.0)], lidar=LidarConfig(beams=4, range_max_m=3.0)) as sim:
         scan = sim.scan()  # beams at -pi, -pi/2, 0, pi/2
         assert scan.ranges[2] == pytest.approx(1.25, abs=0.005) and scan.hit[2]
         assert scan.ranges[0] == 3.0 and not scan.hit[0]
@@ -222,7 +224,7 @@ U_SHAPE = PolygonObstacle(
 def test_concave_polygon_is_not_filled_in() -> None:
     world = World(Bounds(-1.0, -1.0, 2.5, 2.5), (U_SHAPE,))
     # The robot (footprint 0.10 m) parks in the notch (0.5 m wide) and touches nothing.
-    with SimEngine(world, PlanarPose(0.75, 1.1, math.pi / 2)) as sim:
+    with SimEngine(world, [PlanarPose(0.75, 1.1, math.pi / 2)]) as sim:
         assert len([b for b, label in sim.world_bodies.labels.items() if label == 0]) >= 2
         run_ticks(sim, 25)
         assert sim.contacts() == ()
@@ -245,7 +247,7 @@ def test_concave_polygon_is_not_filled_in() -> None:
 
 
 def test_reset_restarts_time_pose_and_odometry_teleport_keeps_odometry() -> None:
-    with SimEngine(OPEN, PlanarPose(0.0, 0.0, 0.0)) as sim:
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         sim.apply_wheel_command(5.0, 5.0)
         run_ticks(sim, 30)
         before = sim.odometry()
@@ -296,7 +298,7 @@ def straight_drift_m(heading_deg: float, **engine: float) -> float:
     yaw = math.radians(heading_deg)
     x0, y0 = -DRIVE_M / 2 * math.cos(yaw), -DRIVE_M / 2 * math.sin(yaw)
     wheel, _ = twist_to_wheels(CRUISE_M_S, 0.0, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
-    with SimEngine(World(Bounds(-10.0, -10.0, 10.0, 10.0)), PlanarPose(x0, y0, yaw), **engine) as sim:
+    with SimEngine(World(Bounds(-10.0, -10.0, 10.0, 10.0)), [PlanarPose(x0, y0, yaw)], **engine) as sim:
         sim.apply_wheel_command(wheel, wheel)
         while math.hypot(sim.odometry().x - x0, sim.odometry().y - y0) < DRIVE_M:
             sim.step_tick()

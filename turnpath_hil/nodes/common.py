@@ -13,6 +13,7 @@ import zenoh
 __all__ = [
     "LatestSlot",
     "ServiceError",
+    "StopEvent",
     "call_service",
     "declare_publisher",
     "install_stop_signals",
@@ -62,15 +63,47 @@ class LatestSlot(Generic[T]):
             return self._value
 
 
-def install_stop_signals() -> threading.Event:
-    """An event set by SIGTERM or SIGINT, so the main loop can wind down and close its session."""
-    stop = threading.Event()
+class StopEvent(threading.Event):
+    """The event :func:`install_stop_signals` returns; also a context manager that puts the signal
+    handlers it replaced back on exit (:meth:`restore`)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._previous: dict[int, Any] = {}
+
+    def _take(self, handler: Callable[[int, Any], None]) -> None:
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            self._previous[signum] = signal.signal(signum, handler)
+
+    def restore(self) -> None:
+        """Put back the SIGTERM and SIGINT handlers that were there before (idempotent)."""
+        previous, self._previous = self._previous, {}
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+    def __enter__(self) -> StopEvent:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.restore()
+
+
+def install_stop_signals(*, wake: Callable[[], None] | None = None) -> StopEvent:
+    """An event set by SIGTERM or SIGINT, so the main loop can wind down and close its session.
+
+    ``wake`` is called after the event is set, for a loop blocked on something else than the
+    event (the simulator's inbox); it must be safe in a signal handler. A process's ``main`` keeps
+    the handlers for its life (``stop = install_stop_signals()``); a caller that runs in-process
+    (the launcher, tests) scopes them: ``with install_stop_signals() as stop: ...``.
+    """
+    stop = StopEvent()
 
     def handler(signum: int, _frame: Any) -> None:
         stop.set()
+        if wake is not None:
+            wake()
 
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
+    stop._take(handler)
     return stop
 
 

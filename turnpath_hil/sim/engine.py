@@ -120,11 +120,6 @@ def _planar(pose: PoseLike) -> PlanarPose:
     return PlanarPose(x, y, wrap_angle(yaw))
 
 
-def _poses(start_pose: PoseLike | Sequence[PoseLike]) -> list[PoseLike]:
-    """One pose (it has a ``yaw``) or a sequence of them, as a list."""
-    return [start_pose] if hasattr(start_pose, "yaw") else list(start_pose)  # type: ignore[arg-type]
-
-
 class _Slot:
     """One robot of the engine: its body and motors, odometer and the state read after a tick."""
 
@@ -143,11 +138,12 @@ class _Slot:
 class SimEngine:
     """A world and its robots in their own PyBullet client; a context manager that disconnects it.
 
-    ``start_pose`` is one pose (one robot) or a sequence of poses (one robot each); ``model`` is
-    one model for every robot or a sequence of one per robot (default: the bundled robot).
+    ``start_poses`` holds one pose per robot (one element for one robot); ``models`` one model
+    per robot, or None for the bundled robot everywhere. A single robot is addressed as
+    ``robot=0``, the default of every per-robot method.
 
     >>> from turnpath_hil.world import Bounds
-    >>> with SimEngine(World(Bounds(0, 0, 2, 2)), PlanarPose(1, 1, 0)) as sim:
+    >>> with SimEngine(World(Bounds(0, 0, 2, 2)), [PlanarPose(1, 1, 0)]) as sim:
     ...     sim.apply_wheel_command(5.0, 5.0)
     ...     for _ in range(50):
     ...         _ = sim.step_tick()
@@ -159,8 +155,8 @@ class SimEngine:
     def __init__(
         self,
         world: World,
-        start_pose: PoseLike | Sequence[PoseLike],
-        model: RobotModel | Sequence[RobotModel] | None = None,
+        start_poses: Sequence[PoseLike],
+        models: Sequence[RobotModel] | None = None,
         *,
         physics_hz: int = 240,
         control_hz: int = 50,
@@ -176,17 +172,15 @@ class SimEngine:
             raise ValueError(
                 f"need integer rates with 0 < control_hz <= physics_hz, got {control_hz}, {physics_hz}"
             )
-        poses = _poses(start_pose)
+        poses = list(start_poses)
         if not poses:
             raise ValueError("need at least one robot start pose")
-        if model is None or isinstance(model, RobotModel):
-            models = [model or load_robot_model()] * len(poses)
-        else:
-            models = list(model)
-            if len(models) != len(poses):
-                raise ValueError(f"need one robot model per start pose, got {len(models)} for {len(poses)}")
+        if models is None:
+            models = [load_robot_model()] * len(poses)
+        elif len(models) != len(poses):
+            raise ValueError(f"need one robot model per start pose, got {len(models)} for {len(poses)}")
         self.models: tuple[RobotModel, ...] = tuple(models)
-        self.model = models[0]
+        self.model = self.models[0]
         self.max_wheel_accel_rad_s2 = max_wheel_accel_rad_s2
         self.wheel_armature_kg_m2 = wheel_armature_kg_m2
         self.physics_hz = physics_hz
@@ -398,13 +392,13 @@ class SimEngine:
         return self._lidar.scan(self.ground_truth(robot).pose)
 
     # -- placing ----------------------------------------------------------------------------
-    def reset(self, pose: PoseLike | None = None) -> None:
-        """Every robot at rest at its start pose (the first one at ``pose`` if given), wheels
+    def reset(self, pose: PoseLike | None = None, robot: int = 0) -> None:
+        """Every robot at rest at its start pose (robot ``robot`` at ``pose`` if given), wheels
         commanded to zero, odometry restarted there, contact state cleared, tick and time back to zero."""
         self.tick = 0
         self.physics_steps = 0
         for index, slot in enumerate(self._slots):
-            target = _planar(pose) if (pose is not None and index == 0) else slot.start
+            target = _planar(pose) if (pose is not None and index == robot) else slot.start
             self._place(slot, target)
             slot.robot.command(0.0, 0.0)
             w = slot.wheels
@@ -428,7 +422,7 @@ class SimEngine:
         slot.touching = frozenset()
         slot.contacts = ()
 
-    def load(self, world: World, start_pose: PoseLike | Sequence[PoseLike]) -> None:
-        """Replace the world and start poses (as many as robots) in the same client; the robots
+    def load(self, world: World, start_poses: Sequence[PoseLike]) -> None:
+        """Replace the world and start poses (one per robot) in the same client; the robots
         restart at their starts."""
-        self._load(world, _poses(start_pose))
+        self._load(world, start_poses)

@@ -1,0 +1,744 @@
+"""The simulator's semantics without a network: tick gating, deadlines, watchdog, services.
+
+:class:`SimLoop` owns the :class:`~turnpath_hil.sim.engine.SimEngine` and everything the simulator
+process does between bytes arriving and bytes leaving. It reads typed inputs from an inbox
+(:class:`CommandIn`, :class:`ServiceCall`, :data:`WAKE`), decodes their payloads strictly,
+and hands typed outputs to an :class:`Outbox`: messages to publish (a :data:`Topic` and a robot
+index) and service replies. The wall clock is injected, so deadlines and realtime pacing can be
+driven by a virtual clock in tests (tests/sim/test_loop.py) and by ``time.monotonic`` in the
+Zenoh shell ``turnpath_hil.nodes.sim_node``, which only moves bytes. One control tick::
+
+    publish every robot's odometry, then ground truth, clock, contacts, lidar (at its rate)  [tick k]
+    lockstep: wait for every robot's command carrying tick k (one deadline in wall seconds; a robot
+              whose command misses it holds or zeroes its last command);
+              realtime: take commands as they come until the wall time of tick k + 1
+    watchdog (per robot): no valid command for cmd_timeout of sim time -> wheels zero + watchdog event
+    step physics one control tick -> k + 1
+
+Services are a table (:data:`SERVICE_TABLE`): name -> request type and handler. This module
+imports no zenoh (a test checks it); see docs/simulator.md for the rules it implements.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Final, Literal, Protocol
+
+import numpy as np
+
+from turnpath_hil.bus.codec import RejectCounter, decode
+from turnpath_hil.bus.convert import world_message
+from turnpath_hil.bus.keys import Keys
+from turnpath_hil.bus.messages import (
+    Clock,
+    ContactEvent,
+    GroundTruth,
+    LaserScan,
+    LoadRequest,
+    Odometry,
+    ResetRequest,
+    RobotDescription,
+    ServiceReply,
+    SimStatus,
+    StepRequest,
+    TeleportRequest,
+    TwistCommand,
+    WatchdogEvent,
+    WheelCommand,
+    WorldMessage,
+)
+from turnpath_hil.errors import MessageError, ScenarioError
+from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
+from turnpath_hil.scenario import Scenario, load_scenario
+from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, OtherRobot, SimEngine
+from turnpath_hil.sim.lidar import LidarConfig
+from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
+from turnpath_hil.world import Pose2D
+
+__all__ = [
+    "COUNTERS",
+    "INBOX_LIMIT",
+    "PER_ROBOT_COUNTERS",
+    "ROBOT_SERVICES",
+    "SERVICES",
+    "SERVICE_TABLE",
+    "WAKE",
+    "CommandIn",
+    "Inbox",
+    "InboxItem",
+    "Outbox",
+    "ServiceCall",
+    "SimConfig",
+    "SimLoop",
+    "Topic",
+]
+
+log = logging.getLogger(__name__)
+
+#: Always present in the status counters (0 until they happen); services add ``srv:<name>``.
+COUNTERS = (
+    "ticks",
+    "commands",
+    "missed_deadlines",
+    "watchdog_events",
+    "contacts",
+    "contact_begins",
+    "realtime_overruns",
+)
+#: With several robots each of these is also counted per robot as ``<name>:<robot>``.
+PER_ROBOT_COUNTERS = ("commands", "missed_deadlines", "watchdog_events", "contacts", "contact_begins")
+#: Longest block of the loop on an empty inbox while paused [wall s]; a stop also wakes it at once.
+POLL_S = 0.5
+#: Most payloads and queries waiting for the loop; beyond it they are dropped and counted.
+INBOX_LIMIT = 32768
+#: Realtime: a loop further behind its schedule than this [wall s] re-anchors instead of racing.
+REALTIME_SLACK_S = 0.5
+
+#: Where an output goes: the per-robot keys of docs/protocol.md, and ``clock`` (robot 0, one key).
+Topic = Literal["odom", "ground_truth", "clock", "contacts", "scan", "watchdog"]
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything the loop needs besides the scenario and the bus, validated at the edge (CLI)."""
+
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    physics_hz: int = 240
+    control_hz: int = 50
+    tick_deadline_s: float = 0.5  # [wall s] lockstep wait for the command of a tick
+    on_miss: Literal["hold", "zero"] = "hold"
+    cmd_timeout_s: float = 0.25  # [sim s] watchdog
+    rtf: float = 1.0  # realtime: sim seconds per wall second
+    lidar: LidarConfig | None = field(default_factory=LidarConfig)  # None: no lidar
+    encoder: EncoderModel = field(default_factory=EncoderModel)
+    seed: int = 0
+    solver_iterations: int = DEFAULT_SOLVER_ITERATIONS
+    max_wheel_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
+    start_paused: bool = False
+    max_ticks: int | None = None
+    duration_s: float | None = None  # [sim s]
+    gui: bool = False
+
+    @property
+    def tick_limit(self) -> int | None:
+        """Ticks to run before the loop ends by itself: ``max_ticks`` and ``duration_s``, the
+        smaller (None: run until stopped)."""
+        limit = self.max_ticks
+        if self.duration_s is not None:
+            by_time = math.ceil(self.duration_s * self.control_hz - 1e-9)
+            limit = by_time if limit is None else min(limit, by_time)
+        return limit
+
+
+# -- inputs ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CommandIn:
+    """A command payload as it came off the bus, for robot ``robot`` (its index in the scenario)."""
+
+    kind: Literal["wheels", "twist"]
+    payload: bytes
+    robot: int = 0
+
+
+@dataclass(frozen=True)
+class ServiceCall:
+    """A service request: the service's name, its raw payload (``b""`` for none) and, for the
+    per-robot services, the robot. ``token`` is whatever the shell needs to answer (its query);
+    the loop hands it back in :meth:`Outbox.reply` untouched."""
+
+    name: str
+    payload: bytes = b""
+    robot: int = 0
+    token: Any = None
+
+
+class _Wake:
+    """Put on the inbox to make a blocked loop look at its stop event (the stop signal)."""
+
+    def __repr__(self) -> str:
+        return "WAKE"
+
+
+WAKE: Final = _Wake()
+InboxItem = CommandIn | ServiceCall | _Wake
+
+
+class InboxLike(Protocol):
+    """What the loop reads from: the shell's :class:`Inbox`, or a test's in-memory bus."""
+
+    @property
+    def overflow(self) -> int: ...
+    def get(self, timeout: float) -> InboxItem | None: ...
+    def get_nowait(self) -> InboxItem | None: ...
+    def pending(self) -> int: ...
+
+
+class Inbox:
+    """A bounded queue between bus callbacks (any thread) and the loop (its owner).
+
+    Callbacks only :meth:`put`; beyond ``limit`` items waiting they are dropped and counted in
+    :attr:`overflow`, so a flood faster than the loop cannot grow memory without bound.
+    :meth:`wake` is safe from a signal handler and never dropped.
+
+    >>> box = Inbox(limit=1)
+    >>> box.put(CommandIn("wheels", b"{}")); box.put(CommandIn("wheels", b"{}")); box.overflow
+    1
+    >>> box.get(0.0), box.get(0.0)
+    (CommandIn(kind='wheels', payload=b'{}', robot=0), None)
+    """
+
+    def __init__(self, limit: int = INBOX_LIMIT) -> None:
+        self._queue: queue.SimpleQueue[InboxItem] = queue.SimpleQueue()
+        self._limit = limit
+        self.overflow = 0  # written by the callbacks' threads, read by the loop for status
+
+    def put(self, item: CommandIn | ServiceCall) -> None:
+        if self._queue.qsize() >= self._limit:
+            self.overflow += 1
+            return
+        self._queue.put(item)
+
+    def wake(self) -> None:
+        self._queue.put(WAKE)
+
+    def get(self, timeout: float) -> InboxItem | None:
+        """The next item, waiting up to ``timeout`` seconds; None when none came."""
+        try:
+            return self._queue.get(timeout=timeout) if timeout > 0 else self._queue.get_nowait()
+        except queue.Empty:
+            return None
+
+    def get_nowait(self) -> InboxItem | None:
+        try:
+            return self._queue.get_nowait()
+        except queue.Empty:
+            return None
+
+    def pending(self) -> int:
+        return self._queue.qsize()
+
+
+# -- outputs --------------------------------------------------------------------------------------
+class Outbox(Protocol):
+    """Where the loop's outputs go; the shell encodes and sends them, a test records them."""
+
+    def publish(self, topic: Topic, robot: int, message: Any) -> None:
+        """Publish ``message`` on ``topic`` of robot ``robot`` (``clock``: always robot 0)."""
+
+    def reply(self, call: ServiceCall, message: Any) -> None:
+        """Answer ``call`` with ``message`` (a ServiceReply, SimStatus, WorldMessage, RobotDescription)."""
+
+    def reject(self, call: ServiceCall, text: str) -> None:
+        """Answer ``call`` with an error reply ``text`` (a malformed request: ``rejected:<reason>: ...``)."""
+
+
+@dataclass
+class _Robot:
+    """One robot's side of the loop: its keys, watchdog state and counter suffix."""
+
+    index: int  # in the engine and in Scenario.robots
+    keys: Keys
+    suffix: str  # "" for a one-robot loop, ":<name>" with several robots (counter names)
+    armed: bool = False  # the watchdog runs once a first valid command arrived
+    last_cmd_tick: int = 0
+
+
+@dataclass(frozen=True)
+class _Service:
+    """One row of the service table."""
+
+    request: type | None  # the payload's message type; None: the service takes no payload
+    handler: Callable[[SimLoop, ServiceCall, Any], None]
+    per_robot: bool = False  # under the robot's namespace (``P/N/srv/<name>``), else ``P/sim/srv/<name>``
+    empty_is_default: bool = False  # an empty payload means the request type's defaults
+
+
+def _starts(scenario: Scenario) -> list[Pose2D]:
+    return [r.start for r in scenario.robots] or [scenario.start]
+
+
+class SimLoop:
+    """The simulator's loop over an engine, an inbox and an outbox; call :meth:`run`.
+
+    A one-robot scenario is served under ``keys.robot``; with several robots each is served under
+    its scenario name (``keys.for_robot(name)``) and ``keys.robot`` is not used. ``clock`` gives
+    monotonic wall seconds (deadlines, realtime pacing), ``wall_clock`` the Unix time the
+    ``clock`` messages carry. Use as a context manager (it closes the engine).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: SimConfig,
+        keys: Keys,
+        inbox: InboxLike,
+        outbox: Outbox,
+        *,
+        stop: threading.Event | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.config = config
+        self.scenario = scenario
+        self.keys = keys
+        self.stop = stop if stop is not None else threading.Event()
+        self._inbox = inbox
+        self._out = outbox
+        self._clock = clock
+        self._wall_clock = wall_clock
+        self.rejects = RejectCounter("sim")
+        self.counters: Counter[str] = Counter(dict.fromkeys(COUNTERS, 0))
+        self.paused = config.start_paused
+        self._pending_step: tuple[int, ServiceCall] | None = None  # (ticks left, call to answer)
+        self._restart_tick = False  # a service moved the robot or time: publish again, do not step
+        self._wall_origin: tuple[float, int] | None = None  # realtime pacing: (wall, tick)
+        specs = scenario.robots
+        if len(specs) > 1:
+            self.robots = [_Robot(i, keys.for_robot(r.name), f":{r.name}") for i, r in enumerate(specs)]
+            for robot in self.robots:
+                for name in PER_ROBOT_COUNTERS:
+                    self.counters[name + robot.suffix] = 0
+        else:
+            self.robots = [_Robot(0, keys, "")]
+        self.names = [robot.keys.robot for robot in self.robots]
+        self._world = world_message(scenario)
+        self.engine = SimEngine(
+            scenario.world,
+            _starts(scenario),
+            [r.model for r in specs] if specs else [scenario.robot],
+            physics_hz=config.physics_hz,
+            control_hz=config.control_hz,
+            encoder=config.encoder,
+            lidar=config.lidar or LidarConfig(),
+            rng=np.random.default_rng(config.seed),
+            solver_iterations=config.solver_iterations,
+            max_wheel_accel_rad_s2=config.max_wheel_accel_rad_s2,
+            gui=config.gui,
+        )
+        self._scan_every = 0
+        if config.lidar is not None:
+            self._scan_every = max(1, round(config.control_hz / config.lidar.rate_hz))
+        self._descriptions: dict[int, RobotDescription] = {}
+
+    def close(self) -> None:
+        """Answer a pending ``step`` with an error and disconnect PyBullet (idempotent)."""
+        if self._pending_step is not None:
+            self._reply(self._pending_step[1], ok=False, error="simulator stopped")
+            self._pending_step = None
+        self.engine.close()
+
+    def __enter__(self) -> SimLoop:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the loop ---------------------------------------------------------------------------
+    def run(self) -> int:
+        """Run until stopped or the config's tick limit; returns the exit code (0)."""
+        limit = self.config.tick_limit
+        ticks_run = 0
+        while not self.stop.is_set() and (limit is None or ticks_run < limit):
+            if self.run_once():
+                ticks_run += 1
+        return 0
+
+    def run_once(self) -> bool:
+        """One pass of the loop: a tick (True once it was stepped), or, paused, one wait on the
+        inbox (False; also when the tick was abandoned by a pause, a reset or a stop)."""
+        if self.paused and self._pending_step is None:
+            self._wall_origin = None
+            self._drain(timeout=POLL_S)
+            return False
+        self._restart_tick = False
+        self._publish_state()
+        if self.config.mode == "lockstep":
+            self._await_command(self._clock() + self.config.tick_deadline_s)
+        else:
+            self._await_wall_time()
+        if self._restart_tick or self.stop.is_set():
+            return False
+        if self.paused and self._pending_step is None:
+            return False  # paused while waiting: this tick has not run
+        self._watchdog()
+        for contact in self.engine.step_tick():
+            self._count("contact_begins", contact.robot)
+            log.info(
+                "%s: contact with %s at (%.3f, %.3f)",
+                self.names[contact.robot],
+                self._other(contact),
+                contact.x,
+                contact.y,
+            )
+        self.counters["ticks"] += 1
+        if self._pending_step is not None:
+            left, call = self._pending_step
+            if left <= 1:
+                self._pending_step = None
+                self._reply(call, ok=True)
+            else:
+                self._pending_step = (left - 1, call)
+        return True
+
+    def _drain(self, timeout: float) -> None:
+        """Handle one inbox item, waiting up to ``timeout``; then the items queued by then (not
+        the ones arriving meanwhile, so a flood cannot keep the loop from its next tick)."""
+        item = self._inbox.get(timeout)
+        if item is None:
+            return
+        self.handle(item)
+        for _ in range(self._inbox.pending()):
+            item = self._inbox.get_nowait()
+            if item is None:
+                return
+            self.handle(item)
+
+    def _await_command(self, deadline: float) -> None:
+        """Lockstep: handle the inbox until every robot's command for this tick arrived or the
+        (one, shared) deadline passes; each robot still without one misses it."""
+        tick = self.engine.tick
+        waiting = set(range(len(self.robots)))
+        while not self.stop.is_set():
+            left = deadline - self._clock()
+            if left <= 0.0:
+                break
+            item = self._inbox.get(left)
+            if item is None:
+                break
+            got = self.handle(item, lockstep_tick=tick)
+            if got is not None:
+                waiting.discard(got)
+                if not waiting:
+                    return
+            if self._restart_tick or (self.paused and self._pending_step is None):
+                return
+        if self.stop.is_set():
+            return
+        for index in sorted(waiting):
+            self._count("missed_deadlines", index)
+            if self.config.on_miss == "zero":
+                self.engine.apply_wheel_command(0.0, 0.0, index)
+
+    def _await_wall_time(self) -> None:
+        """Realtime: apply commands as they come until the wall time of the next tick."""
+        dt_wall = 1.0 / (self.config.control_hz * self.config.rtf)
+        now = self._clock()
+        if self._wall_origin is None:
+            self._wall_origin = (now, self.engine.tick)
+        origin, origin_tick = self._wall_origin
+        target = origin + (self.engine.tick + 1 - origin_tick) * dt_wall
+        if now - target > REALTIME_SLACK_S:  # far behind (slow host, debugger): re-anchor, do not race
+            self.counters["realtime_overruns"] += 1
+            self._wall_origin = (now, self.engine.tick)
+            target = now + dt_wall
+        while not self.stop.is_set():
+            left = target - self._clock()
+            if left <= 0.0:
+                return
+            self._drain(timeout=left)
+            if self._restart_tick or (self.paused and self._pending_step is None):
+                return
+
+    # -- inputs -----------------------------------------------------------------------------
+    def handle(self, item: InboxItem, lockstep_tick: int | None = None) -> int | None:
+        """Handle one inbox item; the robot's index when it is the command lockstep waits for."""
+        if isinstance(item, ServiceCall):
+            self._service(item)
+            return None
+        if isinstance(item, CommandIn):
+            return self._command(item, lockstep_tick)
+        return None  # WAKE: the caller looks at its stop event
+
+    def _command(self, item: CommandIn, lockstep_tick: int | None) -> int | None:
+        index = item.robot
+        robot = self.robots[index]
+        key = robot.keys.cmd_wheels if item.kind == "wheels" else robot.keys.cmd_twist
+        try:
+            if item.kind == "wheels":
+                cmd_w = decode(WheelCommand, item.payload)
+                tick, left, right = cmd_w.tick, cmd_w.left_rad_s, cmd_w.right_rad_s
+            else:
+                cmd_t = decode(TwistCommand, item.payload)
+                m = self.engine.models[index]
+                tick = cmd_t.tick
+                left, right = twist_to_wheels(
+                    cmd_t.v_m_s, cmd_t.w_rad_s, m.wheel_radius_m, m.wheel_separation_m
+                )
+        except MessageError as exc:
+            self.rejects.add(key, exc.reason, exc.detail)
+            return None
+        if self.config.mode == "lockstep":
+            now = self.engine.tick if lockstep_tick is None else lockstep_tick
+            if tick != now:
+                reason = "stale_tick" if tick < now else "future_tick"
+                self.rejects.add(key, reason, f"command for tick {tick} while at tick {now}")
+                return None
+        self.engine.apply_wheel_command(left, right, index)
+        self._count("commands", index)
+        robot.armed = True
+        robot.last_cmd_tick = self.engine.tick
+        return index if lockstep_tick is not None else None
+
+    def _watchdog(self) -> None:
+        cfg, e = self.config, self.engine
+        for robot in self.robots:
+            if not robot.armed:
+                continue
+            idle_s = (e.tick - robot.last_cmd_tick) / cfg.control_hz
+            if idle_s + 1e-9 < cfg.cmd_timeout_s:
+                continue
+            robot.armed = False  # one event per silence; the next valid command re-arms it
+            e.apply_wheel_command(0.0, 0.0, robot.index)
+            self._count("watchdog_events", robot.index)
+            reason = f"no valid command for {idle_s:.3f} s of sim time (timeout {cfg.cmd_timeout_s:g} s)"
+            log.warning("watchdog %s: %s; wheels commanded to zero", robot.keys.robot, reason)
+            event = WatchdogEvent(tick=e.tick, t=e.sim_time_s, idle_s=idle_s, reason=reason)
+            self._out.publish("watchdog", robot.index, event)
+
+    # -- outputs ----------------------------------------------------------------------------
+    def _count(self, name: str, index: int) -> None:
+        """Count ``name`` in total and, with several robots, for robot ``index`` too."""
+        self.counters[name] += 1
+        suffix = self.robots[index].suffix
+        if suffix:
+            self.counters[name + suffix] += 1
+
+    def _other(self, contact: Contact) -> str:
+        """A contact's ``other`` on the wire: wall, obstacle:<index> or robot:<name>."""
+        label = contact.label
+        if label == "wall":
+            return "wall"
+        if isinstance(label, OtherRobot):
+            return f"robot:{self.names[label.index]}"
+        return f"obstacle:{label}"
+
+    def _publish_state(self) -> None:
+        """Everything about tick k. Every robot's odometry goes first: the controllers start on it
+        while the rest is still being published (measured no slower than odometry last)."""
+        e, publish = self.engine, self._out.publish
+        tick, t = e.tick, e.sim_time_s
+        for robot in self.robots:
+            i = robot.index
+            odo, wheels = e.odometry(i), e.wheels(i)
+            msg_odo = Odometry(
+                tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w,
+                wheels.left_speed_rad_s, wheels.right_speed_rad_s,
+            )  # fmt: skip
+            publish("odom", i, msg_odo)
+        for robot in self.robots:
+            truth = e.ground_truth(robot.index)
+            msg_truth = GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+            publish("ground_truth", robot.index, msg_truth)
+        publish("clock", 0, Clock(tick, t, self._wall_clock()))
+        scan_now = self._scan_every and tick % self._scan_every == 0
+        for robot in self.robots:
+            contacts = e.contacts(robot.index)
+            if contacts:
+                seen = set()
+                for c in contacts:
+                    if c.label in seen:
+                        continue
+                    seen.add(c.label)
+                    msg = ContactEvent(tick, t, c.x, c.y, self._other(c), c.normal_force_n)
+                    publish("contacts", robot.index, msg)
+                    self._count("contacts", robot.index)
+            if scan_now:
+                scan = e.scan(robot.index)
+                msg_scan = LaserScan(
+                    tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
+                )
+                publish("scan", robot.index, msg_scan)
+
+    # -- services ---------------------------------------------------------------------------
+    def service_key(self, name: str, robot: int = 0) -> str:
+        """The key service ``name`` is served on (for robot ``robot`` if it is a per-robot one)."""
+        spec = SERVICE_TABLE[name]
+        if not spec.per_robot:
+            return self.keys.sim_service(name)
+        rk = self.robots[robot].keys
+        return rk.teleport if name == "teleport" else rk.robot_service
+
+    def _reply(self, call: ServiceCall, *, ok: bool, error: str = "") -> None:
+        e = self.engine
+        self._out.reply(call, ServiceReply(ok=ok, error=error, tick=e.tick, t=e.sim_time_s))
+
+    def _service(self, call: ServiceCall) -> None:
+        spec = SERVICE_TABLE[call.name]
+        try:
+            request = self._request(call, spec)
+        except MessageError as exc:
+            # docs/protocol.md: a malformed request gets an error reply "rejected:<reason>: ..."
+            self.rejects.add(self.service_key(call.name, call.robot), exc.reason, exc.detail)
+            self._out.reject(call, f"rejected:{exc.reason}: {exc.detail}")
+            return
+        self.counters[f"srv:{call.name}"] += 1
+        spec.handler(self, call, request)
+
+    @staticmethod
+    def _request(call: ServiceCall, spec: _Service) -> Any:
+        """Decode the call's payload into the service's request type. Raises MessageError."""
+        raw = call.payload
+        if spec.request is None:
+            if raw.strip():
+                raise MessageError(
+                    "unexpected_payload", f"{call.name} takes no payload, got {len(raw)} bytes"
+                )
+            return None
+        if not raw.strip() and spec.empty_is_default:
+            return spec.request()
+        return decode(spec.request, raw)
+
+    def _srv_status(self, call: ServiceCall, _request: None) -> None:
+        self._out.reply(call, self.status())
+
+    def _srv_robot(self, call: ServiceCall, _request: None) -> None:
+        self._out.reply(call, self.robot_description(call.robot))
+
+    def _srv_world(self, call: ServiceCall, _request: None) -> None:
+        self._out.reply(call, self.world())
+
+    def _srv_pause(self, call: ServiceCall, _request: None) -> None:
+        self.paused = True
+        self._reply(call, ok=True)
+
+    def _srv_resume(self, call: ServiceCall, _request: None) -> None:
+        self.paused = False
+        self._reply(call, ok=True)
+
+    def _srv_step(self, call: ServiceCall, request: StepRequest) -> None:
+        if not self.paused:
+            self._reply(call, ok=False, error="not_paused: step needs a paused simulator (call pause first)")
+        elif self._pending_step is not None:
+            self._reply(call, ok=False, error="busy: a step request is still running")
+        else:
+            self._pending_step = (request.n, call)  # answered by the loop after n ticks
+
+    def _out_of_bounds(self, call: ServiceCall, pose: PlanarPose) -> bool:
+        """Answer ``out_of_bounds`` (and say so) when ``pose`` lies outside the world."""
+        if self.scenario.world.bounds.contains(pose.x, pose.y):
+            return False
+        self._reply(
+            call, ok=False, error=f"out_of_bounds: pose ({pose.x:g}, {pose.y:g}) is outside the world"
+        )
+        return True
+
+    def _srv_reset(self, call: ServiceCall, request: ResetRequest) -> None:
+        pose = None if request.pose is None else PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
+        if pose is not None and self._out_of_bounds(call, pose):
+            return
+        self.engine.reset(pose)
+        self._after_move()
+        self._reply(call, ok=True)
+
+    def _srv_teleport(self, call: ServiceCall, request: TeleportRequest) -> None:
+        pose = PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
+        if self._out_of_bounds(call, pose):
+            return
+        self.engine.teleport(pose, robot=call.robot)
+        self._restart_tick = True
+        self._reply(call, ok=True)
+
+    def _srv_load(self, call: ServiceCall, request: LoadRequest) -> None:
+        path = request.path
+        if Path(path).suffix.lower() not in (".yaml", ".yml"):
+            self._reply(call, ok=False, error=f"bad_value: scenario files end in .yaml or .yml, got {path!r}")
+            return
+        try:
+            scenario = load_scenario(path)
+            world = world_message(scenario)
+        except ScenarioError as exc:
+            self._reply(call, ok=False, error=f"scenario: {exc}")
+            return
+        names = [r.name for r in scenario.robots]
+        if len(names) != len(self.robots) or (len(names) > 1 and names != self.names):
+            self._reply(
+                call,
+                ok=False,
+                error=f"bad_value: this simulator serves robots {self.names}, the scenario has {names}",
+            )
+            return
+        self.engine.load(scenario.world, _starts(scenario))
+        self.engine.reset()
+        self.scenario = scenario
+        self._world = world
+        self._after_move()
+        log.info("loaded scenario %s from %s", scenario.name, path)
+        self._reply(call, ok=True)
+
+    def _after_move(self) -> None:
+        """Time restarts (reset, load): disarm every watchdog, re-anchor realtime, publish again."""
+        for robot in self.robots:
+            robot.armed = False
+            robot.last_cmd_tick = 0
+        self._wall_origin = None
+        self._restart_tick = True
+        if self._pending_step is not None:
+            self._reply(self._pending_step[1], ok=False, error="interrupted: the simulator was reset")
+            self._pending_step = None
+
+    # -- what the services answer ------------------------------------------------------------
+    def world(self) -> WorldMessage:
+        """What ``P/sim/srv/world`` answers: the loaded scenario's world, R, start and goal."""
+        return self._world
+
+    def robot_description(self, index: int = 0) -> RobotDescription:
+        """What ``P/N/srv/robot`` answers for robot ``index``: the model the engine drives."""
+        cached = self._descriptions.get(index)
+        if cached is None:
+            m = self.engine.models[index]
+            cached = self._descriptions[index] = RobotDescription(
+                name=self.robots[index].keys.robot,
+                wheel_radius_m=m.wheel_radius_m,
+                wheel_separation_m=m.wheel_separation_m,
+                max_wheel_speed_rad_s=m.max_wheel_speed_rad_s,
+                max_wheel_accel_rad_s2=self.config.max_wheel_accel_rad_s2,
+                max_wheel_torque_nm=m.max_wheel_torque_nm,
+                footprint_radius_m=m.footprint_radius_m,
+                control_hz=self.config.control_hz,
+                urdf=Path(m.urdf_path).read_text(encoding="utf-8", errors="replace"),
+            )
+        return cached
+
+    def status(self) -> SimStatus:
+        """Mode, pause state, time and every counter (``rejected:<key>:<reason>`` included)."""
+        counters = dict(self.counters)
+        counters["rejected"] = self.rejects.total
+        counters["inbox_overflow"] = self._inbox.overflow
+        counters.update(self.rejects.status_counters())
+        e = self.engine
+        return SimStatus(
+            mode=self.config.mode,
+            paused=self.paused,
+            tick=e.tick,
+            t=e.sim_time_s,
+            scenario=self.scenario.name,
+            counters=counters,
+        )
+
+
+#: The services: name -> request type, handler, namespace. Order: as declared on the bus.
+SERVICE_TABLE: Mapping[str, _Service] = MappingProxyType(
+    {
+        "reset": _Service(ResetRequest, SimLoop._srv_reset, empty_is_default=True),
+        "pause": _Service(None, SimLoop._srv_pause),
+        "resume": _Service(None, SimLoop._srv_resume),
+        "step": _Service(StepRequest, SimLoop._srv_step, empty_is_default=True),
+        "load": _Service(LoadRequest, SimLoop._srv_load),
+        "status": _Service(None, SimLoop._srv_status),
+        "world": _Service(None, SimLoop._srv_world),
+        "teleport": _Service(TeleportRequest, SimLoop._srv_teleport, per_robot=True),
+        "robot": _Service(None, SimLoop._srv_robot, per_robot=True),
+    }
+)
+#: Services under ``<prefix>/sim/srv/<name>`` or, for :data:`ROBOT_SERVICES`, ``<prefix>/<robot>/srv/<name>``.
+SERVICES: tuple[str, ...] = tuple(SERVICE_TABLE)
+ROBOT_SERVICES: tuple[str, ...] = tuple(name for name, spec in SERVICE_TABLE.items() if spec.per_robot)
