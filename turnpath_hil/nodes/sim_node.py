@@ -245,6 +245,10 @@ class SimNode:
 
 
 # -- process shell ----------------------------------------------------------------------------
+#: The loop's defaults are the flags' defaults.
+_DEFAULTS = SimConfig()
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``sim`` on the CLI's sub-parsers."""
     p = subparsers.add_parser(
@@ -256,37 +260,49 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--mode",
         choices=("lockstep", "realtime"),
-        default="lockstep",
+        default=_DEFAULTS.mode,
         help="lockstep (default): wait each tick for the command carrying it; realtime: wall clock",
     )
     p.add_argument("--gui", action="store_true", help="open the PyBullet window (default: headless DIRECT)")
-    p.add_argument("--physics-hz", type=positive_int, default=240, help="physics rate [Hz] (default 240)")
-    p.add_argument("--control-hz", type=positive_int, default=50, help="control tick rate [Hz] (default 50)")
+    d = _DEFAULTS
+    p.add_argument(
+        "--physics-hz",
+        type=positive_int,
+        default=d.physics_hz,
+        help=f"physics rate [Hz] (default {d.physics_hz})",
+    )
+    p.add_argument(
+        "--control-hz",
+        type=positive_int,
+        default=d.control_hz,
+        help=f"control tick rate [Hz] (default {d.control_hz})",
+    )
     p.add_argument(
         "--tick-deadline",
         type=positive_float,
-        default=0.5,
+        default=d.tick_deadline_s,
         metavar="S",
-        help="lockstep: wall seconds to wait for a tick's command (default 0.5)",
+        help=f"lockstep: wall seconds to wait for a tick's command (default {d.tick_deadline_s:g})",
     )
     p.add_argument(
         "--on-miss",
         choices=("hold", "zero"),
-        default="hold",
+        default=d.on_miss,
         help="lockstep: on a missed deadline hold the last command (default) or zero it",
     )
     p.add_argument(
         "--cmd-timeout",
         type=positive_float,
-        default=0.25,
+        default=d.cmd_timeout_s,
         metavar="S",
-        help="watchdog: sim seconds without a valid command before the wheels stop (default 0.25)",
+        help="watchdog: sim seconds without a valid command before the wheels stop "
+        f"(default {d.cmd_timeout_s:g})",
     )
     p.add_argument(
         "--rtf",
         type=positive_float,
-        default=1.0,
-        help="realtime: real-time factor, sim seconds per wall second (default 1)",
+        default=d.rtf,
+        help=f"realtime: real-time factor, sim seconds per wall second (default {d.rtf:g})",
     )
     p.add_argument(
         "--lidar-beams", type=positive_int, default=360, help="lidar beams per sweep (default 360)"
@@ -326,7 +342,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help=f"motor acceleration limit [rad/s^2], 0 = unlimited ({DEFAULT_MAX_WHEEL_ACCEL_RAD_S2:g})",
     )
     p.add_argument(
-        "--seed", type=non_negative_int, default=0, help="seed of the encoder noise generator (default 0)"
+        "--seed",
+        type=non_negative_int,
+        default=d.seed,
+        help=f"seed of the encoder noise generator (default {d.seed})",
     )
     p.add_argument(
         "--solver-iterations",
