@@ -1,0 +1,343 @@
+"""``turnpath-hil sweep SCENARIO_OR_DIR...``: every scenario, judged by its ``expect:``; a table,
+JSON lines or JUnit XML; exit 0 exactly when every run met its expectations (docs/sweeps.md).
+
+Where the runs go:
+
+* default: each run is a fresh ``turnpath-hil run`` (:func:`~turnpath_hil.nodes.launcher.run_closed_loop`:
+  its own processes, port and key prefix), ``--jobs N`` of them at a time on threads of this process;
+* ``--in-process``: :func:`~turnpath_hil.simulate.simulate` (no network, the same ground truth as a
+  lockstep run); ``--jobs N > 1`` in N worker processes that import everything once and then take
+  run after run;
+* ``--dask ADDRESS``: the same runs as tasks on a Dask cluster (the optional ``dask`` extra).
+
+Exit codes: 0 every run passed, 1 one did not (or a file could not be run), 2 bad flags, 130 a signal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import contextlib
+import ctypes
+import dataclasses
+import json
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from turnpath_hil.argtypes import non_negative_int, positive_int
+from turnpath_hil.errors import TurnpathError
+from turnpath_hil.sweep import (
+    Result,
+    Task,
+    collect,
+    exit_code,
+    json_line,
+    junit_xml,
+    progress_line,
+    shard,
+    table,
+    tasks,
+)
+from turnpath_hil.text import printable
+
+__all__ = ["add_parser", "run_sweep", "run_task"]
+
+PROG = "turnpath-hil sweep"
+
+
+# ---- one run (module level: a worker process or a Dask worker imports and calls it) ----------------
+
+
+def _run_config_fields() -> set[str]:
+    from turnpath_hil.nodes.launcher import RunConfig
+
+    return {f.name for f in dataclasses.fields(RunConfig)}
+
+
+def run_task(
+    task: Task,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[str, str], None] | None = None,
+) -> Result:
+    """Load ``task``'s scenario and run it; a file that cannot be loaded (or run) is a
+    :class:`Result` with ``error``, never an exception, so the sweep goes on."""
+    from turnpath_hil.scenario import load_scenario
+
+    t0 = time.monotonic()
+    try:
+        sc = load_scenario(task.path)
+        if task.mode == "in-process":
+            from turnpath_hil.simulate import simulate
+
+            _import_pybullet_quietly()
+
+            summary = simulate(sc, seed=task.seed)
+        else:
+            from turnpath_hil.nodes.launcher import RunConfig, run_closed_loop
+
+            seeded = {"seed": task.seed} if "seed" in _run_config_fields() else {}
+            cfg = RunConfig(controller=task.controller, **seeded)
+            summary, _ = run_closed_loop(sc, cfg, stop, on_ready)
+    except (TurnpathError, ValueError, OSError) as exc:
+        wall = time.monotonic() - t0
+        return Result(task, error=printable(str(exc)), error_type=type(exc).__name__, wall_time_s=wall)
+    return Result(task, summary=summary, wall_time_s=time.monotonic() - t0)
+
+
+def _import_pybullet_quietly() -> None:
+    """Import pybullet with file descriptor 1 pointed at stderr: its C code prints "pybullet build
+    time ..." to stdout on import, which would break the JSON lines of ``--json``."""
+    if "pybullet" in sys.modules:
+        return
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        import pybullet  # noqa: F401
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None).fflush(None)  # C stdio may hold the line in its buffer
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _worker_init() -> None:
+    """A pool worker: Ctrl-C is the parent's to handle (it cancels what has not started), and
+    the imports are paid here, once per worker, not per run."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _import_pybullet_quietly()
+
+
+# ---- where the runs go ------------------------------------------------------------------------------
+
+Done = Callable[[Result], None]
+
+
+def _serial(todo: Sequence[Task], stop: threading.Event, done: Done, announce: bool) -> None:
+    for k, task in enumerate(todo, 1):
+        if stop.is_set():
+            return
+        if announce:
+            # Before run's own "waiting for external controller ...: connect to E, prefix 'P'" line.
+            line = f"sweep: run {k}/{len(todo)}: {printable(task.file)} [seed {task.seed}]"
+            print(line, file=sys.stderr, flush=True)
+        done(run_task(task, stop))
+
+
+def _threads(todo: Sequence[Task], jobs: int, stop: threading.Event, done: Done) -> None:
+    """Fresh process runs, ``jobs`` at a time: each has its own processes, port and prefix."""
+    with cf.ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="sweep") as pool:
+        _drain({pool.submit(run_task, t, stop): t for t in todo}, stop, done)
+
+
+def _processes(todo: Sequence[Task], jobs: int, stop: threading.Event, done: Done) -> None:
+    """simulate() in ``jobs`` worker processes (forked from a server that imported the planner once;
+    pybullet imported once per worker), each taking run after run."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["turnpath_hil.simulate", "turnpath_hil.commands.sweep"])
+    with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
+        _drain({pool.submit(run_task, t): t for t in todo}, stop, done)
+
+
+def _lost(task: Task, exc: BaseException) -> Result:
+    """A run whose worker died (a crashed pool process, a lost Dask worker): an error testcase."""
+    return Result(
+        task, error=printable(f"the worker running it failed: {exc!r}"), error_type=type(exc).__name__
+    )
+
+
+def _drain(futures: dict[cf.Future[Result], Task], stop: threading.Event, done: Done) -> None:
+    pending = set(futures)
+    while pending:
+        finished, pending = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+        for fut in finished:
+            if fut.cancelled():
+                continue
+            try:
+                done(fut.result())
+            except Exception as exc:  # the worker, not the run: the run's own errors are Results
+                done(_lost(futures[fut], exc))
+        if stop.is_set():
+            for fut in pending:
+                fut.cancel()  # what has not started never will; what runs ends as interrupted
+
+
+def _dask(todo: Sequence[Task], address: str, stop: threading.Event, done: Done) -> None:
+    """Each task a Dask task on the cluster at ``address``; results as they come."""
+    from distributed import Client, as_completed
+
+    with Client(address, timeout="10s", set_as_default=False) as client:
+        futures = client.map(run_task, list(todo), pure=False)
+        task_of = {f.key: t for f, t in zip(futures, todo, strict=True)}
+        try:
+            for fut in as_completed(futures):
+                if stop.is_set():
+                    return
+                try:
+                    done(fut.result())
+                except Exception as exc:  # e.g. KilledWorker: the run never finished anywhere
+                    done(_lost(task_of[fut.key], exc))
+        finally:
+            client.cancel([f for f in futures if not f.done()])
+
+
+# ---- the command ------------------------------------------------------------------------------------
+
+
+def seed_list(text: str) -> list[int]:
+    """``--seeds 0,1,2``: seeds as the simulator's ``--seed`` takes them (integers >= 0)."""
+    parts = [p.strip() for p in text.split(",")]
+    if not parts or any(not p for p in parts):
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers (e.g. 0,1,2), got {text!r}")
+    return [non_negative_int(p) for p in parts]
+
+
+def shard_spec(text: str) -> tuple[int, int]:
+    """``--shard I/N``: this is shard I (1-based) of N; each part an argtypes positive integer."""
+    parts = text.split("/")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected I/N (e.g. 1/4), got {text!r}")
+    index, count = (positive_int(p.strip()) for p in parts)
+    if index > count:
+        raise argparse.ArgumentTypeError(f"needs I <= N, got {text!r}")
+    return index, count
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``sweep`` on the ``turnpath-hil`` sub-command parser."""
+    p = subparsers.add_parser(
+        "sweep",
+        help="run every scenario of files and directories; table, JSON lines, JUnit XML",
+        description=__doc__.split("\n\n")[0].replace("``", ""),
+    )
+    p.add_argument("paths", nargs="+", metavar="SCENARIO_OR_DIR", help="scenario files and directories")
+    p.add_argument("--jobs", type=positive_int, default=1, help="runs at a time (default 1)")
+    p.add_argument("--json", action="store_true", help="one JSON line per run on stdout instead of the table")
+    p.add_argument("--junit", type=Path, metavar="FILE", help="write JUnit XML (one testcase per run)")
+    p.add_argument(
+        "--shard",
+        type=shard_spec,
+        metavar="I/N",
+        help="run only shard I (1..N) of N: file k goes to k mod N + 1",
+    )
+    p.add_argument(
+        "--repeat", type=positive_int, default=1, metavar="K", help="run each scenario and seed K times"
+    )
+    p.add_argument(
+        "--seeds", type=seed_list, default=[0], metavar="S1,S2,...", help="encoder noise seeds (default 0)"
+    )
+    p.add_argument(
+        "--in-process", action="store_true", help="simulate() in this machine's processes, no network"
+    )
+    p.add_argument(
+        "--controller",
+        choices=("internal", "external"),
+        default="internal",
+        help="external: leave each run's controller to outside code (announced on stderr; one run at a time)",
+    )
+    p.add_argument("--dask", metavar="ADDRESS", help="send the runs to the Dask scheduler at ADDRESS")
+    p.set_defaults(handler=run_sweep)
+    return p
+
+
+def _fail(message: str) -> int:
+    print(f"{PROG}: {printable(message)}", file=sys.stderr)
+    return 2
+
+
+def _check_flags(args: argparse.Namespace) -> str | None:
+    if args.controller == "external":
+        if args.in_process:
+            return "--controller external: needs process runs, not --in-process"
+        if args.dask:
+            return "--controller external: runs here, not with --dask"
+        if args.jobs != 1:
+            return f"--controller external: one run at a time, got --jobs {args.jobs}"
+    if not args.in_process and any(s != 0 for s in args.seeds) and "seed" not in _run_config_fields():
+        return (
+            f"--seeds {','.join(map(str, args.seeds))}: process runs cannot seed the simulator yet"
+            " (RunConfig has no seed field); use --in-process, or seed 0"
+        )
+    if args.junit is not None:
+        parent = args.junit.parent if str(args.junit.parent) else Path(".")
+        if args.junit.is_dir():
+            return f"--junit {args.junit}: is a directory"
+        if not parent.is_dir():
+            return f"--junit {args.junit}: its folder {parent} does not exist"
+        if not os.access(parent, os.W_OK):
+            return f"--junit {args.junit}: is not writable"
+    return None
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    """``turnpath-hil sweep``: 0 when every run passed, 1 when one did not, 2 bad flags, 130 a signal."""
+    problem = _check_flags(args)
+    if problem:
+        return _fail(problem)
+    files = collect(args.paths)
+    if not files:
+        return _fail(f"no scenario files (*.yaml, *.yml) in {' '.join(map(str, args.paths))}")
+    if args.shard is not None:
+        files = shard(files, *args.shard)
+    mode = "in-process" if args.in_process else "process"
+    todo = tasks(files, args.seeds, args.repeat, mode, args.controller)
+    if args.dask:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            return _fail("--dask: needs the dask extra (pip install 'turnpath-hil[dask]')")
+    stop = threading.Event()
+    results: dict[Task, Result] = {}
+    show = sys.stderr.isatty() and args.controller == "internal"
+    t0 = time.monotonic()
+
+    def done(result: Result) -> None:
+        results[result.task] = result
+        if show:
+            bad = sum(not r.passed for r in results.values())
+            sys.stderr.write("\r" + progress_line(len(results), len(todo), bad, time.monotonic() - t0))
+            sys.stderr.flush()
+
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if args.dask:
+            _dask(todo, args.dask, stop, done)
+        elif args.jobs == 1 or len(todo) == 1:
+            _serial(todo, stop, done, announce=args.controller == "external")
+        elif args.in_process:
+            _processes(todo, args.jobs, stop, done)
+        else:
+            _threads(todo, args.jobs, stop, done)
+    except OSError as exc:  # e.g. the Dask scheduler cannot be reached
+        return _fail(f"--dask {args.dask}: {exc}" if args.dask else str(exc))
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    wall = time.monotonic() - t0
+    if show:
+        sys.stderr.write("\r" + " " * 78 + "\r")
+    ordered = [results[t] for t in todo if t in results]
+    if args.json:
+        for r in ordered:
+            print(json.dumps(json_line(r), allow_nan=False))
+    else:
+        if args.shard is not None and not todo:
+            print(f"shard {args.shard[0]}/{args.shard[1]} is empty", file=sys.stderr)
+        print(table(ordered, wall))
+    if args.junit is not None:
+        try:
+            args.junit.write_text(junit_xml(ordered, wall), encoding="utf-8")
+        except OSError as exc:
+            print(f"{PROG}: --junit {printable(str(args.junit))}: {exc}", file=sys.stderr)
+            return 1
+    if stop.is_set() or any(r.summary is not None and r.summary.outcome == "interrupted" for r in ordered):
+        return 130
+    return exit_code(ordered)

@@ -1,0 +1,345 @@
+"""The pure parts of ``turnpath-hil sweep``: which files, which shard, which runs, and the reports.
+
+No process, no network, no zenoh or pybullet import: the command (:mod:`turnpath_hil.commands.sweep`)
+runs the :class:`Task` list this module builds and hands back one :class:`Result` per task; this
+module turns them into the table, the JSON lines and the JUnit XML (docs/sweeps.md).
+
+Sharding (``--shard I/N``, ``I`` in 1..N): the collected file list (every argument in order, a
+directory's files sorted by path) is split by position, file ``k`` (0-based) going to shard
+``k mod N + 1``. Every file lands in exactly one shard, shard sizes differ by at most one, and
+every job of a CI matrix that passes the same arguments computes the same split without talking
+to the others. All seeds and repeats of a file stay in its shard.
+
+>>> shard([f"s{k}.yaml" for k in range(5)], 2, 2)
+['s1.yaml', 's3.yaml']
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from turnpath_hil.text import printable
+from turnpath_hil.verdict import RunSummary
+
+__all__ = [
+    "SCENARIO_SUFFIXES",
+    "Result",
+    "Task",
+    "collect",
+    "exit_code",
+    "failed_checks",
+    "json_line",
+    "junit_xml",
+    "parse_shard",
+    "progress_line",
+    "shard",
+    "table",
+    "tasks",
+]
+
+SCENARIO_SUFFIXES = (".yaml", ".yml")
+
+Mode = Literal["process", "in-process"]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run of a sweep: a scenario file with a seed (and which repeat of that pair it is)."""
+
+    file: str  # as the user named it or as found under a named directory
+    path: str  # absolute, for a worker whose working directory differs (Dask)
+    seed: int = 0  # the encoder noise seed (simulate's seed, the simulator's --seed)
+    repeat: int = 1  # 1..K of --repeat K
+    repeats: int = 1  # K
+    mode: Mode = "process"
+    controller: Literal["internal", "external"] = "internal"
+
+    @property
+    def label(self) -> str:
+        """``fig9a.yaml [seed 0]``, with the repeat when there are several: ``[seed 0, run 2/3]``."""
+        run = f", run {self.repeat}/{self.repeats}" if self.repeats > 1 else ""
+        return f"{Path(self.file).name} [seed {self.seed}{run}]"
+
+
+@dataclass(frozen=True)
+class Result:
+    """What a task gave: a :class:`RunSummary`, or the error that kept it from running."""
+
+    task: Task
+    summary: RunSummary | None = None
+    error: str = ""  # a bad scenario file (or a run that raised): the one-line reason
+    error_type: str = ""  # the exception's class name
+    wall_time_s: float = 0.0  # [s] of this task, start-up included
+
+    @property
+    def passed(self) -> bool:
+        return self.summary is not None and self.summary.passed
+
+    @property
+    def status(self) -> Literal["pass", "FAIL", "ERROR"]:
+        if self.summary is None:
+            return "ERROR"
+        return "pass" if self.summary.passed else "FAIL"
+
+
+# ---- which runs -----------------------------------------------------------------------------------
+
+
+def collect(paths: Iterable[str | os.PathLike[str]]) -> list[str]:
+    """The scenario files of ``paths`` in order: a file as named (even a missing or bad one: it
+    becomes an error testcase), a directory searched recursively for ``*.yaml``/``*.yml``,
+    sorted by path. A file named twice is run once.
+
+    >>> collect(["scenarios/paper"])[:2]
+    ['scenarios/paper/fig10a.yaml', 'scenarios/paper/fig10b.yaml']
+    """
+    out: list[str] = []
+    seen: set[str] = set()
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            found = sorted(
+                (f for f in p.rglob("*") if f.suffix in SCENARIO_SUFFIXES and f.is_file()),
+                key=lambda f: f.as_posix(),
+            )
+            names = [f.as_posix() for f in found]
+        else:
+            names = [os.fspath(raw)]
+        for name in names:
+            key = os.path.realpath(name)
+            if key not in seen:
+                seen.add(key)
+                out.append(name)
+    return out
+
+
+_SHARD = re.compile(r"\s*(\d+)\s*/\s*(\d+)\s*")
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``"I/N"`` with ``1 <= I <= N`` as ``(I, N)``; ``ValueError`` with the reason otherwise.
+
+    >>> parse_shard("2/3")
+    (2, 3)
+    """
+    m = _SHARD.fullmatch(text)
+    if not m:
+        raise ValueError(f"expected I/N (e.g. 1/4), got {text!r}")
+    index, count = int(m.group(1)), int(m.group(2))
+    if count < 1 or not 1 <= index <= count:
+        raise ValueError(f"needs 1 <= I <= N, got {text!r}")
+    return index, count
+
+
+def shard(files: Sequence[str], index: int, count: int) -> list[str]:
+    """Shard ``index`` of ``count`` (1-based): the files at positions ``index - 1``,
+    ``index - 1 + count``, ... of ``files`` (the module docstring says why)."""
+    if count < 1 or not 1 <= index <= count:
+        raise ValueError(f"shard {index}/{count}: needs 1 <= I <= N")
+    return list(files[index - 1 :: count])
+
+
+def tasks(
+    files: Sequence[str],
+    seeds: Sequence[int] = (0,),
+    repeat: int = 1,
+    mode: Mode = "process",
+    controller: Literal["internal", "external"] = "internal",
+) -> list[Task]:
+    """Every run of the sweep, file by file, then seed by seed, then repeat by repeat.
+
+    >>> [t.label for t in tasks(["a.yaml"], seeds=(0, 7), repeat=2)][1:3]
+    ['a.yaml [seed 0, run 2/2]', 'a.yaml [seed 7, run 1/2]']
+    """
+    if repeat < 1:
+        raise ValueError(f"repeat must be at least 1, got {repeat}")
+    return [
+        Task(f, os.path.abspath(f), seed, k, repeat, mode, controller)
+        for f in files
+        for seed in seeds
+        for k in range(1, repeat + 1)
+    ]
+
+
+def exit_code(results: Sequence[Result]) -> int:
+    """0 exactly when every run met its scenario's ``expect:`` (an error is not met), else 1."""
+    return 0 if all(r.passed for r in results) else 1
+
+
+# ---- reports ----------------------------------------------------------------------------------------
+
+
+def _checks(summary: RunSummary) -> tuple[int, int]:
+    return sum(1 for c in summary.checks if c["passed"]), len(summary.checks)
+
+
+def _num(value: object) -> str:
+    """A check's limit or value as text: floats to 4 significant decimals, NaN/None as 'n/a'."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def failed_checks(summary: RunSummary) -> list[str]:
+    """One line per failed check: ``robot: check = value (limit L)``."""
+    lines = []
+    for c in summary.checks:
+        if not c["passed"]:
+            who = f"{c['robot']}: " if c["robot"] else ""
+            lines.append(f"{who}{c['check']} = {_num(c['value'])} (limit {_num(c['limit'])})")
+    return lines
+
+
+def table(results: Sequence[Result], wall_time_s: float | None = None) -> str:
+    """The table printed at the end: one row per run, then a totals line.
+
+    >>> print(table([Result(Task("a.yaml", "/a.yaml"), error="a.yaml: no such file")], 2.0))
+    scenario  seed  result  outcome  checks  sim s  wall s
+    a.yaml       0  ERROR   error         -      -    0.00
+    1 run: 0 passed, 0 failed, 1 error in 2.00 s wall (30.0 runs/min)
+    """
+    head = ("scenario", "seed", "result", "outcome", "checks", "sim s", "wall s")
+    rows = []
+    for r in results:
+        name = r.task.file + (f" #{r.task.repeat}" if r.task.repeats > 1 else "")
+        if r.summary is None:
+            rows.append((name, str(r.task.seed), r.status, "error", "-", "-", f"{r.wall_time_s:.2f}"))
+            continue
+        ok, total = _checks(r.summary)
+        rows.append(
+            (
+                name,
+                str(r.task.seed),
+                r.status,
+                r.summary.outcome,
+                f"{ok}/{total}",
+                f"{r.summary.sim_time_s:.2f}",
+                f"{r.wall_time_s:.2f}",
+            )
+        )
+    rows = [tuple(printable(c) for c in row) for row in rows]
+    widths = [max(len(row[i]) for row in [head, *rows]) for i in range(len(head))]
+    left = {0, 2, 3}  # text columns; numbers to the right
+
+    def fmt(row: tuple[str, ...]) -> str:
+        cells = [
+            c.ljust(w) if i in left else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        ]
+        return "  ".join(cells).rstrip()
+
+    lines = [fmt(head), *(fmt(row) for row in rows)]
+    n = len(results)
+    passed = sum(r.passed for r in results)
+    errors = sum(r.summary is None for r in results)
+    total = f"{n} run{'s' if n != 1 else ''}: {passed} passed, {n - passed - errors} failed,"
+    total += f" {errors} error{'s' if errors != 1 else ''}"
+    if wall_time_s is not None:
+        rate = 60.0 * n / wall_time_s if wall_time_s > 0 else math.nan
+        total += f" in {wall_time_s:.2f} s wall ({rate:.1f} runs/min)"
+    return "\n".join([*lines, total])
+
+
+def _finite_or_null(value: object) -> object:
+    """Strict JSON: a metric that could not be measured (NaN) is null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
+def json_line(result: Result) -> dict[str, Any]:
+    """One ``--json`` line: the :class:`RunSummary` of ``run --json`` plus ``file``, ``seed``,
+    ``repeat`` and the task's ``wall_time_s`` (start-up included); a run that could not start has
+    ``error`` and ``error_type`` instead of the summary.
+
+    >>> json_line(Result(Task("a.yaml", "/a.yaml"), error="no file", error_type="E"))
+    {'file': 'a.yaml', 'seed': 0, 'repeat': 1, 'passed': False, 'error': 'no file', 'error_type': 'E'}
+    """
+    t = result.task
+    head: dict[str, Any] = {"file": t.file, "seed": t.seed, "repeat": t.repeat}
+    if result.summary is None:
+        return {**head, "passed": False, "error": result.error, "error_type": result.error_type}
+    body = _finite_or_null(asdict(result.summary))
+    assert isinstance(body, dict)
+    return {**head, **body, "task_wall_time_s": result.wall_time_s}
+
+
+def _classname(file: str) -> str:
+    """The JUnit ``classname``: the file's directory with dots, as CI systems group by it.
+
+    >>> _classname("scenarios/paper/fig9a.yaml"), _classname("fig9a.yaml"), _classname("/tmp/x/a.yaml")
+    ('scenarios.paper', 'sweep', 'tmp.x')
+    """
+    parts = [p for p in Path(file).parent.as_posix().split("/") if p not in ("", ".", "..")]
+    return ".".join(parts) or "sweep"
+
+
+def _clean(text: str) -> str:
+    """XML 1.0 cannot carry most control characters even escaped: replaced, like printable does."""
+    return re.sub(r"[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]", "\ufffd", text)
+
+
+def junit_xml(results: Sequence[Result], wall_time_s: float = 0.0, name: str = "turnpath-hil sweep") -> str:
+    """JUnit XML as Jenkins, GitLab and GitHub test reporters read it: one ``<testcase>`` per run
+    (``classname`` the file's directory, ``name`` the file and seed), a ``<failure>`` listing the
+    failed checks with limit and value, an ``<error>`` for a file that could not be run."""
+    failures = sum(r.summary is not None and not r.passed for r in results)
+    errors = sum(r.summary is None for r in results)
+    counts = {"tests": str(len(results)), "failures": str(failures), "errors": str(errors)}
+    root = ET.Element("testsuites", {"name": name, **counts, "time": f"{wall_time_s:.3f}"})
+    suite = ET.SubElement(
+        root, "testsuite", {"name": name, **counts, "skipped": "0", "time": f"{wall_time_s:.3f}"}
+    )
+    for r in results:
+        case = ET.SubElement(
+            suite,
+            "testcase",
+            {
+                "classname": _clean(_classname(r.task.file)),
+                "name": _clean(r.task.label),
+                "file": _clean(r.task.file),
+                "time": f"{r.wall_time_s:.3f}",
+            },
+        )
+        s = r.summary
+        if s is None:
+            err = ET.SubElement(case, "error", {"message": _clean(r.error), "type": r.error_type or "error"})
+            err.text = _clean(r.error)
+            continue
+        if not s.passed:
+            lines = failed_checks(s)
+            expected = next((c["limit"] for c in s.checks if c["check"] == "outcome"), "")
+            message = f"{s.outcome} (expected {expected})" + (f": {s.reason}" if s.reason else "")
+            message += f"; {len(lines)} of {len(s.checks)} checks failed"
+            fail = ET.SubElement(case, "failure", {"message": _clean(message), "type": "expect"})
+            fail.text = _clean("\n".join(lines))
+        out = ET.SubElement(case, "system-out")
+        out.text = _clean(
+            f"{s.scenario}: {s.outcome}, {_checks(s)[0]}/{len(s.checks)} checks,"
+            f" {s.sim_time_s:.2f} s sim, truth {s.truth_sha256[:16]}"
+        )
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def progress_line(done: int, total: int, failed: int, elapsed_s: float, width: int = 24) -> str:
+    """The progress bar on a terminal (stderr), redrawn with ``\\r``.
+
+    >>> progress_line(3, 12, 1, 4.0)
+    'sweep [######                  ] 3/12  1 not passed  4.0 s'
+    """
+    filled = width * done // total if total else width
+    bar = "#" * filled + " " * (width - filled)
+    return f"sweep [{bar}] {done}/{total}  {failed} not passed  {elapsed_s:.1f} s"
