@@ -306,6 +306,11 @@ def test_progress_line() -> None:
         (["--shard", "3/2"], "argument --shard: needs I <= N, got '3/2'"),
         (["--shard", "0/2"], "argument --shard: must be a positive integer, got '0'"),
         (["--shard", "1-2"], "argument --shard: expected I/N (e.g. 1/4), got '1-2'"),
+        (
+            ["--dask", "nonsense"],
+            "argument --dask: expected a scheduler address like tcp://HOST:8786, got 'nonsense'",
+        ),
+        (["--dask", "tcp://h:0"], "argument --dask: must be a TCP port in 1..65535, got '0'"),
     ],
 )
 def test_bad_flags_are_one_line_and_exit_2(argv: list[str], message: str, capsys) -> None:

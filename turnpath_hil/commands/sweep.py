@@ -23,6 +23,7 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import re
 import signal
 import sys
 import threading
@@ -31,7 +32,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from turnpath_hil.argtypes import non_negative_int, positive_int
+from turnpath_hil.argtypes import non_negative_int, port_number, positive_int
 from turnpath_hil.errors import TurnpathError
 from turnpath_hil.sweep import (
     Result,
@@ -178,7 +179,7 @@ def _dask(todo: Sequence[Task], address: str, stop: threading.Event, done: Done)
         futures = client.map(run_task, list(todo), pure=False)
         task_of = {f.key: t for f, t in zip(futures, todo, strict=True)}
         try:
-            for fut in as_completed(futures):
+            for fut in as_completed(futures, loop=client.loop):
                 if stop.is_set():
                     return
                 try:
@@ -209,6 +210,18 @@ def shard_spec(text: str) -> tuple[int, int]:
     if index > count:
         raise argparse.ArgumentTypeError(f"needs I <= N, got {text!r}")
     return index, count
+
+
+_DASK_ADDRESS = re.compile(r"(?:(tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([^:/]+)")
+
+
+def dask_address(text: str) -> str:
+    """``--dask tcp://HOST:PORT`` (or ``HOST:PORT``, or ``tls://``...): the scheduler's address."""
+    m = _DASK_ADDRESS.fullmatch(text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected a scheduler address like tcp://HOST:8786, got {text!r}")
+    port_number(m.group(3))  # a one-line error for a port that is not one
+    return text if m.group(1) else f"tcp://{text}"
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -243,7 +256,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         default="internal",
         help="external: leave each run's controller to outside code (announced on stderr; one run at a time)",
     )
-    p.add_argument("--dask", metavar="ADDRESS", help="send the runs to the Dask scheduler at ADDRESS")
+    p.add_argument(
+        "--dask", type=dask_address, metavar="ADDRESS", help="send the runs to the Dask scheduler at ADDRESS"
+    )
     p.set_defaults(handler=run_sweep)
     return p
 
@@ -316,8 +331,11 @@ def run_sweep(args: argparse.Namespace) -> int:
             _processes(todo, args.jobs, stop, done)
         else:
             _threads(todo, args.jobs, stop, done)
-    except OSError as exc:  # e.g. the Dask scheduler cannot be reached
-        return _fail(f"--dask {args.dask}: {exc}" if args.dask else str(exc))
+    except Exception as exc:
+        if not args.dask:
+            raise
+        # the scheduler cannot be reached, refuses the client, or the cluster went away
+        return _fail(f"--dask {args.dask}: {type(exc).__name__}: {exc}")
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
