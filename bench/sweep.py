@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""Sweep benchmark: the 12 paper scenarios as 12 fresh `turnpath-hil run`s one after another, vs
+`turnpath-hil sweep --jobs 2` (fresh process runs, two at a time), vs `sweep --in-process`
+(simulate(), no network) with --jobs 1 and 2. Wall time of each whole command, as a user waits
+for it (interpreter start-up included), and scenarios per minute.
+
+    python bench/sweep.py [--rounds 1] [--only run,jobs2,inproc,inproc2] [DIR_OR_SCENARIO ...]
+
+Every variant must pass every scenario (exit 0), else the row says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from _machine import machine_line  # bench/_machine.py (the script folder is on sys.path)
+
+REPO = Path(__file__).resolve().parent.parent
+CLI = [sys.executable, "-m", "turnpath_hil.cli"]
+
+
+def timed(argv: list[str]) -> tuple[float, int]:
+    t0 = time.monotonic()
+    done = subprocess.run(argv, cwd=REPO, stdin=subprocess.DEVNULL, capture_output=True, timeout=1800)
+    return time.monotonic() - t0, done.returncode
+
+
+def fresh_runs(files: list[Path]) -> tuple[float, int]:
+    total, worst = 0.0, 0
+    for f in files:
+        wall, code = timed([*CLI, "run", str(f), "--json", "--quiet"])
+        total, worst = total + wall, max(worst, code)
+    return total, worst
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("paths", nargs="*", type=Path)
+    ap.add_argument("--rounds", type=int, default=1, help="repeat every variant; the table shows the best")
+    ap.add_argument("--only", default="run,jobs2,inproc,inproc2")
+    args = ap.parse_args()
+    paths = args.paths or [REPO / "scenarios" / "paper"]
+    files = sorted(f for p in paths for f in (sorted(p.rglob("*.yaml")) if p.is_dir() else [p]))
+    names = [str(p) for p in paths]
+    variants = {
+        "run": (f"{len(files)} x turnpath-hil run", lambda: fresh_runs(files)),
+        "jobs2": ("turnpath-hil sweep --jobs 2", lambda: timed([*CLI, "sweep", *names, "--jobs", "2"])),
+        "inproc": ("turnpath-hil sweep --in-process", lambda: timed([*CLI, "sweep", *names, "--in-process"])),
+        "inproc2": (
+            "turnpath-hil sweep --in-process --jobs 2",
+            lambda: timed([*CLI, "sweep", *names, "--in-process", "--jobs", "2"]),
+        ),
+    }
+    chosen = [v.strip() for v in args.only.split(",") if v.strip()]
+    print(f"# machine: {machine_line()}")
+    print(f"# command: python bench/sweep.py --rounds {args.rounds} --only {','.join(chosen)}")
+    print(f"# {len(files)} scenarios")
+    print("| variant | wall_s (best) | wall_s (all rounds) | scenarios/min | exit |")
+    print("|---|---|---|---|---|")
+    for key in chosen:
+        label, fn = variants[key]
+        walls, codes = [], []
+        for _ in range(args.rounds):
+            wall, code = fn()
+            walls.append(wall)
+            codes.append(code)
+        best = min(walls)
+        rate = 60.0 * len(files) / best
+        all_rounds = ", ".join(f"{w:.1f}" for w in walls)
+        print(f"| {label} | {best:.2f} | {all_rounds} | {rate:.1f} | {max(codes)} |", flush=True)
+    print(f"# load average after: {machine_line().rsplit('load average ', 1)[1]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
