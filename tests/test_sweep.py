@@ -303,6 +303,7 @@ def test_progress_line() -> None:
         (["--repeat", "-1"], "argument --repeat: must be a positive integer, got '-1'"),
         (["--seeds", "1,,2"], "argument --seeds: expected comma-separated integers (e.g. 0,1,2), got '1,,2'"),
         (["--seeds", "1,-2"], "argument --seeds: must be zero or a positive integer, got '-2'"),
+        (["--seeds", "1,2,1"], "argument --seeds: seed 1 is named twice in '1,2,1' (use --repeat)"),
         (["--shard", "3/2"], "argument --shard: needs I <= N, got '3/2'"),
         (["--shard", "0/2"], "argument --shard: must be a positive integer, got '0'"),
         (["--shard", "1-2"], "argument --shard: expected I/N (e.g. 1/4), got '1-2'"),

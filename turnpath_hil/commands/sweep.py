@@ -198,7 +198,11 @@ def seed_list(text: str) -> list[int]:
     parts = [p.strip() for p in text.split(",")]
     if not parts or any(not p for p in parts):
         raise argparse.ArgumentTypeError(f"expected comma-separated integers (e.g. 0,1,2), got {text!r}")
-    return [non_negative_int(p) for p in parts]
+    seeds = [non_negative_int(p) for p in parts]
+    twice = next((x for k, x in enumerate(seeds) if x in seeds[:k]), None)
+    if twice is not None:
+        raise argparse.ArgumentTypeError(f"seed {twice} is named twice in {text!r} (use --repeat)")
+    return seeds
 
 
 def shard_spec(text: str) -> tuple[int, int]:
