@@ -209,15 +209,23 @@ def test_an_outside_controller_follows_the_announced_runs(suite: Path) -> None:
                     )
                 )
 
-    reader = threading.Thread(target=follow, daemon=True)
-    reader.start()
+    out: list[str] = []
+    readers = [
+        threading.Thread(target=follow, daemon=True),
+        threading.Thread(target=lambda: out.append(proc.stdout.read()), daemon=True),  # type: ignore[union-attr]
+    ]
+    for r in readers:
+        r.start()
     try:
-        out, _ = proc.communicate(timeout=300)
+        proc.wait(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
-        reader.join(10)
+        for r in readers:
+            r.join(10)
+        proc.stdout.close()  # type: ignore[union-attr]
+        proc.stderr.close()  # type: ignore[union-attr]
         for c in controllers:
             c.terminate()
         for c in controllers:
@@ -227,7 +235,7 @@ def test_an_outside_controller_follows_the_announced_runs(suite: Path) -> None:
                 c.kill()
                 c.wait()
     assert proc.returncode == 0, "".join(stderr)
-    rows = by_file(lines(out))
+    rows = by_file(lines("".join(out)))
     assert rows["fig9a.yaml"]["outcome"] == "reached" and rows["fig9a.yaml"]["passed"]
     assert rows["enclosed_goal.yaml"]["outcome"] == "no_path"
     announced = [line for line in stderr if line.startswith("sweep: run ")]
