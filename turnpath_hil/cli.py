@@ -33,6 +33,7 @@ COMMANDS = {
     "report": "turnpath_hil.commands.report",
     "replay": "turnpath_hil.commands.replay",
     "view": "turnpath_hil.nodes.viewer",
+    "sweep": "turnpath_hil.commands.sweep",
 }
 
 
