@@ -37,7 +37,16 @@ def test_every_flag_with_a_type_uses_a_validator() -> None:
     assert len(numeric) >= 25, numeric  # run, sim, controller, plan and goal all have some
 
 
-POSITIONALS = {"run": ["x.yaml"], "sim": ["x.yaml"], "plan": ["x.yaml"], "goal": ["1", "1"]}
+POSITIONALS = {
+    "run": ["x.yaml"],
+    "sim": ["x.yaml"],
+    "plan": ["x.yaml"],
+    "goal": ["1", "1"],
+    "sweep": ["x.yaml"],
+    "record": ["x.mcap"],
+    "report": ["x.mcap"],
+    "replay": ["x.mcap"],
+}
 
 
 @pytest.mark.parametrize(

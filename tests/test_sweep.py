@@ -349,13 +349,12 @@ def test_no_scenario_files_exit_2(tmp_path: Path, capsys) -> None:
     assert capsys.readouterr().err == f"turnpath-hil sweep: no scenario files (*.yaml, *.yml) in {tmp_path}\n"
 
 
-def test_seeds_for_process_runs_need_a_seedable_run(capsys) -> None:
-    from turnpath_hil.nodes.launcher import RunConfig
+def test_process_runs_pass_the_seed_to_the_simulator() -> None:
+    from turnpath_hil.nodes.launcher import RunConfig, _child_argv
+    from turnpath_hil.scenario import load_scenario
 
-    if "seed" in {f.name for f in dataclasses.fields(RunConfig)}:
-        pytest.skip("RunConfig has a seed: process runs take --seeds")
-    assert main(["sweep", "x.yaml", "--seeds", "0,3"]) == 2
-    assert capsys.readouterr().err == (
-        "turnpath-hil sweep: --seeds 0,3: process runs cannot seed the simulator yet"
-        " (RunConfig has no seed field); use --in-process, or seed 0\n"
-    )
+    sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper" / "fig9a.yaml")
+    from turnpath_hil.bus import Keys
+
+    argv = _child_argv("sim", RunConfig(seed=3), sc, "tcp/127.0.0.1:0", Keys("p"))
+    assert argv[argv.index("--seed") + 1] == "3"

@@ -19,7 +19,6 @@ import argparse
 import concurrent.futures as cf
 import contextlib
 import ctypes
-import dataclasses
 import json
 import multiprocessing
 import os
@@ -56,12 +55,6 @@ PROG = "turnpath-hil sweep"
 # ---- one run (module level: a worker process or a Dask worker imports and calls it) ----------------
 
 
-def _run_config_fields() -> set[str]:
-    from turnpath_hil.nodes.launcher import RunConfig
-
-    return {f.name for f in dataclasses.fields(RunConfig)}
-
-
 def run_task(
     task: Task,
     stop: threading.Event | None = None,
@@ -83,8 +76,7 @@ def run_task(
         else:
             from turnpath_hil.nodes.launcher import RunConfig, run_closed_loop
 
-            seeded = {"seed": task.seed} if "seed" in _run_config_fields() else {}
-            cfg = RunConfig(controller=task.controller, **seeded)
+            cfg = RunConfig(controller=task.controller, seed=task.seed)
             summary, _ = run_closed_loop(sc, cfg, stop, on_ready)
     except (TurnpathError, ValueError, OSError) as exc:
         wall = time.monotonic() - t0
@@ -280,11 +272,6 @@ def _check_flags(args: argparse.Namespace) -> str | None:
             return "--controller external: runs here, not with --dask"
         if args.jobs != 1:
             return f"--controller external: one run at a time, got --jobs {args.jobs}"
-    if not args.in_process and any(s != 0 for s in args.seeds) and "seed" not in _run_config_fields():
-        return (
-            f"--seeds {','.join(map(str, args.seeds))}: process runs cannot seed the simulator yet"
-            " (RunConfig has no seed field); use --in-process, or seed 0"
-        )
     if args.junit is not None:
         parent = args.junit.parent if str(args.junit.parent) else Path(".")
         if args.junit.is_dir():

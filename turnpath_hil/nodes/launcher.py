@@ -44,7 +44,7 @@ from typing import Any, Literal
 import numpy as np
 import zenoh
 
-from turnpath_hil.argtypes import finite_float, port_number, positive_float
+from turnpath_hil.argtypes import finite_float, non_negative_int, port_number, positive_float
 from turnpath_hil.bus import BusConfig, Keys, RejectCounter, decode, encode, open_session
 from turnpath_hil.bus.convert import segments_of
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
@@ -122,6 +122,7 @@ class RunConfig:
     view_port: int | None = None  # serve the run live over the Foxglove WebSocket protocol on 127.0.0.1
     child_log_level: str = "WARNING"
     progress: bool = False  # a progress line on stderr
+    seed: int = 0  # the simulator's encoder-noise seed (turnpath-hil sim --seed)
 
     def __post_init__(self) -> None:
         for name in ("speed_m_s", "wall_timeout_s", "start_timeout_s", "path_grace_s", "tick_deadline_s"):
@@ -130,6 +131,8 @@ class RunConfig:
                 raise ValueError(f"RunConfig.{name} must be a positive finite number, got {value!r}")
         if self.timeout_s is not None and not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
             raise ValueError(f"RunConfig.timeout_s must be positive and finite, got {self.timeout_s!r}")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
+            raise ValueError(f"RunConfig.seed must be an integer in 0..2**63-1, got {self.seed!r}")
         if self.view_port is not None and not 1 <= self.view_port <= 65535:
             raise ValueError(f"RunConfig.view_port must be in 1..65535, got {self.view_port!r}")
         if self.port is not None and not 1 <= self.port <= 65535:
@@ -338,7 +341,7 @@ def _child_argv(role: str, cfg: RunConfig, sc: Scenario, endpoint: str, keys: Ke
     if role == "sim":
         argv = [*base, str(sc.source), "--listen", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
         argv += ["--mode", "realtime" if cfg.realtime else "lockstep", "--start-paused"]
-        argv += ["--tick-deadline", repr(cfg.tick_deadline_s)]
+        argv += ["--tick-deadline", repr(cfg.tick_deadline_s), "--seed", str(cfg.seed)]
         return [*argv, "--gui"] if cfg.gui else argv
     if role == "controller":
         argv = [*base, *bus, "--speed", repr(cfg.speed_m_s)]
@@ -1003,6 +1006,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument("--prefix", default=None, help="key prefix (default: a fresh turnpath-<8 hex> per run)")
     p.add_argument("--robot", default=d["robot"], help="robot namespace")
+    p.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=d["seed"],
+        help="the simulator's encoder-noise seed (default 0)",
+    )
     p.add_argument("--log-dir", type=Path, default=None, help="write each child's log to DIR/<role>.log")
     p.add_argument(
         "--record",
@@ -1050,6 +1059,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         external_controllers=tuple(args.external_controller),
         log_dir=args.log_dir,
         record=args.record,
+        seed=args.seed,
         view_port=args.view,
         child_log_level=args.child_log_level,
         progress=not args.quiet and not args.json and sys.stderr.isatty(),
