@@ -1,0 +1,119 @@
+"""Planar poses as ROS wants them: stamps, quaternions, ``map -> odom``, paths as pose lists.
+
+Frames (REP-105): ``map`` is our world frame, ``odom`` the frame the wheel odometry integrates in
+(it starts at the start pose, so ``map -> odom`` is the identity plus the drift), ``base_link`` the
+robot (wheel-axle midpoint, x forward). The simulator knows the truth, so ``map -> odom`` is
+computed exactly as ``T_map_base(ground truth) · T_odom_base(odometry)⁻¹``, the correction a
+localiser such as AMCL would publish.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from turnpath_hil.bus.convert import segments_of
+from turnpath_hil.bus.messages import PathMessage
+
+__all__ = ["Frames", "Pose2", "Transform", "map_to_odom", "path_poses", "quaternion_of_yaw", "stamp_of"]
+
+
+@dataclass(frozen=True)
+class Pose2:
+    """A planar rigid transform: where a child frame sits in its parent."""
+
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad]
+
+    def compose(self, other: Pose2) -> Pose2:
+        """``self · other``: ``other`` expressed in the parent frame of ``self``.
+
+        >>> Pose2(1.0, 0.0, math.pi / 2).compose(Pose2(1.0, 0.0, 0.0))
+        Pose2(x=1.0, y=1.0, yaw=1.5707963267948966)
+        """
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return Pose2(
+            self.x + c * other.x - s * other.y,
+            self.y + s * other.x + c * other.y,
+            _wrap(self.yaw + other.yaw),
+        )
+
+    def inverse(self) -> Pose2:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return Pose2(-c * self.x - s * self.y, s * self.x - c * self.y, _wrap(-self.yaw))
+
+
+@dataclass(frozen=True)
+class Frames:
+    """The frame ids (REP-105) written into headers and transforms."""
+
+    map: str = "map"
+    odom: str = "odom"
+    base: str = "base_link"
+    scan: str = "base_link"  # our lidar sits on the base, facing along x
+
+
+@dataclass(frozen=True)
+class Transform:
+    """One ``geometry_msgs/TransformStamped``: ``child`` sits at ``pose`` in ``parent``."""
+
+    parent: str
+    child: str
+    pose: Pose2
+    t: float  # [s] sim time
+
+
+def _wrap(a: float) -> float:
+    """To [-π, π)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def map_to_odom(truth: Pose2, odom: Pose2) -> Pose2:
+    """The ``map -> odom`` transform that makes ``map -> odom -> base_link`` equal the truth.
+
+    >>> p = map_to_odom(Pose2(1.0, 2.0, 0.5), Pose2(1.0, 2.0, 0.5))
+    >>> round(p.x, 12) + 0.0, round(p.y, 12) + 0.0, p.yaw
+    (0.0, 0.0, 0.0)
+    """
+    return truth.compose(odom.inverse())
+
+
+def quaternion_of_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``yaw`` about +z.
+
+    >>> quaternion_of_yaw(0.0)
+    (0.0, 0.0, 0.0, 1.0)
+    """
+    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+def stamp_of(t: float) -> tuple[int, int]:
+    """Sim time [s] as ``builtin_interfaces/Time`` (sec, nanosec), nanosec in [0, 1e9).
+
+    >>> stamp_of(0.84), stamp_of(-0.0), stamp_of(1.9999999999)
+    ((0, 840000000), (0, 0), (2, 0))
+    """
+    total_ns = round(t * 1e9)
+    return total_ns // 1_000_000_000, total_ns % 1_000_000_000
+
+
+def path_poses(msg: PathMessage, step_m: float = 0.05) -> tuple[Pose2, ...]:
+    """The planned path as poses about every ``step_m`` (both ends included), heading along it.
+
+    Empty for a ``no_path`` answer (nav_msgs/Path with no poses says "no plan").
+    """
+    if step_m <= 0:
+        raise ValueError(f"step_m must be > 0, got {step_m}")
+    segments = segments_of(msg)
+    if msg.status != "ok" or not segments:
+        return ()
+    first = segments[0]
+    out = [Pose2(*first.start_point, first.heading_at(0.0))]
+    for seg in segments:
+        n = max(1, math.ceil(seg.length / step_m))
+        for k in range(1, n + 1):
+            s = seg.length * k / n
+            x, y = seg.point_at(s)
+            out.append(Pose2(x, y, _wrap(seg.heading_at(s))))
+    return tuple(out)
