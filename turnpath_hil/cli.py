@@ -29,6 +29,7 @@ COMMANDS = {
     "planner": "turnpath_hil.nodes.planner_node",
     "controller": "turnpath_hil.nodes.controller_node",
     "goal": "turnpath_hil.commands.goal",
+    "ros2": "turnpath_hil.nodes.ros2_bridge",
 }
 
 

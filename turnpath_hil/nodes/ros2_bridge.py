@@ -1,0 +1,370 @@
+"""The ROS 2 bridge process (``turnpath-hil ros2``): our bus on one side, rmw_zenoh on the other.
+
+Thin shell around :mod:`turnpath_hil.ros2`: two Zenoh sessions (our bus, and a client session to
+the ROS router, ``rmw_zenohd`` on ``tcp/127.0.0.1:7447`` by default), callbacks that only enqueue
+raw bytes on one inbox, and a loop that turns each item into CDR puts (with rmw_zenoh's
+attachment) or into the lockstep answer. Topics, timing and what was verified: ``docs/ros2.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import queue
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+import zenoh.ext
+
+from turnpath_hil.argtypes import non_negative_float, positive_float
+from turnpath_hil.bus import (
+    DEFAULT_ENDPOINT,
+    BusConfig,
+    RejectCounter,
+    add_bus_arguments,
+    bus_config_from_args,
+    encode,
+    keys_from_args,
+    open_session,
+)
+from turnpath_hil.bus.convert import world_of
+from turnpath_hil.bus.keys import Keys
+from turnpath_hil.bus.messages import Clock, GroundTruth, LaserScan, Odometry, PathMessage, WorldMessage
+from turnpath_hil.errors import Interrupted, NodeError
+from turnpath_hil.nodes.common import declare_publisher, install_stop_signals
+from turnpath_hil.ros2.attachment import Attachment, gid_of_token
+from turnpath_hil.ros2.bridge import BridgeConfig, CommandSlot, Endpoint, Pacer, endpoints
+from turnpath_hil.ros2.frames import Frames, Pose2, Transform, map_to_odom, path_poses
+from turnpath_hil.ros2.graph import NodeInfo
+from turnpath_hil.ros2.grid import rasterise
+from turnpath_hil.ros2.hashes import DISTROS
+
+__all__ = ["Ros2Bridge", "add_parser", "config_from_args", "run_ros2"]
+
+log = logging.getLogger(__name__)
+WORLD_RETRY_S = 2.0  # [s] wall, between asks of the world service until it answers
+
+
+class _RosPublisher:
+    """One ROS 2 publisher: its Zenoh publisher, its token and GID, and its sequence numbers."""
+
+    def __init__(self, session: zenoh.Session, node: NodeInfo, ep: Endpoint) -> None:
+        token = node.endpoint_token(ep.kind, ep.entity_id, ep.topic, ep.ros_type, ep.type_hash, ep.qos)
+        self.gid = gid_of_token(token)
+        self.seq = 0
+        if ep.qos.durability == "transient_local":
+            # As rmw_zenoh's TRANSIENT_LOCAL publisher: an advanced publisher with a cache of
+            # `depth` samples that late joiners' advanced subscribers query, detectable, with
+            # sporadic heartbeats for miss detection (500 ms, rmw_publisher_data.cpp).
+            self._pub: Any = zenoh.ext.declare_advanced_publisher(
+                session,
+                ep.key,
+                cache=zenoh.ext.CacheConfig(max_samples=ep.qos.depth),
+                publisher_detection=True,
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(sporadic_heartbeat=0.5),
+            )
+        else:
+            self._pub = session.declare_publisher(ep.key, reliability=zenoh.Reliability.RELIABLE)
+        self.token = session.liveliness().declare_token(token)
+
+    def put(self, payload: bytes) -> None:
+        self.seq += 1
+        self._pub.put(payload, attachment=Attachment(self.seq, time.time_ns(), self.gid).encode())
+
+    def close(self) -> None:
+        self.token.undeclare()
+        self._pub.undeclare()
+
+
+class Ros2Bridge:
+    """Owns both sides' declarations; :meth:`spin` runs until ``stop`` is set."""
+
+    def __init__(
+        self, bus: zenoh.Session, ros: zenoh.Session, keys: Keys, config: BridgeConfig, codec: Any
+    ) -> None:
+        self.bus, self.ros, self.keys, self.config, self.codec = bus, ros, keys, config, codec
+        self.frames: Frames = config.frames
+        self.rejects = RejectCounter("ros2 bridge")
+        self.inbox: queue.SimpleQueue[tuple[str, bytes, bytes | None]] = queue.SimpleQueue()
+        self.node = NodeInfo(config.domain_id, str(ros.zid()), config.node_name, config.namespace)
+        self._node_token = ros.liveliness().declare_token(self.node.node_token())
+        eps = endpoints(config)
+        self.pubs = {ep.role: _RosPublisher(ros, self.node, ep) for ep in eps if ep.kind == "MP"}
+        self._subs: list[Any] = []
+        self._sub_tokens: list[Any] = []
+        for ep in eps:
+            if ep.kind == "MS":
+                self._subs.append(ros.declare_subscriber(ep.any_hash_key, self._enqueue(ep.role, ep.key)))
+                token = self.node.endpoint_token(
+                    "MS", ep.entity_id, ep.topic, ep.ros_type, ep.type_hash, ep.qos
+                )
+                self._sub_tokens.append(ros.liveliness().declare_token(token))
+        for role, key in (
+            ("odom", keys.odom),
+            ("ground_truth", keys.ground_truth),
+            ("clock", keys.clock),
+            ("scan", keys.scan),
+            ("path", keys.path),
+        ):
+            self._subs.append(bus.declare_subscriber(key, self._enqueue(role, key)))
+        self._cmd = declare_publisher(bus, keys.cmd_twist, express=True)
+        self.decoders: dict[str, Callable[[bytes], Any]] = {
+            "odom": self.rejects.decoder(Odometry, keys.odom),
+            "ground_truth": self.rejects.decoder(GroundTruth, keys.ground_truth),
+            "clock": self.rejects.decoder(Clock, keys.clock),
+            "scan": self.rejects.decoder(LaserScan, keys.scan),
+            "path": self.rejects.decoder(PathMessage, keys.path),
+            "world": self.rejects.decoder(WorldMessage, keys.sim_service("world")),
+        }
+        self.slot = CommandSlot(config.cmd_vel_timeout_s)
+        self.pacer = Pacer(config.rtf)
+        self.odom: Odometry | None = None
+        self.pending: tuple[int, float, float] | None = None  # (tick, t, wall time due)
+        self.has_map = False
+        self.answered = 0
+        self._ask_world_at = 0.0
+        # Last: the controller token says "ticks are answered from here on" (run starts the clock on it).
+        bus.get(keys.path, self._enqueue_reply("path"), timeout=1.0)
+        self._alive = bus.liveliness().declare_token(keys.alive_controller)
+
+    # ---- callbacks: enqueue only ---------------------------------------------------------------
+
+    def _enqueue(self, role: str, key: str) -> Callable[[zenoh.Sample], None]:
+        def on_sample(sample: zenoh.Sample) -> None:
+            att = sample.attachment
+            self.inbox.put((role, sample.payload.to_bytes(), None if att is None else att.to_bytes()))
+
+        return on_sample
+
+    def _enqueue_reply(self, role: str) -> Callable[[zenoh.Reply], None]:
+        def on_reply(reply: zenoh.Reply) -> None:
+            if reply.ok is not None:
+                self.inbox.put((role, reply.ok.payload.to_bytes(), None))
+
+        return on_reply
+
+    # ---- the loop ------------------------------------------------------------------------------
+
+    def spin(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            now = time.monotonic()
+            if not self.has_map and now >= self._ask_world_at:
+                self._ask_world_at = now + WORLD_RETRY_S
+                self.bus.get(self.keys.sim_service("world"), self._enqueue_reply("world"), timeout=1.0)
+            if self.pending is not None and now >= self.pending[2]:
+                self._answer()
+                continue
+            wait = 0.05 if self.pending is None else min(0.05, self.pending[2] - now)
+            try:
+                role, payload, att = self.inbox.get(timeout=max(wait, 0.0))
+            except queue.Empty:
+                continue
+            self.handle(role, payload, att)
+
+    def _answer(self) -> None:
+        assert self.pending is not None
+        tick, t, _ = self.pending
+        self.pending = None
+        self._cmd(encode(self.slot.answer(tick, t)))
+        self.answered += 1
+
+    def handle(self, role: str, payload: bytes, att: bytes | None) -> None:
+        """One inbox item: a bus message to publish on ROS, or a ``/cmd_vel`` to hold."""
+        if role.startswith("cmd_vel_"):
+            self._take_cmd_vel(role, payload, att)
+            return
+        msg = self.decoders[role](payload)
+        if msg is None:
+            return
+        if role == "odom":
+            if self.pending is not None:
+                self._answer()  # a newer tick came before this one was due (realtime sim): answer now
+            self.odom = msg
+            self.pubs["odom"].put(self.codec.encode_odometry(msg, self.frames))
+            base = Transform(self.frames.odom, self.frames.base, Pose2(msg.x, msg.y, msg.yaw), msg.t)
+            self.pubs["tf"].put(self.codec.encode_tf([base]))
+            self.pending = (msg.tick, msg.t, self.pacer.due(msg.t, time.monotonic()))
+        elif role == "ground_truth":
+            if self.odom is not None and self.odom.tick == msg.tick:
+                fix = map_to_odom(
+                    Pose2(msg.x, msg.y, msg.yaw), Pose2(self.odom.x, self.odom.y, self.odom.yaw)
+                )
+                self.pubs["tf"].put(
+                    self.codec.encode_tf([Transform(self.frames.map, self.frames.odom, fix, msg.t)])
+                )
+        elif role == "clock":
+            self.pubs["clock"].put(self.codec.encode_clock(msg.t))
+        elif role == "scan":
+            self.pubs["scan"].put(self.codec.encode_scan(msg, self.frames))
+        elif role == "path":
+            t = self.odom.t if self.odom is not None else 0.0
+            self.pubs["plan"].put(
+                self.codec.encode_path(path_poses(msg, self.config.path_step_m), t, self.frames)
+            )
+        elif role == "world" and not self.has_map:
+            try:
+                grid = rasterise(world_of(msg), self.config.map_resolution_m)
+            except ValueError as exc:
+                self.rejects.add(self.keys.sim_service("world"), "bad_value", str(exc))
+                self.has_map = True  # asking again gives the same world
+                return
+            self.pubs["map"].put(self.codec.encode_grid(grid, self.odom.t if self.odom else 0.0, self.frames))
+            self.has_map = True
+            log.info("map: %d x %d cells of %.3f m", grid.width, grid.height, grid.resolution_m)
+
+    def _take_cmd_vel(self, role: str, payload: bytes, att: bytes | None) -> None:
+        key = f"ros:{role}"
+        if att is None:
+            self.rejects.add(key, "no_attachment", "rmw_zenoh drops samples without one; so do we")
+            return
+        try:
+            Attachment.decode(att)
+            decode = self.codec.decode_twist if role == "cmd_vel_twist" else self.codec.decode_twist_stamped
+            v, w = decode(payload)
+        except ValueError as exc:
+            self.rejects.add(key, "bad_value", str(exc))
+            return
+        self.slot.offer(v, w, self.odom.t if self.odom is not None else 0.0)
+
+    def close(self) -> None:
+        self._alive.undeclare()
+        for sub in self._subs:
+            sub.undeclare()
+        for token in self._sub_tokens:
+            token.undeclare()
+        for pub in self.pubs.values():
+            pub.close()
+        self._node_token.undeclare()
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+    p = subparsers.add_parser(
+        "ros2",
+        help="bridge the bus to ROS 2 topics over rmw_zenoh (/odom, /tf, /scan, /map, /cmd_vel, ...)",
+        description=__doc__.splitlines()[0],
+    )
+    add_bus_arguments(p, listen_by_default=False)
+    d = BridgeConfig()
+    g = p.add_argument_group("ROS 2 side (rmw_zenoh)")
+    g.add_argument(
+        "--ros-connect",
+        action="append",
+        metavar="ENDPOINT",
+        default=None,
+        help=f"ROS Zenoh router (rmw_zenohd) to connect to, as a client (repeatable; {DEFAULT_ENDPOINT})",
+    )
+    g.add_argument(
+        "--ros-zenoh-config",
+        type=Path,
+        metavar="FILE",
+        default=None,
+        help="Zenoh JSON5 config of the ROS session",
+    )
+    g.add_argument(
+        "--ros-distro",
+        choices=DISTROS,
+        default=d.distro,
+        help=f"type hashes of this distro (default {d.distro})",
+    )
+    g.add_argument(
+        "--ros-domain", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)"
+    )
+    g.add_argument(
+        "--ros-namespace", default=d.namespace, help="namespace of the node and its topics (default /)"
+    )
+    g.add_argument("--ros-node-name", default=d.node_name, help=f"node name (default {d.node_name})")
+    g.add_argument(
+        "--cmd-vel",
+        choices=("twist", "stamped", "both"),
+        default="both",
+        help="subscribe cmd_vel as geometry_msgs/Twist, TwistStamped or both (default both)",
+    )
+    g.add_argument(
+        "--cmd-vel-timeout",
+        type=positive_float,
+        default=d.cmd_vel_timeout_s,
+        help=f"sim seconds without /cmd_vel after which the robot is stopped (default {d.cmd_vel_timeout_s})",
+    )
+    g.add_argument(
+        "--rtf",
+        type=non_negative_float,
+        default=d.rtf,
+        help="lockstep pacing: sim seconds per wall second (default 1 = real time; 0 = as fast as possible)",
+    )
+    g.add_argument(
+        "--map-resolution", type=positive_float, default=d.map_resolution_m, help="map cell size [m]"
+    )
+    g.add_argument("--map-frame", default=d.frames.map)
+    g.add_argument("--odom-frame", default=d.frames.odom)
+    g.add_argument("--base-frame", default=d.frames.base)
+    p.set_defaults(handler=run_ros2)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> BridgeConfig:
+    """The validated configuration; ``ValueError`` names the flag or variable and the value."""
+    domain = args.ros_domain
+    if domain is None:
+        raw = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        try:
+            domain = int(raw) if raw else 0
+        except ValueError:
+            raise ValueError(f"ROS_DOMAIN_ID must be an integer, got {raw!r}") from None
+    frames = Frames(map=args.map_frame, odom=args.odom_frame, base=args.base_frame, scan=args.base_frame)
+    cmd_vel = ("twist", "stamped") if args.cmd_vel == "both" else (args.cmd_vel,)
+    return BridgeConfig(
+        distro=args.ros_distro,
+        domain_id=domain,
+        namespace=args.ros_namespace,
+        node_name=args.ros_node_name,
+        frames=frames,
+        cmd_vel_types=cmd_vel,
+        cmd_vel_timeout_s=args.cmd_vel_timeout,
+        rtf=args.rtf,
+        map_resolution_m=args.map_resolution,
+    )
+
+
+def run_ros2(args: argparse.Namespace) -> int:
+    try:
+        config = config_from_args(args)
+        keys = keys_from_args(args)
+    except ValueError as exc:
+        print(f"turnpath-hil ros2: {exc}", file=sys.stderr)
+        return 2
+    try:
+        from turnpath_hil.ros2.codec import RosCodec
+    except ModuleNotFoundError as exc:
+        print(
+            f"turnpath-hil ros2: needs the ros2 extra ({exc.name} is missing): "
+            "pip install 'turnpath-hil[ros2]'",
+            file=sys.stderr,
+        )
+        return 2
+    codec = RosCodec(config.distro)
+    ros_cfg = BusConfig(
+        connect=tuple(args.ros_connect or (DEFAULT_ENDPOINT,)), config_file=args.ros_zenoh_config
+    )
+    stop = install_stop_signals()
+    try:
+        with (
+            open_session(bus_config_from_args(args, listen_by_default=False), stop=stop) as bus,
+            open_session(ros_cfg, stop=stop) as ros,
+        ):
+            bridge = Ros2Bridge(bus, ros, keys, config, codec)
+            try:
+                bridge.spin(stop)
+            finally:
+                bridge.close()
+    except Interrupted:
+        return 0
+    except NodeError as exc:
+        print(f"turnpath-hil ros2: {exc}", file=sys.stderr)
+        return 1
+    return 0
