@@ -33,9 +33,17 @@ from turnpath_hil.bus import (
     keys_from_args,
     open_session,
 )
-from turnpath_hil.bus.convert import world_of
+from turnpath_hil.bus.convert import segments_of, world_of
 from turnpath_hil.bus.keys import Keys
-from turnpath_hil.bus.messages import Clock, GroundTruth, LaserScan, Odometry, PathMessage, WorldMessage
+from turnpath_hil.bus.messages import (
+    Clock,
+    GroundTruth,
+    LaserScan,
+    Odometry,
+    PathMessage,
+    TwistCommand,
+    WorldMessage,
+)
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import declare_publisher, install_stop_signals
 from turnpath_hil.ros2.attachment import Attachment, gid_of_token
@@ -171,7 +179,7 @@ class Ros2Bridge:
         assert self.pending is not None
         tick, t, _ = self.pending
         self.pending = None
-        self._cmd(encode(self.slot.answer(tick, t)))
+        self._cmd(encode(TwistCommand(tick, *self.slot.answer(t))))
         self.answered += 1
 
     def handle(self, role: str, payload: bytes, att: bytes | None) -> None:
@@ -205,7 +213,11 @@ class Ros2Bridge:
         elif role == "path":
             t = self.odom.t if self.odom is not None else 0.0
             self.pubs["plan"].put(
-                self.codec.encode_path(path_poses(msg, self.config.path_step_m), t, self.frames)
+                self.codec.encode_path(
+                    path_poses(segments_of(msg) if msg.status == "ok" else (), self.config.path_step_m),
+                    t,
+                    self.frames,
+                )
             )
         elif role == "world" and not self.has_map:
             try:

@@ -30,7 +30,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from turnpath_hil.bus.messages import TwistCommand
 from turnpath_hil.ros2.frames import Frames
 from turnpath_hil.ros2.graph import QoS, check_namespace, fully_qualified_name, topic_key
 from turnpath_hil.ros2.hashes import Distro, type_hash
@@ -133,12 +132,12 @@ class CommandSlot:
     """The latest ``/cmd_vel`` and the sim time it arrived at; answers ticks with it.
 
     >>> slot = CommandSlot(timeout_s=0.5)
-    >>> slot.answer(0, 0.0)
-    TwistCommand(tick=0, v_m_s=0.0, w_rad_s=0.0)
-    >>> slot.offer(0.2, -0.1, t=0.0); slot.answer(1, 0.02)
-    TwistCommand(tick=1, v_m_s=0.2, w_rad_s=-0.1)
-    >>> slot.answer(40, 0.8)  # 0.8 s of sim time without a new /cmd_vel: stop
-    TwistCommand(tick=40, v_m_s=0.0, w_rad_s=0.0)
+    >>> slot.answer(0.0)
+    (0.0, 0.0)
+    >>> slot.offer(0.2, -0.1, t=0.0); slot.answer(0.02)
+    (0.2, -0.1)
+    >>> slot.answer(0.8)  # 0.8 s of sim time without a new /cmd_vel: stop
+    (0.0, 0.0)
     """
 
     timeout_s: float
@@ -149,12 +148,13 @@ class CommandSlot:
     def offer(self, v_m_s: float, w_rad_s: float, t: float) -> None:
         self.v_m_s, self.w_rad_s, self.since_t = v_m_s, w_rad_s, t
 
-    def answer(self, tick: int, t: float) -> TwistCommand:
+    def answer(self, t: float) -> tuple[float, float]:
+        """(v [m/s], ω [rad/s]) for the tick at sim time ``t``."""
         if self.since_t is not None and t < self.since_t:
             self.since_t = t  # the simulation was reset: sim time went back
         if self.since_t is None or t - self.since_t > self.timeout_s:
-            return TwistCommand(tick, 0.0, 0.0)
-        return TwistCommand(tick, self.v_m_s, self.w_rad_s)
+            return 0.0, 0.0
+        return self.v_m_s, self.w_rad_s
 
 
 @dataclass

@@ -15,15 +15,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from turnpath_hil.bus.messages import LaserScan, Odometry
 from turnpath_hil.ros2.frames import Frames, Pose2, Transform, quaternion_of_yaw, stamp_of
 from turnpath_hil.ros2.grid import GridMap
 from turnpath_hil.ros2.hashes import Distro
+
+if TYPE_CHECKING:
+    from turnpath_hil.bus.messages import LaserScan, Odometry
 
 __all__ = ["RosCodec"]
 

@@ -10,10 +10,10 @@ localiser such as AMCL would publish.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-from turnpath_hil.bus.convert import segments_of
-from turnpath_hil.bus.messages import PathMessage
+from turnpath_hil.planner.path import Segment
 
 __all__ = ["Frames", "Pose2", "Transform", "map_to_odom", "path_poses", "quaternion_of_yaw", "stamp_of"]
 
@@ -98,18 +98,21 @@ def stamp_of(t: float) -> tuple[int, int]:
     return total_ns // 1_000_000_000, total_ns % 1_000_000_000
 
 
-def path_poses(msg: PathMessage, step_m: float = 0.05) -> tuple[Pose2, ...]:
-    """The planned path as poses about every ``step_m`` (both ends included), heading along it.
+def path_poses(segments: Sequence[Segment], step_m: float = 0.05) -> tuple[Pose2, ...]:
+    """A planned path as poses about every ``step_m`` (both ends included), heading along it.
 
-    Empty for a ``no_path`` answer (nav_msgs/Path with no poses says "no plan").
+    No segments, no poses (an empty nav_msgs/Path says "no plan").
+
+    >>> from turnpath_hil.planner.path import LineSegment
+    >>> [(p.x, p.y) for p in path_poses([LineSegment((0.0, 0.0), (0.1, 0.0))], 0.05)]
+    [(0.0, 0.0), (0.05, 0.0), (0.1, 0.0)]
     """
     if step_m <= 0:
         raise ValueError(f"step_m must be > 0, got {step_m}")
-    segments = segments_of(msg)
-    if msg.status != "ok" or not segments:
+    if not segments:
         return ()
     first = segments[0]
-    out = [Pose2(*first.start_point, first.heading_at(0.0))]
+    out = [Pose2(*first.start_point, _wrap(first.heading_at(0.0)))]
     for seg in segments:
         n = max(1, math.ceil(seg.length / step_m))
         for k in range(1, n + 1):
