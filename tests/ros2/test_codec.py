@@ -70,11 +70,11 @@ def test_laser_scan(codec: RosCodec) -> None:
 
 def test_path(codec: RosCodec) -> None:
     poses = (Pose2(0.0, 0.0, 0.0), Pose2(1.0, 0.0, 0.0))
-    body = struct.pack("<iI", 3, 0) + cdr_string("map") + struct.pack("<I", 2)  # 16
-    for i, p in enumerate(poses):
-        body += struct.pack("<iI", 3, 0) + cdr_string("map")  # +12
-        body += b"\x00" * (-len(body) % 8) + struct.pack("<7d", p.x, p.y, 0.0, 0.0, 0.0, 0.0, 1.0)
-        assert i < 2
+    body = struct.pack("<iI", 3, 0) + cdr_string("map") + struct.pack("<I", 2)  # 20
+    body += struct.pack("<iI", 3, 0) + cdr_string("map") + b"\x00" * 4  # 40
+    body += struct.pack("<7d", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # 96
+    body += struct.pack("<iI", 3, 0) + cdr_string("map")  # 112
+    body += struct.pack("<7d", 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
     assert codec.encode_path(poses, 3.0, Frames()) == HEAD + body
 
 

@@ -354,7 +354,7 @@ def run_ros2(args: argparse.Namespace) -> int:
         from turnpath_hil.ros2.codec import RosCodec
     except ModuleNotFoundError as exc:
         print(
-            f"turnpath-hil ros2: needs the ros2 extra ({exc.name} is missing): "
+            f"turnpath-hil ros2: needs the ros2 extra ({(exc.name or 'rosbags').split('.')[0]} is missing): "
             "pip install 'turnpath-hil[ros2]'",
             file=sys.stderr,
         )

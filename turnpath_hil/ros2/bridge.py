@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from turnpath_hil.ros2.frames import Frames
-from turnpath_hil.ros2.graph import QoS, check_namespace, fully_qualified_name, topic_key
+from turnpath_hil.ros2.graph import QoS, check_namespace, check_node_name, fully_qualified_name, topic_key
 from turnpath_hil.ros2.hashes import Distro, type_hash
 
 __all__ = ["BridgeConfig", "CommandSlot", "Endpoint", "Pacer", "endpoints"]
@@ -58,6 +58,7 @@ class BridgeConfig:
         if not 0 <= self.domain_id <= 232:  # ROS_DOMAIN_ID's documented range
             raise ValueError(f"domain_id must be 0..232, got {self.domain_id}")
         object.__setattr__(self, "namespace", check_namespace(self.namespace))
+        check_node_name(self.node_name)
         if not self.cmd_vel_types or any(t not in ("twist", "stamped") for t in self.cmd_vel_types):
             raise ValueError(f"cmd_vel_types must be twist and/or stamped, got {self.cmd_vel_types}")
         for name in ("cmd_vel_timeout_s", "map_resolution_m", "path_step_m"):

@@ -25,6 +25,7 @@ __all__ = [
     "NodeInfo",
     "QoS",
     "check_namespace",
+    "check_node_name",
     "dds_type_name",
     "fully_qualified_name",
     "mangle",
@@ -88,6 +89,13 @@ def dds_type_name(ros_type: str) -> str:
     return f"{m.group(1)}::msg::dds_::{m.group(2)}_"
 
 
+def check_node_name(name: str) -> str:
+    """``name`` if it is a valid ROS node name, else ValueError naming it."""
+    if not _IDENT.match(name):
+        raise ValueError(f"node name must be letters, digits and '_', got {name!r}")
+    return name
+
+
 def check_namespace(namespace: str) -> str:
     """``namespace`` in its canonical form (``/`` or ``/a/b``), or ValueError naming it."""
     ns = namespace or "/"
@@ -134,8 +142,7 @@ class NodeInfo:
     enclave: str = "/"
 
     def __post_init__(self) -> None:
-        if not _IDENT.match(self.name):
-            raise ValueError(f"node name must be letters, digits and '_', got {self.name!r}")
+        check_node_name(self.name)
         object.__setattr__(self, "namespace", check_namespace(self.namespace))
 
     def _head(self, entity_id: int, kind: str) -> str:
