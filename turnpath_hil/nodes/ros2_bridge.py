@@ -22,7 +22,7 @@ from typing import Any
 import zenoh
 import zenoh.ext
 
-from turnpath_hil.argtypes import non_negative_float, positive_float
+from turnpath_hil.argtypes import non_negative_float, non_negative_int, positive_float
 from turnpath_hil.bus import (
     DEFAULT_ENDPOINT,
     BusConfig,
@@ -285,7 +285,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help=f"type hashes of this distro (default {d.distro})",
     )
     g.add_argument(
-        "--ros-domain", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)"
+        "--ros-domain",
+        type=non_negative_int,
+        default=None,
+        help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)",
     )
     g.add_argument(
         "--ros-namespace", default=d.namespace, help="namespace of the node and its topics (default /)"
