@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import struct
 
 import pytest
 from hypothesis import given
@@ -120,3 +121,17 @@ def test_pacer_holds_answers_to_the_real_time_factor_or_not_at_all() -> None:
     assert [paced.due(t, wall=50.0) for t in (10.0, 10.02, 11.0)] == [50.0, pytest.approx(50.02), 51.0]
     free = Pacer(rtf=0.0)
     assert [free.due(t, wall=w) for t, w in ((0.0, 5.0), (9.0, 5.1))] == [5.0, 5.1]
+
+
+def test_cmd_vel_samples_need_an_attachment_and_a_valid_twist() -> None:
+    from turnpath_hil.ros2.attachment import Attachment
+    from turnpath_hil.ros2.bridge import accept_cmd_vel
+    from turnpath_hil.ros2.codec import RosCodec
+
+    twist = RosCodec().decode_twist
+    good_att = Attachment(1, 5, bytes(16)).encode()
+    payload = b"\x00\x01\x00\x00" + struct.pack("<6d", 0.2, 0, 0, 0, 0, 0.5)
+    assert accept_cmd_vel(payload, good_att, twist) == (0.2, 0.5)
+    assert accept_cmd_vel(payload, None, twist) == "no_attachment"
+    assert accept_cmd_vel(payload, good_att[:-1], twist) == "bad_attachment"
+    assert accept_cmd_vel(payload[:20], good_att, twist) == "bad_value"

@@ -47,7 +47,7 @@ from turnpath_hil.bus.messages import (
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import declare_publisher, install_stop_signals
 from turnpath_hil.ros2.attachment import Attachment, gid_of_token
-from turnpath_hil.ros2.bridge import BridgeConfig, CommandSlot, Endpoint, Pacer, endpoints
+from turnpath_hil.ros2.bridge import BridgeConfig, CommandSlot, Endpoint, Pacer, accept_cmd_vel, endpoints
 from turnpath_hil.ros2.frames import Frames, Pose2, Transform, map_to_odom, path_poses
 from turnpath_hil.ros2.graph import NodeInfo
 from turnpath_hil.ros2.grid import rasterise
@@ -231,18 +231,12 @@ class Ros2Bridge:
             log.info("map: %d x %d cells of %.3f m", grid.width, grid.height, grid.resolution_m)
 
     def _take_cmd_vel(self, role: str, payload: bytes, att: bytes | None) -> None:
-        key = f"ros:{role}"
-        if att is None:
-            self.rejects.add(key, "no_attachment", "rmw_zenoh drops samples without one; so do we")
+        decode = self.codec.decode_twist if role == "cmd_vel_twist" else self.codec.decode_twist_stamped
+        got = accept_cmd_vel(payload, att, decode)
+        if isinstance(got, str):
+            self.rejects.add(f"ros:{role}", got, "dropped, as rmw_zenoh would")
             return
-        try:
-            Attachment.decode(att)
-            decode = self.codec.decode_twist if role == "cmd_vel_twist" else self.codec.decode_twist_stamped
-            v, w = decode(payload)
-        except ValueError as exc:
-            self.rejects.add(key, "bad_value", str(exc))
-            return
-        self.slot.offer(v, w, self.odom.t if self.odom is not None else 0.0)
+        self.slot.offer(*got, t=self.odom.t if self.odom is not None else 0.0)
 
     def close(self) -> None:
         self._alive.undeclare()

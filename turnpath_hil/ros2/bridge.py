@@ -27,14 +27,16 @@ time (timers, executors) keeps up; ``rtf = 0`` answers at once (as fast as the s
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
+from turnpath_hil.ros2.attachment import Attachment
 from turnpath_hil.ros2.frames import Frames
 from turnpath_hil.ros2.graph import QoS, check_namespace, check_node_name, fully_qualified_name, topic_key
 from turnpath_hil.ros2.hashes import Distro, type_hash
 
-__all__ = ["BridgeConfig", "CommandSlot", "Endpoint", "Pacer", "endpoints"]
+__all__ = ["BridgeConfig", "CommandSlot", "Endpoint", "Pacer", "accept_cmd_vel", "endpoints"]
 
 CmdVelType = Literal["twist", "stamped"]
 
@@ -181,3 +183,24 @@ class Pacer:
             self._t0, self._wall0 = t, wall
         self._last_t = t
         return self._wall0 + (t - self._t0) / self.rtf
+
+
+def accept_cmd_vel(
+    payload: bytes, attachment: bytes | None, decode: Callable[[bytes], tuple[float, float]]
+) -> tuple[float, float] | str:
+    """(v, ω) of one ``/cmd_vel`` sample, or the reason it is dropped: ``no_attachment`` (as
+    rmw_zenoh drops it), ``bad_attachment`` or ``bad_value`` (``decode`` raised ValueError).
+
+    >>> accept_cmd_vel(b"", None, lambda b: (0.0, 0.0))
+    'no_attachment'
+    """
+    if attachment is None:
+        return "no_attachment"
+    try:
+        Attachment.decode(attachment)
+    except ValueError:
+        return "bad_attachment"
+    try:
+        return decode(payload)
+    except ValueError:
+        return "bad_value"
