@@ -34,6 +34,7 @@ COMMANDS = {
     "replay": "turnpath_hil.commands.replay",
     "view": "turnpath_hil.nodes.viewer",
     "sweep": "turnpath_hil.commands.sweep",
+    "ros2": "turnpath_hil.nodes.ros2_bridge",
 }
 
 
