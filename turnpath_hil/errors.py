@@ -6,8 +6,10 @@
     ├── ScenarioError (also ValueError)   a scenario file is unreadable or invalid
     ├── RobotModelError (also ValueError) the URDF lacks what the parts need
     ├── MessageError (also ValueError)    a payload on the bus failed strict decoding
+    ├── RecordingError (also ValueError)  a file is not a complete turnpath-hil recording
     └── NodeError                         a process could not start or talk to its peers
-        └── Interrupted                   SIGINT/SIGTERM arrived while a process was starting
+        ├── Interrupted                   SIGINT/SIGTERM arrived while a process was starting
+        └── ServiceError                  a service (a Zenoh query) answered with an error reply
 
 Every message names where the problem is (file, field path, value) so a user can fix it
 without reading a traceback.
@@ -15,7 +17,16 @@ without reading a traceback.
 
 from __future__ import annotations
 
-__all__ = ["Interrupted", "MessageError", "NodeError", "RobotModelError", "ScenarioError", "TurnpathError"]
+__all__ = [
+    "Interrupted",
+    "MessageError",
+    "NodeError",
+    "RecordingError",
+    "RobotModelError",
+    "ScenarioError",
+    "ServiceError",
+    "TurnpathError",
+]
 
 
 class TurnpathError(Exception):
@@ -39,9 +50,22 @@ class MessageError(TurnpathError, ValueError):
         self.detail = detail
 
 
+class RecordingError(TurnpathError, ValueError):
+    """A file is not a complete turnpath-hil recording: ``FILE: what is wrong``."""
+
+
 class NodeError(TurnpathError):
     """A node (simulator, planner, controller) could not start or reach its peers."""
 
 
 class Interrupted(NodeError):
     """A stop signal arrived while the process was still starting (e.g. connecting)."""
+
+
+class ServiceError(NodeError):
+    """A service answered with an error reply: ``key`` asked, ``text`` the server's words."""
+
+    def __init__(self, key: str, text: str) -> None:
+        super().__init__(f"{key}: {text}")
+        self.key = key
+        self.text = text

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["PlanarPose", "integrate_wheel_deltas", "twist_to_wheels", "wheels_to_twist", "wrap_angle"]
+__all__ = ["PlanarPose", "integrate_wheel_deltas", "twist_to_wheels", "wheels_to_twist", "wrap_to_pi"]
 
 
 @dataclass(frozen=True)
@@ -25,10 +25,10 @@ class PlanarPose:
     yaw: float  # [rad], in [-pi, pi)
 
 
-def wrap_angle(angle: float) -> float:
+def wrap_to_pi(angle: float) -> float:
     """Wrap ``angle`` to [-pi, pi).
 
-    >>> round(wrap_angle(3 * math.pi / 2), 6)
+    >>> round(wrap_to_pi(3 * math.pi / 2), 6)
     -1.570796
     """
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
@@ -80,4 +80,4 @@ def integrate_wheel_deltas(
         radius = ds / dtheta
         dx = radius * (math.sin(pose.yaw + dtheta) - math.sin(pose.yaw))
         dy = -radius * (math.cos(pose.yaw + dtheta) - math.cos(pose.yaw))
-    return PlanarPose(pose.x + dx, pose.y + dy, wrap_angle(pose.yaw + dtheta))
+    return PlanarPose(pose.x + dx, pose.y + dy, wrap_to_pi(pose.yaw + dtheta))

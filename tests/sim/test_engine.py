@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from turnpath_hil.kinematics import PlanarPose, twist_to_wheels, wheels_to_twist, wrap_angle
+from turnpath_hil.kinematics import PlanarPose, twist_to_wheels, wheels_to_twist, wrap_to_pi
 from turnpath_hil.robot_model import load_robot_model
 from turnpath_hil.sim.engine import OtherRobot, SimEngine, steps_for_tick
 from turnpath_hil.sim.lidar import LidarConfig
@@ -43,7 +43,7 @@ def test_drive_straight_one_metre_odometry_matches_ground_truth() -> None:
         # Quantised encoders (4096 ticks/rev) and tyre slip: within 1 % of the distance.
         assert truth.x == pytest.approx(odo.x, abs=0.01)
         assert abs(truth.y) < 0.005 and abs(odo.y) < 0.005
-        assert abs(wrap_angle(truth.yaw - odo.yaw)) < 0.01
+        assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.01
         assert abs(truth.forward_speed_m_s) < 1e-3  # stopped
 
 
@@ -54,13 +54,13 @@ def test_spin_360_degrees_in_place() -> None:
         while turned < 2.0 * math.pi:
             sim.step_tick()
             yaw = sim.odometry().yaw
-            turned += wrap_angle(yaw - prev)
+            turned += wrap_to_pi(yaw - prev)
             prev = yaw
             assert sim.tick < 500
         sim.apply_wheel_command(0.0, 0.0)
         run_ticks(sim, 25)
         odo, truth = sim.odometry(), sim.ground_truth()
-        assert abs(wrap_angle(truth.yaw - odo.yaw)) < 0.02  # 0.3 % of a turn
+        assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.02  # 0.3 % of a turn
         assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.005  # turned on the spot
         assert math.hypot(odo.x - 0.5, odo.y + 0.5) < 0.005
 
@@ -83,9 +83,9 @@ def test_steady_twist_matches_eq_8_to_12(left: float, right: float, rel: float) 
             step = math.hypot(now.x - prev.x, now.y - prev.y)
             heading = math.cos(math.atan2(now.y - prev.y, now.x - prev.x) - prev.yaw) if step > 0 else 1.0
             path += math.copysign(step, heading)
-            turned += wrap_angle(now.yaw - prev.yaw)
+            turned += wrap_to_pi(now.yaw - prev.yaw)
             odo_path += math.hypot(odo.x - prev_odo.x, odo.y - prev_odo.y) * (1 if v >= 0 else -1)
-            odo_turned += wrap_angle(odo.yaw - prev_odo.yaw)
+            odo_turned += wrap_to_pi(odo.yaw - prev_odo.yaw)
             prev, prev_odo = now, odo
         duration = 50 * sim.control_dt_s
         # Ground truth over 1 s: eq. 8 (v) and eq. 12 (θ̇) within the scrub, plus a small floor.

@@ -11,15 +11,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from turnpath_hil.kinematics import wrap_to_pi
 from turnpath_hil.planner.path import ArcSegment, LineSegment
 
 __all__ = ["PathTrack", "Projection", "project"]
 
 Segment = LineSegment | ArcSegment
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -84,7 +81,7 @@ def _project_line(seg: LineSegment, x: float, y: float) -> tuple[float, float, f
 def _project_arc(seg: ArcSegment, x: float, y: float) -> tuple[float, float, float, float, float]:
     cx, cy = seg.center
     direction = 1.0 if seg.sweep >= 0 else -1.0
-    rel = _wrap(math.atan2(y - cy, x - cx) - seg.start_angle)  # angle from the arc start, signed
+    rel = wrap_to_pi(math.atan2(y - cy, x - cx) - seg.start_angle)  # angle from the arc start, signed
     along = rel * direction  # positive in the direction of travel
     span = abs(seg.sweep)
     if along < 0.0 and along < -(2 * math.pi - span) / 2:

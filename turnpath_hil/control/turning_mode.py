@@ -20,17 +20,13 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 from turnpath_hil.control.tracking import PathTrack, project
-from turnpath_hil.kinematics import twist_to_wheels
+from turnpath_hil.kinematics import twist_to_wheels, wrap_to_pi
 from turnpath_hil.planner.path import ArcSegment
 from turnpath_hil.robot_model import RobotModel
 
 __all__ = ["ControlOutput", "ControlParams", "ControllerState", "Mode", "control_step"]
 
 Mode = Literal["idle", "align", "line", "arc", "done"]
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -182,7 +178,7 @@ def control_step(
     gx, gy = track.goal
     dist_goal = math.hypot(gx - x, gy - y)
     remaining = max(track.length - p.s, 0.0)
-    heading_error = _wrap(yaw - p.heading)
+    heading_error = wrap_to_pi(yaw - p.heading)
     state = replace(state, segment_index=p.index)
 
     if remaining <= 1e-4 or (dist_goal <= params.goal_tolerance_m and remaining <= params.goal_tolerance_m):

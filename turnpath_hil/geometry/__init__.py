@@ -13,7 +13,7 @@ from turnpath_hil.geometry.obstacles import (
     merge_polygons,
     raw_obstacle_geometry,
 )
-from turnpath_hil.geometry.tangents import ccw_delta, directed_tangents, wrap_angle
+from turnpath_hil.geometry.tangents import ccw_delta, directed_tangents, wrap_to_2pi
 
 __all__ = [
     "ClearanceField",
@@ -27,5 +27,5 @@ __all__ = [
     "merge_polygons",
     "point_segment_distance",
     "raw_obstacle_geometry",
-    "wrap_angle",
+    "wrap_to_2pi",
 ]

@@ -13,15 +13,15 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ccw_delta", "directed_tangents", "wrap_angle"]
+__all__ = ["ccw_delta", "directed_tangents", "wrap_to_2pi"]
 
 TWO_PI = 2.0 * math.pi
 
 
-def wrap_angle(angle: ArrayLike) -> NDArray[np.float64]:
+def wrap_to_2pi(angle: ArrayLike) -> NDArray[np.float64]:
     """Angles wrapped into ``[0, 2π)``.
 
-    >>> float(wrap_angle(-math.pi / 2))
+    >>> float(wrap_to_2pi(-math.pi / 2))
     4.71238898038469
     """
     return np.mod(np.asarray(angle, dtype=float), TWO_PI)

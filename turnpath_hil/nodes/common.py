@@ -10,6 +10,8 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 
+from turnpath_hil.errors import ServiceError
+
 __all__ = [
     "LatestSlot",
     "ServiceError",
@@ -157,12 +159,3 @@ def call_service(
             return reply.ok.payload.to_bytes()
         raise ServiceError(key, reply.err.payload.to_bytes().decode("utf-8", "replace"))
     return None
-
-
-class ServiceError(Exception):
-    """A service answered with an error reply."""
-
-    def __init__(self, key: str, text: str) -> None:
-        super().__init__(f"{key}: {text}")
-        self.key = key
-        self.text = text

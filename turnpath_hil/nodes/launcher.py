@@ -63,7 +63,7 @@ from turnpath_hil.bus.messages import (
 from turnpath_hil.bus.session import listening_endpoints
 from turnpath_hil.cli import PARENT_ENV, log_level
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
-from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
+from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher, install_stop_signals
 from turnpath_hil.planner.path import PlannedPath
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.text import printable
@@ -1106,16 +1106,12 @@ def run_run(args: argparse.Namespace) -> int:
         if problem:
             print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
             return 2
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        summary, monitors = run_closed_loop(sc, cfg, stop)
+        with install_stop_signals() as stop:  # SIGINT/SIGTERM end the run; its summary still prints
+            summary, monitors = run_closed_loop(sc, cfg, stop)
     except TurnpathError as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     if cfg.progress:
         sys.stderr.write("\r" + " " * 78 + "\r")
     if args.json:

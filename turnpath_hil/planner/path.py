@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from turnpath_hil.kinematics import wrap_to_pi
+
 __all__ = [
     "NO_PATH_REASONS",
     "ArcSegment",
@@ -110,10 +112,6 @@ class ArcSegment:
 Segment = LineSegment | ArcSegment
 
 
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 @dataclass(frozen=True)
 class PlannedPath:
     """A G1 path from ``start`` to ``goal`` keeping at least ``safety_radius`` from everything."""
@@ -146,7 +144,7 @@ class PlannedPath:
     def heading_at(self, s: float) -> float:
         """Heading [rad] at arc length ``s`` along the path, wrapped to (-π, π]."""
         seg, local = self._locate(max(s, 0.0))
-        return _wrap_pi(seg.heading_at(local))
+        return wrap_to_pi(seg.heading_at(local))
 
     def sample(self, step_m: float) -> NDArray[np.float64]:
         """Points every ``step_m`` along the path, both ends included, shape (N, 2)."""

@@ -23,7 +23,7 @@ from typing import IO, Any
 
 import yaml
 
-from turnpath_hil.errors import TurnpathError
+from turnpath_hil.errors import RecordingError
 from turnpath_hil.record.ros import RosMessage, kind_of
 
 __all__ = [
@@ -40,10 +40,6 @@ FORMAT_VERSION = "1"
 METADATA_NAME = "turnpath_hil"
 RAW_ENCODING = "json"
 _SIM_TIME_LEAVES = ("sim/clock", "ground_truth", "odom")
-
-
-class RecordingError(TurnpathError, ValueError):
-    """A file is not a complete turnpath-hil recording: ``FILE: what is wrong``."""
 
 
 def _qos(latched: bool) -> str:

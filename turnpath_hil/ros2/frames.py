@@ -13,6 +13,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from turnpath_hil.kinematics import wrap_to_pi
 from turnpath_hil.planner.path import Segment
 
 __all__ = ["Frames", "Pose2", "Transform", "map_to_odom", "path_poses", "quaternion_of_yaw", "stamp_of"]
@@ -36,12 +37,12 @@ class Pose2:
         return Pose2(
             self.x + c * other.x - s * other.y,
             self.y + s * other.x + c * other.y,
-            _wrap(self.yaw + other.yaw),
+            wrap_to_pi(self.yaw + other.yaw),
         )
 
     def inverse(self) -> Pose2:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return Pose2(-c * self.x - s * self.y, s * self.x - c * self.y, _wrap(-self.yaw))
+        return Pose2(-c * self.x - s * self.y, s * self.x - c * self.y, wrap_to_pi(-self.yaw))
 
 
 @dataclass(frozen=True)
@@ -62,11 +63,6 @@ class Transform:
     child: str
     pose: Pose2
     t: float  # [s] sim time
-
-
-def _wrap(a: float) -> float:
-    """To [-π, π)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def map_to_odom(truth: Pose2, odom: Pose2) -> Pose2:
@@ -112,11 +108,11 @@ def path_poses(segments: Sequence[Segment], step_m: float = 0.05) -> tuple[Pose2
     if not segments:
         return ()
     first = segments[0]
-    out = [Pose2(*first.start_point, _wrap(first.heading_at(0.0)))]
+    out = [Pose2(*first.start_point, wrap_to_pi(first.heading_at(0.0)))]
     for seg in segments:
         n = max(1, math.ceil(seg.length / step_m))
         for k in range(1, n + 1):
             s = seg.length * k / n
             x, y = seg.point_at(s)
-            out.append(Pose2(x, y, _wrap(seg.heading_at(s))))
+            out.append(Pose2(x, y, wrap_to_pi(seg.heading_at(s))))
     return tuple(out)

@@ -32,7 +32,7 @@ import numpy as np
 import pybullet as p
 
 from turnpath_hil.errors import NodeError
-from turnpath_hil.kinematics import PlanarPose, wrap_angle
+from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
 from turnpath_hil.robot_model import RobotModel, load_robot_model
 from turnpath_hil.sim.lidar import Lidar, LidarConfig, Scan
 from turnpath_hil.sim.robot import (
@@ -117,7 +117,7 @@ def _planar(pose: PoseLike) -> PlanarPose:
     x, y, yaw = float(pose.x), float(pose.y), float(pose.yaw)
     if not all(math.isfinite(v) for v in (x, y, yaw)):
         raise ValueError(f"pose must be finite, got ({x}, {y}, {yaw})")
-    return PlanarPose(x, y, wrap_angle(yaw))
+    return PlanarPose(x, y, wrap_to_pi(yaw))
 
 
 class _Slot:
