@@ -522,7 +522,9 @@ def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_
         run.resume()
         # once the new simulator's odometry has passed through the hub, the goal sent after it
         # reaches the planner after it too: the plan starts where the new simulator has the robot
-        run.wait_for(lambda r: 1 in r.odom, "the new simulator's odometry")
+        # ten ticks: each one waited for the controller's answer through the hub, so the planner
+        # (a subscriber of the same publisher) holds the new simulator's odometry by then too
+        run.wait_for(lambda r: 10 in r.odom, "the new simulator's odometry")
         path = run.send_goal(seq=2)
         # The new simulator has the robot back at the start, 0.5 m or more from where the old one
         # left it; the controller may already be driving its old path for a few ticks (a few cm).
