@@ -115,3 +115,38 @@ def test_segments_in_pieces_agree_with_one_distance_per_segment():
     np.testing.assert_allclose(field.segment_clearance(a, b), np.minimum(exact, walls), atol=1e-12)
     clear = field.segments_clear(a, b, 0.01)
     assert (clear == (np.minimum(exact, walls) >= 0.01 - 1e-9)).all()
+
+
+@pytest.mark.parametrize("seed", range(3), ids=lambda s: f"seed{s}")
+def test_batched_preparation_gives_the_exhaustive_clear_legs(seed):
+    """Many (circle, winding) pairs prepared in one batch (batched bound, window filter, one
+    segment check) keep exactly the clear legs of the exhaustive candidate set, in the same order
+    as one pair at a time."""
+    world, _, _ = _field(200 + seed, 150, 6.0)
+    batched, single = PreparedWorld(world, R), PreparedWorld(world, R)
+    exhaustive = PreparedWorld(world, R, exhaustive=True)
+    rng = np.random.default_rng(seed)
+    pairs = [(int(i), int(o)) for i in rng.choice(len(batched.circles), 40, replace=False) for o in (1, -1)]
+    batched.prepare_out_edges(pairs)
+    for i, o in pairs:
+        a, b, c = batched.out_edges(i, o), single.out_edges(i, o), exhaustive.out_edges(i, o)
+        assert a.target.tolist() == b.target.tolist() and a.target_orient.tolist() == b.target_orient.tolist()
+        np.testing.assert_array_equal(a.length, b.length)
+        assert set(zip(a.target.tolist(), a.target_orient.tolist(), strict=True)) == set(
+            zip(c.target.tolist(), c.target_orient.tolist(), strict=True)
+        )
+
+
+def test_batched_direction_bounds_equal_one_at_a_time():
+    world, _, _ = _field(9, 150, 6.0)
+    pw = PreparedWorld(world, R)
+    dc = pw.circles
+    rng = np.random.default_rng(9)
+    idx = rng.choice(len(dc), 30, replace=False)
+    orients = rng.choice([-1, 1], 30)
+    reach, bounds = pw.blockers.direction_bounds(dc.centers[idx], dc.radii[idx], orients)
+    for k, (i, o) in enumerate(zip(idx.tolist(), orients.tolist(), strict=True)):
+        c = (float(dc.centers[i, 0]), float(dc.centers[i, 1]))
+        r1, _, h1 = pw.blockers.direction_bound(c, float(dc.radii[i]), o)
+        assert r1 == reach[k]
+        np.testing.assert_array_equal(h1, bounds[k])

@@ -27,7 +27,14 @@ from numpy.typing import NDArray
 from turnpath_hil.geometry.clearance import point_segment_distance
 from turnpath_hil.world import Bounds
 
-__all__ = ["BINS", "BlockerIndex", "bin_of", "covers_circle", "tangent_ray_intervals"]
+__all__ = [
+    "BINS",
+    "BlockerIndex",
+    "bin_of",
+    "covers_circle",
+    "covers_circle_grouped",
+    "tangent_ray_intervals",
+]
 
 TWO_PI = 2.0 * math.pi
 #: Blocker radii are shrunk by this much [m], so that a ray called blocked really comes closer
@@ -36,9 +43,15 @@ SHRINK = 1e-7
 
 
 def tangent_ray_intervals(
-    center: tuple[float, float], rho: float, orient: int, q: NDArray[np.float64], s: NDArray[np.float64]
+    center: tuple[float, float] | NDArray[np.float64],
+    rho: float | NDArray[np.float64],
+    orient: int | NDArray[np.int64],
+    q: NDArray[np.float64],
+    s: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Intervals ``[lo, hi]`` of φ whose tangent ray meets the disc (q_k, s_k) in front of its start.
+
+    ``center``, ``rho`` and ``orient`` are one ray family, or one per disc (arrays of length k).
 
     With q - c = d e(β): the ray's line is at signed distance ``d cos(φ - β) - ρ`` from q, and q's
     foot lies at ``λ = o d sin(β - φ)``; both conditions together give one interval per disc.
@@ -47,13 +60,17 @@ def tangent_ray_intervals(
     >>> [round(float(x + math.pi / 2), 4) for x in (lo[0], hi[0])]  # rays within ±30° of +x
     [-0.5236, 0.5236]
     """
-    dv = q - np.asarray(center, dtype=float)[None, :]
+    dv = q - np.asarray(center, dtype=float).reshape(-1, 2)
     d = np.hypot(dv[:, 0], dv[:, 1])
     beta = np.arctan2(dv[:, 1], dv[:, 0])
     safe_d = np.where(d > 0, d, 1.0)
     a_lo = np.arccos(np.clip((rho - s) / safe_d, -1.0, 1.0))
     a_hi = np.arccos(np.clip((rho + s) / safe_d, -1.0, 1.0))
-    lo, hi = (beta - a_lo, beta - a_hi) if orient > 0 else (beta + a_hi, beta + a_lo)
+    if np.ndim(orient) == 0:
+        lo, hi = (beta - a_lo, beta - a_hi) if orient > 0 else (beta + a_hi, beta + a_lo)
+    else:  # one (centre, rho, orient) per disc
+        pos = np.asarray(orient) > 0
+        lo, hi = np.where(pos, beta - a_lo, beta + a_hi), np.where(pos, beta - a_hi, beta + a_lo)
     # A disc centred on c is at distance ρ from every tangent line: it blocks all of them if ρ < s,
     # none otherwise (a corner's own disc, and the copies of that vertex in other polygons).
     centred = d == 0
@@ -115,6 +132,46 @@ def covers_circle(lo: NDArray[np.float64], hi: NDArray[np.float64]) -> bool:
     return bool(lo[0] <= 0.0 and (lo[1:] <= reach[:-1]).all() and reach[-1] >= TWO_PI)
 
 
+def covers_circle_grouped(
+    lo: NDArray[np.float64], hi: NDArray[np.float64], group: NDArray[np.int64], groups: int
+) -> NDArray[np.bool_]:
+    """:func:`covers_circle` for each group of intervals at once (``group[k]`` in ``[0, groups)``).
+
+    Each group is sorted on its own and padded, so every comparison is the one
+    :func:`covers_circle` makes (no offsets added to the angles, no rounding changed).
+
+    >>> covers_circle_grouped(np.array([0.0, 3.0, 0.0, 3.0]), np.array([3.5, 6.5, 2.9, 6.5]),
+    ...                       np.array([0, 0, 1, 1]), 3).tolist()
+    [True, False, False]
+    """
+    out = np.zeros(groups, dtype=bool)
+    width = hi - lo
+    keep = width >= 0
+    lo, width, group = lo[keep], width[keep], group[keep]
+    if len(lo) == 0:
+        return out
+    out[group[width >= TWO_PI]] = True
+    lo = np.mod(lo, TWO_PI)
+    hi = lo + width
+    wrap = hi > TWO_PI
+    lo = np.concatenate([lo, lo[wrap] - TWO_PI])
+    hi = np.concatenate([hi, hi[wrap] - TWO_PI])
+    group = np.concatenate([group, group[wrap]])
+    order = np.lexsort((lo, group))
+    lo, hi, group = lo[order], hi[order], group[order]
+    first = np.searchsorted(group, np.arange(groups))
+    rank = np.arange(len(lo)) - first[group]
+    width_max = int(rank.max()) + 1
+    LO = np.full((groups, width_max), np.inf)
+    HI = np.full((groups, width_max), -np.inf)
+    LO[group, rank] = lo
+    HI[group, rank] = hi
+    reach = np.maximum.accumulate(HI, axis=1)
+    pad = np.isinf(LO[:, 1:])
+    joined = ((LO[:, 1:] <= reach[:, :-1]) | pad).all(axis=1)
+    return out | ((LO[:, 0] <= 0.0) & joined & (reach[:, -1] >= TWO_PI))
+
+
 #: Angular bins of :meth:`BlockerIndex.direction_bound`.
 BINS = 1024
 #: Doubling levels of :meth:`BlockerIndex.direction_bound` served by one tree query.
@@ -142,6 +199,29 @@ def _bin_bound(
         cells = (np.repeat(first, count) + offs) % BINS
         np.minimum.at(h, cells, np.repeat(dist, count))
     return h
+
+
+def _bin_bound_grouped(
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    dist: NDArray[np.float64],
+    group: NDArray[np.int64],
+    groups: int,
+    reach: float,
+) -> NDArray[np.float64]:
+    """:func:`_bin_bound` for each group at once: shape ``(groups, BINS)``, the same cells."""
+    step = TWO_PI / BINS
+    width = hi - lo
+    start = np.mod(lo, TWO_PI)
+    first = np.ceil(start / step).astype(np.int64)
+    last = np.floor((start + np.minimum(width, TWO_PI)) / step).astype(np.int64) - 1
+    count = np.where(width > 0, np.maximum(last - first + 1, 0), 0)
+    h = np.full(groups * BINS, reach)
+    if count.sum():
+        offs = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        cells = (np.repeat(first, count) + offs) % BINS + np.repeat(group * BINS, count)
+        np.minimum.at(h, cells, np.repeat(dist, count))
+    return h.reshape(groups, BINS)
 
 
 def bin_of(phi: NDArray[np.float64]) -> NDArray[np.int64]:
@@ -218,6 +298,66 @@ class BlockerIndex:
             if reach >= 2.0 * self.diagonal:
                 return math.inf, near[within], np.full(BINS, math.inf)
             reach *= 2.0
+
+    def direction_bounds(
+        self, centers: NDArray[np.float64], rhos: NDArray[np.float64], orients: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`direction_bound` for several ray families at once: ``(reach (P,), H (P, BINS))``.
+
+        Every family starts at the same first radius and doubles, so the families still open at one
+        level share that level's reach: one tree query (every LOOKAHEAD levels), one interval
+        computation, one grouped cover test and one grouped bin bound per level for all of them,
+        on the same blockers and with the same comparisons as :meth:`direction_bound`.
+        """
+        centers = np.asarray(centers, dtype=float).reshape(-1, 2)
+        rhos = np.asarray(rhos, dtype=float).reshape(-1)
+        orients = np.asarray(orients, dtype=np.int64).reshape(-1)
+        count = len(rhos)
+        out_reach = np.full(count, math.inf)
+        out_h = np.full((count, BINS), math.inf)
+        active = np.arange(count)
+        is_active = np.ones(count, dtype=bool)
+        reach = self.first_reach
+        queried = -1.0
+        pair, bd, blo, bhi = np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0)
+        while len(active):
+            if self.tree is not None and reach > queried:
+                queried = reach * 2.0 ** (LOOKAHEAD - 1)
+                c = centers[active]
+                qi, bi = self.tree.query(shapely.box(*(c - queried).T, *(c + queried).T))
+                pair = active[qi]
+                q = self.centers[bi]
+                cp = centers[pair]
+                bd = np.hypot(q[:, 0] - cp[:, 0], q[:, 1] - cp[:, 1])
+                keep = bd <= queried
+                pair, bi, bd, cp = pair[keep], bi[keep], bd[keep], cp[keep]
+                blo, bhi = tangent_ray_intervals(
+                    cp, rhos[pair], orients[pair], self.centers[bi], self.radii[bi]
+                )
+            wlo_l, whi_l, wgrp_l = [], [], []
+            for p in active.tolist():
+                c0 = (float(centers[p, 0]), float(centers[p, 1]))
+                wlo, whi = _wall_intervals(c0, float(rhos[p]), int(orients[p]), self.bounds, self.R, reach)
+                wlo_l.append(wlo)
+                whi_l.append(whi)
+                wgrp_l.append(np.full(len(wlo), p, dtype=np.int64))
+            within = (bd <= reach) & is_active[pair]
+            wlo, whi, wgrp = np.concatenate(wlo_l), np.concatenate(whi_l), np.concatenate(wgrp_l)
+            lo, hi = np.concatenate([wlo, blo[within]]), np.concatenate([whi, bhi[within]])
+            grp = np.concatenate([wgrp, pair[within]])
+            cov = covers_circle_grouped(lo, hi, grp, count) & is_active
+            if cov.any():
+                sel = cov[grp]
+                dist = np.concatenate([np.full(len(wlo), reach), bd[within]])
+                h = _bin_bound_grouped(lo[sel], hi[sel], dist[sel], grp[sel], count, reach)
+                out_h[cov] = h[cov]
+                out_reach[cov] = reach
+                is_active &= ~cov
+                active = np.flatnonzero(is_active)
+            if reach >= 2.0 * self.diagonal:
+                break
+            reach *= 2.0
+        return out_reach, out_h
 
     def blocked(
         self, a: NDArray[np.float64], b: NDArray[np.float64], which: NDArray[np.int64]

@@ -176,6 +176,43 @@ class PreparedWorld:
         )
         return np.sort(near), bound, blockers
 
+    def _targets_many(
+        self, pairs: list[tuple[int, int]], bounds: list[NDArray[np.float64]]
+    ) -> list[NDArray[np.int64]]:
+        """:meth:`_targets` for several (circle, winding) pairs: one batched bound
+        (:meth:`BlockerIndex.direction_bounds`) and one circle-tree query for all of them.
+
+        Returns the candidate circles of each pair (sorted) and appends each pair's bin bound to
+        ``bounds``.
+        """
+        n = len(self.circles)
+        if self.exhaustive or n == 0:
+            bounds += [np.full(BINS, math.inf)] * len(pairs)
+            return [np.arange(n)] * len(pairs)
+        idx = np.array([i for i, _ in pairs], dtype=np.int64)
+        centers, rhos = self.circles.centers[idx], self.circles.radii[idx]
+        reach, h = self.blockers.direction_bounds(centers, rhos, np.array([o for _, o in pairs]))
+        finite = np.isfinite(reach)
+        dist = np.where(finite, h.max(axis=1, initial=0.0) + rhos + self._rho_max, 0.0)
+        # A box query and the distances in numpy: the same set as a "dwithin" query, cheaper.
+        cf, df = centers[finite], dist[finite]
+        q, c = self._circle_tree.query(shapely.box(*(cf - df[:, None]).T, *(cf + df[:, None]).T))
+        gap = self.circles.centers[c] - cf[q]
+        inside = np.hypot(gap[:, 0], gap[:, 1]) <= df[q] * (1 + 1e-12) + 1e-12  # a superset
+        q, c = q[inside], c[inside]
+        order = np.lexsort((c, q))
+        q, c = q[order], c[order]
+        cut = np.searchsorted(q, np.arange(int(finite.sum()) + 1))
+        out, k = [], 0
+        for p in range(len(pairs)):
+            bounds.append(h[p])
+            if finite[p]:
+                out.append(c[cut[k] : cut[k + 1]])
+                k += 1
+            else:
+                out.append(np.arange(n))
+        return out
+
     # -- §4.2: free parts of the danger circles ------------------------------------------------
     def free_arcs(self, i: int) -> NDArray[np.float64]:
         arcs = self._free.get(i)
@@ -209,36 +246,62 @@ class PreparedWorld:
         """
         key = (i, orient)
         cached = self._out.get(key)
-        if cached is not None:
-            return cached
+        if cached is None:
+            self.prepare_out_edges([key])
+            cached = self._out[key]
+        return cached
+
+    def prepare_out_edges(self, pairs: list[tuple[int, int]]) -> None:
+        """Build and cache :meth:`out_edges` for several (circle, winding) pairs in one pass.
+
+        The tangents, cone and bound tests of all pairs are one set of flat numpy calls and their
+        surviving legs one :meth:`ClearanceField.segments_clear` call: elementwise the same
+        arithmetic as pair by pair (so the same legs, in the same order), with the per-call
+        overhead paid once per batch instead of once per pair.
+        """
+        todo = [p for p in dict.fromkeys(pairs) if p not in self._out]
+        if not todo:
+            return
         dc = self.circles
-        ci = dc.centers[i]
-        near, bound, _ = self._targets(ci, float(dc.radii[i]), orient)
-        near = near[near != i]
-        m = len(near)
-        j = np.concatenate([near, near])
-        o2 = np.concatenate([np.ones(m, dtype=np.int64), -np.ones(m, dtype=np.int64)])
-        t1, t2, ok = directed_tangents(ci[None, :], orient * dc.radii[i], dc.centers[j], o2 * dc.radii[j])
-        dep = np.arctan2(t1[:, 1] - ci[1], t1[:, 0] - ci[0])
+        bounds: list[NDArray[np.float64]] = []
+        nears = self._targets_many(todo, bounds)
+        if not self.exhaustive:
+            nears = _window_filter(dc, todo, nears, np.stack(bounds))
+        src_l, orient_l, j_l, o2_l = [], [], [], []
+        for (i, orient), near in zip(todo, nears, strict=True):
+            near = near[near != i]
+            m = len(near)
+            src_l.append(np.full(2 * m, i, dtype=np.int64))
+            orient_l.append(np.full(2 * m, orient, dtype=np.int64))
+            j_l += [near, near]
+            o2_l += [np.ones(m, dtype=np.int64), -np.ones(m, dtype=np.int64)]
+        counts = np.array([len(a) for a in src_l], dtype=np.int64)
+        src, orient_all = np.concatenate(src_l), np.concatenate(orient_l)
+        j, o2 = np.concatenate(j_l).astype(np.int64), np.concatenate(o2_l)
+        group = np.repeat(np.arange(len(todo)), counts)
+        ci = dc.centers[src]
+        t1, t2, ok = directed_tangents(ci, orient_all * dc.radii[src], dc.centers[j], o2 * dc.radii[j])
+        dep = np.arctan2(t1[:, 1] - ci[:, 1], t1[:, 0] - ci[:, 0])
         arr = np.arctan2(t2[:, 1] - dc.centers[j, 1], t2[:, 0] - dc.centers[j, 0])
-        ok &= _in_cone(dep, dc.cone_start[i], dc.cone_sweep[i])
+        ok &= _in_cone(dep, dc.cone_start[src], dc.cone_sweep[src])
         ok &= _in_cone(arr, dc.cone_start[j], dc.cone_sweep[j])
         seg = t2 - t1
         length = np.hypot(seg[:, 0], seg[:, 1])
-        ok &= length <= bound[bin_of(dep)] * (1 + 1e-12) + 1e-12
+        ok &= length <= np.stack(bounds)[group, bin_of(dep)] * (1 + 1e-12) + 1e-12
         idx = np.flatnonzero(ok)
         idx = idx[self.field.segments_clear(t1[idx], t2[idx], self.R, TOL)]
-        edges = _OutEdges(
-            target=j[idx],
-            target_orient=o2[idx],
-            depart_angle=dep[idx],
-            arrive_angle=arr[idx],
-            depart_point=t1[idx],
-            arrive_point=t2[idx],
-            length=length[idx],
-        )
-        self._out[key] = edges
-        return edges
+        cut = np.searchsorted(group[idx], np.arange(len(todo) + 1))
+        for g, key in enumerate(todo):
+            sel = idx[cut[g] : cut[g + 1]]
+            self._out[key] = _OutEdges(
+                target=j[sel],
+                target_orient=o2[sel],
+                depart_angle=dep[sel],
+                arrive_angle=arr[sel],
+                depart_point=t1[sel],
+                arrive_point=t2[sel],
+                length=length[sel],
+            )
 
     def point_legs(self, p: NDArray[np.float64], towards: bool) -> tuple[NDArray[np.float64], ...]:
         """Legs between the point ``p`` and the danger circles it may see (both orientations).
@@ -278,6 +341,57 @@ class PreparedWorld:
             obstacles = shapely.unary_union(raw_obstacle_geometry(self.world))
             self._raw_free = box(b.xmin, b.ymin, b.xmax, b.ymax).difference(obstacles)
         return self._raw_free
+
+
+#: Sectors of :func:`_window_filter` (each BINS / SECTORS bins of the visibility bound).
+SECTORS = 128
+
+
+def _window_filter(
+    dc: DangerCircles, pairs: list[tuple[int, int]], nears: list[NDArray[np.int64]], h: NDArray[np.float64]
+) -> list[NDArray[np.int64]]:
+    """Drop the candidate circles that no leg within the bin bounds ``h`` can reach, before any
+    tangent is computed.
+
+    A leg from circle i (winding o) to circle j leaves in direction ψ with ``c_j - c_i = L u(ψ) +
+    Δs n``, ``|Δs| <= ρ_i + ρ_j``, so ψ lies within ``asin((ρ_i + ρ_j) / d)`` of the bearing β of
+    c_j, its tangent angle φ = ψ - o π/2 within the same of β - o π/2, and its length is at least
+    ``sqrt(d² - (ρ_i + ρ_j)²)``. If that exceeds the largest bound of every bin of the window (a
+    range maximum over sectors, widened by 1e-6 rad), the later test ``length <= H[bin(φ)]``
+    fails for both windings of j: the kept legs are exactly the same.
+    """
+    width = BINS // SECTORS
+    sec = h.reshape(len(pairs), SECTORS, width).max(axis=2)
+    # Sparse table of cyclic range maxima: table[l][p, s] = max of sec[p, s : s + 2^l] (cyclic).
+    table = [np.concatenate([sec, sec], axis=1)]
+    while (1 << len(table)) <= SECTORS:
+        prev, step = table[-1], 1 << (len(table) - 1)
+        nxt = prev.copy()
+        nxt[:, :-step] = np.maximum(prev[:, :-step], prev[:, step:])
+        table.append(nxt)
+    counts = np.array([len(n) for n in nears])
+    grp = np.repeat(np.arange(len(pairs)), counts)
+    src = np.array([i for i, _ in pairs], dtype=np.int64)[grp]
+    orient = np.array([o for _, o in pairs], dtype=np.int64)[grp]
+    j = np.concatenate(nears).astype(np.int64)
+    dv = dc.centers[j] - dc.centers[src]
+    d = np.hypot(dv[:, 0], dv[:, 1])
+    rsum = dc.radii[src] + dc.radii[j]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        half = np.arcsin(np.clip(rsum / np.where(d > 0, d, 1.0), 0.0, 1.0)) + 1e-6
+    half = np.where(d > rsum, half, np.pi)
+    centre = np.arctan2(dv[:, 1], dv[:, 0]) - orient * (np.pi / 2)
+    step = 2 * np.pi / SECTORS
+    first = np.floor((centre - half) / step).astype(np.int64)
+    n_sec = np.minimum(np.floor((centre + half) / step).astype(np.int64) - first + 1, SECTORS)
+    first %= SECTORS
+    level = np.floor(np.log2(n_sec)).astype(np.int64)
+    stacked = np.stack(table)  # (levels, pairs, 2 * SECTORS)
+    top = np.maximum(stacked[level, grp, first], stacked[level, grp, first + n_sec - (1 << level)])
+    shortest = np.sqrt(np.maximum(d * d - rsum * rsum, 0.0))
+    keep = shortest <= top * (1 + 1e-9) + 1e-9
+    cut = np.concatenate([[0], np.cumsum(counts)])
+    return [n[keep[cut[k] : cut[k + 1]]] for k, n in enumerate(nears)]
 
 
 #: The last few worlds prepared, by identity first (hashing a world of 10^5 obstacles costs more
@@ -421,6 +535,8 @@ def _search(
                 pending[gkey] = (g_goal, key, functools.partial(_given, goal_node))
                 heapq.heappush(heap, (g_goal, next(tie), gkey))
         # Legs to further turning points.
+        if (i, oi) not in pw._out:
+            _prepare_ahead(pw, heap, closed, (i, oi))
         e = pw.out_edges(i, oi)
         if len(e.target) == 0:
             continue
@@ -449,6 +565,32 @@ def _search(
             pending[nkey] = (gk, key, functools.partial(_edge_node, e, k, key, gk))
             heapq.heappush(heap, (fk, next(tie), nkey))
     return None
+
+
+#: (circle, winding) pairs prepared together when the search reaches an unprepared one.
+BATCH = 16
+
+
+def _prepare_ahead(
+    pw: PreparedWorld, heap: list[tuple[float, int, Key]], closed: set[Key], pair: tuple[int, int]
+) -> None:
+    """Prepare ``pair`` and the unprepared pairs of the next heap entries in one batch.
+
+    The entries are popped and pushed back unchanged (same priority, same tie number), so the
+    search order, and with it the answer, is the same as without the look-ahead; only the
+    preparation of the pairs the search is about to expand is done in one vectorised pass.
+    """
+    wanted = {pair: None}
+    taken = []
+    while heap and len(wanted) < BATCH and len(taken) < 4 * BATCH:
+        item = heapq.heappop(heap)
+        taken.append(item)
+        k = item[2]
+        if k[2] >= 0 and k not in closed and (k[2], k[3]) not in pw._out:
+            wanted[(k[2], k[3])] = None
+    for item in taken:
+        heapq.heappush(heap, item)
+    pw.prepare_out_edges(list(wanted))
 
 
 def _given(node: _Node) -> _Node:
