@@ -488,12 +488,16 @@ def test_after_a_planner_restart_a_new_goal_is_followed(tmp_path: Path) -> None:
         while not any(p.goal_seq == 2 for p in run.rec.paths) and time.monotonic() < deadline:
             run.session.put(run.keys.goal, encode(GoalRequest(*new_goal, seq=2)))
             wait_until(run.rec.cond, lambda: any(p.goal_seq == 2 for p in run.rec.paths), 1.0)
-        new_seq = next(p.seq for p in run.rec.paths if p.goal_seq == 2)
-        # the robot may have reached the old goal by now (lockstep runs fast): fine, it must go on
-        run.wait_for(lambda r: bool(r.contacts) or any(st.mode == "done" and st.path_seq == new_seq
+        # the robot may have reached the old goal by now (lockstep runs fast): fine, it must go on.
+        # The new planner may answer goal 2 more than once (its first world arriving replans it):
+        # the controller follows the highest seq, so "done" on any path of goal 2 counts.
+        def goal2(r: Record) -> set[int]:
+            return {p.seq for p in r.paths if p.goal_seq == 2}
+
+        run.wait_for(lambda r: bool(r.contacts) or any(st.mode == "done" and st.path_seq in goal2(r)
                                                        for st in r.statuses), "the new goal")
         assert not run.rec.contacts
-        done = next(st for st in run.rec.statuses if st.mode == "done" and st.path_seq == new_seq)
+        done = next(st for st in run.rec.statuses if st.mode == "done" and st.path_seq in goal2(run.rec))
         run.distance_to_goal(done.tick)  # waits for that tick's pose
         g = run.rec.truth_msgs[done.tick]
         assert math.dist((g.x, g.y), new_goal) <= 0.03, (g.x, g.y)

@@ -122,6 +122,7 @@ def test_a_ros_style_node_drives_the_robot_through_the_bridge(tmp_path: Path) ->
 
         with open_session(BusConfig(connect=(sim_endpoint,), connect_timeout_s=60.0)) as bus:
             assert wait_for_liveliness(bus, keys.alive_controller, DEADLINE_S)
+            assert wait_for_liveliness(bus, keys.alive_sim, DEADLINE_S)  # its services are declared
             truth: queue.SimpleQueue[GroundTruth] = queue.SimpleQueue()
             decode_truth = RejectCounter("test").decoder(GroundTruth, keys.ground_truth)
             truth_sub = bus.declare_subscriber(
