@@ -13,16 +13,31 @@ lockstep ``run`` of it bit for bit (the same ``truth_sha256``) with our controll
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from turnpath_hil.bus.codec import flat_encoder
+from turnpath_hil.bus.codec import encode, flat_encoder
 from turnpath_hil.bus.convert import path_message, segments_of, world_message, world_of
-from turnpath_hil.bus.messages import ContactEvent, GroundTruth, PathMessage
+from turnpath_hil.bus.keys import DEFAULT_PREFIX, Keys
+from turnpath_hil.bus.messages import (
+    Clock,
+    ContactEvent,
+    ControllerStatus,
+    GroundTruth,
+    LaserScan,
+    Odometry,
+    PathMessage,
+    RobotGoal,
+    RunEnd,
+    RunInfo,
+    WheelCommand,
+)
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
 from turnpath_hil.planner import PlannedPath, plan, prepare
 from turnpath_hil.planner.path import NoPath
@@ -42,6 +57,7 @@ from turnpath_hil.verdict import (
 __all__ = ["ControllerInput", "WheelSpeeds", "simulate"]
 
 _encode_truth = flat_encoder(GroundTruth)
+_encode_odometry = flat_encoder(Odometry)
 PHYSICS_HZ = 240  # the simulator's defaults (turnpath-hil sim --physics-hz/--control-hz)
 CONTROL_HZ = 50
 
@@ -96,6 +112,81 @@ class _OurController:
         return WheelSpeeds(out.left_rad_s, out.right_rad_s)
 
 
+class _Tape:
+    """What ``run --record`` would write, from the messages the parts would have published."""
+
+    SCAN_EVERY = 10  # ticks: the simulator's lidar at 5 Hz with 50 Hz control
+
+    def __init__(
+        self, path: Path, wire: Any, names: list[str], paths: list[PathMessage], info: RunInfo
+    ) -> None:
+        from turnpath_hil.record.mcapfile import RecordingWriter
+        from turnpath_hil.record.pipeline import Pipeline
+
+        self.keys = [Keys(DEFAULT_PREFIX, n) for n in names]
+        base = self.keys[0]
+        self._out = open(path, "wb")  # noqa: SIM115  (closed in close(), on every path of simulate)
+        self._writer = RecordingWriter(
+            self._out, name=path.name, prefix=DEFAULT_PREFIX, endpoint="in-process"
+        )
+        self.pipe = Pipeline(self._writer, DEFAULT_PREFIX, base.sim_service("world"), encode(wire))
+        for k, p in zip(self.keys, paths, strict=True):
+            self.pipe.feed(k.path, encode(p))
+        self.pipe.feed(base.run_info, encode(info))
+        self._base = base
+        self._done_said: set[int] = set()
+
+    def publish_tick(self, engine: Any, names: list[str]) -> None:
+        tick, t = engine.tick, engine.sim_time_s
+        for i, k in enumerate(self.keys):
+            odo, wheels = engine.odometry(i), engine.wheels(i)
+            msg = Odometry(
+                tick,
+                t,
+                odo.x,
+                odo.y,
+                odo.yaw,
+                odo.v,
+                odo.w,
+                wheels.left_speed_rad_s,
+                wheels.right_speed_rad_s,
+            )
+            self.pipe.feed(k.odom, _encode_odometry(msg))
+        for i, k in enumerate(self.keys):
+            g = engine.ground_truth(i)
+            self.pipe.feed(
+                k.ground_truth, _encode_truth(GroundTruth(tick, t, g.x, g.y, g.yaw, g.vx, g.vy, g.wz))
+            )
+        self.pipe.feed(self._base.clock, encode(Clock(tick, t, time.time())))
+        for i, k in enumerate(self.keys):
+            seen: set[object] = set()
+            for c in engine.contacts(i):
+                if c.label not in seen:
+                    seen.add(c.label)
+                    event = ContactEvent(tick, t, c.x, c.y, _other(c.label, names), c.normal_force_n)
+                    self.pipe.feed(k.contacts, encode(event))
+            if tick % self.SCAN_EVERY == 0:
+                sc = engine.scan(i)
+                scan = LaserScan(tick, t, sc.angle_min_rad, sc.angle_increment_rad, sc.range_max_m, sc.ranges)
+                self.pipe.feed(k.scan, encode(scan))
+
+    def command(self, i: int, tick: int, left: float, right: float, done: bool, path_seq: int) -> None:
+        k = self.keys[i]
+        self.pipe.feed(k.cmd_wheels, encode(WheelCommand(tick, left, right)))
+        if done and i not in self._done_said:
+            self._done_said.add(i)
+            status = ControllerStatus(tick, "done", 0, 0.0, 0.0, 0.0, path_seq)
+            self.pipe.feed(k.controller_status, encode(status))
+
+    def close(self) -> None:
+        try:
+            self.pipe.feed(self._base.run_end, encode(RunEnd("", "", (), 0)))
+            self.pipe.finish()
+            self._writer.close({})
+        finally:
+            self._out.close()
+
+
 def _other(label: object, names: list[str]) -> str:
     """A contact's ``other`` as the simulator publishes it: wall, obstacle:<i> or robot:<name>."""
     if label == "wall":
@@ -122,12 +213,15 @@ def simulate(
     speed_m_s: float = 0.25,
     timeout_s: float | None = None,
     seed: int = 0,
+    record: str | os.PathLike[str] | None = None,
 ) -> RunSummary:
     """Plan, drive and judge ``scenario`` in this process; the :class:`RunSummary` of ``run``.
 
     ``controller`` (optional) replaces ours for every robot: a callable taking a
     :class:`ControllerInput` and returning the wheel speeds. ``speed_m_s`` is our controller's
-    cruise speed and the time limit's speed; ``timeout_s`` overrides the time limit; ``seed``
+    cruise speed and the time limit's speed; ``timeout_s`` overrides the time limit; ``record``
+    writes the run as ``run --record`` would (an MCAP file ``turnpath-hil report`` judges again,
+    needs the ``record`` extra); ``seed``
     seeds the encoder noise as ``turnpath-hil sim --seed`` does.
     """
     from turnpath_hil.sim.engine import SimEngine  # pybullet only when simulating
@@ -183,17 +277,34 @@ def simulate(
             )
         )
         steps.append(_OurController(model, speed_m_s, CONTROL_HZ, path) if controller is None else controller)
+    tape = None
+    if record is not None:
+        info = RunInfo(
+            scenario=scenario.name,
+            source=str(scenario.source),
+            expect_outcome=scenario.expect.outcome,
+            goal_tolerance_m=scenario.expect.goal_tolerance_m,
+            max_time_s=scenario.expect.max_time_s,
+            min_clearance_m=scenario.expect.min_clearance_m,
+            max_cross_track_m=scenario.expect.max_cross_track_m,
+            robots=tuple(RobotGoal(n, g, r.limit_s) for n, g, r in zip(names, goals, records, strict=True)),  # type: ignore[arg-type]
+        )
+        tape = _Tape(Path(record), wire, names, paths, info)
     drive_wall = time.monotonic()
-    if any(j.outcome is None for j in judges):
-        with SimEngine(
-            world,
-            starts,
-            models,
-            physics_hz=PHYSICS_HZ,
-            control_hz=CONTROL_HZ,
-            rng=np.random.default_rng(seed),
-        ) as engine:
-            _drive(engine, names, planned, models, judges, records, steps)
+    try:
+        if any(j.outcome is None for j in judges):
+            with SimEngine(
+                world,
+                starts,
+                models,
+                physics_hz=PHYSICS_HZ,
+                control_hz=CONTROL_HZ,
+                rng=np.random.default_rng(seed),
+            ) as engine:
+                _drive(engine, names, planned, models, judges, records, steps, tape, paths)
+    finally:
+        if tape is not None:
+            tape.close()
     for rec, step in zip(records, steps, strict=True):
         rec.controller_done = bool(getattr(step, "done", False))
     end = time.monotonic()
@@ -203,7 +314,12 @@ def simulate(
         scenario.expect,
         scenario.safety_radius,
         records,
-        RunFacts(wall_time_s=end - t_wall, drive_wall_s=end - drive_wall),
+        RunFacts(
+            wall_time_s=end - t_wall,
+            drive_wall_s=end - drive_wall,
+            endpoint="in-process",
+            prefix=DEFAULT_PREFIX,
+        ),
     )
 
 
@@ -215,6 +331,8 @@ def _drive(
     judges: list[RobotJudge],
     records: list[RobotRecord],
     steps: list[Controller],
+    tape: _Tape | None = None,
+    paths: list[PathMessage] | None = None,
 ) -> None:
     """Lockstep: publish tick k, take every robot's command for k, step to k + 1; until every
     robot has its verdict (a sample is judged once the next tick exists, as ``run`` does)."""
@@ -222,6 +340,8 @@ def _drive(
     hard_stop = max(j.limit_s for j in judges) + 60.0  # the judges time out long before this
     while True:
         tick, t = engine.tick, engine.sim_time_s
+        if tape is not None:
+            tape.publish_tick(engine, names)
         for i in range(len(names)):
             truth = engine.ground_truth(i)
             g = GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
@@ -251,4 +371,6 @@ def _drive(
             )
             left, right = _wheels(steps[i](obs))
             engine.apply_wheel_command(left, right, i)
+            if tape is not None and paths is not None:
+                tape.command(i, tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
         engine.step_tick()

@@ -250,3 +250,17 @@ def test_sigterm_finishes_the_file_and_during_connect_ends_at_once(tmp_path: Pat
     clocks = [m for m in rec.raw if m.key == f"{prefix}/sim/clock"]
     assert rec.raw[0].key == f"{prefix}/sim/srv/world" and len(clocks) >= 1
     assert [m.log_ns for m in clocks] == sorted(m.log_ns for m in clocks)
+
+
+def test_simulate_records_what_report_judges_again(tmp_path: Path) -> None:
+    """simulate(record=...) writes the run as run --record would: report gives its own summary."""
+    from dataclasses import asdict
+
+    from turnpath_hil.scenario import load_scenario
+    from turnpath_hil.simulate import simulate
+
+    summary = asdict(simulate(load_scenario(FIG9A), record=tmp_path / "sim.mcap"))
+    rep = report(tmp_path / "sim.mcap")
+    assert rep.returncode == 0, rep.stderr
+    assert without_wall(json.loads(rep.stdout)) == without_wall(json.loads(json.dumps(summary)))
+    assert reader_messages(tmp_path / "sim.mcap", "/robot/odom")  # the ROS channels are there too

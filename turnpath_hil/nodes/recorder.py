@@ -29,8 +29,7 @@ from turnpath_hil.nodes.common import ServiceError, call_service, install_stop_s
 from turnpath_hil.text import printable
 
 if TYPE_CHECKING:
-    from turnpath_hil.record.mcapfile import RecordingWriter, SimStamper
-    from turnpath_hil.record.ros import Translator
+    from turnpath_hil.record.mcapfile import RecordingWriter
 
 __all__ = ["BusTap", "add_bus_flags", "add_parser", "fetch_world", "run_record"]
 
@@ -123,8 +122,7 @@ def _unwritable(target: Path) -> str | None:
 def run_record(args: argparse.Namespace) -> int:
     """0 when the file was finished (RunEnd or a signal), 1 when the bus failed, 2 for bad input."""
     try:
-        from turnpath_hil.record.mcapfile import RecordingWriter, SimStamper
-        from turnpath_hil.record.ros import Translator
+        from turnpath_hil.record.mcapfile import RecordingWriter
     except ModuleNotFoundError as exc:
         print(f"turnpath-hil record: needs {exc.name}: pip install 'turnpath-hil[record]'", file=sys.stderr)
         return 2
@@ -145,9 +143,7 @@ def run_record(args: argparse.Namespace) -> int:
         with open(args.file, "wb") as out, open_session(cfg, stop=stop) as session:
             writer = RecordingWriter(out, name=args.file.name, prefix=keys.prefix, endpoint=endpoint)
             try:
-                reason = _record(
-                    session, keys, stop, writer, SimStamper(keys.prefix), Translator(keys.prefix)
-                )
+                reason = _record(session, keys, stop, writer)
             finally:
                 writer.close({"ended_by": "interrupted"} if stop.is_set() else {})
             log.info("recorded %d messages to %s (%s)", writer.count, args.file, reason)
@@ -167,61 +163,31 @@ def _record(
     keys: Keys,
     stop: threading.Event,
     writer: RecordingWriter,
-    stamper: SimStamper,
-    translator: Translator,
 ) -> str:
     """Subscribe, hold the world, declare the token, then write until RunEnd or ``stop``."""
+    from turnpath_hil.record.pipeline import Pipeline
+
     tap = BusTap(session, keys.prefix)
     token = None
     try:
         world = fetch_world(session, keys, stop)
         if world is None:
             return "stopped before the world service answered"
-        pending: list[tuple[str, bytes]] = [(keys.sim_service("world"), world)]
-        world_ros = translator.world(world)
+        pipe = Pipeline(writer, keys.prefix, keys.sim_service("world"), world)
         token = session.liveliness().declare_token(keys.alive_recorder)
-
-        def write(key: str, payload: bytes, log_ns: int) -> None:
-            writer.raw(key, payload, log_ns)
-            for msg in translator.translate(key, payload):
-                writer.ros(msg, log_ns)
-
-        def flush(log_ns: int) -> None:
-            for msg in world_ros:
-                writer.ros(msg, log_ns)
-            world_ros.clear()
-            for key, payload in pending:
-                write(key, payload, log_ns)
-            pending.clear()
-
         reason = "stopped by a signal"
         while not stop.is_set():
             item = tap.get(0.1)
             if item is None:
                 continue
-            key, payload = item
-            log_ns = stamper.observe(key, payload)
-            if log_ns is None:
-                pending.append(item)  # before the first tick: stamped with its time once it comes
-            else:
-                flush(log_ns)
-                write(key, payload, log_ns)
-            if key == keys.run_end:
+            pipe.feed(*item)
+            if item[0] == keys.run_end:
                 reason = "the run ended"
                 break
         if stop.is_set():
             for _ in range(tap.queue.qsize()):  # what had arrived before the signal
-                item = tap.queue.get()
-                log_ns = stamper.observe(*item)
-                if log_ns is None:
-                    pending.append(item)
-                else:
-                    flush(log_ns)
-                    write(*item, log_ns)
-        last = stamper.latest_ns or 0
-        flush(last)
-        for msg in translator.finish():
-            writer.ros(msg, last)
+                pipe.feed(*tap.queue.get())
+        pipe.finish()
         return reason
     finally:
         if token is not None:
