@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -30,11 +31,17 @@ def test_values_follow_the_file(tmp_path: Path) -> None:
     assert m.footprint_radius_m == pytest.approx(0.12 + 0.033)  # sphere tyres reach this far
 
 
-def test_missing_wheel_joint_is_a_clear_error(tmp_path: Path) -> None:
-    f = tmp_path / "nowheel.urdf"
+def test_wheel_joints_are_found_by_their_axes_not_their_names(tmp_path: Path) -> None:
+    f = tmp_path / "renamed.urdf"
     f.write_text(DEFAULT_URDF.read_text().replace('name="left_wheel_joint"', 'name="lw"'))
-    with pytest.raises(RobotModelError, match="needs a continuous joint named 'left_wheel_joint'"):
-        load_robot_model(f)
+    m = load_robot_model(f)
+    assert (m.left_wheel_joint, m.right_wheel_joint, m.root_link) == ("lw", "right_wheel_joint", "base_link")
+    assert m.pybullet_urdf_text is None  # nothing to change: PyBullet loads the file itself
+
+
+def test_named_wheel_joints_must_exist(tmp_path: Path) -> None:
+    with pytest.raises(RobotModelError, match=re.escape("needs a continuous joint named 'lw'")):
+        load_robot_model(DEFAULT_URDF, wheel_joints=("lw", "right_wheel_joint"))
 
 
 @pytest.mark.parametrize(
@@ -84,5 +91,5 @@ def test_a_missing_mesh_file_is_refused_by_the_loader_naming_the_element(tmp_pat
     assert load_robot_model(bad).wheel_radius_m == 0.033
     pkg = tmp_path / "pkg.urdf"
     pkg.write_text(text.replace(box, '<geometry><mesh filename="package://robot/base.stl"/></geometry>', 1))
-    with pytest.raises(RobotModelError, match="package:// URIs are not resolved"):
-        load_robot_model(pkg)
+    model = load_robot_model(pkg)  # an absent package:// mesh is dropped (with a warning), not refused
+    assert model.pybullet_urdf_text is not None and "package://" not in model.pybullet_urdf_text

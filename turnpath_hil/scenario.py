@@ -66,8 +66,8 @@ TOP_KEYS = (
 )
 EXPECT_KEYS = ("outcome", "goal_tolerance", "max_time", "min_clearance", "max_cross_track")
 OBSTACLE_KEYS = ("polygon", "circle", "height", "name")
-ROBOT_KEYS = ("start", "urdf")
-ROBOTS_KEYS = ("name", "start", "goal", "urdf")
+ROBOT_KEYS = ("start", "urdf", "wheel_joints", "max_wheel_speed")
+ROBOTS_KEYS = ("name", "start", "goal", "urdf", "wheel_joints", "max_wheel_speed")
 #: The namespace of the one robot of a ``robot:`` scenario (the bus's default robot namespace).
 DEFAULT_ROBOT_NAME = "robot"
 
@@ -260,10 +260,14 @@ class RobotSpec:
     start: Pose2D
     goal: tuple[float, float] | None  # [m]
     urdf: Path
+    wheel_joints: tuple[str, str] | None = None  # (left, right) joint names; None: found in the URDF
+    max_wheel_speed_rad_s: float | None = None  # replaces the URDF's wheel speed limit [rad/s]
 
     @property
     def model(self) -> RobotModel:
-        return load_robot_model(self.urdf)
+        return load_robot_model(
+            self.urdf, wheel_joints=self.wheel_joints, max_wheel_speed_rad_s=self.max_wheel_speed_rad_s
+        )
 
 
 @dataclass(frozen=True)
@@ -283,7 +287,7 @@ class Scenario:
 
     @property
     def robot(self) -> RobotModel:
-        return load_robot_model(self.urdf)
+        return self.robots[0].model if self.robots else load_robot_model(self.urdf)
 
 
 class _Reader:
@@ -509,10 +513,33 @@ def _robot(
         urdf = Path(urdf_value) if Path(urdf_value).is_absolute() else (base_dir or Path.cwd()) / urdf_value
     else:
         raise r.fail(f"{path}.urdf", f"must be a path string, got {_show(urdf_value)}")
+    wheel_joints = None
+    if "wheel_joints" in robot:
+        raw_joints = robot["wheel_joints"]
+        if (
+            not isinstance(raw_joints, Sequence)
+            or isinstance(raw_joints, (str, bytes))
+            or len(raw_joints) != 2
+            or not all(isinstance(j, str) and j for j in raw_joints)
+            or raw_joints[0] == raw_joints[1]
+        ):
+            raise r.fail(
+                f"{path}.wheel_joints",
+                f"must be two different joint names [left, right], got {_show(raw_joints)}",
+            )
+        wheel_joints = (r.string(raw_joints[0], f"{path}.wheel_joints[0]", name=True),
+                        r.string(raw_joints[1], f"{path}.wheel_joints[1]", name=True))  # fmt: skip
+    max_wheel_speed = None
+    if "max_wheel_speed" in robot:
+        max_wheel_speed = r.number(robot["max_wheel_speed"], f"{path}.max_wheel_speed")
+        if max_wheel_speed <= 0:
+            raise r.fail(
+                f"{path}.max_wheel_speed", f"must be > 0 rad/s, got {_show(robot['max_wheel_speed'])}"
+            )
     try:
-        model = load_robot_model(urdf)
+        model = load_robot_model(urdf, wheel_joints=wheel_joints, max_wheel_speed_rad_s=max_wheel_speed)
     except RobotModelError as exc:
-        raise r.fail(f"{path}.urdf", str(exc)) from None
+        raise r.fail(f"{path}.wheel_joints" if wheel_joints else f"{path}.urdf", str(exc)) from None
     if safety_radius <= model.footprint_radius_m:
         raise r.fail(
             "safety_radius",
@@ -525,7 +552,14 @@ def _robot(
     if goal_raw is not None:
         goal = r.numbers(goal_raw, goal_path, 2, "x, y", lengths=2)
         _check_clear(r, clearance, goal, safety_radius, goal_path, goal_raw)
-    return RobotSpec(name=name, start=Pose2D(sx, sy, syaw), goal=goal, urdf=urdf)  # type: ignore[arg-type]
+    return RobotSpec(
+        name=name,
+        start=Pose2D(sx, sy, syaw),
+        goal=goal,  # type: ignore[arg-type]
+        urdf=urdf,
+        wheel_joints=wheel_joints,
+        max_wheel_speed_rad_s=max_wheel_speed,
+    )
 
 
 _NUMERIC = (int, float)

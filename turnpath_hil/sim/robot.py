@@ -1,6 +1,8 @@
 """The simulated robot: the URDF in one PyBullet client, wheel motors and wheel encoders.
 
-Wheel joints and the caster link are found by their URDF names (:mod:`turnpath_hil.robot_model`).
+Wheel joints and the caster link are found by their URDF names (:mod:`turnpath_hil.robot_model`
+finds or is told the wheel joints' names); PyBullet loads :func:`~turnpath_hil.robot_model.pybullet_urdf`,
+the file itself or its sanitised copy (meshes resolved or dropped, sphere tyres, contacts).
 Wheels are velocity-controlled with the URDF torque limit as the motor's maximum force, targets
 are clipped to the URDF velocity limit and approached with a bounded acceleration, so a command
 beyond any of them saturates like a real servo. Odometry is dead reckoning from encoder readings
@@ -19,7 +21,7 @@ import pybullet as p
 
 from turnpath_hil.errors import RobotModelError
 from turnpath_hil.kinematics import PlanarPose, integrate_wheel_deltas
-from turnpath_hil.robot_model import RobotModel
+from turnpath_hil.robot_model import RobotModel, pybullet_urdf
 
 __all__ = [
     "DEFAULT_MAX_WHEEL_ACCEL_RAD_S2",
@@ -172,10 +174,14 @@ class SimRobot:
         self._cid = cid
         self._max_accel = max_accel_rad_s2
         self.model = model
+        orn = p.getQuaternionFromEuler((0.0, 0.0, pose.yaw))
+        # The root link's frame is P's shifted by -p_in_root (zero for the bundled robot).
+        self._root_in_p = tuple(-c for c in model.p_in_root_m)
+        root_pos, _ = p.multiplyTransforms((pose.x, pose.y, 0.0), orn, self._root_in_p, (0.0, 0.0, 0.0, 1.0))
         self.body = p.loadURDF(
-            str(model.urdf_path),
-            basePosition=(pose.x, pose.y, 0.0),
-            baseOrientation=p.getQuaternionFromEuler((0.0, 0.0, pose.yaw)),
+            str(pybullet_urdf(model)),
+            basePosition=root_pos,
+            baseOrientation=orn,
             flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
             physicsClientId=cid,
         )
@@ -193,9 +199,12 @@ class SimRobot:
         if armature_kg_m2:
             for joint in self.wheel_joints:
                 self._add_armature(joint, armature_kg_m2)
-        # base_link's URDF frame is P; PyBullet reports the base's inertial frame, so keep the offset.
+        # PyBullet reports the base's inertial frame; P sits at p_in_root in the root link's frame
+        # (the root is base_link or base_footprint): keep both offsets.
         info = p.getDynamicsInfo(self.body, -1, physicsClientId=cid)
-        self._inertial_pos, self._inertial_orn = info[3], info[4]
+        self._inertial_pos, self._inertial_orn = p.multiplyTransforms(
+            self._root_in_p, (0.0, 0.0, 0.0, 1.0), info[3], info[4]
+        )  # the inertial frame in P's frame
         self._inv_inertial = p.invertTransform(self._inertial_pos, self._inertial_orn)
         self._max_speed = model.max_wheel_speed_rad_s
         self._forces = (model.max_wheel_torque_nm, model.max_wheel_torque_nm)
