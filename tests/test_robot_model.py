@@ -171,6 +171,13 @@ def test_casters_get_a_sliding_contact_and_other_links_do_not() -> None:
         "caster_front_link": "0.01",
         "caster_back_link": "0.01",
     }
+    # The cylinder casters became spheres about the same centres reaching down to the floor:
+    # front 0.0102 + 0.007 m, back 0.0102 + 0.009 m above it.
+    radii = [
+        copy.find(f"link[@name='{n}']/collision/geometry/sphere").get("radius")
+        for n in ("caster_front_link", "caster_back_link")
+    ]
+    assert [float(r) for r in radii] == pytest.approx([0.0172, 0.0192])
 
 
 def test_three_lateral_continuous_joints_are_one_line_naming_the_file() -> None:

@@ -60,7 +60,7 @@ DEFAULT_WHEEL_EFFORT_NM = 1.5
 
 #: A joint axis is lateral when its y component in the root frame is at least this (cos 8°).
 _LATERAL_COS = 0.99
-#: A non-wheel link whose collision reaches this close to the floor [m] is a caster.
+#: A link fixed to the base whose collision reaches this close to the floor [m] is a caster.
 _CASTER_GAP_M = 0.005
 #: Inertial given to a link without one (PyBullet would make it 1 kg with unit inertia).
 _TINY_MASS_KG = 1e-5
@@ -73,7 +73,13 @@ _TYRE_CONTACT = {
     "stiffness": "100000",
     "damping": "1000",
 }
-_CASTER_CONTACT = {"lateral_friction": "0.01", "rolling_friction": "0.0", "spinning_friction": "0.0"}
+_CASTER_CONTACT = {
+    "lateral_friction": "0.01",
+    "rolling_friction": "0.0",
+    "spinning_friction": "0.0",
+    "stiffness": "100000",
+    "damping": "1000",
+}
 
 
 @dataclass(frozen=True)
@@ -429,17 +435,31 @@ def _load(path: Path, wheel_joints: tuple[str, str] | None, package_path: str) -
             _set_contact(link, _TYRE_CONTACT)
             changed = True
     for name, link in links.items():
-        if name in wheel_links or link.find("contact") is not None or not rigid.get(name, False):
+        if name in wheel_links or not rigid.get(name, False):
             continue
-        lows = [
-            _lowest_z(
-                geom, frames[name] @ _origin(coll, f"{path}: {name}/collision"), f"{path}: {name}/collision"
-            )
-            for coll in link.findall("collision")
-            if (geom := coll.find("geometry")) is not None
-        ]
-        if any(z is not None and z - p_in_root[2] <= _CASTER_GAP_M for z in lows):
-            _set_contact(link, _CASTER_CONTACT)  # a caster: slides freely like a ball caster
+        caster = False
+        for coll in link.findall("collision"):
+            geom = coll.find("geometry")
+            where = f"{path}: {name}/collision"
+            low = None if geom is None else _lowest_z(geom, frames[name] @ _origin(coll, where), where)
+            if geom is None or low is None or low - p_in_root[2] > _CASTER_GAP_M:
+                continue
+            caster = True
+            # A box or cylinder caster touches the floor along an edge or a face, and Bullet's
+            # contact points jump between its corners; a caster hovering over the floor (published
+            # robots leave 0.2-2 mm) lets the chassis pitch onto it and the tyres slip. Both made
+            # the burger fixture's odometry drift up to 7 mm per 2.5 m; a sphere about the shape's
+            # centre that reaches exactly down to the wheels' floor drifts 0.02 mm (docs/robot.md).
+            centre_z = float((frames[name] @ _origin(coll, where))[2, 3])
+            radius = f"{centre_z - p_in_root[2]:.6g}"
+            sphere = geom.find("sphere")
+            if sphere is None or sphere.get("radius") != radius:
+                for old in list(geom):
+                    geom.remove(old)
+                ET.SubElement(geom, "sphere", radius=radius)
+                changed = True
+        if caster and link.find("contact") is None:
+            _set_contact(link, _CASTER_CONTACT)  # slides freely in every direction, like a ball caster
             changed = True
     for link in links.values():
         if link.find("inertial") is None:

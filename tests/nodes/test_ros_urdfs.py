@@ -54,9 +54,10 @@ def test_spin_in_place_stays_on_p(name: str) -> None:
         for _ in range(25):
             sim.step_tick()
         odo, truth = sim.odometry(), sim.ground_truth()
-        assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.02
-        assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.005
-        assert truth.yaw == pytest.approx(odo.yaw, abs=0.02)
+        # Sphere tyres and casters: 0.01 deg and 0.01 mm measured; kept as cylinders, the kobuki
+        # fixture's yaw was 26 deg off after two turns (docs/robot.md).
+        assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.002
+        assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.001
 
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))
@@ -72,7 +73,9 @@ def test_straight_drive_odometry_matches_ground_truth(name: str) -> None:
         for _ in range(25):
             sim.step_tick()
         odo, truth = sim.odometry(), sim.ground_truth()
-        assert math.hypot(truth.x - odo.x, truth.y - odo.y) < 0.005
+        # 0.5 rad off the world's axes, where a slipping tyre shows (docs/robot.md, issue 14):
+        # 0.02 mm measured; the burger's hovering box caster made it 7 mm.
+        assert math.hypot(truth.x - odo.x, truth.y - odo.y) < 0.001
         assert abs(wrap_to_pi(truth.yaw - 0.5)) < 0.01  # drove straight
         assert abs(truth.forward_speed_m_s) < 1e-3
 
