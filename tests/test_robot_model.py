@@ -248,3 +248,17 @@ def test_the_loader_and_the_scenario_agree(tmp_path: Path) -> None:
     )
     model = load_scenario(f).robot
     assert (model.left_wheel_joint, model.max_wheel_speed_rad_s) == ("left_drive_joint", 3.0)
+
+
+def test_a_wheel_joint_the_urdf_lacks_is_a_scenario_error_at_wheel_joints(tmp_path: Path) -> None:
+    from turnpath_hil.errors import ScenarioError
+    from turnpath_hil.scenario import load_scenario
+
+    f = tmp_path / "s.yaml"
+    f.write_text(
+        "bounds: [0, 0, 4, 4]\nsafety_radius: 0.25\ngoal: [3, 3]\n"
+        f"robot:\n  start: [0.5, 0.5, 0]\n  urdf: {BURGER}\n  wheel_joints: [wheel_left_joint, rw]\n"
+    )
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(f)
+    assert str(info.value) == f"s.yaml: robot.wheel_joints: {BURGER}: needs a continuous joint named 'rw'"

@@ -15,9 +15,10 @@ A URDF as ROS publishes it (xacro-expanded) loads with no edits (docs/robot.md, 
   :data:`DEFAULT_WHEEL_EFFORT_NM`, with one warning.
 
 What PyBullet needs changed to drive such a robot the way the bundled one is driven (cylinder
-tyres become spheres of the same radius, tyre and caster contacts, a tiny inertial for links
-without one) goes into :attr:`RobotModel.pybullet_urdf_text`, a copy the simulator loads; the
-user's file is never written.
+tyres become spheres of the same radius, casters become spheres reaching the floor, tyre and
+caster contacts, a tiny inertial for links without one) goes into
+:attr:`RobotModel.pybullet_urdf_text`, a copy the simulator loads; the user's file is never
+written (docs/robot.md says what changes and why).
 """
 
 from __future__ import annotations
@@ -275,10 +276,21 @@ def _lowest_z(geometry: ET.Element, pose: np.ndarray, where: str) -> float | Non
     return None
 
 
+def _package_dir(package: str, package_path: str) -> Path | None:
+    """The directory of ROS package ``package`` on the ``os.pathsep``-separated ``package_path``:
+    an entry named like it or holding a directory named like it, else a ``package.xml`` naming it
+    anywhere below an entry (as ``ROS_PACKAGE_PATH`` is searched)."""
+    entries = [Path(e) for e in package_path.split(os.pathsep) if e]
+    for base in entries:
+        for candidate in (base, base / package):
+            if candidate.name == package and candidate.is_dir():
+                return candidate
+    return _manifests(package_path).get(package)
+
+
 @lru_cache(maxsize=4)
-def _package_roots(package_path: str) -> dict[str, Path]:
-    """Package name -> directory for every ``package.xml`` under the ``os.pathsep``-separated
-    roots (a root may itself be a package, as on ``ROS_PACKAGE_PATH``)."""
+def _manifests(package_path: str) -> dict[str, Path]:
+    """Package name -> directory of every ``package.xml`` below the entries (walked once)."""
     found: dict[str, Path] = {}
     for entry in filter(None, package_path.split(os.pathsep)):
         base = Path(entry)
@@ -290,8 +302,6 @@ def _package_roots(package_path: str) -> dict[str, Path]:
             except (OSError, ET.ParseError):
                 name = None
             found.setdefault((name or manifest.parent.name).strip(), manifest.parent)
-        for child in [base, *sorted(d for d in base.iterdir() if d.is_dir())]:
-            found.setdefault(child.name, child)  # a directory named like the package will do
     return found
 
 
@@ -311,7 +321,7 @@ def _resolve_meshes(path: Path, root: ET.Element, package_path: str) -> tuple[bo
                 where = f"{path}: {name}/{kind}/geometry/mesh@filename"
                 if filename.startswith("package://"):
                     package, _, rest = filename.removeprefix("package://").partition("/")
-                    home = _package_roots(package_path).get(package)
+                    home = _package_dir(package, package_path)
                     target = home / rest if home is not None else None
                     if target is None or not target.is_file():
                         link.remove(element)

@@ -539,7 +539,8 @@ def _robot(
     try:
         model = load_robot_model(urdf, wheel_joints=wheel_joints, max_wheel_speed_rad_s=max_wheel_speed)
     except RobotModelError as exc:
-        raise r.fail(f"{path}.wheel_joints" if wheel_joints else f"{path}.urdf", str(exc)) from None
+        about_names = wheel_joints is not None and any(f"{n!r}" in str(exc) for n in wheel_joints)
+        raise r.fail(f"{path}.wheel_joints" if about_names else f"{path}.urdf", str(exc)) from None
     if safety_radius <= model.footprint_radius_m:
         raise r.fail(
             "safety_radius",
