@@ -248,7 +248,8 @@ def _shape_reach(geometry: ET.Element, pose: np.ndarray, p_xy: np.ndarray, where
         axis, u, v = pose[:3, 2], pose[:3, 0], pose[:3, 1]
         if abs(axis[2]) > 1 - 1e-9:  # upright: exact
             return float(np.hypot(*(centre[:2] - p_xy))) + radius
-        # Rim points of both end discs, 180 of them: short of the exact reach by r (1 - cos 1°).
+        # 180 rim points of each end disc: the farthest rim point is within 1° of a sample, so
+        # dividing the sampled reach by cos 1° bounds the exact one from above.
         theta = np.linspace(0.0, 2 * math.pi, 180, endpoint=False)
         rim = np.outer(np.cos(theta), u) + np.outer(np.sin(theta), v)
         pts = np.concatenate([centre + s * half * axis + radius * rim for s in (-1.0, 1.0)])
