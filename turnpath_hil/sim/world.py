@@ -27,6 +27,12 @@ WALL_THICKNESS_M = 0.1
 FLOOR_FRICTION = 1.0
 OBSTACLE_FRICTION = 0.5
 
+#: Walls and obstacles sleep and never wake: Bullet skips them in its per-step work on bodies, and
+#: a robot (awake: PyBullet bodies do not sleep unless asked) still collides with them and the
+#: lidar's rays still hit them. With the static bodies awake, 200 obstacles made a tick 1.4x slower
+#: than 5 did; asleep, about as fast (docs/simulator.md, "Static bodies").
+STATIC_ASLEEP = p.ACTIVATION_STATE_SLEEP | p.ACTIVATION_STATE_DISABLE_WAKEUP
+
 Label = int | Literal["wall"]
 
 
@@ -67,6 +73,7 @@ def _prism(cid: int, ring: tuple[tuple[float, float], ...], height: float, gui: 
         baseCollisionShapeIndex=shape,
         baseVisualShapeIndex=visual,
         basePosition=(0.0, 0.0, 0.0),
+        useMaximalCoordinates=True,
         physicsClientId=cid,
     )
 
@@ -103,6 +110,7 @@ def build_world(cid: int, world: World, *, gui: bool = False) -> WorldBodies:
             baseCollisionShapeIndex=shape,
             baseVisualShapeIndex=visual,
             basePosition=(x, y, h / 2),
+            useMaximalCoordinates=True,
             physicsClientId=cid,
         )
         labels[body] = WALL
@@ -128,6 +136,7 @@ def build_world(cid: int, world: World, *, gui: bool = False) -> WorldBodies:
                 baseCollisionShapeIndex=shape,
                 baseVisualShapeIndex=visual,
                 basePosition=(obstacle.center[0], obstacle.center[1], obstacle.height / 2),
+                useMaximalCoordinates=True,
                 physicsClientId=cid,
             )
             labels[body] = index
@@ -139,7 +148,14 @@ def build_world(cid: int, world: World, *, gui: bool = False) -> WorldBodies:
         else:  # pragma: no cover - World only holds the two kinds
             raise TypeError(f"unknown obstacle type {type(obstacle).__name__}")
     for body in labels:
-        p.changeDynamics(body, -1, lateralFriction=OBSTACLE_FRICTION, restitution=0.0, physicsClientId=cid)
+        p.changeDynamics(
+            body,
+            -1,
+            lateralFriction=OBSTACLE_FRICTION,
+            restitution=0.0,
+            activationState=STATIC_ASLEEP,
+            physicsClientId=cid,
+        )
     return WorldBodies(ground=ground, labels=labels)
 
 
