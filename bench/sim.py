@@ -2,6 +2,8 @@
 
     python bench/sim.py [--scenario scenarios/paper/fig9a.yaml] [--ticks 3000]
     python bench/sim.py --only decompose      # just the table of section 4
+    python bench/sim.py --only obstacles      # just the table of section 5
+    python bench/sim.py --only loop [--scenario ...]   # just the lockstep row of section 2
 
 1. Bare physics: ``stepSimulation`` of this robot in this world (steps/s), then the engine's
    whole control tick (motors, contacts every step, encoders) in ticks/s and x real time.
@@ -12,6 +14,10 @@
    wall time from put to arrival (median, p99).
 4. Convex decomposition of concave obstacles (``sim/decompose.py``): random star-shaped polygons
    (about half the vertices reflex) of 100 to 2000 vertices, best of 3, with the piece count.
+5. Obstacle count: the engine's tick (and bare ``stepSimulation``) in ``random_200``'s world and
+   in the same world with only its first 5 obstacles, the robot on the same circle clear of them,
+   the two interleaved, best of 5; wall time and this process's CPU time (the machine is shared,
+   so the CPU figure is the steadier one), and the ratio 5 / 200.
 
 Prints a table; the numbers go to ``docs/benchmarks.md`` (section "Simulator").
 """
@@ -122,6 +128,59 @@ def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
                     f"engine step_tick (contacts, encoders), {iterations} iterations",
                     f"{best_ticks:,.0f} ticks/s",
                     f"{best_ticks / sim.control_hz:.0f}x real time",
+                )
+            )
+    return rows
+
+
+OBSTACLE_SCENARIO = REPO / "scenarios" / "families" / "random_200.yaml"
+
+
+def obstacle_count(ticks: int = 500, repeat: int = 5) -> list[tuple[str, str, str]]:
+    import pybullet as p
+
+    from turnpath_hil.kinematics import PlanarPose
+    from turnpath_hil.scenario import load_scenario
+    from turnpath_hil.sim.engine import SimEngine
+    from turnpath_hil.world import World
+
+    world = load_scenario(OBSTACLE_SCENARIO).world
+    start = PlanarPose(0.4, 5.0, 0.0)  # random_200's start; the circle stays clear of every obstacle
+    worlds = {5: World(world.bounds, world.obstacles[:5]), 200: world}
+    engines = {n: SimEngine(w, [start]) for n, w in worlds.items()}
+    best: dict[tuple[int, str, str], float] = {}
+    try:
+        for _ in range(repeat):
+            for n, sim in engines.items():
+                for what in ("tick", "step"):
+                    sim.reset()
+                    sim.apply_wheel_command(*CIRCLE)
+                    w0, c0 = time.perf_counter(), time.process_time()
+                    if what == "tick":
+                        for _ in range(ticks):
+                            sim.step_tick()
+                        rate = ticks / 50
+                    else:
+                        steps = ticks * 240 // 50
+                        for _ in range(steps):
+                            p.stepSimulation(physicsClientId=sim.client_id)
+                        rate = steps / 240
+                    spent = {"wall": time.perf_counter() - w0, "cpu": time.process_time() - c0}
+                    for clock, seconds in spent.items():
+                        key = (n, what, clock)
+                        best[key] = max(best.get(key, 0.0), rate / seconds)
+    finally:
+        for sim in engines.values():
+            sim.close()
+    rows = []
+    for what, name in (("tick", "engine step_tick"), ("step", "bare stepSimulation")):
+        for clock in ("cpu", "wall"):
+            five, many = best[(5, what, clock)], best[(200, what, clock)]
+            rows.append(
+                (
+                    f"{name}, 5 vs 200 obstacles ({clock} time)",
+                    f"{five:.0f}x / {many:.0f}x real time",
+                    f"200 is {five / many:.2f}x slower",
                 )
             )
     return rows
@@ -294,7 +353,9 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="timed lockstep runs (default 3)")
     parser.add_argument("--steps", type=int, default=24000, help="bare physics steps per timed run")
     parser.add_argument("--log-dir", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")))
-    parser.add_argument("--only", choices=("all", "decompose"), default="all", help="run only one part")
+    parser.add_argument(
+        "--only", choices=("all", "decompose", "obstacles", "loop"), default="all", help="run only one part"
+    )
     parser.add_argument("--role", choices=("bench", "controller"), default="bench", help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", default="", help=argparse.SUPPRESS)
     parser.add_argument("--prefix", default="bench", help=argparse.SUPPRESS)
@@ -305,11 +366,16 @@ def main() -> int:
 
     if args.only == "decompose":
         rows = decomposition()
+    elif args.only == "obstacles":
+        rows = obstacle_count()
+    elif args.only == "loop":
+        rows = closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
     else:
         rows = bare_physics(args.scenario, args.steps)
         rows += closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
         rows += round_trip(3000, args.log_dir)
         rows += decomposition()
+        rows += obstacle_count()
     load = os.getloadavg()[0]
     print(f"\nmachine: {os.cpu_count()} CPUs ({cpu_model()}), load average {load:.2f}")
     print(f"python {platform.python_version()}")
