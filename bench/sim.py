@@ -4,6 +4,7 @@
     python bench/sim.py --only decompose      # just the table of section 4
     python bench/sim.py --only obstacles      # just the table of section 5
     python bench/sim.py --only loop [--scenario ...]   # just the lockstep row of section 2
+    python bench/sim.py --only startup [--scenario ...]   # just the table of section 6
 
 1. Bare physics: ``stepSimulation`` of this robot in this world (steps/s), then the engine's
    whole control tick (motors, contacts every step, encoders) in ticks/s and x real time.
@@ -18,6 +19,10 @@
    in the same world with only its first 5 obstacles, the robot on the same circle clear of them,
    the two interleaved, best of 5; wall time and this process's CPU time (the machine is shared,
    so the CPU figure is the steadier one), and the ratio 5 / 200.
+6. Start-up of ``turnpath-hil run SCENARIO --json`` (lockstep, four processes): the command's
+   whole wall time, the summary's ``wall_time_s`` and ``drive_wall_s`` and their difference (the
+   start-up the launcher sees), median of 5; then what importing each process's module costs in
+   a fresh interpreter (median of 5, one at a time, so without the contention of a real start).
 
 Prints a table; the numbers go to ``docs/benchmarks.md`` (section "Simulator").
 """
@@ -183,6 +188,51 @@ def obstacle_count(ticks: int = 500, repeat: int = 5) -> list[tuple[str, str, st
                     f"200 is {five / many:.2f}x slower",
                 )
             )
+    return rows
+
+
+STARTUP_MODULES = (
+    "turnpath_hil.nodes.launcher",
+    "turnpath_hil.nodes.sim_node",
+    "turnpath_hil.nodes.planner_node",
+    "turnpath_hil.nodes.controller_node",
+)
+
+
+def startup(scenario_path: Path, repeat: int = 5) -> list[tuple[str, str, str]]:
+    import json
+
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    command = [sys.executable, "-m", "turnpath_hil.cli", "run", str(scenario_path), "--json"]
+    totals, walls, drives = [], [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=REPO, check=False)
+        totals.append(time.perf_counter() - t0)
+        out = done.stdout
+        summary = json.loads(out[out.index("{") : out.rindex("}") + 1])
+        walls.append(summary["wall_time_s"])
+        drives.append(summary["drive_wall_s"])
+    med = statistics.median
+    gaps = [w - d for w, d in zip(walls, drives, strict=True)]
+    rows = [
+        (f"`run` of the scenario, whole command, median of {repeat}", f"{med(totals):.2f} s", ""),
+        ("`run` summary: wall_time_s / drive_wall_s", f"{med(walls):.2f} s / {med(drives):.2f} s", ""),
+        (
+            "`run` start-up as the launcher sees it (wall - drive)",
+            f"{med(gaps):.2f} s",
+            f"min {min(gaps):.2f}",
+        ),
+    ]
+    for module in STARTUP_MODULES:
+        spent = []
+        for _ in range(repeat):
+            probe = f"import time; t = time.perf_counter(); import {module}; print(time.perf_counter() - t)"
+            done = subprocess.run(
+                [sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=REPO, check=True
+            )
+            spent.append(float(done.stdout.split()[-1]))
+        rows.append((f"import {module} (fresh interpreter)", f"{med(spent) * 1e3:.0f} ms", ""))
     return rows
 
 
@@ -354,7 +404,10 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=24000, help="bare physics steps per timed run")
     parser.add_argument("--log-dir", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")))
     parser.add_argument(
-        "--only", choices=("all", "decompose", "obstacles", "loop"), default="all", help="run only one part"
+        "--only",
+        choices=("all", "decompose", "obstacles", "loop", "startup"),
+        default="all",
+        help="run only one part",
     )
     parser.add_argument("--role", choices=("bench", "controller"), default="bench", help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", default="", help=argparse.SUPPRESS)
@@ -368,6 +421,8 @@ def main() -> int:
         rows = decomposition()
     elif args.only == "obstacles":
         rows = obstacle_count()
+    elif args.only == "startup":
+        rows = startup(args.scenario)
     elif args.only == "loop":
         rows = closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
     else:
