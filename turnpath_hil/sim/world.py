@@ -27,10 +27,11 @@ WALL_THICKNESS_M = 0.1
 FLOOR_FRICTION = 1.0
 OBSTACLE_FRICTION = 0.5
 
-#: Walls and obstacles sleep and never wake: Bullet skips them in its per-step work on bodies, and
-#: a robot (awake: PyBullet bodies do not sleep unless asked) still collides with them and the
-#: lidar's rays still hit them. With the static bodies awake, 200 obstacles made a tick 1.4x slower
-#: than 5 did; asleep, about as fast (docs/simulator.md, "Static bodies").
+#: Walls and obstacles are static rigid bodies (``useMaximalCoordinates``) that sleep and never
+#: wake: Bullet skips them in its per-step work on bodies, and a robot (awake: PyBullet bodies do
+#: not sleep unless asked) still collides with them and the lidar's rays still hit them. 200
+#: obstacles made a tick 2.8x slower than 5 as fixed-base multibodies, 1.5x as awake rigid
+#: bodies, 1.1x asleep (docs/simulator.md, "Static bodies"; docs/benchmarks.md).
 STATIC_ASLEEP = p.ACTIVATION_STATE_SLEEP | p.ACTIVATION_STATE_DISABLE_WAKEUP
 
 Label = int | Literal["wall"]
