@@ -27,6 +27,13 @@ WALL_THICKNESS_M = 0.1
 FLOOR_FRICTION = 1.0
 OBSTACLE_FRICTION = 0.5
 
+#: Walls and obstacles are static rigid bodies (``useMaximalCoordinates``) that sleep and never
+#: wake: Bullet skips them in its per-step work on bodies, and a robot (awake: PyBullet bodies do
+#: not sleep unless asked) still collides with them and the lidar's rays still hit them. 200
+#: obstacles made a tick 2.8x slower than 5 as fixed-base multibodies, 1.5x as awake rigid
+#: bodies, 1.1x asleep (docs/simulator.md, "Static bodies"; docs/benchmarks.md).
+STATIC_ASLEEP = p.ACTIVATION_STATE_SLEEP | p.ACTIVATION_STATE_DISABLE_WAKEUP
+
 Label = int | Literal["wall"]
 
 
@@ -67,6 +74,7 @@ def _prism(cid: int, ring: tuple[tuple[float, float], ...], height: float, gui: 
         baseCollisionShapeIndex=shape,
         baseVisualShapeIndex=visual,
         basePosition=(0.0, 0.0, 0.0),
+        useMaximalCoordinates=True,
         physicsClientId=cid,
     )
 
@@ -103,6 +111,7 @@ def build_world(cid: int, world: World, *, gui: bool = False) -> WorldBodies:
             baseCollisionShapeIndex=shape,
             baseVisualShapeIndex=visual,
             basePosition=(x, y, h / 2),
+            useMaximalCoordinates=True,
             physicsClientId=cid,
         )
         labels[body] = WALL
@@ -128,6 +137,7 @@ def build_world(cid: int, world: World, *, gui: bool = False) -> WorldBodies:
                 baseCollisionShapeIndex=shape,
                 baseVisualShapeIndex=visual,
                 basePosition=(obstacle.center[0], obstacle.center[1], obstacle.height / 2),
+                useMaximalCoordinates=True,
                 physicsClientId=cid,
             )
             labels[body] = index
@@ -139,7 +149,14 @@ def build_world(cid: int, world: World, *, gui: bool = False) -> WorldBodies:
         else:  # pragma: no cover - World only holds the two kinds
             raise TypeError(f"unknown obstacle type {type(obstacle).__name__}")
     for body in labels:
-        p.changeDynamics(body, -1, lateralFriction=OBSTACLE_FRICTION, restitution=0.0, physicsClientId=cid)
+        p.changeDynamics(
+            body,
+            -1,
+            lateralFriction=OBSTACLE_FRICTION,
+            restitution=0.0,
+            activationState=STATIC_ASLEEP,
+            physicsClientId=cid,
+        )
     return WorldBodies(ground=ground, labels=labels)
 
 
