@@ -85,6 +85,9 @@ def launch(*args: str) -> Iterator[Launch]:
             proc.kill()
         proc.wait(10)
         reader.join(5)
+        for pipe in (proc.stdout, proc.stderr):  # summary() closed them, unless the test failed first
+            if pipe is not None:
+                pipe.close()
 
 
 @contextmanager
@@ -385,17 +388,17 @@ def test_a_planner_lost_after_the_path_is_out_does_not_abort_the_drive() -> None
     import zenoh
 
     from turnpath_hil.bus import BusConfig, Keys, open_session
+    from turnpath_hil.nodes.common import call_service
 
     port, prefix = free_port(), f"lost{os.getpid()}"
     with launch(str(FIG9A), "--realtime", "--port", str(port), "--prefix", prefix) as run:
-        got_path = threading.Event()
         cfg = BusConfig(connect=(f"tcp/127.0.0.1:{port}",), connect_timeout_s=60.0)
         with open_session(cfg) as session:
-            sub = session.declare_subscriber(Keys(prefix).path, lambda _s: got_path.set())
-            try:
-                assert got_path.wait(60), "".join(run.stderr)
-            finally:
-                sub.undeclare()
+            # the planner answers queries on the path key with its latest path: asked until it has one
+            deadline = time.monotonic() + 60
+            while call_service(session, Keys(prefix).path, timeout_s=1.0) is None:
+                assert time.monotonic() < deadline, "".join(run.stderr)
+                time.sleep(0.05)
         assert isinstance(session, zenoh.Session)
         planner = next(
             pid
