@@ -19,9 +19,10 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
+import numpy.typing as npt
 import shapely
 import yaml
 from shapely.geometry import Polygon
@@ -152,7 +153,7 @@ def _read_events(text: str) -> Any:
             top[1] = _NO_KEY
 
     while True:
-        event = parser.get_event()
+        event: Any = parser.get_event()  # dispatched on its type below; never None before StreamEnd
         kind = type(event)
         if kind is yaml.ScalarEvent:
             value_text = event.value
@@ -162,7 +163,8 @@ def _read_events(text: str) -> Any:
             if match is not None:
                 value: Any = float(value_text) if match[1] or match[2] else int(value_text)
             else:
-                tag = helper.resolve(yaml.ScalarNode, value_text, event.implicit)
+                # ignore: types-PyYAML leaves BaseResolver.resolve unannotated (it returns the tag, a str)
+                tag = helper.resolve(yaml.ScalarNode, value_text, event.implicit)  # type: ignore[no-untyped-call]
                 construct = constructors.get(tag)
                 if construct is None:
                     raise _NotPlain  # e.g. the merge key '<<'
@@ -336,6 +338,18 @@ class _Reader:
             raise self.fail(path, f"must not hold lone surrogates, got {_show(value)}")
         return value
 
+    @overload
+    def numbers(
+        self, value: Any, path: str, n: Literal[2], what: str, *, lengths: int | None = None
+    ) -> tuple[float, float]: ...
+    @overload
+    def numbers(
+        self, value: Any, path: str, n: Literal[3], what: str, *, lengths: int | None = None
+    ) -> tuple[float, float, float]: ...
+    @overload
+    def numbers(
+        self, value: Any, path: str, n: Literal[4], what: str, *, lengths: int | None = None
+    ) -> tuple[float, float, float, float]: ...
     def numbers(
         self, value: Any, path: str, n: int, what: str, *, lengths: int | None = None
     ) -> tuple[float, ...]:
@@ -496,9 +510,10 @@ def _robot(
     robot = r.mapping(raw, path, ROBOTS_KEYS if named else ROBOT_KEYS)
     name = DEFAULT_ROBOT_NAME
     if named:
-        name = robot.get("name")
-        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_\-]+", name):
-            raise r.fail(f"{path}.name", f"must be letters, digits, '_' or '-', got {_show(name)}")
+        raw_name = robot.get("name")
+        if not isinstance(raw_name, str) or not re.fullmatch(r"[A-Za-z0-9_\-]+", raw_name):
+            raise r.fail(f"{path}.name", f"must be letters, digits, '_' or '-', got {_show(raw_name)}")
+        name = raw_name
     if "start" not in robot:
         raise r.fail(f"{path}.start", "is required")
     sx, sy, syaw = r.numbers(robot["start"], f"{path}.start", 3, "x, y, yaw_rad", lengths=2)
@@ -525,7 +540,7 @@ def _robot(
     if goal_raw is not None:
         goal = r.numbers(goal_raw, goal_path, 2, "x, y", lengths=2)
         _check_clear(r, clearance, goal, safety_radius, goal_path, goal_raw)
-    return RobotSpec(name=name, start=Pose2D(sx, sy, syaw), goal=goal, urdf=urdf)  # type: ignore[arg-type]
+    return RobotSpec(name=name, start=Pose2D(sx, sy, syaw), goal=goal, urdf=urdf)
 
 
 _NUMERIC = (int, float)
@@ -552,7 +567,7 @@ def _obstacles(r: _Reader, items: list[Any], bounds: Bounds) -> tuple[tuple[Obst
     vertices = 0
     stop: tuple[int, ScenarioError] | None = None  # the first error outside the bulk checks
     for i, item in enumerate(items):
-        raw = item.get("polygon") if type(item) is dict else None
+        raw: Any = item.get("polygon") if type(item) is dict else None
         if type(raw) is list:
             vertices += len(raw)
             if vertices > MAX_VERTICES:
@@ -561,7 +576,7 @@ def _obstacles(r: _Reader, items: list[Any], bounds: Bounds) -> tuple[tuple[Obst
                 break
         height = _plain_height(r, item, raw)
         if height is not None:
-            for point in raw:  # type: ignore[union-attr]
+            for point in raw:
                 if type(point) is not list or len(point) != 2:
                     height = None
                     break
@@ -577,8 +592,8 @@ def _obstacles(r: _Reader, items: list[Any], bounds: Bounds) -> tuple[tuple[Obst
             continue
         bulk.append(i)
         heights.append(height)
-        counts.append(len(raw))  # type: ignore[arg-type]
-        for point in raw:  # type: ignore[union-attr]
+        counts.append(len(raw))
+        for point in raw:
             flat += point
     limit = len(items) if stop is None else stop[0]
     bad, shapes = _bulk_polygons(r, flat, counts, heights, bulk, out)
@@ -593,7 +608,8 @@ def _obstacles(r: _Reader, items: list[Any], bounds: Bounds) -> tuple[tuple[Obst
     is_polygon = np.fromiter((isinstance(o, PolygonObstacle) for o in out), dtype=bool, count=len(out))
     others = [i for i in np.flatnonzero(is_polygon).tolist() if geoms[i] is None]
     if others:
-        geoms[others] = list(_polygon_array([out[i].points for i in others]))  # type: ignore[union-attr]
+        geoms[others] = list(_polygon_array([out[i].points for i in others]))
+    # ignore: every out[i] is an Obstacle here (filled by the bulk or the single checks, or raised)
     return tuple(out), geoms[is_polygon]  # type: ignore[arg-type]
 
 
@@ -625,7 +641,7 @@ def _float(value: float) -> float:
 
 def _bulk_polygons(
     r: _Reader, flat: list[Any], counts: list[int], heights: list[float], index: list[int], out: list[Any]
-) -> list[int]:
+) -> tuple[list[int], npt.NDArray[np.object_]]:
     """Fill ``out[index[k]]`` for each plain polygon that passes; return the positions k that
     fail and the shapely polygons of all (None where one failed)."""
     shapes = np.full(len(counts), None, dtype=object)
@@ -668,7 +684,7 @@ def _bulk_polygons(
             s0 = int(first[k])
             out[index[k]] = PolygonObstacle(
                 points=tuple(tuple(p) for p in points[s0 : s0 + int(n[k])]),
-                height=heights[k],  # type: ignore[misc]
+                height=heights[k],
             )
     return np.flatnonzero(bad).tolist(), shapes
 

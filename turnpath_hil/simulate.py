@@ -147,6 +147,7 @@ def simulate(
     prepared = prepare(world, R)
     paths: list[PathMessage] = []
     for start, goal in zip(starts, goals, strict=True):
+        # ignore (goal, here and below): no goal is None, checked above
         result = plan(world, (start.x, start.y), goal, R, prepared=prepared)  # type: ignore[arg-type]
         paths.append(
             path_message(result, seq=1, goal_seq=1, start=(start.x, start.y), goal=goal, safety_radius=R)  # type: ignore[arg-type]
@@ -163,7 +164,7 @@ def simulate(
     for i, (name, goal, path, model) in enumerate(zip(names, goals, paths, models, strict=True)):
         top = model.max_speed_m_s
         limit = drive_limit(scenario.expect, timeout_s, path.length, speed_m_s, top)
-        judge = RobotJudge(goal, scenario.expect.goal_tolerance_m, limit_s=limit)  # type: ignore[arg-type]
+        judge = RobotJudge(goal, scenario.expect.goal_tolerance_m, limit_s=limit)  # type: ignore[arg-type]  # not None
         if path.status == "no_path":
             judge.decide("no_path", path.reason, 0)
         judges.append(judge)
@@ -171,7 +172,7 @@ def simulate(
         records.append(
             RobotRecord(
                 robot=name,
-                goal=goal,  # type: ignore[arg-type]
+                goal=goal,  # type: ignore[arg-type]  # not None, as above
                 truth=[],
                 truth_raw=[],
                 contacts=[],
@@ -227,6 +228,8 @@ def _drive(
             g = GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
             rec = records[i]
             if judges[i].outcome is None:
+                # ignore (attr-defined, here and below): RobotRecord types these as read-only
+                # Sequences; the records built above hold lists, which the drive loop appends to
                 rec.truth.append(g)  # type: ignore[attr-defined]
                 rec.truth_raw.append(_encode_truth(g))  # type: ignore[attr-defined]
                 seen: set[object] = set()

@@ -208,7 +208,7 @@ def table(results: Sequence[Result], wall_time_s: float | None = None) -> str:
     1 run: 0 passed, 0 failed, 1 error in 2.00 s wall (30.0 runs/min)
     """
     head = ("scenario", "seed", "result", "outcome", "checks", "sim s", "wall s")
-    rows = []
+    rows: list[tuple[str, ...]] = []
     for r in results:
         name = r.task.file + (f" #{r.task.repeat}" if r.task.repeats > 1 else "")
         if r.summary is None:
@@ -240,12 +240,12 @@ def table(results: Sequence[Result], wall_time_s: float | None = None) -> str:
     n = len(results)
     passed = sum(r.passed for r in results)
     errors = sum(r.summary is None for r in results)
-    total = f"{n} run{'s' if n != 1 else ''}: {passed} passed, {n - passed - errors} failed,"
-    total += f" {errors} error{'s' if errors != 1 else ''}"
+    totals = f"{n} run{'s' if n != 1 else ''}: {passed} passed, {n - passed - errors} failed,"
+    totals += f" {errors} error{'s' if errors != 1 else ''}"
     if wall_time_s is not None:
         rate = 60.0 * n / wall_time_s if wall_time_s > 0 else math.nan
-        total += f" in {wall_time_s:.2f} s wall ({rate:.1f} runs/min)"
-    return "\n".join([*lines, total])
+        totals += f" in {wall_time_s:.2f} s wall ({rate:.1f} runs/min)"
+    return "\n".join([*lines, totals])
 
 
 def _finite_or_null(value: object) -> object:

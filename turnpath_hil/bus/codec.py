@@ -156,7 +156,7 @@ def _flat_plan(cls: type) -> tuple[tuple[str, str, float, float], ...] | None:
         ):
             return None
         default = (-MAX_ABS_FLOAT, MAX_ABS_FLOAT) if kind == "float" else (0, MAX_INT)
-        lo, hi = (f.metadata or {}).get("range", default)
+        lo, hi = f.metadata.get("range", default)  # metadata is always a mapping (empty by default)
         plan.append((f.name, kind, lo, hi))
     return tuple(plan)
 
@@ -186,12 +186,14 @@ def _build_flat(cls: type[T], data: dict[str, Any], plan: tuple[tuple[str, str, 
                 raise _reject("out_of_range", f"{name}={value} not in [{lo}, {hi}]")
             values[name] = value
         else:
-            values[name] = _value(_hints(cls)[name], value, name)  # the generic path words the error
+            # The generic path words the error. (ignore: mypy does not see type[T] as Hashable.)
+            values[name] = _value(_hints(cls)[name], value, name)  # type: ignore[arg-type]
     return cls(**values)
 
 
 def _build(cls: type[T], data: Any, path: str) -> T:
-    plan = _flat_plan(cls) if not path else None
+    # ignore: a class is hashable, but mypy does not see type[T] as Hashable (the @cache argument)
+    plan = _flat_plan(cls) if not path else None  # type: ignore[arg-type]
     if plan is not None and isinstance(data, dict):
         return _build_flat(cls, data, plan)
     if not isinstance(data, dict):
@@ -202,7 +204,7 @@ def _build(cls: type[T], data: Any, path: str) -> T:
         got = data.pop("kind", None)
         if got != kind:
             raise _reject("bad_value", f"{path}kind must be {kind!r}, got {got!r}")
-    hints = _hints(cls)
+    hints = _hints(cls)  # type: ignore[arg-type]  # type[T] is hashable, as above
     fields = _fields(cls)
     names = {f.name for f in fields}
     extra = sorted(set(data) - names)
@@ -292,7 +294,7 @@ def _value(tp: Any, value: Any, where: str, meta: Any = None) -> Any:
         if len(value) > MAX_ITEMS:
             raise _reject("too_large", f"{where} has more than {MAX_ITEMS} items")
         return {_value(key_tp, k, where): _value(val_tp, v, f"{where}.{k}", meta) for k, v in value.items()}
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):  # tp is a type hint, never an instance
         return _build(tp, value, f"{where}.")
     raise TypeError(f"codec does not support field type {tp!r} at {where}")  # a bug in a message type
 

@@ -147,7 +147,7 @@ def _open(conf: zenoh.Config, stop: threading.Event | None) -> zenoh.Session:
             raise Interrupted("stopped while the Zenoh session was still connecting")
     if isinstance(box[0], Exception):
         raise box[0]
-    return box[0]  # type: ignore[no-any-return]
+    return box[0]
 
 
 @contextmanager

@@ -29,7 +29,7 @@ from turnpath_hil.nodes.common import declare_publisher
 __all__ = ["add_parser", "run_goal"]
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "goal",
         help="send a goal to a running planner and print its path",
@@ -56,7 +56,7 @@ def run_goal(args: argparse.Namespace) -> int:
     arrived = threading.Event()
     decode = RejectCounter("goal").decoder(PathMessage, keys.path)
 
-    def on_path(sample) -> None:  # type: ignore[no-untyped-def]
+    def on_path(sample) -> None:
         msg = decode(sample.payload.to_bytes())
         if msg is not None and msg.goal_seq == seq:
             got.append(msg)

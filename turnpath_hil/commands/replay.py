@@ -35,7 +35,7 @@ __all__ = ["add_parser", "run_replay"]
 log = logging.getLogger(__name__)
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "replay",
         help="put a recording's bus traffic back on the bus",

@@ -18,7 +18,7 @@ from turnpath_hil.text import printable
 __all__ = ["add_parser", "run_report"]
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "report",
         help="recompute a run's summary from its MCAP recording",

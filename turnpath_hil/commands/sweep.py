@@ -34,6 +34,7 @@ from typing import Any
 from turnpath_hil.argtypes import non_negative_int, port_number, positive_int
 from turnpath_hil.errors import TurnpathError
 from turnpath_hil.sweep import (
+    Mode,
     Result,
     Task,
     collect,
@@ -293,7 +294,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         return _fail(f"no scenario files (*.yaml, *.yml) in {' '.join(map(str, args.paths))}")
     if args.shard is not None:
         files = shard(files, *args.shard)
-    mode = "in-process" if args.in_process else "process"
+    mode: Mode = "in-process" if args.in_process else "process"
     todo = tasks(files, args.seeds, args.repeat, mode, args.controller)
     if args.dask:
         try:

@@ -97,8 +97,10 @@ def _project_arc(seg: ArcSegment, x: float, y: float) -> tuple[float, float, flo
 
 def _project_on(track: PathTrack, i: int, x: float, y: float) -> Projection:
     seg = track.segments[i]
-    fn = _project_line if isinstance(seg, LineSegment) else _project_arc
-    s_local, cross, heading, curvature, dist = fn(seg, x, y)  # type: ignore[arg-type]
+    if isinstance(seg, LineSegment):
+        s_local, cross, heading, curvature, dist = _project_line(seg, x, y)
+    else:
+        s_local, cross, heading, curvature, dist = _project_arc(seg, x, y)
     return Projection(i, s_local, track.offsets[i] + s_local, cross, heading, curvature, dist)
 
 

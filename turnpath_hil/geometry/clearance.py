@@ -38,7 +38,8 @@ def point_segment_distance(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> NDArray[
     t = np.clip(t, 0.0, 1.0)
     foot = a + t[..., None] * ab
     d = p - foot
-    return np.hypot(d[..., 0], d[..., 1])
+    dist: NDArray[np.float64] = np.hypot(d[..., 0], d[..., 1])
+    return dist
 
 
 class ClearanceField:
@@ -91,15 +92,18 @@ class ClearanceField:
         For an array of geometries: the (geometry, circle) index pairs, shape (2, k)."""
         if self._circle_tree is None:
             return np.zeros((2, 0), dtype=np.int64) if isinstance(geom, np.ndarray) else np.zeros(0, np.int64)
-        return self._circle_tree.query(geom, predicate="dwithin", distance=reach + self._r_max)
+        tree = self._circle_tree
+        near: NDArray[np.int64] = tree.query(geom, predicate="dwithin", distance=reach + self._r_max)
+        return near
 
     # -- walls ---------------------------------------------------------------------------------
     def wall_clearance(self, pts: NDArray[np.float64]) -> NDArray[np.float64]:
         """Distance of points to the nearest wall (negative outside the bounds)."""
         b = self.bounds
-        return np.minimum.reduce(
+        walls: NDArray[np.float64] = np.minimum.reduce(
             [pts[:, 0] - b.xmin, b.xmax - pts[:, 0], pts[:, 1] - b.ymin, b.ymax - pts[:, 1]]
         )
+        return walls
 
     # -- points --------------------------------------------------------------------------------
     def point_clearance(self, pts: ArrayLike) -> NDArray[np.float64]:

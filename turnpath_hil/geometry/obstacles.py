@@ -90,7 +90,8 @@ def raw_polygons(world: World) -> NDArray[np.object_]:
         while (multi := np.isin(shapely.get_type_id(polys), (4, 6, 7))).any():
             polys = np.concatenate([polys[~multi], shapely.get_parts(polys[multi])])
         polys = polys[(shapely.get_type_id(polys) == 3) & (shapely.area(polys) > 0)]
-    return shapely.orient_polygons(polys, exterior_cw=False)
+    oriented: NDArray[np.object_] = shapely.orient_polygons(polys, exterior_cw=False)
+    return oriented
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,7 @@ class DangerCircles:
         return int(self.radii.shape[0])
 
 
-def _convex_corners(polygons: tuple[Polygon, ...], eps: float) -> NDArray[np.float64]:
+def _convex_corners(polygons: tuple[Polygon, ...] | NDArray[np.object_], eps: float) -> NDArray[np.float64]:
     """Convex corners of oriented polygons (material on the left of every ring), all rings at once.
 
     Rows ``(x, y, cone_start, cone_sweep)``: the cone is the counter-clockwise range between the
@@ -142,7 +143,8 @@ def _convex_corners(polygons: tuple[Polygon, ...], eps: float) -> NDArray[np.flo
     a_in = np.mod(np.arctan2(-e_in[:, 0], e_in[:, 1]), 2 * math.pi)
     a_out = np.arctan2(-e_out[:, 0], e_out[:, 1])
     sweep = np.mod(a_out - a_in, 2 * math.pi)
-    return np.column_stack([pts[:, 0], pts[:, 1], a_in, sweep])[convex]
+    corners: NDArray[np.float64] = np.column_stack([pts[:, 0], pts[:, 1], a_in, sweep])[convex]
+    return corners
 
 
 def danger_circles(

@@ -24,7 +24,8 @@ def wrap_to_2pi(angle: ArrayLike) -> NDArray[np.float64]:
     >>> float(wrap_to_2pi(-math.pi / 2))
     4.71238898038469
     """
-    return np.mod(np.asarray(angle, dtype=float), TWO_PI)
+    wrapped: NDArray[np.float64] = np.mod(np.asarray(angle, dtype=float), TWO_PI)
+    return wrapped
 
 
 def ccw_delta(from_angle: ArrayLike, to_angle: ArrayLike, eps: float = 1e-9) -> NDArray[np.float64]:

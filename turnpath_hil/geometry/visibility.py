@@ -229,4 +229,4 @@ class BlockerIndex:
         if len(which) == 0 or len(a) == 0:
             return np.zeros(len(a), dtype=bool)
         d = point_segment_distance(self.centers[which][None, :, :], a[:, None, :], b[:, None, :])
-        return (d < self.radii[which][None, :]).any(axis=1)
+        return np.asarray((d < self.radii[which][None, :]).any(axis=1))  # asarray: a 1-d array, typed so

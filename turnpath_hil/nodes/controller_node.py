@@ -71,7 +71,7 @@ class ControllerNode:
         self.rejects = RejectCounter("controller")
         self._pose: LatestSlot[Odometry | GroundTruth] = LatestSlot()
         self._path: LatestSlot[PathMessage] = LatestSlot()
-        pose_cls = Odometry if pose_source == "odom" else GroundTruth
+        pose_cls: type[Odometry | GroundTruth] = Odometry if pose_source == "odom" else GroundTruth
         pose_key = keys.odom if pose_source == "odom" else keys.ground_truth
         decode_pose = self.rejects.decoder(pose_cls, pose_key)
         decode_path = self.rejects.decoder(PathMessage, keys.path)
@@ -136,6 +136,7 @@ class ControllerNode:
     ) -> None:
         status = ControllerStatus(
             tick=max(self.last_tick, 0),
+            # ignore: mode is a WheelCommand's mode (control.Mode), a subset of the status modes
             mode="no_path" if self.path_status == "no_path" else mode,  # type: ignore[arg-type]
             segment_index=segment_index,
             cross_track_m=cross_track_m,
@@ -162,7 +163,7 @@ class ControllerNode:
             sub.undeclare()
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "controller",
         help="the turning-mode path-following controller process",

@@ -626,8 +626,9 @@ def _drive(
     # Hold the clock until every controller has its path (an outside one that says nothing gets a grace).
     grace_deadline = time.monotonic() + cfg.path_grace_s
     for r in driving:
+        # ignore: every driving robot has its monitor, and its path (the wait above ends on that)
         seq = r.monitor.path.seq  # type: ignore[union-attr]
-        holds = r.monitor.controller_holds  # type: ignore[union-attr]
+        holds = r.monitor.controller_holds  # type: ignore[union-attr]  # its monitor, as above
         limit_at = grace_deadline if r.external else time.monotonic() + cfg.start_timeout_s
         if (
             not _wait(
@@ -930,7 +931,7 @@ def launch(scenario: Scenario | str | os.PathLike[str], **options: Any) -> Itera
 _DEFAULTS = {f.name: f.default for f in dataclasses.fields(RunConfig)}
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     d = _DEFAULTS
     p = subparsers.add_parser(
         "run",
@@ -1042,7 +1043,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     return RunConfig(
         speed_m_s=args.speed,
-        goal=tuple(args.goal) if args.goal else None,  # type: ignore[arg-type]
+        goal=tuple(args.goal) if args.goal else None,
         timeout_s=args.timeout,
         wall_timeout_s=args.wall_timeout,
         start_timeout_s=args.start_timeout,

@@ -23,6 +23,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Literal
 
 import zenoh
 
@@ -190,7 +191,7 @@ class PlannerNode:
                 keys.odom, lambda s: self._odom.offer(decode_odom(s.payload.to_bytes()))
             ),
         ]
-        self._queryables = [
+        self._queryables: list[Any] = [
             session.declare_queryable(keys.plan_service, self._enqueue),
             session.declare_queryable(keys.path, self._enqueue),
         ]
@@ -292,16 +293,17 @@ class PlannerNode:
                 )
         self.publish_status()
 
-    def _status_state(self) -> str:
+    def _status_state(self) -> Literal["waiting_world", "ready", "planning"]:
         if self.world is None:
             return "waiting_world"
         return "planning" if self._jobs_in_flight > 0 else "ready"
 
     def publish_status(self) -> None:
-        self._state = self._status_state()
+        state = self._status_state()
+        self._state = state
         name = self.world.name if self.world is not None else ""
         self._publish_status(
-            encode(PlannerStatus(self._state, name, self.plans, self.last_ms, self.rejects.status_counters()))
+            encode(PlannerStatus(state, name, self.plans, self.last_ms, self.rejects.status_counters()))
         )
 
     def _publish_status_if_changed(self) -> None:
@@ -398,7 +400,7 @@ class PlannerNode:
             entity.undeclare()
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "planner", help="the turning-point planner service process", description=__doc__.splitlines()[0]
     )

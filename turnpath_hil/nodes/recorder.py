@@ -97,7 +97,7 @@ def add_bus_flags(p: argparse.ArgumentParser, *, listen_by_default: bool = False
     g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "record",
         help="record every bus message of a running network into an MCAP file",

@@ -47,7 +47,15 @@ from turnpath_hil.bus.messages import (
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import declare_publisher, install_stop_signals
 from turnpath_hil.ros2.attachment import Attachment, gid_of_token
-from turnpath_hil.ros2.bridge import BridgeConfig, CommandSlot, Endpoint, Pacer, accept_cmd_vel, endpoints
+from turnpath_hil.ros2.bridge import (
+    BridgeConfig,
+    CmdVelType,
+    CommandSlot,
+    Endpoint,
+    Pacer,
+    accept_cmd_vel,
+    endpoints,
+)
 from turnpath_hil.ros2.frames import Frames, Pose2, Transform, map_to_odom, path_poses
 from turnpath_hil.ros2.graph import NodeInfo
 from turnpath_hil.ros2.grid import rasterise
@@ -75,7 +83,8 @@ class _RosPublisher:
                 ep.key,
                 cache=zenoh.ext.CacheConfig(max_samples=ep.qos.depth),
                 publisher_detection=True,
-                sample_miss_detection=zenoh.ext.MissDetectionConfig(sporadic_heartbeat=0.5),
+                # ignore: zenoh's stub marks `heartbeat` required; at runtime it defaults to None (off)
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(sporadic_heartbeat=0.5),  # type: ignore[call-arg]
             )
         else:
             self._pub = session.declare_publisher(ep.key, reliability=zenoh.Reliability.RELIABLE)
@@ -249,7 +258,7 @@ class Ros2Bridge:
         self._node_token.undeclare()
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "ros2",
         help="bridge the bus to ROS 2 topics over rmw_zenoh (/odom, /tf, /scan, /map, /cmd_vel, ...)",
@@ -326,7 +335,7 @@ def config_from_args(args: argparse.Namespace) -> BridgeConfig:
         except ValueError:
             raise ValueError(f"ROS_DOMAIN_ID must be an integer, got {raw!r}") from None
     frames = Frames(map=args.map_frame, odom=args.odom_frame, base=args.base_frame, scan=args.base_frame)
-    cmd_vel = ("twist", "stamped") if args.cmd_vel == "both" else (args.cmd_vel,)
+    cmd_vel: tuple[CmdVelType, ...] = ("twist", "stamped") if args.cmd_vel == "both" else (args.cmd_vel,)
     return BridgeConfig(
         distro=args.ros_distro,
         domain_id=domain,

@@ -33,7 +33,7 @@ DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "view",
         help="serve the bus live to Foxglove / Lichtblick (Foxglove WebSocket protocol)",
@@ -108,7 +108,7 @@ def run_view(args: argparse.Namespace) -> int:
     stop = install_stop_signals()
     subscribed: queue.SimpleQueue[str] = queue.SimpleQueue()
 
-    class Listener(foxglove.websocket.ServerListener):  # type: ignore[misc]
+    class Listener(foxglove.websocket.ServerListener):
         def on_subscribe(self, client: Any, channel: Any) -> None:
             subscribed.put(channel.topic)  # only enqueue: the main loop resends latched topics
 

@@ -270,7 +270,7 @@ def plan_reference(
                         continue
                     if chk.line_ok(tg[0], tg[1]):
                         u, v = add_node(tg[0], ci, o1), add_node(tg[1], cj, o2)
-                        seg = LineSegment(tg[0], tg[1])
+                        seg: Segment = LineSegment(tg[0], tg[1])
                         adj[u].append((v, seg.length, seg))
     # Arcs: consecutive nodes of one circle and orientation, in the direction of travel.
     by_ring: dict[tuple[int, int], list[int]] = {}
@@ -279,6 +279,7 @@ def plan_reference(
             by_ring.setdefault((info[0], info[1]), []).append(n)
     for (ci, o), members in by_ring.items():
         c = circles[ci]
+        # ignore: members are nodes on a circle, whose on[n] is never None (only the start's and goal's are)
         members.sort(key=lambda n: on[n][2] % (2 * math.pi))  # type: ignore[index]
         k = len(members)
         for idx in range(k):
@@ -286,7 +287,7 @@ def plan_reference(
             v = members[(idx + o) % k]
             if u == v:
                 continue
-            au, av = on[u][2], on[v][2]  # type: ignore[index]
+            au, av = on[u][2], on[v][2]  # type: ignore[index]  # nodes on a circle, as above
             span = (o * (av - au)) % (2 * math.pi)
             if span < 1e-12:
                 arc_len, seg = 0.0, ArcSegment((c.cx, c.cy), c.r, au, 0.0)

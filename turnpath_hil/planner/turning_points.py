@@ -625,7 +625,7 @@ def plan_sides(
         return None
     if pw.field.segments_clear(sa[None, :], ta[None, :], pw.R, TOL)[0]:
         return None
-    out = []
+    out: list[PlannedPath | NoPath] = []
     for side in (1, -1):
         t1 = time.perf_counter()
         found = _search(pw, sa, ta, first_side=side)

@@ -77,7 +77,7 @@ def _field_builder(spec: tuple[Any, Any]) -> Builder:
 
     kind, detail = spec
     if kind == Nodetype.NAME:
-        return lambda v, t=detail: _builder(t)(v)
+        return lambda v: _builder(detail)(v)
     if kind == Nodetype.BASE:
         default = _base_default(detail[0])
         return lambda v: default if v is None else v

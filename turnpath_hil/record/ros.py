@@ -327,7 +327,7 @@ class Translator:
             return []
         cls, fn = handler
         try:
-            msg = decode(cls, payload)
+            msg: Any = decode(cls, payload)  # the handler's message type; fn takes that type
         except MessageError:
             return []
         return fn(self, robot, msg)

@@ -20,6 +20,7 @@ So the outcome and every metric match ``run``'s own to the last digit; wall-cloc
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 from turnpath_hil.bus.codec import decode
 from turnpath_hil.bus.convert import segments_of, world_of
@@ -70,7 +71,10 @@ class _Seen:
     path: PathMessage | None = None
 
 
-def _decode(cls: type, payload: bytes) -> object | None:
+_M = TypeVar("_M")
+
+
+def _decode(cls: type[_M], payload: bytes) -> _M | None:
     try:
         return decode(cls, payload)
     except MessageError:
@@ -90,11 +94,11 @@ def summary_of(rec: Recording) -> RunSummary:
         robot, leaf = kind
         if not robot:
             if leaf == "sim/srv/world" and world is None:
-                world = _decode(WorldMessage, m.payload)  # type: ignore[assignment]
+                world = _decode(WorldMessage, m.payload)
             elif leaf == "run/info" and info is None:
-                info = _decode(RunInfo, m.payload)  # type: ignore[assignment]
+                info = _decode(RunInfo, m.payload)
             elif leaf == "run/end" and end is None:
-                end = _decode(RunEnd, m.payload)  # type: ignore[assignment]
+                end = _decode(RunEnd, m.payload)
             continue
         if end is not None:
             continue  # after the run's end: not part of the run

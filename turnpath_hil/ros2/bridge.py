@@ -95,7 +95,7 @@ class Endpoint:
         return self.key.rsplit("/", 1)[0] + "/*"
 
 
-_TABLE: tuple[tuple[str, str, str, str, QoS], ...] = (
+_TABLE: tuple[tuple[str, Literal["MP", "MS"], str, str, QoS], ...] = (
     ("clock", "MP", "/clock", "rosgraph_msgs/msg/Clock", QoS(depth=10)),
     ("odom", "MP", "odom", "nav_msgs/msg/Odometry", QoS(depth=10)),
     ("tf", "MP", "tf", "tf2_msgs/msg/TFMessage", QoS(depth=100)),
@@ -118,7 +118,7 @@ def endpoints(config: BridgeConfig) -> tuple[Endpoint, ...]:
     return tuple(
         Endpoint(
             role=role,
-            kind=kind,  # type: ignore[arg-type]
+            kind=kind,
             entity_id=i,
             topic=fully_qualified_name(config.namespace, name),
             ros_type=ros_type,
