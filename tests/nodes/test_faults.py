@@ -580,6 +580,7 @@ def test_sigterm_ends_every_part_even_when_its_peer_is_hung(tmp_path: Path) -> N
 START_STOP_CYCLES = 50
 
 
+@pytest.mark.soak
 def test_start_stop_cycles_leave_no_process_and_no_hang(tmp_path: Path) -> None:
     """50 times: start simulator, planner and controller, stop them with SIGTERM at a different
     moment each time (all up; at once, mid start-up; after the hub has gone). Every process must
@@ -738,6 +739,7 @@ def flood(tmp_path_factory: pytest.TempPathFactory) -> FloodResult:
     return result
 
 
+@pytest.mark.soak
 def test_a_flood_of_malformed_messages_leaves_the_trajectory_unchanged(flood: FloodResult) -> None:
     assert flood.flood_ticks[0] < flood.flood_ticks[1] < flood.done_tick, flood.flood_ticks  # mid-run
     assert flood.done_tick == flood.clean_ticks
@@ -745,6 +747,7 @@ def test_a_flood_of_malformed_messages_leaves_the_trajectory_unchanged(flood: Fl
     assert flood.sim_counters.get("missed_deadlines", 0) == 0
 
 
+@pytest.mark.soak
 def test_every_flooded_message_is_rejected_and_counted(flood: FloodResult) -> None:
     k = flood.keys
     total = FLOOD_ROUNDS * FLOOD_PER_KEY
@@ -761,12 +764,14 @@ def test_every_flooded_message_is_rejected_and_counted(flood: FloodResult) -> No
     print(f"\nrejected by reason (simulator + planner): {dict(sorted(reasons.items()))}")
 
 
+@pytest.mark.soak
 def test_a_flood_leaks_no_memory(flood: FloodResult) -> None:
     """Rounds 2 and 3 (20,000 more messages per key) add less than 10 MB to any process."""
     growth = flood.growth_mb("round1", "done")
     assert all(g < 10.0 for g in growth.values()), growth
 
 
+@pytest.mark.soak
 @pytest.mark.xfail(strict=True, reason=(
     "the first 10,000 per key raise RSS once by ~40-50 MB (simulator) and ~20-40 MB (planner, "
     "controller): a high-water mark, not a leak (later rounds: < 5 MB). It comes with the 5 KB "

@@ -330,6 +330,7 @@ def test_a_planner_killed_at_start_up_ends_the_run_at_once_with_its_reason() -> 
     assert took < 5.0  # noticed within 1 s, then every child stopped within 2 s
 
 
+@pytest.mark.soak
 def test_sixteen_concurrent_runs_next_to_a_standalone_simulator_each_report_their_own_scenario() -> None:
     sim = subprocess.Popen(
         cli("sim", str(SCENARIOS / "paper" / "fig12c.yaml")),  # the default port, default prefix
