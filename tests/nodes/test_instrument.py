@@ -189,6 +189,7 @@ def test_the_endpoint_is_printed_only_once_a_plain_client_open_succeeds() -> Non
 # ---- runs repeat bit for bit ----------------------------------------------------------------------
 
 
+@pytest.mark.soak  # 5 runs next to a looping closed loop: a stress test (fresh runs repeat: test_faults)
 def test_fresh_runs_repeat_bit_for_bit_also_under_load() -> None:
     stop = threading.Event()
 
