@@ -291,6 +291,9 @@ def test_ctrl_c_in_a_child_python_m_exits_130_without_a_traceback(tmp_path: Path
     hook = tmp_path / "sitecustomize.py"
     hook.write_text(
         "import os, signal, sys\n"
+        # a shell starts background jobs with SIGINT ignored, and Python keeps that: undo it, as
+        # a terminal's Ctrl-C would find a foreground process
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "class _Interrupt:\n"
         "    def find_spec(self, name, path=None, target=None):\n"
         "        if name == 'turnpath_hil.commands.plan':\n"

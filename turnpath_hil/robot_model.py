@@ -176,14 +176,15 @@ def _link_frames(path: Path, root: ET.Element) -> tuple[str, dict[str, np.ndarra
     rigid = {roots[0]: True}
     todo = [roots[0]]
     while todo:
-        parent = todo.pop()
-        for joint in children.get(parent, []):
-            child = joint.find("child").get("link", "")  # type: ignore[union-attr]
-            if child in frames:
-                raise RobotModelError(f"{path}: link {child!r} is reached twice (a loop)")
-            frames[child] = frames[parent] @ _origin(joint, f"{path}: {joint.get('name')}")
-            rigid[child] = rigid[parent] and joint.get("type") == "fixed"
-            todo.append(child)
+        parent_link = todo.pop()
+        for joint in children.get(parent_link, []):
+            child_tag = joint.find("child")
+            link = child_tag.get("link", "") if child_tag is not None else ""
+            if link in frames:
+                raise RobotModelError(f"{path}: link {link!r} is reached twice (a loop)")
+            frames[link] = frames[parent_link] @ _origin(joint, f"{path}: {joint.get('name')}")
+            rigid[link] = rigid[parent_link] and joint.get("type") == "fixed"
+            todo.append(link)
     return roots[0], frames, rigid
 
 

@@ -192,6 +192,7 @@ def test_the_endpoint_is_printed_only_once_a_plain_client_open_succeeds() -> Non
 # ---- runs repeat bit for bit ----------------------------------------------------------------------
 
 
+@pytest.mark.soak  # 5 runs next to a looping closed loop: a stress test (fresh runs repeat: test_faults)
 def test_fresh_runs_repeat_bit_for_bit_also_under_load() -> None:
     stop = threading.Event()
 
@@ -333,6 +334,7 @@ def test_a_planner_killed_at_start_up_ends_the_run_at_once_with_its_reason() -> 
     assert took < 5.0  # noticed within 1 s, then every child stopped within 2 s
 
 
+@pytest.mark.soak
 def test_sixteen_concurrent_runs_next_to_a_standalone_simulator_each_report_their_own_scenario() -> None:
     sim = subprocess.Popen(
         cli("sim", str(SCENARIOS / "paper" / "fig12c.yaml")),  # the default port, default prefix

@@ -169,7 +169,8 @@ def covers_circle_grouped(
     reach = np.maximum.accumulate(HI, axis=1)
     pad = np.isinf(LO[:, 1:])
     joined = ((LO[:, 1:] <= reach[:, :-1]) | pad).all(axis=1)
-    return out | ((LO[:, 0] <= 0.0) & joined & (reach[:, -1] >= TWO_PI))
+    covered: NDArray[np.bool_] = out | ((LO[:, 0] <= 0.0) & joined & (reach[:, -1] >= TWO_PI))
+    return covered
 
 
 #: Angular bins of :meth:`BlockerIndex.direction_bound`.
@@ -369,4 +370,4 @@ class BlockerIndex:
         if len(which) == 0 or len(a) == 0:
             return np.zeros(len(a), dtype=bool)
         d = point_segment_distance(self.centers[which][None, :, :], a[:, None, :], b[:, None, :])
-        return (d < self.radii[which][None, :]).any(axis=1)
+        return np.asarray((d < self.radii[which][None, :]).any(axis=1))  # asarray: a 1-d array, typed so

@@ -31,6 +31,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
@@ -381,9 +382,9 @@ def _window_filter(
         half = np.arcsin(np.clip(rsum / np.where(d > 0, d, 1.0), 0.0, 1.0)) + 1e-6
     half = np.where(d > rsum, half, np.pi)
     centre = np.arctan2(dv[:, 1], dv[:, 0]) - orient * (np.pi / 2)
-    step = 2 * np.pi / SECTORS
-    first = np.floor((centre - half) / step).astype(np.int64)
-    n_sec = np.minimum(np.floor((centre + half) / step).astype(np.int64) - first + 1, SECTORS)
+    sector_rad = 2 * np.pi / SECTORS
+    first = np.floor((centre - half) / sector_rad).astype(np.int64)
+    n_sec = np.minimum(np.floor((centre + half) / sector_rad).astype(np.int64) - first + 1, SECTORS)
     first %= SECTORS
     level = np.floor(np.log2(n_sec)).astype(np.int64)
     stacked = np.stack(table)  # (levels, pairs, 2 * SECTORS)
@@ -581,7 +582,7 @@ def _prepare_ahead(
     preparation of the pairs the search is about to expand is done in one vectorised pass.
     """
     wanted = {pair: None}
-    taken = []
+    taken: list[Any] = []
     while heap and len(wanted) < BATCH and len(taken) < 4 * BATCH:
         item = heapq.heappop(heap)
         taken.append(item)
@@ -767,7 +768,7 @@ def plan_sides(
         return None
     if pw.field.segments_clear(sa[None, :], ta[None, :], pw.R, TOL)[0]:
         return None
-    out = []
+    out: list[PlannedPath | NoPath] = []
     for side in (1, -1):
         t1 = time.perf_counter()
         found = _search(pw, sa, ta, first_side=side)
