@@ -78,6 +78,14 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser.add_argument(
         "--log-level", type=log_level, default="WARNING", help="DEBUG, INFO, WARNING (default), ERROR"
     )
+    parser.add_argument(
+        "--package-path",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="where package:// mesh URIs of a ROS URDF are looked up, before $ROS_PACKAGE_PATH"
+        " (repeatable; the processes `run` starts inherit it)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     wanted = next((a for a in argv if a in COMMANDS), None)
     for name, module in COMMANDS.items():
@@ -111,6 +119,9 @@ def _main(argv: Sequence[str] | None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(args_list)
     args = parser.parse_args(args_list)
+    if args.package_path:  # through the environment, so every child of `run` looks there too
+        known = os.environ.get("ROS_PACKAGE_PATH", "")
+        os.environ["ROS_PACKAGE_PATH"] = os.pathsep.join([*args.package_path, *([known] if known else [])])
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s: %(message)s"
     )

@@ -116,16 +116,17 @@ def test_resolved_meshes_load_into_pybullet(tmp_path: Path, monkeypatch: pytest.
 
 
 CASES = [
-    pytest.param("burger", False, id="burger-meshes-absent"),
-    pytest.param("burger", True, id="burger-meshes-on-ros-package-path"),
-    pytest.param("kobuki", False, id="kobuki"),
-    pytest.param("compact", False, id="compact-named-wheels-slow-motors"),
+    pytest.param("burger", "", id="burger-meshes-absent"),
+    pytest.param("burger", "env", id="burger-meshes-on-ros-package-path"),
+    pytest.param("burger", "flag", id="burger-meshes-on-package-path-flag"),
+    pytest.param("kobuki", "", id="kobuki"),
+    pytest.param("compact", "", id="compact-named-wheels-slow-motors"),
 ]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("name", "meshes"), CASES)
-def test_run_drives_fig9a_with_a_ros_urdf(name: str, meshes: bool, tmp_path: Path) -> None:
+def test_run_drives_fig9a_with_a_ros_urdf(name: str, meshes: str, tmp_path: Path) -> None:
     urdf, wheels, speed = ROBOTS[name]
     text = (SCENARIOS / "paper" / "fig9a.yaml").read_text()
     assert "urdf:" not in text
@@ -138,10 +139,13 @@ def test_run_drives_fig9a_with_a_ros_urdf(name: str, meshes: bool, tmp_path: Pat
     scenario = tmp_path / f"fig9a_{name}.yaml"
     scenario.write_text(text)
     env = {k: v for k, v in os.environ.items() if k not in ("ROS_PACKAGE_PATH", "TURNPATH_HIL_URDF")}
-    if meshes:
+    flags: list[str] = []
+    if meshes == "env":
         env["ROS_PACKAGE_PATH"] = str(_package(tmp_path))
+    elif meshes == "flag":  # turnpath-hil --package-path DIR: the children of run look there too
+        flags = ["--package-path", str(_package(tmp_path))]
     done = subprocess.run(
-        [sys.executable, "-m", "turnpath_hil.cli", "run", str(scenario), "--json", "--quiet"],
+        [sys.executable, "-m", "turnpath_hil.cli", *flags, "run", str(scenario), "--json", "--quiet"],
         capture_output=True,
         text=True,
         timeout=300,
@@ -158,7 +162,7 @@ def test_run_drives_fig9a_with_a_ros_urdf(name: str, meshes: bool, tmp_path: Pat
     assert s["min_clearance_m"] >= s["safety_radius_m"] - 0.02, s
     assert s["driven_length_m"] <= s["planned_length_m"] * 1.03, s
     warned = "package:// mesh(es) not found" in done.stderr
-    assert warned is not meshes, done.stderr  # one warning when they are absent, none when found
+    assert warned is not bool(meshes), done.stderr  # one warning when they are absent, none when found
     if speed:  # the scenario's wheel speed limit reached the simulator and the controller
         top = speed * model_of(name).wheel_radius_m
         assert s["drive_sim_s"] >= s["planned_length_m"] / top, s
