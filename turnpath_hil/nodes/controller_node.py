@@ -177,6 +177,20 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="robot description; default: ask the simulator's robot service P/N/srv/robot",
     )
     p.add_argument(
+        "--wheel-joints",
+        nargs=2,
+        default=None,
+        metavar=("LEFT", "RIGHT"),
+        help="with --urdf: the wheel joints' names (default: found by their lateral axes)",
+    )
+    p.add_argument(
+        "--max-wheel-speed",
+        type=positive_float,
+        default=None,
+        metavar="RAD_S",
+        help="with --urdf: the wheel speed limit instead of the URDF's [rad/s]",
+    )
+    p.add_argument(
         "--pose-source",
         choices=("odom", "ground_truth"),
         default="odom",
@@ -232,7 +246,9 @@ def run_controller(args: argparse.Namespace) -> int:
     params = None
     if args.urdf is not None:
         try:
-            model = load_robot_model(args.urdf)
+            model = load_robot_model(
+                args.urdf, wheel_joints=args.wheel_joints, max_wheel_speed_rad_s=args.max_wheel_speed
+            )
             hz = args.control_hz if args.control_hz is not None else 50.0
             params = ControlParams.for_robot(model, cruise_speed_m_s=args.speed, dt_s=1.0 / hz)
         except TurnpathError as exc:

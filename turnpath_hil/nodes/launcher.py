@@ -348,6 +348,10 @@ def _child_argv(role: str, cfg: RunConfig, sc: Scenario, endpoint: str, keys: Ke
         if cfg.sim == "external":  # an outside simulator may serve no robot service: the file's robot
             spec = next((r for r in sc.robots if r.name == keys.robot), sc.robots[0])
             argv += ["--urdf", str(spec.urdf)]
+            if spec.wheel_joints is not None:
+                argv += ["--wheel-joints", *spec.wheel_joints]
+            if spec.max_wheel_speed_rad_s is not None:
+                argv += ["--max-wheel-speed", repr(spec.max_wheel_speed_rad_s)]
         return argv
     if cfg.sim == "external":  # no world service to ask: the planner reads the scenario itself
         return [*base, str(sc.source), *bus]
