@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+from pathlib import Path
 
 __all__ = [
     "ALL_TYPES",
@@ -25,6 +27,7 @@ __all__ = [
     "finite_float",
     "non_negative_float",
     "non_negative_int",
+    "output_problem",
     "port_number",
     "positive_float",
     "positive_int",
@@ -93,6 +96,29 @@ def port_number(text: str) -> int:
     if not 1 <= value <= 65535:
         raise argparse.ArgumentTypeError(f"must be a TCP port in 1..65535, got {text!r}")
     return value
+
+
+def output_problem(target: Path, *, directory: bool = False) -> str | None:
+    """None when an output flag's ``target`` can be written, else why not: checked before a run
+    starts, so a bad ``--png``/``--record``/``--junit`` is exit 2 and never a changed verdict. A
+    ``directory`` is created (and probed) if need be."""
+    try:
+        if directory:
+            target.mkdir(parents=True, exist_ok=True)
+            probe = target / f".turnpath-probe-{os.getpid()}"
+            probe.write_bytes(b"")
+            probe.unlink()
+            return None
+        parent = target.parent if str(target.parent) else Path(".")
+        if target.is_dir():
+            return "is a directory"
+        if not parent.is_dir():
+            return f"its folder {parent} does not exist"
+        if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+            return "is not writable"
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
 
 
 #: Every validator; tests/test_cli_numbers.py checks that no numeric flag uses anything else.

@@ -23,7 +23,14 @@ from typing import Any
 import numpy as np
 
 from turnpath_hil.bus.codec import encode, flat_encoder
-from turnpath_hil.bus.convert import path_message, segments_of, world_message, world_of
+from turnpath_hil.bus.convert import (
+    path_message,
+    planned_path,
+    run_info,
+    segments_of,
+    world_message,
+    world_of,
+)
 from turnpath_hil.bus.keys import DEFAULT_PREFIX, Keys
 from turnpath_hil.bus.messages import (
     Clock,
@@ -33,7 +40,6 @@ from turnpath_hil.bus.messages import (
     LaserScan,
     Odometry,
     PathMessage,
-    RobotGoal,
     RunEnd,
     RunInfo,
     WheelCommand,
@@ -43,6 +49,7 @@ from turnpath_hil.planner import PlannedPath, plan, prepare
 from turnpath_hil.planner.path import NoPath
 from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.scenario import Scenario
+from turnpath_hil.sim.engine import contact_other
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
 from turnpath_hil.verdict import (
     RobotJudge,
@@ -94,13 +101,13 @@ class _OurController:
     """The turning-mode controller exactly as ``turnpath-hil controller`` runs it."""
 
     def __init__(self, model: RobotModel, speed_m_s: float, control_hz: int, path: PathMessage) -> None:
-        self.params = ControlParams(
+        self.params = ControlParams.for_motors(  # as the controller builds them from the robot service
             wheel_radius_m=model.wheel_radius_m,
             wheel_separation_m=model.wheel_separation_m,
             max_wheel_speed_rad_s=model.max_wheel_speed_rad_s,
+            max_wheel_accel_rad_s2=DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
+            control_hz=float(control_hz),
             cruise_speed_m_s=speed_m_s,
-            dt_s=1.0 / float(control_hz),
-            max_wheel_accel_rad_s2=min(ControlParams.max_wheel_accel_rad_s2, DEFAULT_MAX_WHEEL_ACCEL_RAD_S2),
         )
         self.track = PathTrack.of(segments_of(path)) if path.status == "ok" and path.segments else None
         self.state = ControllerState()
@@ -163,7 +170,7 @@ class _Tape:
             for c in engine.contacts(i):
                 if c.label not in seen:
                     seen.add(c.label)
-                    event = ContactEvent(tick, t, c.x, c.y, _other(c.label, names), c.normal_force_n)
+                    event = ContactEvent(tick, t, c.x, c.y, contact_other(c.label, names), c.normal_force_n)
                     self.pipe.feed(k.contacts, encode(event))
             if tick % self.SCAN_EVERY == 0:
                 sc = engine.scan(i)
@@ -185,14 +192,6 @@ class _Tape:
             self._writer.close({})
         finally:
             self._out.close()
-
-
-def _other(label: object, names: list[str]) -> str:
-    """A contact's ``other`` as the simulator publishes it: wall, obstacle:<i> or robot:<name>."""
-    if label == "wall":
-        return "wall"
-    index = getattr(label, "index", None)
-    return f"robot:{names[index]}" if index is not None else f"obstacle:{label}"
 
 
 def _wheels(value: Any) -> tuple[float, float]:
@@ -246,14 +245,7 @@ def simulate(
         paths.append(
             path_message(result, seq=1, goal_seq=1, start=(start.x, start.y), goal=goal, safety_radius=R)  # type: ignore[arg-type]
         )
-    planned = [
-        PlannedPath(
-            segments_of(m), m.turning_points, m.length, m.min_clearance, m.planning_ms, R, m.start, m.goal
-        )
-        if m.status == "ok"
-        else NoPath(m.reason, "", m.planning_ms)
-        for m in paths
-    ]
+    planned = [planned_path(m) or NoPath(m.reason, "", m.planning_ms) for m in paths]
     judges, records, steps = [], [], []
     for i, (name, goal, path, model) in enumerate(zip(names, goals, paths, models, strict=True)):
         top = model.max_speed_m_s
@@ -280,16 +272,7 @@ def simulate(
         steps.append(_OurController(model, speed_m_s, CONTROL_HZ, path) if controller is None else controller)
     tape = None
     if record is not None:
-        info = RunInfo(
-            scenario=scenario.name,
-            source=str(scenario.source),
-            expect_outcome=scenario.expect.outcome,
-            goal_tolerance_m=scenario.expect.goal_tolerance_m,
-            max_time_s=scenario.expect.max_time_s,
-            min_clearance_m=scenario.expect.min_clearance_m,
-            max_cross_track_m=scenario.expect.max_cross_track_m,
-            robots=tuple(RobotGoal(n, g, r.limit_s) for n, g, r in zip(names, goals, records, strict=True)),  # type: ignore[arg-type]
-        )
+        info = run_info(scenario, [(r.robot, r.goal, r.limit_s) for r in records])
         tape = _Tape(Path(record), wire, names, paths, info)
     drive_wall = time.monotonic()
     try:
@@ -356,7 +339,7 @@ def _drive(
                 for c in engine.contacts(i):
                     if c.label not in seen:
                         seen.add(c.label)
-                        other = _other(c.label, names)
+                        other = contact_other(c.label, names)
                         rec.contacts.append(ContactEvent(tick, t, c.x, c.y, other, c.normal_force_n))  # type: ignore[attr-defined]
                 # judge the previous sample now that its tick is complete
                 truth_list = rec.truth

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from turnpath_hil.text import printable
-from turnpath_hil.verdict import RunSummary
+from turnpath_hil.verdict import RunSummary, finite_or_null
 
 __all__ = [
     "SCENARIO_SUFFIXES",
@@ -248,17 +248,6 @@ def table(results: Sequence[Result], wall_time_s: float | None = None) -> str:
     return "\n".join([*lines, totals])
 
 
-def _finite_or_null(value: object) -> object:
-    """Strict JSON: a metric that could not be measured (NaN) is null."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite_or_null(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite_or_null(v) for v in value]
-    return value
-
-
 def json_line(result: Result) -> dict[str, Any]:
     """One ``--json`` line: the :class:`RunSummary` of ``run --json`` plus ``file``, ``seed``,
     ``repeat`` and the task's ``wall_time_s`` (start-up included); a run that could not start has
@@ -271,7 +260,7 @@ def json_line(result: Result) -> dict[str, Any]:
     head: dict[str, Any] = {"file": t.file, "seed": t.seed, "repeat": t.repeat}
     if result.summary is None:
         return {**head, "passed": False, "error": result.error, "error_type": result.error_type}
-    body = _finite_or_null(asdict(result.summary))
+    body = finite_or_null(asdict(result.summary))
     assert isinstance(body, dict)
     return {**head, **body, "task_wall_time_s": result.wall_time_s}
 

@@ -26,6 +26,7 @@ gives the same verdict, whatever the wall clock did.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -36,6 +37,7 @@ import shapely
 from numpy.typing import NDArray
 
 from turnpath_hil.geometry.clearance import ClearanceField
+from turnpath_hil.text import printable
 from turnpath_hil.world import CircleObstacle, World
 
 __all__ = [
@@ -55,8 +57,11 @@ __all__ = [
     "checks_for",
     "drive_limit",
     "feed",
+    "finite_or_null",
     "measure",
     "summarise",
+    "summary_json",
+    "summary_text",
     "time_limit",
 ]
 
@@ -482,3 +487,52 @@ def summarise(
         lost=list(facts.lost),
         robots=per_robot,
     )
+
+
+def finite_or_null(value: object) -> object:
+    """Strict JSON: a metric that could not be measured (no path, no motion: NaN) is null.
+
+    >>> finite_or_null({"a": [1.0, float("nan")]})
+    {'a': [1.0, None]}
+    """
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_or_null(v) for v in value]
+    return value
+
+
+def summary_json(s: RunSummary) -> str:
+    """What ``run --json`` and ``report --json`` print: one strict JSON object."""
+    return json.dumps(finite_or_null(asdict(s)), allow_nan=False)
+
+
+def summary_text(s: RunSummary) -> str:
+    """What ``run`` and ``report`` print for a person: outcome, speed, metrics, failed checks."""
+    rt = s.drive_sim_s / s.drive_wall_s if s.drive_wall_s > 0 else math.nan
+    lines = [
+        f"{printable(s.scenario)}: {s.outcome.upper()}"
+        + (f" ({printable(s.reason)})" if s.reason else "")
+        + ("" if s.passed else "  [FAILED]"),
+        f"  drove {s.drive_sim_s:.2f} s of sim time in {s.drive_wall_s:.2f} s ({rt:.1f}x real time),"
+        f" {s.ticks} ticks; {s.wall_time_s:.2f} s wall with start-up",
+        f"  planned {s.planned_length_m:.3f} m, driven {s.driven_length_m:.3f} m",
+        f"  min clearance {s.min_clearance_m:.3f} m (R = {s.safety_radius_m:.3f} m),"
+        f" max cross-track {s.max_cross_track_m:.4f} m",
+        f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
+    ]
+    for c in s.checks:
+        if not c["passed"]:
+            who = f"{printable(c['robot'])}: " if c["robot"] else ""
+            lines.append(f"  check failed: {who}{c['check']} = {c['value']} (limit {c['limit']})")
+    if len(s.robots) > 1:
+        for r in s.robots:
+            lines.append(
+                f"  {printable(r.robot)}: {r.outcome}"
+                + (f" ({printable(r.reason)})" if r.reason else "")
+                + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
+                f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}"
+            )
+    return "\n".join(lines)

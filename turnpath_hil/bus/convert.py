@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.messages import (
     ArcSegmentMsg,
@@ -10,6 +12,8 @@ from turnpath_hil.bus.messages import (
     PathMessage,
     PolygonMsg,
     PoseMsg,
+    RobotGoal,
+    RunInfo,
     WorldMessage,
 )
 from turnpath_hil.errors import ScenarioError
@@ -18,7 +22,16 @@ from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPa
 from turnpath_hil.scenario import Scenario
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
-__all__ = ["check_world_message", "path_message", "segments_of", "world_message", "world_of", "world_payload"]
+__all__ = [
+    "check_world_message",
+    "path_message",
+    "planned_path",
+    "run_info",
+    "segments_of",
+    "world_message",
+    "world_of",
+    "world_payload",
+]
 
 #: Bytes a float takes in the compact JSON at most (``-1.2345678901234567e-100``), an upper bound
 #: that lets :func:`check_world_message` skip the encoding for every world far from the limit.
@@ -144,4 +157,36 @@ def segments_of(msg: PathMessage) -> tuple[LineSegment | ArcSegment, ...]:
         if isinstance(s, LineSegmentMsg)
         else ArcSegment(s.center, s.radius, s.start_angle, s.sweep)
         for s in msg.segments
+    )
+
+
+def planned_path(msg: PathMessage | None) -> PlannedPath | None:
+    """The planned path a PathMessage carries; None for a refusal, an empty path or no message."""
+    if msg is None or msg.status != "ok" or not msg.segments:
+        return None
+    return PlannedPath(
+        segments_of(msg),
+        msg.turning_points,
+        msg.length,
+        msg.min_clearance,
+        msg.planning_ms,
+        msg.safety_radius,
+        msg.start,
+        msg.goal,
+    )
+
+
+def run_info(scenario: Scenario, robots: Sequence[tuple[str, tuple[float, float], float]]) -> RunInfo:
+    """What ``run`` (and ``simulate(record=...)``) announce before the clock starts: the scenario's
+    ``expect:`` and each robot's ``(name, goal, time limit)``."""
+    e = scenario.expect
+    return RunInfo(
+        scenario=scenario.name,
+        source=str(scenario.source),
+        expect_outcome=e.outcome,
+        goal_tolerance_m=e.goal_tolerance_m,
+        max_time_s=e.max_time_s,
+        min_clearance_m=e.min_clearance_m,
+        max_cross_track_m=e.max_cross_track_m,
+        robots=tuple(RobotGoal(name, goal, limit) for name, goal, limit in robots),
     )

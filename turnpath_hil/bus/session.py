@@ -178,8 +178,11 @@ def open_session(
         close_bounded(session, close_timeout_s)
 
 
-def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_by_default: bool) -> None:
-    """The flags every node shares: endpoints, config file, key prefix and robot namespace."""
+def add_bus_arguments(
+    parser: argparse.ArgumentParser, *, listen_by_default: bool, robot: bool = True
+) -> None:
+    """The flags every node shares: endpoints, config file, key prefix and (unless ``robot`` is
+    False: the tools that take every robot, such as ``record``) the robot namespace."""
     g = parser.add_argument_group("bus (Eclipse Zenoh)")
     default = "listens on" if listen_by_default else "connects to"
     g.add_argument(
@@ -204,7 +207,8 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, listen_by_default: boo
         help="Zenoh JSON5 config file; replaces --listen/--connect and the loopback defaults",
     )
     g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
-    g.add_argument("--robot", default=DEFAULT_ROBOT, help=f"robot namespace (default {DEFAULT_ROBOT})")
+    if robot:
+        g.add_argument("--robot", default=DEFAULT_ROBOT, help=f"robot namespace (default {DEFAULT_ROBOT})")
 
 
 def bus_config_from_args(args: argparse.Namespace, *, listen_by_default: bool) -> BusConfig:

@@ -24,10 +24,9 @@ from pathlib import Path
 import zenoh
 
 from turnpath_hil.argtypes import positive_float
-from turnpath_hil.bus import Keys, bus_config_from_args, open_session
+from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args, open_session
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import install_stop_signals, wait_for_liveliness
-from turnpath_hil.nodes.recorder import add_bus_flags
 from turnpath_hil.text import printable
 
 __all__ = ["add_parser", "run_replay"]
@@ -51,7 +50,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument(
         "--wait-timeout", type=positive_float, default=60.0, help="wall seconds for --wait-for (default 60)"
     )
-    add_bus_flags(p, listen_by_default=True)
+    add_bus_arguments(p, listen_by_default=True, robot=False)
     p.set_defaults(prefix=None, handler=run_replay)
     return p
 

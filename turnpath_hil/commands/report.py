@@ -8,9 +8,7 @@ a file that is not a complete turnpath-hil recording of a run.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 from turnpath_hil.text import printable
@@ -43,10 +41,10 @@ def run_report(args: argparse.Namespace) -> int:
         print(f"turnpath-hil report: {printable(str(exc))}", file=sys.stderr)
         return 2
     # The launcher's own formatting, so that the two summaries print alike.
-    from turnpath_hil.nodes.launcher import _finite_or_null, _print_summary
+    from turnpath_hil.verdict import summary_json, summary_text
 
     if args.json:
-        print(json.dumps(_finite_or_null(asdict(summary)), allow_nan=False))
+        print(summary_json(summary))
     else:
-        _print_summary(summary)
+        print(summary_text(summary))
     return 0 if summary.passed else 1

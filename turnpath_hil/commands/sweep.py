@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from turnpath_hil.argtypes import non_negative_int, port_number, positive_int
+from turnpath_hil.argtypes import non_negative_int, output_problem, port_number, positive_int
 from turnpath_hil.errors import TurnpathError
 from turnpath_hil.sweep import (
     Mode,
@@ -273,14 +273,9 @@ def _check_flags(args: argparse.Namespace) -> str | None:
             return "--controller external: runs here, not with --dask"
         if args.jobs != 1:
             return f"--controller external: one run at a time, got --jobs {args.jobs}"
-    if args.junit is not None:
-        parent = args.junit.parent if str(args.junit.parent) else Path(".")
-        if args.junit.is_dir():
-            return f"--junit {args.junit}: is a directory"
-        if not parent.is_dir():
-            return f"--junit {args.junit}: its folder {parent} does not exist"
-        if not os.access(parent, os.W_OK):
-            return f"--junit {args.junit}: is not writable"
+    problem = output_problem(args.junit) if args.junit is not None else None
+    if problem:
+        return f"--junit {args.junit}: {problem}"
     return None
 
 

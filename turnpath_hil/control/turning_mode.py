@@ -58,6 +58,31 @@ class ControlParams:
     min_speed_m_s: float = 0.01  # creep speed so the braking profile reaches the goal
 
     @classmethod
+    def for_motors(
+        cls,
+        *,
+        wheel_radius_m: float,
+        wheel_separation_m: float,
+        max_wheel_speed_rad_s: float,
+        max_wheel_accel_rad_s2: float,
+        control_hz: float,
+        cruise_speed_m_s: float,
+    ) -> ControlParams:
+        """For the robot a simulator drives (what its robot service says): the wheel ramp never
+        faster than the motors' own acceleration limit (0 = unlimited), one tick per control period."""
+        accel = cls.max_wheel_accel_rad_s2
+        if max_wheel_accel_rad_s2 > 0:
+            accel = min(accel, max_wheel_accel_rad_s2)
+        return cls(
+            wheel_radius_m=wheel_radius_m,
+            wheel_separation_m=wheel_separation_m,
+            max_wheel_speed_rad_s=max_wheel_speed_rad_s,
+            cruise_speed_m_s=cruise_speed_m_s,
+            dt_s=1.0 / control_hz,
+            max_wheel_accel_rad_s2=accel,
+        )
+
+    @classmethod
     def for_robot(cls, model: RobotModel, **overrides: float) -> ControlParams:
         return cls(
             wheel_radius_m=model.wheel_radius_m,

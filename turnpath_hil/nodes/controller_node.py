@@ -228,17 +228,13 @@ def fetch_robot(
 
 def params_from(robot: RobotDescription, speed_m_s: float, control_hz: float | None) -> ControlParams:
     """Control parameters for the robot the simulator drives (its wheels, track and limits)."""
-    hz = control_hz if control_hz is not None else float(robot.control_hz)
-    overrides = {"cruise_speed_m_s": speed_m_s, "dt_s": 1.0 / hz}
-    if robot.max_wheel_accel_rad_s2 > 0:
-        overrides["max_wheel_accel_rad_s2"] = min(
-            ControlParams.max_wheel_accel_rad_s2, robot.max_wheel_accel_rad_s2
-        )
-    return ControlParams(
+    return ControlParams.for_motors(
         wheel_radius_m=robot.wheel_radius_m,
         wheel_separation_m=robot.wheel_separation_m,
         max_wheel_speed_rad_s=robot.max_wheel_speed_rad_s,
-        **overrides,
+        max_wheel_accel_rad_s2=robot.max_wheel_accel_rad_s2,
+        control_hz=control_hz if control_hz is not None else float(robot.control_hz),
+        cruise_speed_m_s=speed_m_s,
     )
 
 

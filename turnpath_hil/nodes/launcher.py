@@ -37,16 +37,16 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager, suppress
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import zenoh
 
-from turnpath_hil.argtypes import finite_float, non_negative_int, port_number, positive_float
+from turnpath_hil.argtypes import finite_float, non_negative_int, output_problem, port_number, positive_float
 from turnpath_hil.bus import BusConfig, Keys, RejectCounter, decode, encode, open_session
-from turnpath_hil.bus.convert import segments_of
+from turnpath_hil.bus.convert import planned_path, run_info
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
 from turnpath_hil.bus.messages import (
     ContactEvent,
@@ -54,9 +54,7 @@ from turnpath_hil.bus.messages import (
     GoalRequest,
     GroundTruth,
     PathMessage,
-    RobotGoal,
     RunEnd,
-    RunInfo,
     SimStatus,
     WatchdogEvent,
 )
@@ -64,7 +62,6 @@ from turnpath_hil.bus.session import listening_endpoints
 from turnpath_hil.cli import PARENT_ENV, log_level
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher, install_stop_signals
-from turnpath_hil.planner.path import PlannedPath
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.text import printable
 from turnpath_hil.verdict import (
@@ -76,6 +73,8 @@ from turnpath_hil.verdict import (
     drive_limit,
     feed,
     summarise,
+    summary_json,
+    summary_text,
 )
 
 __all__ = [
@@ -417,21 +416,6 @@ def _wait(
     return True
 
 
-def _planned(path: PathMessage | None) -> PlannedPath | None:
-    if path is None or path.status != "ok" or not path.segments:
-        return None
-    return PlannedPath(
-        segments_of(path),
-        path.turning_points,
-        path.length,
-        path.min_clearance,
-        path.planning_ms,
-        path.safety_radius,
-        path.start,
-        path.goal,
-    )
-
-
 def run_closed_loop(
     sc: Scenario,
     cfg: RunConfig,
@@ -613,16 +597,7 @@ def _drive(
             r.judge.decide("no_path", path.reason, 0)
         else:
             driving.append(r)
-    info = RunInfo(
-        scenario=sc.name,
-        source=str(sc.source),
-        expect_outcome=sc.expect.outcome,
-        goal_tolerance_m=sc.expect.goal_tolerance_m,
-        max_time_s=sc.expect.max_time_s,
-        min_clearance_m=sc.expect.min_clearance_m,
-        max_cross_track_m=sc.expect.max_cross_track_m,
-        robots=tuple(RobotGoal(r.keys.robot, r.goal, r.limit_s) for r in robots),
-    )
+    info = run_info(sc, [(r.keys.robot, r.goal, r.limit_s) for r in robots])
     declare_publisher(session, base.run_info)(encode(info))
     if not driving:
         state.ended_wall = time.monotonic()
@@ -745,7 +720,7 @@ def _records(robots: list[_Robot]) -> list[RobotRecord]:
         with m.lock:
             n = r.counted if judge is not None and judge.outcome is not None else len(m.truth)
             path = m.path
-            planned = _planned(path)
+            planned = planned_path(path)
             out.append(
                 RobotRecord(
                     robot=r.keys.robot,
@@ -786,45 +761,6 @@ def _summarise(
     )
 
 
-def _print_summary(s: RunSummary) -> None:
-    rt = s.drive_sim_s / s.drive_wall_s if s.drive_wall_s > 0 else math.nan
-    lines = [
-        f"{printable(s.scenario)}: {s.outcome.upper()}"
-        + (f" ({printable(s.reason)})" if s.reason else "")
-        + ("" if s.passed else "  [FAILED]"),
-        f"  drove {s.drive_sim_s:.2f} s of sim time in {s.drive_wall_s:.2f} s ({rt:.1f}x real time),"
-        f" {s.ticks} ticks; {s.wall_time_s:.2f} s wall with start-up",
-        f"  planned {s.planned_length_m:.3f} m, driven {s.driven_length_m:.3f} m",
-        f"  min clearance {s.min_clearance_m:.3f} m (R = {s.safety_radius_m:.3f} m),"
-        f" max cross-track {s.max_cross_track_m:.4f} m",
-        f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
-    ]
-    for c in s.checks:
-        if not c["passed"]:
-            who = f"{printable(c['robot'])}: " if c["robot"] else ""
-            lines.append(f"  check failed: {who}{c['check']} = {c['value']} (limit {c['limit']})")
-    if len(s.robots) > 1:
-        for r in s.robots:
-            lines.append(
-                f"  {printable(r.robot)}: {r.outcome}"
-                + (f" ({printable(r.reason)})" if r.reason else "")
-                + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
-                f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}"
-            )
-    print("\n".join(lines))
-
-
-def _finite_or_null(value: object) -> object:
-    """Strict JSON: a metric that could not be measured (no path, no motion) is null, not NaN."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite_or_null(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite_or_null(v) for v in value]
-    return value
-
-
 def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
     """The first robot's planned path and driven trajectory over the scene."""
     from turnpath_hil import viz
@@ -837,7 +773,7 @@ def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
         sc.world,
         sc.safety_radius,
         out,
-        path=_planned(path),
+        path=planned_path(path),
         trajectory=trajectory,
         start=start,
         goal=path.goal if path is not None else sc.goal,
@@ -1071,27 +1007,6 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     )
 
 
-def _writable(target: Path, *, directory: bool) -> str | None:
-    """None when ``target`` can be written, else why not (checked before the run, never after)."""
-    try:
-        if directory:
-            target.mkdir(parents=True, exist_ok=True)
-            probe = target / f".turnpath-probe-{os.getpid()}"
-            probe.write_bytes(b"")
-            probe.unlink()
-        else:
-            parent = target.parent if str(target.parent) else Path(".")
-            if target.is_dir():
-                return "is a directory"
-            if not parent.is_dir():
-                return f"its folder {parent} does not exist"
-            if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
-                return "is not writable"
-    except OSError as exc:
-        return exc.strerror or str(exc)
-    return None
-
-
 def run_run(args: argparse.Namespace) -> int:
     """``turnpath-hil run``: 0 when every check passed, 1 when one failed, 2 for bad input, 130 on
     a signal."""
@@ -1107,7 +1022,7 @@ def run_run(args: argparse.Namespace) -> int:
         ("--record", args.record, False),
     )
     for flag, target, directory in outputs:
-        problem = _writable(target, directory=directory) if target is not None else None
+        problem = output_problem(target, directory=directory) if target is not None else None
         if problem:
             print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
             return 2
@@ -1120,9 +1035,9 @@ def run_run(args: argparse.Namespace) -> int:
     if cfg.progress:
         sys.stderr.write("\r" + " " * 78 + "\r")
     if args.json:
-        print(json.dumps(_finite_or_null(asdict(summary)), allow_nan=False))
+        print(summary_json(summary))
     else:
-        _print_summary(summary)
+        print(summary_text(summary))
     if args.png is not None and monitors:
         try:
             _draw(sc, monitors[0], args.png)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import queue
 import sys
 import threading
@@ -21,9 +20,8 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
-from turnpath_hil.bus import BusConfig, Keys, bus_config_from_args, open_session
-from turnpath_hil.bus.keys import DEFAULT_PREFIX
-from turnpath_hil.bus.session import DEFAULT_ENDPOINT
+from turnpath_hil.argtypes import output_problem
+from turnpath_hil.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import ServiceError, call_service, install_stop_signals
 from turnpath_hil.text import printable
@@ -31,7 +29,7 @@ from turnpath_hil.text import printable
 if TYPE_CHECKING:
     from turnpath_hil.record.mcapfile import RecordingWriter
 
-__all__ = ["BusTap", "add_bus_flags", "add_parser", "fetch_world", "run_record"]
+__all__ = ["BusTap", "add_parser", "fetch_world", "run_record"]
 
 log = logging.getLogger(__name__)
 
@@ -72,30 +70,6 @@ def fetch_world(session: zenoh.Session, keys: Keys, stop: threading.Event) -> by
     return None
 
 
-def add_bus_flags(p: argparse.ArgumentParser, *, listen_by_default: bool = False) -> None:
-    """--connect/--listen/--zenoh-config/--prefix (no --robot: these tools take every robot)."""
-    g = p.add_argument_group("bus (Eclipse Zenoh)")
-    where = "listens on" if listen_by_default else "connects to"
-    g.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        default=None,
-        help=f"endpoint to connect to (repeatable); by default this process {where} {DEFAULT_ENDPOINT}",
-    )
-    g.add_argument(
-        "--listen", action="append", metavar="ENDPOINT", default=None, help="endpoint to listen on"
-    )
-    g.add_argument(
-        "--zenoh-config",
-        type=Path,
-        metavar="FILE",
-        default=None,
-        help="Zenoh JSON5 config file; replaces --listen/--connect and the loopback defaults",
-    )
-    g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "record",
@@ -103,20 +77,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description=__doc__.splitlines()[0],
     )
     p.add_argument("file", type=Path, metavar="FILE.mcap")
-    add_bus_flags(p)
+    add_bus_arguments(p, listen_by_default=False, robot=False)
     p.set_defaults(handler=run_record)
     return p
-
-
-def _unwritable(target: Path) -> str | None:
-    parent = target.parent if str(target.parent) else Path(".")
-    if target.is_dir():
-        return "is a directory"
-    if not parent.is_dir():
-        return f"its folder {parent} does not exist"
-    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
-        return "is not writable"
-    return None
 
 
 def run_record(args: argparse.Namespace) -> int:
@@ -131,7 +94,7 @@ def run_record(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"turnpath-hil record: --prefix: {exc}", file=sys.stderr)
         return 2
-    problem = _unwritable(args.file)
+    problem = output_problem(args.file)
     if problem:
         print(f"turnpath-hil record: {printable(str(args.file))}: {problem}", file=sys.stderr)
         return 2

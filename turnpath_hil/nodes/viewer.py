@@ -19,10 +19,10 @@ import threading
 from typing import Any
 
 from turnpath_hil.argtypes import port_number
-from turnpath_hil.bus import Keys, bus_config_from_args, open_session
+from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args, open_session
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import install_stop_signals
-from turnpath_hil.nodes.recorder import BusTap, add_bus_flags, fetch_world
+from turnpath_hil.nodes.recorder import BusTap, fetch_world
 from turnpath_hil.text import printable
 
 __all__ = ["add_parser", "run_view"]
@@ -46,7 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help=f"address to serve on (default {DEFAULT_HOST}: this machine only; another address exposes"
         " the live bus to that network, unauthenticated)",
     )
-    add_bus_flags(p)
+    add_bus_arguments(p, listen_by_default=False, robot=False)
     p.set_defaults(handler=run_view)
     return p
 

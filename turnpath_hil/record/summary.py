@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 from turnpath_hil.bus.codec import decode
-from turnpath_hil.bus.convert import segments_of, world_of
+from turnpath_hil.bus.convert import planned_path, world_of
 from turnpath_hil.bus.messages import (
     ContactEvent,
     ControllerStatus,
@@ -35,30 +35,13 @@ from turnpath_hil.bus.messages import (
     WorldMessage,
 )
 from turnpath_hil.errors import MessageError
-from turnpath_hil.planner.path import PlannedPath
 from turnpath_hil.record.mcapfile import Recording, RecordingError
 from turnpath_hil.record.ros import kind_of
 from turnpath_hil.verdict import Expect, RobotJudge, RobotRecord, RunFacts, RunSummary, feed, summarise
 
-__all__ = ["planned_path", "summary_of"]
+__all__ = ["summary_of"]
 
 PLANNED_STEP_M = 0.005  # the planned path is sampled this densely for the cross-track error (as run)
-
-
-def planned_path(path: PathMessage | None) -> PlannedPath | None:
-    """The planned path of a PathMessage, None for a refusal or an empty path."""
-    if path is None or path.status != "ok" or not path.segments:
-        return None
-    return PlannedPath(
-        segments_of(path),
-        path.turning_points,
-        path.length,
-        path.min_clearance,
-        path.planning_ms,
-        path.safety_radius,
-        path.start,
-        path.goal,
-    )
 
 
 @dataclass

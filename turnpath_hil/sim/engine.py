@@ -81,6 +81,20 @@ class OtherRobot:
     index: int
 
 
+def contact_other(label: object, names: Sequence[str]) -> str:
+    """A contact label as the simulator publishes it (ContactEvent.other): ``wall``,
+    ``obstacle:<index in the scenario>`` or ``robot:<name>`` (``names``: the robots, in order).
+
+    >>> contact_other(3, ["r1"]), contact_other(OtherRobot(0), ["r1"]), contact_other("wall", [])
+    ('obstacle:3', 'robot:r1', 'wall')
+    """
+    if label == "wall":
+        return "wall"
+    if isinstance(label, OtherRobot):
+        return f"robot:{names[label.index]}"
+    return f"obstacle:{label}"
+
+
 @dataclass(frozen=True)
 class Contact:
     """A robot touching a wall, an obstacle or another robot."""

@@ -59,7 +59,7 @@ from turnpath_hil.bus.messages import (
 from turnpath_hil.errors import MessageError, ScenarioError
 from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.scenario import Scenario, load_scenario
-from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, OtherRobot, SimEngine
+from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, SimEngine, contact_other
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
 from turnpath_hil.world import Pose2D
@@ -514,12 +514,7 @@ class SimLoop:
 
     def _other(self, contact: Contact) -> str:
         """A contact's ``other`` on the wire: wall, obstacle:<index> or robot:<name>."""
-        label = contact.label
-        if label == "wall":
-            return "wall"
-        if isinstance(label, OtherRobot):
-            return f"robot:{self.names[label.index]}"
-        return f"obstacle:{label}"
+        return contact_other(contact.label, self.names)
 
     def _publish_state(self) -> None:
         """Everything about tick k. Every robot's odometry goes first: the controllers start on it
