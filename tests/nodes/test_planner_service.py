@@ -46,6 +46,7 @@ def big_world() -> tuple[WorldMessage, dict[str, tuple[float, float]]]:
     goals = {
         "start": (0.5, side / 2),
         "near": (1.5, side / 2),  # seen from the start: the straight line, at once
+        "near_low": (1.5, side / 2 - 1.0),  # a short plan
         "far": (side - 0.5, side / 2),
         "far_low": (side - 0.5, side / 2 - 3.0),
         "far_high": (side - 0.5, side / 2 + 3.0),
@@ -96,8 +97,9 @@ def test_a_long_plan_leaves_the_service_responsive_and_a_newer_goal_supersedes_i
             first = paths.wait_for(lambda p: p.goal_seq == 1, HANG_S)
             assert first.status == "ok" and len(first.segments) == 1 and first.start == at["start"]
 
-            # The long plan: while it runs the loop says so and answers with the previous path.
-            put_goal(encode(GoalRequest(*at["far"], seq=2)))
+            # The long plan (far_low: about 3 s of CPU here, the longest only cold): while it runs
+            # the loop says so and answers with the previous path.
+            put_goal(encode(GoalRequest(*at["far_low"], seq=2)))
             busy = statuses.wait_for(lambda s: s.state == "planning" and s.plans >= 1, HANG_S)
             assert busy.world == "big-10k"
             kind, raw = query(h.session, k.path, timeout_s=HANG_S)
@@ -106,10 +108,11 @@ def test_a_long_plan_leaves_the_service_responsive_and_a_newer_goal_supersedes_i
             assert not [p for p in paths.snapshot() if p.goal_seq == 2], "goal 2 finished too soon to test"
 
             # Newer goals: 3 waits behind 2 and is overtaken by 4 before it starts; 2's result is dropped.
-            put_goal(encode(GoalRequest(*at["far_low"], seq=3)))
-            put_goal(encode(GoalRequest(*at["far_high"], seq=4)))
+            # 4 is a short plan: what is checked is that it is the one published, not how long it took.
+            put_goal(encode(GoalRequest(*at["far"], seq=3)))
+            put_goal(encode(GoalRequest(*at["near_low"], seq=4)))
             last = paths.wait_for(lambda p: p.goal_seq == 4, HANG_S)
-            assert last.status == "ok" and last.goal == at["far_high"] and last.seq > first.seq
+            assert last.status == "ok" and last.goal == at["near_low"] and last.seq > first.seq
             # The plan service goes through the same worker, after goal 4: its answer comes after.
             kind, raw = query(
                 h.session, k.plan_service, encode(PlanRequest(at["start"], at["near"])), timeout_s=HANG_S
