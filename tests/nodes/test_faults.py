@@ -57,6 +57,10 @@ SCENARIO = SCENARIOS / "paper" / "fig9a.yaml"
 CONTROL_HZ = 50
 CMD_TIMEOUT_S = 0.25  # the simulator's default watchdog
 WAIT_S = 120.0  # hang guard for any one wait (never a timing claim)
+# Lockstep waits this long for each tick's command: with the controller dead or stopped every tick
+# costs all of it (13 ticks to the watchdog, 40 after it, the new controller's start-up), so the
+# controller-fault tests keep it short; the live controller still answers well within it.
+FAULT_TICK_DEADLINE_S = 0.1
 FLOOD_PER_KEY = 10_000
 
 
@@ -344,7 +348,7 @@ def _check_watchdog_stop(run: Loop, controller: Part, t_fault_wall: float) -> Wa
 
 
 def test_controller_killed_mid_run_stops_the_robot_and_a_new_one_takes_over(tmp_path: Path) -> None:
-    with loop(tmp_path, tick_deadline_s=0.2) as run:
+    with loop(tmp_path, tick_deadline_s=FAULT_TICK_DEADLINE_S) as run:
         run.start_all()
         first = run.parts["controller1"]
         run.wait_for(_robot_has_moved(run, 0.5), "the robot to drive 0.5 m")
@@ -378,7 +382,7 @@ def _hang_the_controller(run: Loop) -> tuple[Part, WatchdogEvent]:
 
 
 def test_controller_hung_is_stopped_by_the_watchdog_and_a_new_one_takes_over(tmp_path: Path) -> None:
-    with loop(tmp_path, tick_deadline_s=0.2) as run:
+    with loop(tmp_path, tick_deadline_s=FAULT_TICK_DEADLINE_S) as run:
         hung, event = _hang_the_controller(run)
         assert hung.alive()  # liveliness alone would still call it healthy
         os.kill(hung.pid, signal.SIGKILL)
@@ -393,7 +397,7 @@ def test_controller_hung_is_stopped_by_the_watchdog_and_a_new_one_takes_over(tmp
 
 
 def test_a_hung_controller_that_resumes_reaches_the_goal_as_accurately(tmp_path: Path) -> None:
-    with loop(tmp_path, tick_deadline_s=0.2) as run:
+    with loop(tmp_path, tick_deadline_s=FAULT_TICK_DEADLINE_S) as run:
         hung, event = _hang_the_controller(run)
         os.kill(hung.pid, signal.SIGCONT)
         done = run.wait_done(after=event.tick)
@@ -648,8 +652,10 @@ def _clean_run(tmp_path: Path, name: str) -> tuple[str, int]:
         return run.rec.trajectory_hash(done.tick), done.tick
 
 
-def test_three_fresh_lockstep_runs_have_identical_trajectories(tmp_path: Path) -> None:
-    runs = [_clean_run(tmp_path, f"run{i}") for i in range(3)]
+def test_fresh_lockstep_runs_have_identical_trajectories(tmp_path: Path) -> None:
+    # two fresh runs: any difference between fresh processes shows as two hashes (five more runs,
+    # next to a loaded machine, are a soak test in test_instrument)
+    runs = [_clean_run(tmp_path, f"run{i}") for i in range(2)]
     print(f"\ntrajectory hashes (ticks to goal): {runs}")
     assert len(set(runs)) == 1, runs
 
