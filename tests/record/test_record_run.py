@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from collections import Counter
@@ -230,17 +231,24 @@ def test_sigterm_finishes_the_file_and_during_connect_ends_at_once(tmp_path: Pat
         assert lonely.wait(10) == 0
         sim.terminate()
         sim.wait(10)
-        procs = [cli("sim", str(FIG9A), "--listen", endpoint, "--prefix", prefix, log=tmp_path / "sim2.log")]
+        # lockstep with no controller: every tick waits out its deadline, kept short here
+        procs = [cli("sim", str(FIG9A), "--listen", endpoint, "--prefix", prefix, "--tick-deadline", "0.05",
+                     log=tmp_path / "sim2.log")]  # fmt: skip
         recorder = cli("record", str(tmp_path / "x.mcap"), "--connect", endpoint, "--prefix", prefix,
                        log=tmp_path / "rec.log")  # fmt: skip
         procs.append(recorder)
         with open_session(BusConfig(connect=(endpoint,), connect_timeout_s=60.0)) as session:
             assert wait_for_liveliness(session, Keys(prefix).alive_recorder, 60.0)
-            got = []
-            sub = session.declare_subscriber(Keys(prefix).clock, lambda s: got.append(s))
-            deadline = time.monotonic() + 60
-            while len(got) < 3 and time.monotonic() < deadline:  # lockstep, no controller: 0.5 s a tick
-                time.sleep(0.05)  # polling a counter under a deadline, not synchronisation
+            got: list[object] = []
+            three = threading.Event()
+
+            def on_clock(sample: object) -> None:
+                got.append(sample)
+                if len(got) >= 3:
+                    three.set()
+
+            sub = session.declare_subscriber(Keys(prefix).clock, on_clock)
+            assert three.wait(60), f"{len(got)} clock messages"  # three ticks on the bus (and recorded)
             sub.undeclare()
         recorder.terminate()
         assert recorder.wait(30) == 0, (tmp_path / "rec.log").read_text()
