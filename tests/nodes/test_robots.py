@@ -36,41 +36,26 @@ def slow_motors(text: str) -> str:  # wheels limited to 3 rad/s (0.1 m/s) instea
     return text.replace('velocity="10.0"', 'velocity="3.0"')
 
 
-VARIANTS = [big_wheels, wide_track, slow_motors]
-
-
-@pytest.fixture(scope="module")
-def driven(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
-    """fig9a with each variant robot, driven by one `turnpath-hil sweep --jobs 2` (fresh `run`s of
-    three processes each, two at a time); run --json's summary by variant name."""
+@pytest.mark.parametrize("variant", [big_wheels, wide_track, slow_motors], ids=lambda f: f.__name__)
+def test_run_drives_each_robot_with_its_own_kinematics(variant, tmp_path: Path) -> None:
+    urdf = variant(DIFFBOT)
+    assert urdf != DIFFBOT
+    (tmp_path / "robot.urdf").write_text(urdf)
     text = (SCENARIOS / "paper" / "fig9a.yaml").read_text()
     assert "urdf:" not in text
-    files = []
-    for variant in VARIANTS:
-        urdf = variant(DIFFBOT)
-        assert urdf != DIFFBOT
-        folder = tmp_path_factory.mktemp(variant.__name__)
-        (folder / "robot.urdf").write_text(urdf)
-        scenario = folder / f"{variant.__name__}.yaml"
-        scenario.write_text(text.replace("robot:\n", "robot:\n  urdf: robot.urdf\n", 1))
-        files.append(str(scenario))
+    text = text.replace("robot:\n", "robot:\n  urdf: robot.urdf\n", 1)
+    scenario = tmp_path / "fig9a_variant.yaml"
+    scenario.write_text(text)
     done = subprocess.run(
-        [sys.executable, "-m", "turnpath_hil.cli", "sweep", *files, "--jobs", "2", "--json"],
+        [sys.executable, "-m", "turnpath_hil.cli", "run", str(scenario), "--json", "--quiet"],
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=300,
         stdin=subprocess.DEVNULL,
     )
-    rows = [json.loads(line) for line in done.stdout.splitlines() if line.strip()]
-    assert [Path(r["file"]).stem for r in rows] == [v.__name__ for v in VARIANTS], done.stderr[-3000:]
-    return {Path(r["file"]).stem: r for r in rows}
-
-
-@pytest.mark.parametrize("variant", VARIANTS, ids=lambda f: f.__name__)
-def test_run_drives_each_robot_with_its_own_kinematics(variant, driven: dict[str, dict]) -> None:
-    s = driven[variant.__name__]
-    assert "error" not in s, s
-    assert s["passed"] is True, s
+    assert done.stdout.strip(), done.stderr
+    s = json.loads(done.stdout)
+    assert done.returncode == 0, s
     assert s["outcome"] == "reached"
     assert s["max_cross_track_m"] <= 0.03, s  # the usual tracking limits of the bundled robot
     assert s["goal_error_m"] <= 0.03, s
