@@ -155,3 +155,34 @@ def test_free_arcs_agree_with_dense_sampling(seed):
         inside |= np.mod(th - lo, 2 * np.pi) <= hi - lo
     decided = np.abs(clear) > 1e-6
     assert np.array_equal(inside[decided], (clear >= 0)[decided])
+
+
+@settings(derandomize=True, max_examples=30, deadline=None)
+@given(st.integers(0, 10_000))
+def test_free_arcs_of_many_circles_at_once_are_each_circles_own(seed):
+    """free_arcs_many groups the breakpoints, probes and tests of several circles: every circle
+    gets exactly (bit for bit) the arcs it gets alone, and those agree with dense sampling."""
+    rng = np.random.default_rng(seed)
+    polys = tuple(orient(shapely.Polygon(rng.uniform(0, 3, (4, 2))).convex_hull, 1.0) for _ in range(5))
+    polys = tuple(p for p in polys if p.area > 1e-3)
+    centers, radii = rng.uniform(0, 3, (3, 2)), rng.uniform(0.1, 0.4, 3)
+    field = ClearanceField(Bounds(-0.5, -0.5, 3.5, 3.5), polys, centers, radii)
+    R = 0.2
+    # Probe circles: random ones, and circles of radius R around the polygons' vertices.
+    verts = np.concatenate([np.asarray(p.exterior.coords)[:-1] for p in polys])
+    cs = np.concatenate([rng.uniform(-0.3, 3.3, (8, 2)), verts])
+    rhos = np.concatenate([rng.uniform(0.1, 0.6, 8), np.full(len(verts), R)])
+    many = field.free_arcs_many(cs, rhos, R)
+    assert len(many) == len(cs)
+    th = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    for k in range(len(cs)):
+        alone = field.free_arcs(cs[k], float(rhos[k]), R)
+        assert alone.shape == many[k].shape and np.array_equal(alone, many[k])
+        pts = cs[k] + rhos[k] * np.stack([np.cos(th), np.sin(th)], axis=1)
+        clear = field.point_clearance(pts) - R
+        inside = np.zeros(len(th), dtype=bool)
+        for lo, hi in many[k]:
+            inside |= np.mod(th - lo, 2 * np.pi) <= hi - lo
+        decided = np.abs(clear) > 1e-6
+        assert np.array_equal(inside[decided], (clear >= 0)[decided])
+    assert field.free_arcs_many(np.zeros((0, 2)), np.zeros(0), R) == []

@@ -16,7 +16,7 @@ from shapely.geometry import Polygon
 
 from turnpath_hil.world import Bounds
 
-__all__ = ["ClearanceField", "point_segment_distance"]
+__all__ = ["ClearanceField", "point_segment_distance", "ragged_ranges"]
 
 
 def point_segment_distance(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -166,41 +166,6 @@ class ClearanceField:
                 ok[k[dc < limit]] = False
         return ok
 
-    def _near_edges(
-        self, c: NDArray[np.float64], reach: float
-    ) -> tuple[list[int], NDArray[np.float64], NDArray[np.float64]]:
-        """Polygons within ``reach`` of ``c`` (STRtree) and their edges."""
-        if self.tree is None:
-            return [], np.zeros((0, 2)), np.zeros((0, 2))
-        polys = self.tree.query(shapely.points(c), predicate="dwithin", distance=reach).tolist()
-        if not polys:
-            return [], np.zeros((0, 2)), np.zeros((0, 2))
-        lo, hi = self.edge_lo[polys], self.edge_lo[np.asarray(polys) + 1]
-        idx = np.concatenate([np.arange(x, y) for x, y in zip(lo.tolist(), hi.tolist(), strict=True)])
-        return polys, self.edge_a[idx], self.edge_b[idx]
-
-    def _local_clearance(
-        self,
-        pts: NDArray[np.float64],
-        polys: list[int],
-        a: NDArray[np.float64],
-        b: NDArray[np.float64],
-        circles: NDArray[np.int64],
-    ) -> NDArray[np.float64]:
-        """Clearance of points on a circle, looking only at the nearby polygons (edges ``a``-``b``),
-        the nearby circle obstacles and the walls: enough to decide "< R" (see :meth:`free_arcs`)."""
-        best = self.wall_clearance(pts)
-        if len(a):
-            d = point_segment_distance(pts[:, None, :], a[None, :, :], b[None, :, :])
-            best = np.minimum(best, d.min(axis=1))
-            inside = shapely.contains_xy(self.polygons[polys][:, None], pts[None, :, 0], pts[None, :, 1])
-            best = np.where(inside.any(axis=0), 0.0, best)
-        if len(circles):
-            diff = pts[:, None, :] - self.circle_centers[None, circles, :]
-            dc = np.hypot(diff[..., 0], diff[..., 1]) - self.circle_radii[None, circles]
-            best = np.minimum(best, np.maximum(dc.min(axis=1), 0.0))
-        return best
-
     def segment_clear(
         self, a: tuple[float, float], b: tuple[float, float], R: float, tol: float = 1e-9
     ) -> bool:
@@ -235,68 +200,156 @@ class ClearanceField:
         >>> np.round(f.free_arcs((0.0, 0.0), 1.0, 0.5), 4).tolist()
         [[1.0472, 5.236]]
         """
-        c = np.asarray(center, dtype=float)
-        reach = rho + R + tol
+        return self.free_arcs_many(np.asarray(center, dtype=float)[None, :], [rho], R, tol)[0]
+
+    def free_arcs_many(
+        self, centers: ArrayLike, rhos: ArrayLike, R: float, tol: float = 1e-9
+    ) -> list[NDArray[np.float64]]:
+        """:meth:`free_arcs` of several circles at once: one list entry per circle.
+
+        The same breakpoints, probes and tests as circle by circle (elementwise the same arithmetic,
+        so the same arcs), with two tree queries and one set of numpy calls for all circles instead
+        of per circle: the per-call overhead, most of a single circle's cost, is paid once.
+        """
+        centers = np.asarray(centers, dtype=float).reshape(-1, 2)
+        rhos = np.asarray(rhos, dtype=float).reshape(-1)
+        count = len(rhos)
+        if count == 0:
+            return []
+        reach = rhos + R + tol
+        pts = shapely.points(centers)
         bd = self.bounds
-        # Lines (base, unit direction): the walls moved in by R, then per nearby edge its two
-        # offset lines and the end lines of its rectangle (where a corner's own circle leaves the
-        # boundary of the inflated edge: the offset line only touches it there).
-        bases = [np.array([[bd.xmin + R, 0], [bd.xmax - R, 0], [0, bd.ymin + R], [0, bd.ymax - R]], float)]
-        dirs = [np.array([[0, 1], [0, 1], [1, 0], [1, 0]], float)]
-        # Circles (centre, radius): edge ends with R, nearby circle obstacles with r + R (a farther
-        # one cannot come within R of the circle).
-        circles = self._near_circles(shapely.points(c), reach)
-        centres = [self.circle_centers[circles]]
-        radii = [self.circle_radii[circles] + R]
-        polys, a, b = self._near_edges(c, reach)
-        if len(a):
-            near = point_segment_distance(c[None, :], a, b) < reach
-            a, b = a[near], b[near]
-            e = b - a
-            u = e / np.hypot(e[:, 0], e[:, 1])[:, None]
-            n = np.stack([-u[:, 1], u[:, 0]], axis=1)
-            bases += [a + R * n, a - R * n, a, b]
-            dirs += [u, u, n, n]
-            centres += [a, b]
-            radii += [np.full(2 * len(a), R)]
-        angles = np.concatenate(
-            [
-                _circle_line_angles(c, rho, np.concatenate(bases), np.concatenate(dirs)),
-                _circle_circle_angles(c, rho, np.concatenate(centres), np.concatenate(radii)),
-            ]
-        )
-        brk = np.unique(np.mod(angles, 2 * np.pi))
-        if len(brk) == 0:
-            probe = c[None, :] + rho * np.array([[1.0, 0.0]])
-            free = self._local_clearance(probe, polys, a, b, circles)[0] >= R - tol
-            return np.array([[0.0, 2 * np.pi]]) if free else np.zeros((0, 2))
-        lo = brk
-        hi = np.append(brk[1:], brk[0] + 2 * np.pi)
+        # Nearby circle obstacles and polygons within reach, per circle (STRtree, dwithin).
+        if self._circle_tree is not None:
+            cg, cj = self._circle_tree.query(pts, predicate="dwithin", distance=reach + self._r_max)
+        else:
+            cg = cj = np.zeros(0, dtype=np.int64)
+        if self.tree is not None:
+            pg, pj = self.tree.query(pts, predicate="dwithin", distance=reach)
+        else:
+            pg = pj = np.zeros(0, dtype=np.int64)
+        # The edges of those polygons, then only those within reach of the circle's centre.
+        ecount = self.edge_lo[pj + 1] - self.edge_lo[pj]
+        eg = np.repeat(pg, ecount)
+        eidx = ragged_ranges(self.edge_lo[pj], ecount)
+        a, b = self.edge_a[eidx], self.edge_b[eidx]
+        near = point_segment_distance(centers[eg], a, b) < reach[eg]
+        eg, a, b = eg[near], a[near], b[near]
+        order = np.argsort(eg, kind="stable")
+        eg, a, b = eg[order], a[order], b[order]
+        # Lines: 4 shrunk walls per circle, then per edge its offset lines and end lines.
+        e = b - a
+        u = e / np.hypot(e[:, 0], e[:, 1])[:, None]
+        n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        wall_base = np.array([[bd.xmin + R, 0], [bd.xmax - R, 0], [0, bd.ymin + R], [0, bd.ymax - R]], float)
+        wall_dir = np.array([[0, 1], [0, 1], [1, 0], [1, 0]], float)
+        everyone = np.arange(count)
+        line_g = np.concatenate([np.repeat(everyone, 4), eg, eg, eg, eg])
+        base = np.concatenate([np.tile(wall_base, (count, 1)), a + R * n, a - R * n, a, b])
+        dirs = np.concatenate([np.tile(wall_dir, (count, 1)), u, u, n, n])
+        # Circles: nearby circle obstacles with r + R, edge ends with R.
+        circ_g = np.concatenate([cg, eg, eg])
+        circ_c = np.concatenate([self.circle_centers[cj], a, b])
+        circ_r = np.concatenate([self.circle_radii[cj] + R, np.full(2 * len(a), R)])
+        ang_l, grp_l = _circle_line_angles_grouped(centers, rhos, base, dirs, line_g)
+        ang_c, grp_c = _circle_circle_angles_grouped(centers, rhos, circ_c, circ_r, circ_g)
+        ang = np.mod(np.concatenate([ang_l, ang_c]), 2 * np.pi)
+        grp = np.concatenate([grp_l, grp_c])
+        # Sorted unique breakpoints per circle (np.unique's test: consecutive values differ).
+        order = np.lexsort((ang, grp))
+        ang, grp = ang[order], grp[order]
+        keep = np.ones(len(ang), dtype=bool)
+        keep[1:] = (ang[1:] != ang[:-1]) | (grp[1:] != grp[:-1])
+        ang, grp = ang[keep], grp[keep]
+        first = np.searchsorted(grp, everyone)
+        last = np.searchsorted(grp, everyone, side="right")
+        nbrk = last - first
+        # Pieces [lo, hi) between consecutive breakpoints (the last one wraps); one probe each, or
+        # one probe at angle 0 for a circle without breakpoints.
+        has = nbrk > 0
+        lo = ang
+        nxt = np.arange(len(ang)) + 1
+        wrap = nxt == last[grp]
+        hi = np.where(wrap, ang[first[grp]] + 2 * np.pi, ang[np.minimum(nxt, max(len(ang) - 1, 0))])
         mid = 0.5 * (lo + hi)
-        pts = c[None, :] + rho * np.stack([np.cos(mid), np.sin(mid)], axis=1)
-        free = self._local_clearance(pts, polys, a, b, circles) >= R - tol
-        if free.all():
-            return np.array([[0.0, 2 * np.pi]])
-        # Merge runs of free pieces, cyclically, starting after a blocked piece.
-        k0 = int(np.flatnonzero(~free)[0])
-        order = [(k0 + 1 + k) % len(lo) for k in range(len(lo))]
-        out: list[list[float]] = []
-        offset = 0.0
-        prev = None
-        for k in order:
-            if prev is not None and k < prev:
-                offset = 2 * np.pi
-            prev = k
-            if not free[k]:
+        c_p = centers[grp]
+        probe = c_p + rhos[grp][:, None] * np.stack([np.cos(mid), np.sin(mid)], axis=1)
+        lonely = np.flatnonzero(~has)
+        probe = np.concatenate([probe, centers[lonely] + rhos[lonely][:, None] * np.array([[1.0, 0.0]])])
+        probe_g = np.concatenate([grp, lonely])
+        free = self._local_clearance_grouped(probe, probe_g, pg, pj, eg, a, b, cg, cj) >= R - tol
+        lonely_free = free[len(ang) :]
+        free = free[: len(ang)]
+        out: list[NDArray[np.float64]] = []
+        full = np.array([[0.0, 2 * np.pi]])
+        k_lonely = 0
+        for g in range(count):
+            if not has[g]:
+                out.append(full.copy() if lonely_free[k_lonely] else np.zeros((0, 2)))
+                k_lonely += 1
                 continue
-            s, e = lo[k] + offset, hi[k] + offset
-            if out and abs(out[-1][1] - s) < 1e-15 + 1e-12 * abs(s):
-                out[-1][1] = e
-            else:
-                out.append([s, e])
-        res = np.asarray(out, dtype=float).reshape(-1, 2)
-        shift = np.floor(res[:, 0] / (2 * np.pi)) * 2 * np.pi
-        return res - shift[:, None]
+            s = slice(int(first[g]), int(last[g]))
+            out.append(_merge_free_runs(lo[s], hi[s], free[s]))
+        return out
+
+    def _local_clearance_grouped(
+        self,
+        pts: NDArray[np.float64],
+        pts_g: NDArray[np.int64],
+        pg: NDArray[np.int64],
+        pj: NDArray[np.int64],
+        eg: NDArray[np.int64],
+        a: NDArray[np.float64],
+        b: NDArray[np.float64],
+        cg: NDArray[np.int64],
+        cj: NDArray[np.int64],
+    ) -> NDArray[np.float64]:
+        """Clearance of points grouped by circle (``pts_g``), enough to decide "< R": each point
+        against the walls and its own circle's polygons (pairs ``pg``/``pj``), edges
+        (``eg``-sorted ``a``-``b``) and circle obstacles (pairs ``cg``/``cj``); 0 inside one of
+        those polygons."""
+        best = self.wall_clearance(pts)
+        if len(pts) == 0:
+            return best
+        groups = int(max(pts_g.max(), eg.max(initial=-1), pg.max(initial=-1), cg.max(initial=-1))) + 1
+        ne = np.bincount(eg, minlength=groups)
+        if len(a):
+            e_first = np.concatenate([[0], np.cumsum(ne)])[:-1]
+            per = ne[pts_g]
+            pp = np.repeat(np.arange(len(pts)), per)
+            pe = ragged_ranges(e_first[pts_g], per)
+            d = point_segment_distance(pts[pp], a[pe], b[pe])
+            dmin = np.full(len(pts), np.inf)
+            np.minimum.at(dmin, pp, d)
+            best = np.minimum(best, dmin)
+            # Inside one of the circle's polygons (tested where the circle has edges within reach:
+            # elsewhere the probes are farther than R from every edge anyway).
+            order = np.argsort(pg, kind="stable")
+            pg_s, pj_s = pg[order], pj[order]
+            npoly = np.bincount(pg_s, minlength=groups)
+            p_first = np.concatenate([[0], np.cumsum(npoly)])[:-1]
+            per = np.where(ne[pts_g] > 0, npoly[pts_g], 0)
+            qp = np.repeat(np.arange(len(pts)), per)
+            qk = ragged_ranges(p_first[pts_g], per)
+            inside = shapely.contains_xy(self.polygons[pj_s[qk]], pts[qp, 0], pts[qp, 1])
+            hit = np.zeros(len(pts), dtype=bool)
+            hit[qp[inside]] = True
+            best = np.where(hit, 0.0, best)
+        if len(cj):
+            order = np.argsort(cg, kind="stable")
+            cg_s, cj_s = cg[order], cj[order]
+            nc = np.bincount(cg_s, minlength=groups)
+            c_first = np.concatenate([[0], np.cumsum(nc)])[:-1]
+            per = nc[pts_g]
+            cp = np.repeat(np.arange(len(pts)), per)
+            ck = cj_s[ragged_ranges(c_first[pts_g], per)]
+            diff = pts[cp] - self.circle_centers[ck]
+            dc = np.hypot(diff[:, 0], diff[:, 1]) - self.circle_radii[ck]
+            cmin = np.full(len(pts), np.inf)
+            np.minimum.at(cmin, cp, dc)
+            has_c = nc[pts_g] > 0
+            best = np.where(has_c, np.minimum(best, np.maximum(cmin, 0.0)), best)
+        return best
 
 
 #: Longest piece [in units of R] a segment is cut into for the STRtree query.
@@ -332,32 +385,90 @@ def _scalar_point_segment(p: tuple[float, float], a: tuple[float, float], b: tup
     return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
 
 
-def _circle_line_angles(
-    c: NDArray[np.float64], rho: float, base: NDArray[np.float64], u: NDArray[np.float64]
+def ragged_ranges(start: NDArray[np.int64], count: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The concatenated ranges ``start[k] .. start[k] + count[k] - 1`` (one numpy pass).
+
+    >>> ragged_ranges(np.array([5, 0, 9]), np.array([2, 0, 3])).tolist()
+    [5, 6, 9, 10, 11]
+    """
+    start = np.asarray(start, dtype=np.int64)
+    count = np.asarray(count, dtype=np.int64)
+    offset = np.arange(int(count.sum()), dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
+    out: NDArray[np.int64] = np.repeat(start, count) + offset
+    return out
+
+
+def _merge_free_runs(
+    lo: NDArray[np.float64], hi: NDArray[np.float64], free: NDArray[np.bool_]
 ) -> NDArray[np.float64]:
-    """Angles (around c) where the circle (c, rho) meets the lines base + t*u (u unit)."""
-    w = base - c[None, :]
+    """The free pieces ``[lo_k, hi_k]`` (cyclically consecutive, ``lo`` sorted in ``[0, 2π)``)
+    merged into arcs ``(k, 2)`` with ``0 <= lo < 2π``; ``[[0, 2π]]`` if every piece is free.
+
+    >>> _merge_free_runs(np.array([0.0, 1.0, 2.0]), np.array([1.0, 2.0, 2 * np.pi]),
+    ...                  np.array([True, False, True])).round(4).tolist()
+    [[2.0, 7.2832]]
+    """
+    if free.all():
+        return np.array([[0.0, 2 * np.pi]])
+    # Merge runs of free pieces, cyclically, starting after a blocked piece.
+    k0 = int(np.flatnonzero(~free)[0])
+    order = [(k0 + 1 + k) % len(lo) for k in range(len(lo))]
+    out: list[list[float]] = []
+    offset = 0.0
+    prev = None
+    for k in order:
+        if prev is not None and k < prev:
+            offset = 2 * np.pi
+        prev = k
+        if not free[k]:
+            continue
+        s, e = lo[k] + offset, hi[k] + offset
+        if out and abs(out[-1][1] - s) < 1e-15 + 1e-12 * abs(s):
+            out[-1][1] = e
+        else:
+            out.append([s, e])
+    res = np.asarray(out, dtype=float).reshape(-1, 2)
+    shift = np.floor(res[:, 0] / (2 * np.pi)) * 2 * np.pi
+    merged: NDArray[np.float64] = res - shift[:, None]
+    return merged
+
+
+def _circle_line_angles_grouped(
+    c: NDArray[np.float64],
+    rho: NDArray[np.float64],
+    base: NDArray[np.float64],
+    u: NDArray[np.float64],
+    group: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Angles (around ``c[group]``) where the circles (c, rho)[group] meet the lines ``base + t*u``
+    (u unit): (angles, circle of each angle)."""
+    r = rho[group]
+    w = base - c[group]
     wu = np.sum(w * u, axis=1)
-    disc = wu * wu - (np.sum(w * w, axis=1) - rho * rho)
-    ok = disc >= -1e-12 * rho * rho  # keep tangencies lost to rounding
+    disc = wu * wu - (np.sum(w * w, axis=1) - r * r)
+    ok = disc >= -1e-12 * r * r  # keep tangencies lost to rounding
     root = np.sqrt(np.where(ok, np.maximum(disc, 0.0), 0.0))
     out = []
     for t in (-wu + root, -wu - root):
         p = w + t[:, None] * u
         out.append(np.arctan2(p[ok, 1], p[ok, 0]))
-    return np.concatenate(out)
+    return np.concatenate(out), np.concatenate([group[ok], group[ok]])
 
 
-def _circle_circle_angles(
-    c: NDArray[np.float64], rho: float, q: NDArray[np.float64], r: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Angles (around c) where the circle (c, rho) meets the circles (q, r)."""
-    dv = q - c[None, :]
+def _circle_circle_angles_grouped(
+    c: NDArray[np.float64],
+    rho: NDArray[np.float64],
+    q: NDArray[np.float64],
+    r: NDArray[np.float64],
+    group: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Angles (around ``c[group]``) where the circles (c, rho)[group] meet the circles (q, r)."""
+    rh = rho[group]
+    dv = q - c[group]
     d = np.hypot(dv[:, 0], dv[:, 1])
-    ok = (d > 0) & (d <= rho + r) & (d >= np.abs(rho - r))
-    if not ok.any():
-        return np.zeros(0)
+    ok = (d > 0) & (d <= rh + r) & (d >= np.abs(rh - r))
     phi = np.arctan2(dv[ok, 1], dv[ok, 0])
-    cosv = np.clip((rho * rho + d[ok] ** 2 - r[ok] ** 2) / (2 * rho * d[ok]), -1.0, 1.0)
+    rh, d, r = rh[ok], d[ok], r[ok]
+    cosv = np.clip((rh * rh + d**2 - r**2) / (2 * rh * d), -1.0, 1.0)
     half = np.arccos(cosv)
-    return np.concatenate([phi + half, phi - half])
+    return np.concatenate([phi + half, phi - half]), np.concatenate([group[ok], group[ok]])

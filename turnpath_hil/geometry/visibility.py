@@ -176,7 +176,7 @@ def covers_circle_grouped(
 #: Angular bins of :meth:`BlockerIndex.direction_bound`.
 BINS = 1024
 #: Doubling levels of :meth:`BlockerIndex.direction_bound` served by one tree query.
-LOOKAHEAD = 3
+LOOKAHEAD = 1
 
 
 def _bin_bound(

@@ -216,11 +216,22 @@ class PreparedWorld:
 
     # -- §4.2: free parts of the danger circles ------------------------------------------------
     def free_arcs(self, i: int) -> NDArray[np.float64]:
+        """The free arcs of circle i (cached; :meth:`ClearanceField.free_arcs`)."""
         arcs = self._free.get(i)
         if arcs is None:
-            arcs = self.field.free_arcs(self.circles.centers[i], float(self.circles.radii[i]), self.R, TOL)
-            self._free[i] = arcs
+            self.prepare_free_arcs([i])
+            arcs = self._free[i]
         return arcs
+
+    def prepare_free_arcs(self, circles: list[int]) -> None:
+        """Build and cache :meth:`free_arcs` for several circles in one vectorised pass
+        (:meth:`ClearanceField.free_arcs_many`: the same arcs as one circle at a time)."""
+        todo = [i for i in dict.fromkeys(circles) if i not in self._free]
+        if not todo:
+            return
+        idx = np.array(todo, dtype=np.int64)
+        arcs = self.field.free_arcs_many(self.circles.centers[idx], self.circles.radii[idx], self.R, TOL)
+        self._free.update(zip(todo, arcs, strict=True))
 
     def arc_budget(self, i: int, angle: float, orient: int) -> float:
         """How far [rad] one may turn on circle i from ``angle`` in direction ``orient`` and stay free."""
@@ -304,7 +315,7 @@ class PreparedWorld:
                 length=length[sel],
             )
 
-    def point_legs(self, p: NDArray[np.float64], towards: bool) -> tuple[NDArray[np.float64], ...]:
+    def point_legs(self, p: NDArray[np.float64], towards: bool) -> tuple[NDArray[Any], ...]:
         """Legs between the point ``p`` and the danger circles it may see (both orientations).
 
         ``towards=True``: from p to the circles (start legs); False: from the circles to p (goal legs;
@@ -514,6 +525,8 @@ def _search(
             continue
         expansions += 1
         i, oi = node.circle, node.orient
+        if i not in pw._free or (i, oi) not in pw._out:
+            _prepare_ahead(pw, heap, closed, i, (i, oi))
         budget = pw.arc_budget(i, node.arrive_angle, oi)
         if budget < -ANG_TOL:
             continue
@@ -536,8 +549,6 @@ def _search(
                 pending[gkey] = (g_goal, key, functools.partial(_given, goal_node))
                 heapq.heappush(heap, (g_goal, next(tie), gkey))
         # Legs to further turning points.
-        if (i, oi) not in pw._out:
-            _prepare_ahead(pw, heap, closed, (i, oi))
         e = pw.out_edges(i, oi)
         if len(e.target) == 0:
             continue
@@ -573,25 +584,35 @@ BATCH = 16
 
 
 def _prepare_ahead(
-    pw: PreparedWorld, heap: list[tuple[float, int, Key]], closed: set[Key], pair: tuple[int, int]
+    pw: PreparedWorld,
+    heap: list[tuple[float, int, Key]],
+    closed: set[Key],
+    circle: int,
+    pair: tuple[int, int],
 ) -> None:
-    """Prepare ``pair`` and the unprepared pairs of the next heap entries in one batch.
+    """Prepare ``circle``'s free arcs, ``pair``'s legs, and those of the next heap entries, in batches.
 
     The entries are popped and pushed back unchanged (same priority, same tie number), so the
     search order, and with it the answer, is the same as without the look-ahead; only the
-    preparation of the pairs the search is about to expand is done in one vectorised pass.
+    preparation of the circles and (circle, winding) pairs the search is about to expand is done in
+    one vectorised pass each (at most BATCH of each, from at most 4 BATCH entries).
     """
-    wanted = {pair: None}
+    circles = {circle: None}
+    pairs = {pair: None}
     taken: list[Any] = []
-    while heap and len(wanted) < BATCH and len(taken) < 4 * BATCH:
+    while heap and (len(circles) < BATCH or len(pairs) < BATCH) and len(taken) < 4 * BATCH:
         item = heapq.heappop(heap)
         taken.append(item)
         k = item[2]
-        if k[2] >= 0 and k not in closed and (k[2], k[3]) not in pw._out:
-            wanted[(k[2], k[3])] = None
+        if k[2] >= 0 and k not in closed:
+            if len(circles) < BATCH and k[2] not in pw._free:
+                circles[k[2]] = None
+            if len(pairs) < BATCH and (k[2], k[3]) not in pw._out:
+                pairs[(k[2], k[3])] = None
     for item in taken:
         heapq.heappush(heap, item)
-    pw.prepare_out_edges(list(wanted))
+    pw.prepare_free_arcs(list(circles))
+    pw.prepare_out_edges(list(pairs))
 
 
 def _given(node: _Node) -> _Node:
