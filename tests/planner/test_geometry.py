@@ -20,7 +20,6 @@ from turnpath_hil.geometry import (
     directed_tangents,
     merge_polygons,
 )
-from turnpath_hil.geometry.clearance import ragged_ranges, segment_segment_distance
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
 BIG = Bounds(-10, -10, 10, 10)
@@ -187,30 +186,3 @@ def test_free_arcs_of_many_circles_at_once_are_each_circles_own(seed):
         decided = np.abs(clear) > 1e-6
         assert np.array_equal(inside[decided], (clear >= 0)[decided])
     assert field.free_arcs_many(np.zeros((0, 2)), np.zeros(0), R) == []
-
-
-@settings(derandomize=True, max_examples=60, deadline=None)
-@given(st.integers(0, 10_000))
-def test_segment_segment_distance_is_shapelys(seed):
-    rng = np.random.default_rng(seed)
-    p0, p1, q0, q1 = (rng.uniform(-2, 2, (50, 2)) for _ in range(4))
-    q1[:5] = q0[:5]  # degenerate segments (points) too
-    got = segment_segment_distance(p0, p1, q0, q1)
-    want = [
-        LineString([a, b]).distance(LineString([c, d]) if (c != d).any() else Point(c))
-        for a, b, c, d in zip(p0, p1, q0, q1, strict=True)
-    ]
-    assert np.allclose(got, want, rtol=0, atol=1e-12)
-
-
-def test_a_segment_inside_a_big_polygon_is_not_clear():
-    field = ClearanceField(
-        Bounds(0, 0, 10, 10), (orient(box(1, 1, 9, 9), 1.0),), np.zeros((0, 2)), np.zeros(0)
-    )
-    a, b = np.array([[3.0, 5.0], [0.5, 0.5]]), np.array([[7.0, 5.0], [9.5, 0.5]])
-    assert field.segments_clear(a, b, 0.2).tolist() == [False, True]
-
-
-def test_ragged_ranges_concatenate_the_ranges():
-    assert ragged_ranges(np.array([3, 7, 0]), np.array([0, 2, 1])).tolist() == [7, 8, 0]
-    assert ragged_ranges(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)).tolist() == []

@@ -16,7 +16,7 @@ from shapely.geometry import Polygon
 
 from turnpath_hil.world import Bounds
 
-__all__ = ["ClearanceField", "point_segment_distance", "ragged_ranges", "segment_segment_distance"]
+__all__ = ["ClearanceField", "point_segment_distance", "ragged_ranges"]
 
 
 def point_segment_distance(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -151,7 +151,11 @@ class ClearanceField:
             cand = np.flatnonzero(ok)
             # Long segments go to the tree in pieces of at most PIECE_R * R: the tree prunes by
             # bounding boxes, and a long diagonal's box would hold most of a big world.
-            ok[cand[self._near_polygons(a[cand], b[cand], limit * (1 - 1e-12))]] = False
+            pa, pb, owner = _pieces(a[cand], b[cand], max(PIECE_R * R, 1e-3))
+            lines = shapely.linestrings(np.stack([pa, pb], axis=1))
+            hits = self.tree.query(lines, predicate="dwithin", distance=limit * (1 - 1e-12))
+            # dwithin is "distance <= d"; scale down so that exactly-tangent lines stay free.
+            ok[cand[np.unique(owner[hits[0]])]] = False
         if len(self.circle_radii) and ok.any():
             cand = np.flatnonzero(ok)
             lines = shapely.linestrings(np.stack([a[cand], b[cand]], axis=1))
@@ -161,36 +165,6 @@ class ClearanceField:
                 dc = point_segment_distance(self.circle_centers[circ], a[k], b[k]) - self.circle_radii[circ]
                 ok[k[dc < limit]] = False
         return ok
-
-    def _near_polygons(
-        self, a: NDArray[np.float64], b: NDArray[np.float64], limit: float
-    ) -> NDArray[np.bool_]:
-        """True where segment a[k]-b[k] comes within ``limit`` of a polygon (distance <= limit).
-
-        Candidates from the STRtree by bounding box (long segments in pieces of at most
-        PIECE_R * R: a long diagonal's box would hold most of a big world), then in numpy: the
-        distance to every edge of each candidate polygon (0 where they cross) and whether the
-        segment starts inside it (a segment inside a polygon touches no edge).
-        """
-        near = np.zeros(len(a), dtype=bool)
-        if self.tree is None or len(a) == 0:
-            return near
-        pa, pb, owner = _pieces(a, b, max(PIECE_R * limit, 1e-3))
-        lo, hi = np.minimum(pa, pb) - limit, np.maximum(pa, pb) + limit
-        qi, poly = self.tree.query(shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]))
-        if len(qi) == 0:
-            return near
-        npoly = len(self.polygons)
-        pair = np.unique(owner[qi] * npoly + poly)
-        seg, poly = pair // npoly, pair % npoly
-        count = self.edge_lo[poly + 1] - self.edge_lo[poly]
-        edge = ragged_ranges(self.edge_lo[poly], count)
-        on = np.repeat(seg, count)
-        d = segment_segment_distance(a[on], b[on], self.edge_a[edge], self.edge_b[edge])
-        near[on[d <= limit]] = True
-        inside = shapely.contains_xy(self.polygons[poly], a[seg, 0], a[seg, 1])
-        near[seg[inside]] = True
-        return near
 
     def segment_clear(
         self, a: tuple[float, float], b: tuple[float, float], R: float, tol: float = 1e-9
@@ -421,33 +395,6 @@ def ragged_ranges(start: NDArray[np.int64], count: NDArray[np.int64]) -> NDArray
     count = np.asarray(count, dtype=np.int64)
     offset = np.arange(int(count.sum()), dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
     out: NDArray[np.int64] = np.repeat(start, count) + offset
-    return out
-
-
-def segment_segment_distance(
-    p0: NDArray[np.float64], p1: NDArray[np.float64], q0: NDArray[np.float64], q1: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Distance between segments p0[k]-p1[k] and q0[k]-q1[k]: 0 where they cross, else the
-    smallest distance of an end point to the other segment.
-
-    >>> p0, p1 = np.array([[0.0, 0.0], [0.0, 0.0]]), np.array([[2.0, 0.0], [2.0, 0.0]])
-    >>> q0, q1 = np.array([[1.0, -1.0], [3.0, 1.0]]), np.array([[1.0, 1.0], [3.0, 2.0]])
-    >>> segment_segment_distance(p0, p1, q0, q1).tolist()
-    [0.0, 1.4142135623730951]
-    """
-    u, v = p1 - p0, q1 - q0
-    w0, w1 = q0 - p0, q1 - p0
-    z0, z1 = p0 - q0, p1 - q0
-    c1 = u[:, 0] * w0[:, 1] - u[:, 1] * w0[:, 0]
-    c2 = u[:, 0] * w1[:, 1] - u[:, 1] * w1[:, 0]
-    c3 = v[:, 0] * z0[:, 1] - v[:, 1] * z0[:, 0]
-    c4 = v[:, 0] * z1[:, 1] - v[:, 1] * z1[:, 0]
-    cross = (c1 * c2 < 0) & (c3 * c4 < 0)
-    d = np.minimum(
-        np.minimum(point_segment_distance(p0, q0, q1), point_segment_distance(p1, q0, q1)),
-        np.minimum(point_segment_distance(q0, p0, p1), point_segment_distance(q1, p0, p1)),
-    )
-    out: NDArray[np.float64] = np.where(cross, 0.0, d)
     return out
 
 
