@@ -323,20 +323,25 @@ def scale_one(n: int, seed: int, exhaustive: bool, density: float = SCALE_DENSIT
     t0 = time.perf_counter()
     pw = PreparedWorld(case.world, case.R, exhaustive=exhaustive)
     prep = (time.perf_counter() - t0) * 1e3
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = plan(case.world, case.start, case.goal, case.R, prepared=pw)
     cold = (time.perf_counter() - t0) * 1e3
-    warm = []
+    cold_cpu = (time.process_time() - c0) * 1e3
+    warm, warm_cpu = [], []
     for _ in range(5):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         plan(case.world, case.start, case.goal, case.R, prepared=pw)
         warm.append((time.perf_counter() - t0) * 1e3)
+        warm_cpu.append((time.process_time() - c0) * 1e3)
     return {
         "n": len(case.world.obstacles),
         "seed": seed,
         "prepare_ms": prep,
         "cold_ms": cold,
         "warm_ms": statistics.median(warm),
+        "cold_cpu_ms": cold_cpu,
+        "first_ms": prep + cold,  # the first answer on a new world: prepare + cold query
+        "warm_cpu_ms": statistics.median(warm_cpu),
         "length": res.length if isinstance(res, PlannedPath) else None,
         "segments": len(res.segments) if isinstance(res, PlannedPath) else 0,
         "base_mb": base,
@@ -358,11 +363,12 @@ def scale_table(
 ) -> list[str]:
     """The scaling table: each scene in its own process (so peak RSS is that scene's)."""
     lines = [
-        "| obstacles | world [m] | scenes (with a path) | prepare [ms] | cold query [ms] | warm query [ms] "
-        "| peak RSS [MB] | RSS above bare process [MB] | length / exhaustive |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| obstacles | world [m] | scenes (with a path) | prepare [ms] | cold query [ms] | cold CPU [ms] "
+        "| prepare + cold [ms] | warm query [ms] | warm CPU [ms] | peak RSS [MB] "
+        "| RSS above bare process [MB] | length / exhaustive |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    fits: dict[str, dict[int, float]] = {"cold": {}, "warm": {}, "rss+": {}}
+    fits: dict[str, dict[int, float]] = {"cold": {}, "cold CPU": {}, "warm": {}, "warm CPU": {}, "rss+": {}}
     for n in SCALE_SIZES:
         runs = []
         for k in range(seeds if n <= 2000 else big_seeds):
@@ -383,10 +389,12 @@ def scale_table(
         side = math.sqrt(n / density)
         lines.append(
             f"| {n} | {side:.1f} | {len(runs)} ({sum(r['length'] is not None for r in runs)}) "
-            f"| {med('prepare_ms'):.1f} | {med('cold_ms'):.1f} "
-            f"| {med('warm_ms'):.1f} | {med('peak_mb'):.0f} | {above:.0f} | {ratio} |"
+            f"| {med('prepare_ms'):.1f} | {med('cold_ms'):.1f} | {med('cold_cpu_ms'):.1f} "
+            f"| {med('first_ms'):.1f} | {med('warm_ms'):.1f} | {med('warm_cpu_ms'):.1f} "
+            f"| {med('peak_mb'):.0f} | {above:.0f} | {ratio} |"
         )
         fits["cold"][n], fits["warm"][n], fits["rss+"][n] = med("cold_ms"), med("warm_ms"), above
+        fits["cold CPU"][n], fits["warm CPU"][n] = med("cold_cpu_ms"), med("warm_cpu_ms")
     lines += ["", "| quantity | growth exponent k over 200-10,000 (y ~ n^k) |", "|---|---|"]
     for name, pts in fits.items():
         ns = sorted(pts)

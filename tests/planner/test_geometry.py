@@ -20,6 +20,7 @@ from turnpath_hil.geometry import (
     directed_tangents,
     merge_polygons,
 )
+from turnpath_hil.geometry.clearance import ragged_ranges
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
 BIG = Bounds(-10, -10, 10, 10)
@@ -186,3 +187,8 @@ def test_free_arcs_of_many_circles_at_once_are_each_circles_own(seed):
         decided = np.abs(clear) > 1e-6
         assert np.array_equal(inside[decided], (clear >= 0)[decided])
     assert field.free_arcs_many(np.zeros((0, 2)), np.zeros(0), R) == []
+
+
+def test_ragged_ranges_concatenate_the_ranges():
+    assert ragged_ranges(np.array([3, 7, 0]), np.array([0, 2, 1])).tolist() == [7, 8, 0]
+    assert ragged_ranges(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)).tolist() == []
