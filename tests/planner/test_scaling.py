@@ -150,3 +150,21 @@ def test_batched_direction_bounds_equal_one_at_a_time():
         r1, _, h1 = pw.blockers.direction_bound(c, float(dc.radii[i]), o)
         assert r1 == reach[k]
         np.testing.assert_array_equal(h1, bounds[k])
+
+
+@pytest.mark.parametrize(("n", "seed"), [(60, 7), (200, 8), (400, 9)], ids=lambda v: str(v))
+def test_cold_search_plans_the_exhaustive_length_on_fields_of_several_sizes(n, seed):
+    """The cold search (look-ahead batches of free arcs and legs, visibility bound) against the
+    exhaustive candidate set on fresh worlds of the bench's density (2.5 obstacles per m²)."""
+    side = math.sqrt(n / 2.5)
+    world, s, g = _field(seed, n, side)
+    fast_pw = PreparedWorld(world, R)
+    fast = plan(world, s, g, R, prepared=fast_pw)
+    slow = plan(world, s, g, R, prepared=PreparedWorld(world, R, exhaustive=True))
+    assert type(fast) is type(slow)
+    if isinstance(fast, PlannedPath):
+        assert fast.length == pytest.approx(slow.length, rel=1e-9, abs=1e-9)
+    # Every circle's free arcs, prepared in batches, are the ones it gets alone.
+    for i, arcs in list(fast_pw._free.items())[:200]:
+        alone = fast_pw.field.free_arcs(fast_pw.circles.centers[i], float(fast_pw.circles.radii[i]), R)
+        assert np.array_equal(arcs, alone)
