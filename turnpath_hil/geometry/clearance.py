@@ -370,7 +370,7 @@ def _pieces(
     if count.max(initial=1) == 1:
         return a, b, np.arange(len(a))
     owner = np.repeat(np.arange(len(a)), count)
-    k = np.arange(len(owner)) - np.repeat(np.cumsum(count) - count, count)
+    k = ragged_ranges(np.zeros(len(a), dtype=np.int64), count)
     n = count[owner]
     d = b[owner] - a[owner]
     pa = a[owner] + d * (k / n)[:, None]

@@ -24,7 +24,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from turnpath_hil.geometry.clearance import point_segment_distance
+from turnpath_hil.geometry.clearance import point_segment_distance, ragged_ranges
 from turnpath_hil.world import Bounds
 
 __all__ = [
@@ -196,8 +196,7 @@ def _bin_bound(
     count = np.where(width > 0, np.maximum(last - first + 1, 0), 0)
     h = np.full(BINS, reach)
     if count.sum():
-        offs = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-        cells = (np.repeat(first, count) + offs) % BINS
+        cells = ragged_ranges(first, count) % BINS
         np.minimum.at(h, cells, np.repeat(dist, count))
     return h
 
@@ -219,8 +218,7 @@ def _bin_bound_grouped(
     count = np.where(width > 0, np.maximum(last - first + 1, 0), 0)
     h = np.full(groups * BINS, reach)
     if count.sum():
-        offs = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-        cells = (np.repeat(first, count) + offs) % BINS + np.repeat(group * BINS, count)
+        cells = ragged_ranges(first, count) % BINS + np.repeat(group * BINS, count)
         np.minimum.at(h, cells, np.repeat(dist, count))
     return h.reshape(groups, BINS)
 
