@@ -5,6 +5,7 @@ Run from the repository root::
     PYTHONPATH=. python bench/planner.py              # everything (about 5 minutes on 2 cores)
     PYTHONPATH=. python bench/planner.py --no-ompl    # skip OMPL
     PYTHONPATH=. python bench/planner.py --scale      # only the scaling table (200..10,000, 650k line)
+    PYTHONPATH=. python bench/planner.py --lazy-count 2000 2000 --density 2.5  # what lazy edges would check
 
 Prints Markdown tables: one row per scenario family and planner, then planning time against
 obstacle count with the fitted growth exponent (log-log least squares). Timings are wall-clock on
@@ -418,6 +419,99 @@ def scale_table(
     return lines
 
 
+def lazy_count(n: int, seed: int, density: float) -> list[str]:
+    """What lazy edge evaluation would check (docs/planner.md, "Cold queries, fourth pass").
+
+    Runs the cold query once, counting the legs today's preparation sends to the collision check,
+    then the same search again (warm, same expansions) and, at every expanded node, computes the
+    exact f = g + arc + leg + |arrival - goal| of its legs to *every* circle (tangent, both cones,
+    within the node's free turning budget; no visibility bound). A lazy A* that keeps exactness has
+    to collision-check every distinct leg with f < L*: without the bound, all of them; with the
+    bound, those of today's checked legs that have f < L*.
+    """
+    from turnpath_hil.geometry import ccw_delta, directed_tangents
+    from turnpath_hil.planner import turning_points as tpm
+
+    case = scale_case(n, seed, density)
+    pw = PreparedWorld(case.world, case.R)
+    s, t = np.array(case.start), np.array(case.goal)
+    field_clear = pw.field.segments_clear
+    sent: set[tuple[float, ...]] = set()
+    stats = {"calls": 0, "legs": 0, "clear": 0, "cpu": 0.0}
+
+    def counting(a: np.ndarray, b: np.ndarray, R: float, tol: float = 1e-9) -> np.ndarray:
+        c1 = time.process_time()
+        ok = field_clear(a, b, R, tol)
+        stats["cpu"] += time.process_time() - c1
+        stats["calls"] += 1
+        stats["legs"] += len(ok)
+        stats["clear"] += int(ok.sum())
+        ab = np.round(np.hstack([np.reshape(a, (-1, 2)), np.reshape(b, (-1, 2))]), 9)
+        sent.update(map(tuple, ab.tolist()))
+        return ok
+
+    pw.field.segments_clear = counting  # type: ignore[method-assign]
+    c0 = time.process_time()
+    found = tpm._search(pw, s, t)
+    cold_cpu = time.process_time() - c0
+    pw.field.segments_clear = field_clear  # type: ignore[method-assign]
+    if found is None:
+        return [f"scale_{n}/seed{seed}: no path"]
+    nodes, key = found
+    L_star = nodes[key].g
+    dc = pw.circles
+    low: dict[tuple[int, int, int, int], tuple[float, ...]] = {}
+    per_node: list[int] = []
+    pairs: set[tuple[int, int]] = set()
+
+    def on_expand(node: tpm._Node, budget: float) -> None:
+        i, oi = node.circle, node.orient
+        pairs.add((i, oi))
+        ci, ri = dc.centers[i], float(dc.radii[i])
+        # A cheap lower bound of f first (|t2 - t1| >= |c_j - c_i| - ρ_i - ρ_j), exact f after.
+        dij = np.hypot(*(dc.centers - ci).T)
+        djt = np.hypot(*(dc.centers - t).T)
+        cand = np.flatnonzero(node.g + dij - ri - 2 * dc.radii + djt < L_star)
+        cand = cand[cand != i]
+        j = np.concatenate([cand, cand])
+        o2 = np.concatenate([np.ones(len(cand), dtype=np.int64), -np.ones(len(cand), dtype=np.int64)])
+        src = np.broadcast_to(ci, (len(j), 2))
+        t1, t2, ok = directed_tangents(src, np.full(len(j), oi * ri), dc.centers[j], o2 * dc.radii[j])
+        dep = np.arctan2(t1[:, 1] - ci[1], t1[:, 0] - ci[0])
+        arr = np.arctan2(t2[:, 1] - dc.centers[j, 1], t2[:, 0] - dc.centers[j, 0])
+        ok &= tpm._in_cone(dep, dc.cone_start[[i]], dc.cone_sweep[[i]])
+        ok &= tpm._in_cone(arr, dc.cone_start[j], dc.cone_sweep[j])
+        sweep = ccw_delta(node.arrive_angle, dep) if oi > 0 else ccw_delta(dep, node.arrive_angle)
+        ok &= sweep <= budget + tpm.ANG_TOL
+        f = node.g + ri * sweep + np.hypot(*(t2 - t1).T) + np.hypot(*(t2 - t).T)
+        sel = np.flatnonzero(ok & (f < L_star))
+        per_node.append(len(sel))
+        ab = np.round(np.hstack([t1[sel], t2[sel]]), 9).tolist()
+        for k, jk, ok2 in zip(range(len(sel)), j[sel].tolist(), o2[sel].tolist(), strict=True):
+            low.setdefault((i, oi, jk, ok2), tuple(ab[k]))
+
+    again = tpm._search(pw, s, t, on_expand=on_expand)
+    assert again is not None and abs(again[0][again[1]].g - L_star) < 1e-9
+    legs = np.array(list(low.values())).reshape(-1, 4)
+    clear = int(field_clear(legs[:, :2], legs[:, 2:], pw.R, tpm.TOL).sum()) if len(legs) else 0
+    pn = np.array(per_node)
+    with_bound = len(sent & set(low.values()))
+    return [
+        f"| scene | scale_{n}/seed{seed}, density {density} |",
+        "|---|---|",
+        f"| cold query CPU [ms] | {cold_cpu * 1e3:.0f} |",
+        f"| L* / straight line | {L_star / float(np.hypot(*(t - s))):.4f} |",
+        f"| nodes expanded / distinct (circle, winding) pairs | {len(pn)} / {len(pairs)} |",
+        f"| today: legs collision-checked (calls, clear, CPU [ms]) | {stats['legs']} ({stats['calls']}, "
+        f"{stats['clear']}, {stats['cpu'] * 1e3:.0f}) |",
+        f"| legs with f < L* per expanded node (median / mean / p90 / max) | {np.median(pn):.1f} / "
+        f"{pn.mean():.1f} / {np.percentile(pn, 90):.0f} / {pn.max()} |",
+        f"| nodes without any leg of f < L* | {int((pn == 0).sum())} |",
+        f"| lazy, no visibility bound: distinct legs to check (clear) | {len(low)} ({clear}) |",
+        f"| lazy, bound kept: today's checked legs with f < L* | {with_bound} |",
+    ]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-ompl", dest="ompl", action="store_false", help="skip OMPL even if installed")
@@ -433,7 +527,13 @@ def main() -> int:
     ap.add_argument("--density", type=float, default=SCALE_DENSITY, help="scaling family [obstacles/m²]")
     ap.add_argument("--one", nargs=2, type=int, metavar=("N", "SEED"), help=argparse.SUPPRESS)
     ap.add_argument("--exhaustive", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--lazy-count", nargs=2, type=int, metavar=("N", "SEED"), help="what lazy edges would check"
+    )
     args = ap.parse_args()
+    if args.lazy_count:
+        print("\n".join(lazy_count(args.lazy_count[0], args.lazy_count[1], args.density)))
+        return 0
     if args.one:
         print(json.dumps(scale_one(args.one[0], args.one[1], args.exhaustive, args.density)))
         return 0

@@ -454,14 +454,20 @@ class _Node:
 
 
 def _search(
-    pw: PreparedWorld, s: NDArray[np.float64], t: NDArray[np.float64], first_side: int = 0
+    pw: PreparedWorld,
+    s: NDArray[np.float64],
+    t: NDArray[np.float64],
+    first_side: int = 0,
+    on_expand: Callable[[_Node, float], None] | None = None,
 ) -> tuple[dict[Key, _Node], Key] | None:
     """Lazy A* over turning points; returns the nodes and the key of the goal leg, or None.
 
     Legs are pushed with their exact cost and collision-checked only when taken from the queue
     (lazy evaluation: most candidates never get that far). ``first_side`` = +1/-1 keeps only paths
     that pass their first obstacle on the left (turning clockwise around it) / on the right
-    (counter-clockwise): the paper's two lists (§4.5); 0 = both.
+    (counter-clockwise): the paper's two lists (§4.5); 0 = both. ``on_expand(node, budget)`` is
+    called for every node expanded, with its free turning budget [rad] (measurements only:
+    ``bench/planner.py --lazy-count``).
     """
     sp = (float(s[0]), float(s[1]))
     tp = (float(t[0]), float(t[1]))
@@ -531,6 +537,8 @@ def _search(
         if budget < -ANG_TOL:
             continue
         rho = float(dc.radii[i])
+        if on_expand is not None:
+            on_expand(node, budget)
         # Leg to the goal (Remark 4.4: the goal is seen from this circle).
         leg = goal_legs.get((i, oi))
         if leg is not None:
