@@ -170,3 +170,25 @@ def test_path_methods_and_json_encoding():
 def test_non_finite_points_are_rejected():
     with pytest.raises(ValueError, match="finite"):
         plan(BOX, (math.nan, 1.0), (3.5, 2.0), R)
+
+
+def test_on_expand_sees_every_expanded_node_and_changes_nothing():
+    """The measurement hook of ``_search`` (bench/planner.py --lazy-count) only observes."""
+    import numpy as np
+
+    from turnpath_hil.planner.turning_points import _search
+
+    pw = PreparedWorld(BOX, R)
+    s, t = np.array([0.5, 2.0]), np.array([3.5, 2.0])
+    seen: list[tuple[int, int, float]] = []
+    plain = _search(pw, s, t)
+    hooked = _search(pw, s, t, on_expand=lambda node, budget: seen.append((node.circle, node.orient, budget)))
+    assert plain is not None and hooked is not None
+    assert hooked[0][hooked[1]].g == plain[0][plain[1]].g
+    assert seen and all(c >= 0 and o in (-1, 1) and b >= 0 for c, o, b in seen)
+    # Every node on the optimal chain but the goal was expanded.
+    chain, key = [], hooked[0][hooked[1]].parent
+    while key is not None:
+        chain.append((hooked[0][key].circle, hooked[0][key].orient))
+        key = hooked[0][key].parent
+    assert set(chain) <= {(c, o) for c, o, _ in seen}
