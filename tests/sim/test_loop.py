@@ -36,6 +36,7 @@ from turnpath_hil.bus.messages import (
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.loop import COUNTERS, SERVICES, CommandIn, SimConfig, SimLoop
+from turnpath_hil.sim.robot import EncoderModel
 
 SCENARIO = """\
 name: box
@@ -306,6 +307,60 @@ def test_load_swaps_the_world_and_restarts_time(box: Scenario, tmp_path: Path) -
     assert isinstance(status, SimStatus)
     assert (status.scenario, status.tick, status.paused) == ("other", 0, True)
     assert status.counters["srv:load"] == 4
+
+
+def _drive(bus: MemoryBus) -> list[tuple[str, Any]]:
+    """Every per-tick output after the last time the tick restarted at 0, as (topic, message)."""
+    kept = ("odom", "ground_truth", "scan", "contacts")
+    out = [(p.topic, p.message) for p in bus.published if p.topic in kept]
+    starts = [k for k, (topic, m) in enumerate(out) if topic == "odom" and m.tick == 0]
+    return out[starts[-1] :]
+
+
+def test_load_runs_the_new_scenario_bit_for_bit_as_a_fresh_simulator(box: Scenario, tmp_path: Path) -> None:
+    """``load`` with a seed = a simulator started on that file with that seed: every odometry
+    (noisy encoders: the generator is reseeded), ground truth, scan and contact of the drive is
+    equal to the last bit, after another scenario ran in the same loop with another seed."""
+    other = tmp_path / "other.yaml"
+    other.write_text(SCENARIO.replace("name: box", "name: other").replace("1.0, 1.5, 0.0", "1.4, 0.45, 0.05"))
+    noisy = {
+        "encoder": EncoderModel(noise_std_rad=0.002, slip_std=0.02),
+        "lidar": LidarConfig(beams=90),
+        "tick_deadline_s": 0.01,
+    }
+    fresh_bus = MemoryBus()
+    Driver(fresh_bus, left=7.0, right=7.0)
+    with sim_loop(fresh_bus, load_scenario(other), max_ticks=150, seed=7, **noisy) as loop:
+        loop.run()
+    fresh = _drive(fresh_bus)
+
+    warm_bus = MemoryBus()
+    calls: dict[str, Any] = {}
+
+    def load_at_40(odo: Odometry) -> None:
+        if odo.tick == 40 and "load" not in calls:
+            calls["pause"] = warm_bus.call("pause")
+            calls["load"] = warm_bus.call("load", LoadRequest(str(other), seed=7))
+            calls["resume"] = warm_bus.call("resume")
+
+    warm_bus.on("odom", load_at_40)
+    Driver(warm_bus, left=7.0, right=7.0)
+    with sim_loop(warm_bus, box, max_ticks=40 + 150, seed=3, **noisy) as loop:
+        loop.run()
+        assert loop.scenario.name == "other" and loop.status().tick == 150
+    assert warm_bus.reply_of(calls["load"]) == ServiceReply(ok=True, error="", tick=0, t=0.0)
+    warm = _drive(warm_bus)
+    assert [m.tick for t, m in warm if t == "odom"] == list(range(150))
+    assert any(t == "contacts" for t, _ in fresh)  # the drive ends against the obstacle
+    assert warm == fresh
+    # without the seed the simulator's own --seed (3) is used: the noise differs
+    again = MemoryBus()
+    Driver(again, left=7.0, right=7.0)
+    load = again.call("load", LoadRequest(str(other)))
+    with sim_loop(again, box, max_ticks=150, seed=3, **noisy) as loop:
+        loop.run()
+    assert again.reply_of(load).ok
+    assert [m for t, m in _drive(again) if t == "odom"] != [m for t, m in fresh if t == "odom"]
 
 
 # -- the answering services and the counters ------------------------------------------------------

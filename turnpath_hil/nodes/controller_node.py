@@ -34,6 +34,7 @@ from turnpath_hil.bus.messages import (
     Odometry,
     PathMessage,
     RobotDescription,
+    RunEnd,
     WheelCommand,
 )
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
@@ -75,12 +76,21 @@ class ControllerNode:
         pose_key = keys.odom if pose_source == "odom" else keys.ground_truth
         decode_pose = self.rejects.decoder(pose_cls, pose_key)
         decode_path = self.rejects.decoder(PathMessage, keys.path)
+        decode_end = self.rejects.decoder(RunEnd, keys.run_end)
+        #: Set by a RunEnd on P/run/end; the next path starts a new run (a sweep's warm worker).
+        self._run_ended = threading.Event()
+        self._new_run = False  # a run ended: the next path gets a fresh state
+        self._await_tick0 = False  # a new run's path is held: poses of the old run are ignored
         self._subs = [
             session.declare_subscriber(
                 pose_key, lambda s: self._pose.offer(decode_pose(s.payload.to_bytes()))
             ),
             session.declare_subscriber(
                 keys.path, lambda s: self._path.offer(decode_path(s.payload.to_bytes()))
+            ),
+            session.declare_subscriber(
+                keys.run_end,
+                lambda s: self._run_ended.set() if decode_end(s.payload.to_bytes()) is not None else None,
             ),
         ]
         self._cmd = declare_publisher(session, keys.cmd_wheels, express=True)
@@ -105,20 +115,33 @@ class ControllerNode:
     def _take_path(self) -> bool:
         """Follow a newer path if one arrived; True when it did."""
         msg = self._path.take(0.0)
+        if self._run_ended.is_set():  # after the take: a path that came after the RunEnd is the next run's
+            self._run_ended.clear()
+            self._new_run = True
+            self.track, self.path_status = None, "none"
         if msg is None or msg.seq <= self.path_seq:
             return False  # follow the newest plan only
         self.path_seq = msg.seq
         self.path_status = msg.status
         self.track = PathTrack.of(segments_of(msg)) if msg.status == "ok" and msg.segments else None
-        self.state = ControllerState(speed_m_s=self.state.speed_m_s)
+        if self._new_run:  # the first path of a new run: the state of a controller just started
+            self._new_run, self._await_tick0 = False, True
+            self.state, self.ticks, self.last_tick = ControllerState(), 0, -1
+        else:
+            self.state = ControllerState(speed_m_s=self.state.speed_m_s)
         log.info(
             "new path seq %d (%s, %.3f m, %d segments)", msg.seq, msg.status, msg.length, len(msg.segments)
         )
         return True
 
-    def tick(self, pose: Odometry | GroundTruth) -> WheelCommand:
-        """Answer one pose sample with one wheel command (and a status every few ticks)."""
+    def tick(self, pose: Odometry | GroundTruth) -> WheelCommand | None:
+        """Answer one pose sample with one wheel command (and a status every few ticks); None for
+        a pose of the previous run that came late (a new run's clock starts at tick 0)."""
         self._take_path()
+        if self._await_tick0:
+            if pose.tick != 0:
+                return None
+            self._await_tick0 = False
         out, self.state = control_step(self.state, pose.x, pose.y, pose.yaw, self.track, self.params)
         cmd = WheelCommand(pose.tick, out.left_rad_s, out.right_rad_s)
         self._cmd(encode(cmd))

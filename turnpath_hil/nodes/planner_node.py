@@ -44,6 +44,7 @@ from turnpath_hil.bus.messages import (
     PathMessage,
     PlannerStatus,
     PlanRequest,
+    RunEnd,
     WorldMessage,
 )
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
@@ -183,12 +184,19 @@ class PlannerNode:
         self._queries: queue.Queue[zenoh.Query] = queue.Queue(maxsize=64)
         decode_goal = self.rejects.decoder(GoalRequest, keys.goal)
         decode_odom = self.rejects.decoder(Odometry, keys.odom)
+        decode_end = self.rejects.decoder(RunEnd, keys.run_end)
+        #: Set by a RunEnd on P/run/end: the run is over, the next goal belongs to another one.
+        self._run_ended = threading.Event()
         self._subs = [
             session.declare_subscriber(
                 keys.goal, lambda s: self._goal.offer(decode_goal(s.payload.to_bytes()))
             ),
             session.declare_subscriber(
                 keys.odom, lambda s: self._odom.offer(decode_odom(s.payload.to_bytes()))
+            ),
+            session.declare_subscriber(
+                keys.run_end,
+                lambda s: self._run_ended.set() if decode_end(s.payload.to_bytes()) is not None else None,
             ),
         ]
         self._queryables: list[Any] = [
@@ -358,10 +366,28 @@ class PlannerNode:
         log.info("world %r: %d obstacles, R = %.3f m", world.name, len(world.obstacles), world.safety_radius)
         return True
 
+    def end_run(self, world_from_sim: bool) -> None:
+        """A run ended (RunEnd): forget its goal, its path, the robot's pose and, when the world
+        comes from the simulator, the world, so the next run's goal is planned from scratch on what
+        the simulator serves then (a sweep's warm worker ``load``s the next scenario in between).
+        A plan still running for the old goal is dropped."""
+        self.goal = None
+        self.latest = None
+        self._goal_in_flight = False
+        self._generation += 1
+        self.worker.latest_generation = self._generation
+        self._odom = LatestSlot()  # the callback looks the slot up on each sample: the old pose is gone
+        if world_from_sim:
+            self.world = None
+        log.info("run ended: goal, path and pose forgotten")
+
     def spin(self, stop: threading.Event, *, world_from_sim: bool) -> None:
         next_poll = 0.0
         self.publish_status()
         while not stop.is_set():
+            if self._run_ended.is_set():
+                self._run_ended.clear()
+                self.end_run(world_from_sim)
             now = time.monotonic()
             if now >= next_poll:
                 next_poll = now + WORLD_POLL_S
@@ -369,12 +395,18 @@ class PlannerNode:
                     self.replan()
                 self.publish_status()  # once a second too, so rejection counts show without a plan
             goal = self._goal.take(0.0)
+            # After the take: a goal that came after the RunEnd is planned after the reset. (The
+            # launcher publishes RunEnd before it sends the next run's goal, on the same session.)
+            if self._run_ended.is_set():
+                self._run_ended.clear()
+                self.end_run(world_from_sim)
             if goal is not None and goal == self.goal and (self.latest is not None or self._goal_in_flight):
                 goal = None  # a repeat of the goal already answered or in work (a launcher's resend)
             if goal is not None:
                 self.goal = goal
-                if self.world is None:
-                    self.refresh_world(world_from_sim)
+                # A new goal is planned on the world the simulator serves now (it may have loaded
+                # another scenario since the last poll): one world query per new goal.
+                self.refresh_world(world_from_sim)
                 self.replan()
             done = self.worker.take_done()
             while done is not None:

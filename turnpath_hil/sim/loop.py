@@ -56,7 +56,7 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
     WorldMessage,
 )
-from turnpath_hil.errors import MessageError, ScenarioError
+from turnpath_hil.errors import MessageError, ScenarioError, TurnpathError
 from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, SimEngine, contact_other
@@ -311,7 +311,18 @@ class SimLoop:
             self.robots = [_Robot(0, keys, "")]
         self.names = [robot.keys.robot for robot in self.robots]
         self._world = world_message(scenario)
-        self.engine = SimEngine(
+        self.engine = self._build_engine(scenario, config.seed)
+        self._scan_every = 0
+        if config.lidar is not None:
+            self._scan_every = max(1, round(config.control_hz / config.lidar.rate_hz))
+        self._descriptions: dict[int, RobotDescription] = {}
+
+    def _build_engine(self, scenario: Scenario, seed: int) -> SimEngine:
+        """The engine of ``scenario`` in a PyBullet client of its own, with a noise generator
+        seeded by ``seed``: built the same way at start-up and by ``load``, so a loaded scenario
+        runs bit for bit as in a simulator started on it."""
+        config, specs = self.config, scenario.robots
+        return SimEngine(
             scenario.world,
             _starts(scenario),
             [r.model for r in specs] if specs else [scenario.robot],
@@ -319,15 +330,11 @@ class SimLoop:
             control_hz=config.control_hz,
             encoder=config.encoder,
             lidar=config.lidar or LidarConfig(),
-            rng=np.random.default_rng(config.seed),
+            rng=np.random.default_rng(seed),
             solver_iterations=config.solver_iterations,
             max_wheel_accel_rad_s2=config.max_wheel_accel_rad_s2,
             gui=config.gui,
         )
-        self._scan_every = 0
-        if config.lidar is not None:
-            self._scan_every = max(1, round(config.control_hz / config.lidar.rate_hz))
-        self._descriptions: dict[int, RobotDescription] = {}
 
     def close(self) -> None:
         """Answer a pending ``step`` with an error and disconnect PyBullet (idempotent)."""
@@ -661,8 +668,22 @@ class SimLoop:
                 error=f"bad_value: this simulator serves robots {self.names}, the scenario has {names}",
             )
             return
-        self.engine.load(scenario.world, _starts(scenario))
-        self.engine.reset()
+        # A new engine in a new PyBullet client, as a simulator started on the file builds it (the
+        # same creation order, a fresh solver state, the generator reseeded): a loaded scenario
+        # repeats a fresh run bit for bit. The GUI allows one client: close the old one first.
+        seed = self.config.seed if request.seed is None else request.seed
+        old = self.engine
+        if self.config.gui:
+            old.close()
+        try:
+            self.engine = self._build_engine(scenario, seed)
+        except (ValueError, RuntimeError, TurnpathError) as exc:
+            if self.config.gui:
+                self.engine = self._build_engine(self.scenario, self.config.seed)
+            self._reply(call, ok=False, error=f"scenario: {exc}")
+            return
+        old.close()
+        self._descriptions.clear()
         self.scenario = scenario
         self._world = world
         self._after_move()
