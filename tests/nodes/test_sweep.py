@@ -116,7 +116,7 @@ def test_in_process_sweep_reports_and_exits_1(suite: Path, tmp_path: Path) -> No
 
 
 def test_process_sweep_matches_in_process_bit_for_bit(suite: Path, tmp_path: Path) -> None:
-    """Fresh `run`s two at a time through Zenoh: the same results and the same ground truth
+    """Process runs on two warm workers through Zenoh: the same results and the same ground truth
     (truth_sha256) as simulate() of the same files."""
     junit = tmp_path / "proc.xml"
     proc = sweep(str(suite), "--jobs", "2", "--json", "--junit", str(junit))
@@ -125,7 +125,7 @@ def test_process_sweep_matches_in_process_bit_for_bit(suite: Path, tmp_path: Pat
     check_suite_json(rows)
     check_suite_junit(junit)
     prefixes = {r["prefix"] for r in rows if "prefix" in r}
-    assert len(prefixes) == 3  # each run its own key prefix
+    assert 1 <= len(prefixes) <= 2  # a key prefix per warm worker, kept from run to run
     local = by_file(lines(sweep(str(suite), "--in-process", "--json").stdout))
     for name, row in by_file(rows).items():
         if "error" not in row:
@@ -171,9 +171,13 @@ def test_seeds_and_repeats_are_testcases_of_their_own(suite: Path, tmp_path: Pat
     ]
 
 
-def test_an_outside_controller_follows_the_announced_runs(suite: Path) -> None:
+@pytest.mark.parametrize("fresh", [False, True], ids=["warm", "fresh"])
+def test_an_outside_controller_follows_the_announced_runs(suite: Path, fresh: bool) -> None:
     """`--controller external`: each run is announced on stderr (the scenario, then run's own
-    "connect to ..., prefix ..." line); an outside controller started per line drives it."""
+    "connect to ..., prefix ..." line). An outside controller is started for each endpoint and
+    prefix announced: with warm workers the second run is announced with the same endpoint and
+    prefix, so the one controller follows both runs (it learns of the second from RunEnd, the new
+    path and the tick restarting at 0); with --fresh each run has its own."""
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -185,6 +189,7 @@ def test_an_outside_controller_follows_the_announced_runs(suite: Path) -> None:
             "--controller",
             "external",
             "--json",
+            *(["--fresh"] if fresh else []),
         ],
         cwd=REPO,
         stdin=subprocess.DEVNULL,
@@ -194,12 +199,14 @@ def test_an_outside_controller_follows_the_announced_runs(suite: Path) -> None:
     )
     controllers: list[subprocess.Popen[bytes]] = []
     stderr: list[str] = []
+    followed: set[tuple[str, str]] = set()
 
     def follow() -> None:
         for line in proc.stderr:  # type: ignore[union-attr]
             stderr.append(line)
             m = LINE.search(line)
-            if m:
+            if m and (m.group(1), m.group(2)) not in followed:
+                followed.add((m.group(1), m.group(2)))
                 controllers.append(
                     subprocess.Popen(
                         [sys.executable, str(EXAMPLE), "--connect", m.group(1), "--prefix", m.group(2)],
@@ -243,9 +250,10 @@ def test_an_outside_controller_follows_the_announced_runs(suite: Path) -> None:
         "fig9a.yaml",
         "enclosed_goal.yaml",
     ]
-    assert len(controllers) == 2
     prefixes = [LINE.search(line).group(2) for line in stderr if LINE.search(line)]  # type: ignore[union-attr]
     assert prefixes == [rows["fig9a.yaml"]["prefix"], rows["enclosed_goal.yaml"]["prefix"]]
+    assert len(controllers) == (2 if fresh else 1)
+    assert len(set(prefixes)) == len(controllers)
 
 
 # ---- a real Dask cluster on loopback ----------------------------------------------------------------

@@ -3,8 +3,11 @@ JSON lines or JUnit XML; exit 0 exactly when every run met its expectations (doc
 
 Where the runs go:
 
-* default: each run is a fresh ``turnpath-hil run`` (:func:`~turnpath_hil.nodes.launcher.run_closed_loop`:
-  its own processes, port and key prefix), ``--jobs N`` of them at a time on threads of this process;
+* default: ``--jobs N`` warm workers on threads of this process (:class:`~turnpath_hil.nodes.warm.WarmStack`):
+  each starts simulator, planner and controller once and moves them from scenario to scenario with
+  the simulator's ``load`` (the same ground truth as a fresh run of each);
+* ``--fresh``: each run is a fresh ``turnpath-hil run`` (:func:`~turnpath_hil.nodes.launcher.run_closed_loop`:
+  its own processes, port and key prefix), ``--jobs N`` of them at a time;
 * ``--in-process``: :func:`~turnpath_hil.simulate.simulate` (no network, the same ground truth as a
   lockstep run); ``--jobs N > 1`` in N worker processes that import everything once and then take
   run after run;
@@ -48,7 +51,7 @@ from turnpath_hil.sweep import (
 )
 from turnpath_hil.text import printable
 
-__all__ = ["add_parser", "run_sweep", "run_task"]
+__all__ = ["WarmWorkers", "add_parser", "run_sweep", "run_task"]
 
 PROG = "turnpath-hil sweep"
 
@@ -85,6 +88,59 @@ def run_task(
     return Result(task, summary=summary, wall_time_s=time.monotonic() - t0)
 
 
+class WarmWorkers:
+    """Process runs on kept stacks: each thread that calls it holds one
+    :class:`~turnpath_hil.nodes.warm.WarmStack` (simulator, planner, controller) and runs task after
+    task on it. A stack that cannot take the next scenario (other robots) is replaced by a new one,
+    and so is one whose run ended badly (a part died, a wall timeout, a signal): the next run
+    starts afresh. :meth:`close` stops every stack's processes."""
+
+    def __init__(self, stop: threading.Event, controller: str = "internal") -> None:
+        self.stop = stop
+        self.controller = controller
+        self._local = threading.local()
+        self._lock = threading.Lock()
+        self._stacks: list[Any] = []
+
+    def __call__(self, task: Task, on_ready: Callable[[str, str], None] | None = None) -> Result:
+        from turnpath_hil.nodes.launcher import RunConfig
+        from turnpath_hil.nodes.warm import WarmStack
+        from turnpath_hil.scenario import load_scenario
+
+        t0 = time.monotonic()
+        try:
+            sc = load_scenario(task.path)
+            stack = getattr(self._local, "stack", None)
+            if stack is not None and not stack.fits(sc):
+                self._drop(stack)
+                stack = None
+            if stack is None:
+                stack = WarmStack(RunConfig(controller=task.controller, seed=task.seed), self.stop)  # type: ignore[arg-type]
+                self._local.stack = stack
+                with self._lock:
+                    self._stacks.append(stack)
+            summary = stack.run(sc, task.seed, on_ready)
+            if not stack.healthy:
+                self._drop(stack)
+        except (TurnpathError, ValueError, OSError) as exc:
+            wall = time.monotonic() - t0
+            return Result(task, error=printable(str(exc)), error_type=type(exc).__name__, wall_time_s=wall)
+        return Result(task, summary=summary, wall_time_s=time.monotonic() - t0)
+
+    def _drop(self, stack: Any) -> None:
+        stack.close()
+        self._local.stack = None
+        with self._lock:
+            if stack in self._stacks:
+                self._stacks.remove(stack)
+
+    def close(self) -> None:
+        with self._lock:
+            stacks, self._stacks = self._stacks, []
+        for stack in stacks:
+            stack.close()
+
+
 def _import_pybullet_quietly() -> None:
     """Import pybullet with file descriptor 1 pointed at stderr: its C code prints "pybullet build
     time ..." to stdout on import, which would break the JSON lines of ``--json``."""
@@ -115,7 +171,9 @@ def _worker_init() -> None:
 Done = Callable[[Result], None]
 
 
-def _serial(todo: Sequence[Task], stop: threading.Event, done: Done, announce: bool) -> None:
+def _serial(
+    todo: Sequence[Task], stop: threading.Event, done: Done, announce: bool, warm: WarmWorkers | None
+) -> None:
     for k, task in enumerate(todo, 1):
         if stop.is_set():
             return
@@ -123,7 +181,13 @@ def _serial(todo: Sequence[Task], stop: threading.Event, done: Done, announce: b
             # Before run's own "waiting for external controller ...: connect to E, prefix 'P'" line.
             line = f"sweep: run {k}/{len(todo)}: {printable(task.file)} [seed {task.seed}]"
             print(line, file=sys.stderr, flush=True)
-        done(run_task(task, stop))
+        done(warm(task) if warm is not None else run_task(task, stop))
+
+
+def _warm_threads(todo: Sequence[Task], jobs: int, warm: WarmWorkers, stop: threading.Event, done: Done) -> None:
+    """Process runs on ``jobs`` warm workers: a thread each, each keeping its stack between tasks."""
+    with cf.ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="sweep-warm") as pool:
+        _drain({pool.submit(warm, t): t for t in todo}, stop, done)
 
 
 def _threads(todo: Sequence[Task], jobs: int, stop: threading.Event, done: Done) -> None:
@@ -248,6 +312,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--in-process", action="store_true", help="simulate() in this machine's processes, no network"
     )
     p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="each process run a fresh `turnpath-hil run` (start-up per run) instead of warm workers",
+    )
+    p.add_argument(
         "--controller",
         choices=("internal", "external"),
         default="internal",
@@ -273,6 +342,8 @@ def _check_flags(args: argparse.Namespace) -> str | None:
             return "--controller external: runs here, not with --dask"
         if args.jobs != 1:
             return f"--controller external: one run at a time, got --jobs {args.jobs}"
+    if args.fresh and args.in_process:
+        return "--fresh: for process runs, not --in-process"
     problem = output_problem(args.junit) if args.junit is not None else None
     if problem:
         return f"--junit {args.junit}: {problem}"
@@ -309,13 +380,17 @@ def run_sweep(args: argparse.Namespace) -> int:
             sys.stderr.flush()
 
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    # Process runs here go to warm workers unless --fresh (Dask runs are fresh on their workers).
+    warm = WarmWorkers(stop, args.controller) if not (args.in_process or args.fresh or args.dask) else None
     try:
         if args.dask:
             _dask(todo, args.dask, stop, done)
         elif args.jobs == 1 or len(todo) == 1:
-            _serial(todo, stop, done, announce=args.controller == "external")
+            _serial(todo, stop, done, args.controller == "external", warm)
         elif args.in_process:
             _processes(todo, args.jobs, stop, done)
+        elif warm is not None:
+            _warm_threads(todo, args.jobs, warm, stop, done)
         else:
             _threads(todo, args.jobs, stop, done)
     except Exception as exc:
@@ -324,6 +399,8 @@ def run_sweep(args: argparse.Namespace) -> int:
         # the scheduler cannot be reached, refuses the client, or the cluster went away
         return _fail(f"--dask {args.dask}: {type(exc).__name__}: {exc}")
     finally:
+        if warm is not None:
+            warm.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     wall = time.monotonic() - t0
