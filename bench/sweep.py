@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Sweep benchmark: the 12 paper scenarios as 12 fresh `turnpath-hil run`s one after another, vs
-`turnpath-hil sweep --jobs 2` (fresh process runs, two at a time), vs `sweep --in-process`
-(simulate(), no network) with --jobs 1 and 2. Wall time of each whole command, as a user waits
-for it (interpreter start-up included), and scenarios per minute.
+`turnpath-hil sweep --fresh --jobs 2` (fresh process runs, two at a time), vs `sweep` and
+`sweep --jobs 2` (warm workers: processes started once per worker, `load` between scenarios), vs
+`sweep --in-process` (simulate(), no network) with --jobs 1 and 2. Wall time of each whole
+command, as a user waits for it (interpreter start-up included), and scenarios per minute.
 
-    python bench/sweep.py [--rounds 1] [--only run,jobs2,inproc,inproc2] [DIR_OR_SCENARIO ...]
+    python bench/sweep.py [--rounds 1] [--only run,fresh2,warm,warm2,inproc,inproc2] [DIR_OR_SCENARIO ...]
 
 Every variant must pass every scenario (exit 0), else the row says so.
 """
@@ -41,14 +42,22 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("paths", nargs="*", type=Path)
     ap.add_argument("--rounds", type=int, default=1, help="repeat every variant; the table shows the best")
-    ap.add_argument("--only", default="run,jobs2,inproc,inproc2")
+    ap.add_argument("--only", default="run,fresh2,warm,warm2,inproc,inproc2")
     args = ap.parse_args()
     paths = args.paths or [REPO / "scenarios" / "paper"]
     files = sorted(f for p in paths for f in (sorted(p.rglob("*.yaml")) if p.is_dir() else [p]))
     names = [str(p) for p in paths]
     variants = {
         "run": (f"{len(files)} x turnpath-hil run", lambda: fresh_runs(files)),
-        "jobs2": ("turnpath-hil sweep --jobs 2", lambda: timed([*CLI, "sweep", *names, "--jobs", "2"])),
+        "fresh2": (
+            "turnpath-hil sweep --fresh --jobs 2",
+            lambda: timed([*CLI, "sweep", *names, "--fresh", "--jobs", "2"]),
+        ),
+        "warm": ("turnpath-hil sweep (1 warm worker)", lambda: timed([*CLI, "sweep", *names])),
+        "warm2": (
+            "turnpath-hil sweep --jobs 2 (2 warm workers)",
+            lambda: timed([*CLI, "sweep", *names, "--jobs", "2"]),
+        ),
         "inproc": ("turnpath-hil sweep --in-process", lambda: timed([*CLI, "sweep", *names, "--in-process"])),
         "inproc2": (
             "turnpath-hil sweep --in-process --jobs 2",

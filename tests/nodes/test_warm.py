@@ -40,7 +40,9 @@ def test_a_warm_stack_repeats_fresh_runs_bit_for_bit() -> None:
         SCENARIOS / "paper" / "fig9a.yaml",
     ]
     scenarios = [load_scenario(f) for f in files]
-    fresh = {f.name: run_closed_loop(sc, RunConfig())[0] for f, sc in zip(files[:3], scenarios[:3], strict=True)}
+    fresh = {
+        f.name: run_closed_loop(sc, RunConfig())[0] for f, sc in zip(files[:3], scenarios[:3], strict=True)
+    }
     stop = threading.Event()
     stack = WarmStack(RunConfig(), stop)
     try:

@@ -115,7 +115,7 @@ class WarmWorkers:
                 self._drop(stack)
                 stack = None
             if stack is None:
-                stack = WarmStack(RunConfig(controller=task.controller, seed=task.seed), self.stop)  # type: ignore[arg-type]
+                stack = WarmStack(RunConfig(controller=task.controller, seed=task.seed), self.stop)
                 self._local.stack = stack
                 with self._lock:
                     self._stacks.append(stack)
@@ -184,7 +184,9 @@ def _serial(
         done(warm(task) if warm is not None else run_task(task, stop))
 
 
-def _warm_threads(todo: Sequence[Task], jobs: int, warm: WarmWorkers, stop: threading.Event, done: Done) -> None:
+def _warm_threads(
+    todo: Sequence[Task], jobs: int, warm: WarmWorkers, stop: threading.Event, done: Done
+) -> None:
     """Process runs on ``jobs`` warm workers: a thread each, each keeping its stack between tasks."""
     with cf.ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="sweep-warm") as pool:
         _drain({pool.submit(warm, t): t for t in todo}, stop, done)

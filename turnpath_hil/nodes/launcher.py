@@ -211,8 +211,11 @@ class _End(Exception):
 class Monitor:
     """One robot's traffic as the launcher sees it; callbacks only append under a lock."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, changed: threading.Event) -> None:
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, changed: threading.Event, goal_seq: int = 1
+    ) -> None:
         self.keys = keys
+        self.goal_seq = goal_seq  # paths answering another goal (an earlier run's) are not this run's
         self.lock = threading.Lock()
         self.rejects = RejectCounter("launcher")
         self.truth: list[GroundTruth] = []
@@ -252,7 +255,7 @@ class Monitor:
             self.statuses_done.add(msg.path_seq)
 
     def _on_path(self, msg: PathMessage) -> None:
-        if msg.goal_seq == 1 and (self.path is None or msg.seq >= self.path.seq):
+        if msg.goal_seq == self.goal_seq and (self.path is None or msg.seq >= self.path.seq):
             self.path = msg
 
     def _handler(self, key: str, cls: type, sink: Any) -> Any:
@@ -549,10 +552,12 @@ def _drive(
     changed: threading.Event,
     stack: ExitStack,
     t_wall: float,
+    goal_seq: int = 1,
 ) -> None:
-    """Steps 3-5 of the handshake: tokens, goals, paths, the clock, the verdicts."""
+    """Steps 3-5 of the handshake: tokens, goals, paths, the clock, the verdicts. ``goal_seq``: the
+    goals' ``seq`` (a warm stack's k-th run sends k, so no earlier run's path is taken)."""
     for r in robots:
-        r.monitor = Monitor(session, r.keys, changed)
+        r.monitor = Monitor(session, r.keys, changed, goal_seq)
         stack.callback(r.monitor.close)
     expected = {base.alive_sim: "simulator", base.alive_planner: "planner"}
     if cfg.record is not None:
@@ -580,7 +585,7 @@ def _drive(
         if time.monotonic() - sent > GOAL_RESEND_S:  # resent until a path answers (idempotent)
             for r in robots:
                 if r.monitor is not None and r.monitor.path is None:
-                    put_goal[r.keys.robot](encode(GoalRequest(r.goal[0], r.goal[1], seq=1)))
+                    put_goal[r.keys.robot](encode(GoalRequest(r.goal[0], r.goal[1], seq=goal_seq)))
             sent = time.monotonic()
         return all(r.monitor is not None and r.monitor.path is not None for r in robots)
 
