@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -30,10 +31,14 @@ def comparable(summary: RunSummary) -> dict:
     return body
 
 
-def test_a_warm_stack_repeats_fresh_runs_bit_for_bit() -> None:
-    """fig9a, an expected no-path scene (the clock never starts), fig9b, fig9a again: each as a
-    fresh run gives it, on one set of processes, one endpoint and one prefix."""
+def test_a_warm_stack_repeats_fresh_runs_bit_for_bit(tmp_path: Path) -> None:
+    """A run cut off at full speed (fig9a within 1 s of sim time: timeout), then fig9a, an expected
+    no-path scene (the clock never starts), fig9b and fig9a again: each as a fresh run gives it,
+    on one set of processes, one endpoint and one prefix."""
+    too_slow = tmp_path / "too_slow.yaml"
+    too_slow.write_text((SCENARIOS / "paper" / "fig9a.yaml").read_text() + "expect: {max_time: 1}\n")
     files = [
+        too_slow,
         SCENARIOS / "paper" / "fig9a.yaml",
         SCENARIOS / "families" / "enclosed_goal.yaml",
         SCENARIOS / "paper" / "fig9b.yaml",
@@ -41,7 +46,7 @@ def test_a_warm_stack_repeats_fresh_runs_bit_for_bit() -> None:
     ]
     scenarios = [load_scenario(f) for f in files]
     fresh = {
-        f.name: run_closed_loop(sc, RunConfig())[0] for f, sc in zip(files[:3], scenarios[:3], strict=True)
+        f.name: run_closed_loop(sc, RunConfig())[0] for f, sc in zip(files[1:4], scenarios[1:4], strict=True)
     }
     stop = threading.Event()
     stack = WarmStack(RunConfig(), stop)
@@ -51,8 +56,9 @@ def test_a_warm_stack_repeats_fresh_runs_bit_for_bit() -> None:
         pids = stack.pids()
     finally:
         stack.close()
-    assert [s.outcome for s in warm] == ["reached", "no_path", "reached", "reached"]
-    for f, summary in zip(files, warm, strict=True):
+    assert [s.outcome for s in warm] == ["timeout", "reached", "no_path", "reached", "reached"]
+    assert warm[0].driven_length_m > 0.1  # cut off while driving: the controller was at speed
+    for f, summary in zip(files[1:], warm[1:], strict=True):
         assert summary.truth_sha256 == fresh[f.name].truth_sha256, f.name
         assert comparable(summary) == comparable(fresh[f.name]), f.name
     assert len({(s.endpoint, s.prefix) for s in warm}) == 1  # one stack: one endpoint, one prefix
