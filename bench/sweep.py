@@ -3,7 +3,8 @@
 `turnpath-hil sweep --fresh --jobs 2` (fresh process runs, two at a time), vs `sweep` and
 `sweep --jobs 2` (warm workers: processes started once per worker, `load` between scenarios), vs
 `sweep --in-process` (simulate(), no network) with --jobs 1 and 2. Wall time of each whole
-command, as a user waits for it (interpreter start-up included), and scenarios per minute.
+command, as a user waits for it (interpreter start-up included), scenarios per minute, and the CPU
+time of the command and every process it waited for (steadier than wall time on a shared machine).
 
     python bench/sweep.py [--rounds 1] [--only run,fresh2,warm,warm2,inproc,inproc2] [DIR_OR_SCENARIO ...]
 
@@ -13,6 +14,7 @@ Every variant must pass every scenario (exit 0), else the row says so.
 from __future__ import annotations
 
 import argparse
+import resource
 import subprocess
 import sys
 import time
@@ -24,18 +26,24 @@ REPO = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "turnpath_hil.cli"]
 
 
-def timed(argv: list[str]) -> tuple[float, int]:
-    t0 = time.monotonic()
+def _children_cpu_s() -> float:
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
+
+
+def timed(argv: list[str]) -> tuple[float, float, int]:
+    """Wall time, CPU time (user + system of the command and every process it waited for) and exit code."""
+    t0, c0 = time.monotonic(), _children_cpu_s()
     done = subprocess.run(argv, cwd=REPO, stdin=subprocess.DEVNULL, capture_output=True, timeout=1800)
-    return time.monotonic() - t0, done.returncode
+    return time.monotonic() - t0, _children_cpu_s() - c0, done.returncode
 
 
-def fresh_runs(files: list[Path]) -> tuple[float, int]:
-    total, worst = 0.0, 0
+def fresh_runs(files: list[Path]) -> tuple[float, float, int]:
+    total, cpu, worst = 0.0, 0.0, 0
     for f in files:
-        wall, code = timed([*CLI, "run", str(f), "--json", "--quiet"])
-        total, worst = total + wall, max(worst, code)
-    return total, worst
+        wall, used, code = timed([*CLI, "run", str(f), "--json", "--quiet"])
+        total, cpu, worst = total + wall, cpu + used, max(worst, code)
+    return total, cpu, worst
 
 
 def main() -> int:
@@ -68,19 +76,21 @@ def main() -> int:
     print(f"# machine: {machine_line()}")
     print(f"# command: python bench/sweep.py --rounds {args.rounds} --only {','.join(chosen)}")
     print(f"# {len(files)} scenarios")
-    print("| variant | wall_s (best) | wall_s (all rounds) | scenarios/min | exit |")
-    print("|---|---|---|---|---|")
+    print("| variant | wall_s (best) | wall_s (all rounds) | scenarios/min | cpu_s (best) | exit |")
+    print("|---|---|---|---|---|---|")
     for key in chosen:
         label, fn = variants[key]
-        walls, codes = [], []
+        walls, cpus, codes = [], [], []
         for _ in range(args.rounds):
-            wall, code = fn()
+            wall, cpu, code = fn()
             walls.append(wall)
+            cpus.append(cpu)
             codes.append(code)
         best = min(walls)
         rate = 60.0 * len(files) / best
         all_rounds = ", ".join(f"{w:.1f}" for w in walls)
-        print(f"| {label} | {best:.2f} | {all_rounds} | {rate:.1f} | {max(codes)} |", flush=True)
+        row = f"| {label} | {best:.2f} | {all_rounds} | {rate:.1f} | {min(cpus):.1f} | {max(codes)} |"
+        print(row, flush=True)
     print(f"# load average after: {machine_line().rsplit('load average ', 1)[1]}")
     return 0
 
