@@ -350,7 +350,8 @@ def test_no_scenario_files_exit_2(tmp_path: Path, capsys) -> None:
 
 
 def test_process_runs_pass_the_seed_to_the_simulator() -> None:
-    from turnpath_hil.nodes.launcher import RunConfig, _child_argv
+    from turnpath_hil.nodes.children import child_argv as _child_argv
+    from turnpath_hil.run_config import RunConfig
     from turnpath_hil.scenario import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper" / "fig9a.yaml")

@@ -52,7 +52,7 @@ _EXPORTS = {
     "RobotModel": "turnpath_hil.robot_model",
     "RobotModelError": "turnpath_hil.errors",
     "RobotSummary": "turnpath_hil.verdict",
-    "RunConfig": "turnpath_hil.nodes.launcher",
+    "RunConfig": "turnpath_hil.run_config",
     "RunSummary": "turnpath_hil.verdict",
     "Scenario": "turnpath_hil.scenario",
     "ScenarioError": "turnpath_hil.errors",
@@ -135,9 +135,10 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerl
         ServiceError,
         TurnpathError,
     )
-    from turnpath_hil.nodes.launcher import Launch, RunConfig, launch
+    from turnpath_hil.nodes.launcher import Launch, launch
     from turnpath_hil.planner import NoPath, PlannedPath
     from turnpath_hil.robot_model import RobotModel, load_robot_model
+    from turnpath_hil.run_config import RunConfig
     from turnpath_hil.scenario import Scenario, load_scenario, parse_scenario
     from turnpath_hil.sim.engine import SimEngine
     from turnpath_hil.simulate import ControllerInput, WheelSpeeds, simulate

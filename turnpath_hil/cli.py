@@ -23,7 +23,7 @@ __all__ = ["main"]
 
 #: sub-command -> module with ``add_parser(subparsers)``; imported lazily so ``plan`` loads no pybullet.
 COMMANDS = {
-    "run": "turnpath_hil.nodes.launcher",
+    "run": "turnpath_hil.commands.run",
     "plan": "turnpath_hil.commands.plan",
     "sim": "turnpath_hil.nodes.sim_node",
     "planner": "turnpath_hil.nodes.planner_node",

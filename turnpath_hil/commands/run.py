@@ -1,0 +1,229 @@
+"""The main job: ``turnpath-hil run SCENARIO`` starts simulator, planner and controller as OS
+processes on a private loopback Zenoh network, sends the goal, and judges the run from the
+simulator's ground truth (:mod:`turnpath_hil.verdict`). Lockstep by default.
+
+This module is the command line only: its flags are :class:`~turnpath_hil.run_config.RunConfig`
+fields (defaults read from there); the run is :func:`turnpath_hil.nodes.launcher.run_closed_loop`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from turnpath_hil.argtypes import finite_float, non_negative_int, output_problem, port_number, positive_float
+from turnpath_hil.bus.convert import planned_path
+from turnpath_hil.cli import log_level
+from turnpath_hil.errors import TurnpathError
+from turnpath_hil.nodes.common import install_stop_signals
+from turnpath_hil.nodes.launcher import run_closed_loop
+from turnpath_hil.nodes.monitor import Monitor
+from turnpath_hil.run_config import RunConfig
+from turnpath_hil.scenario import Scenario, load_scenario
+from turnpath_hil.text import printable
+from turnpath_hil.verdict import summary_json, summary_text
+
+__all__ = ["add_parser", "config_from_args", "run_run"]
+
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(RunConfig)}
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    d = _DEFAULTS
+    p = subparsers.add_parser(
+        "run",
+        help="the closed loop: simulator + planner + controller, to the goal",
+        description=__doc__.split("\n\n")[0],
+    )
+    p.add_argument("scenario", type=Path)
+    p.add_argument(
+        "--goal", nargs=2, type=finite_float, metavar=("X", "Y"), help="override the scenario's goal [m]"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    p.add_argument(
+        "--png", type=Path, metavar="FILE", help="draw the scene, planned path and driven trajectory"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
+    p.add_argument("--gui", action="store_true", help="open the PyBullet window")
+    for role, what in (
+        ("sim", "the simulator role to outside code (another simulator, a real robot)"),
+        ("controller", "the controller role to outside code"),
+        ("planner", "the planner role to outside code"),
+    ):
+        p.add_argument(
+            f"--{role}", choices=("internal", "external"), default=d[role], help=f"external: leave {what}"
+        )
+    p.add_argument(
+        "--external-controller",
+        action="append",
+        default=[],
+        metavar="ROBOT",
+        help="leave this robot's controller to outside code (repeatable; several-robot scenarios)",
+    )
+    p.add_argument(
+        "--speed",
+        type=positive_float,
+        default=d["speed_m_s"],
+        help=f"controller cruise speed [m/s] (default {d['speed_m_s']:g}); also the time limit's speed",
+    )
+    p.add_argument(
+        "--timeout",
+        type=positive_float,
+        default=None,
+        help="sim seconds the drive may take (default: expect.max_time, else 20 s + 3 x length / speed)",
+    )
+    p.add_argument(
+        "--wall-timeout",
+        type=positive_float,
+        default=d["wall_timeout_s"],
+        help=f"give up after this much wall time [s] (default {d['wall_timeout_s']:g})",
+    )
+    p.add_argument(
+        "--start-timeout",
+        type=positive_float,
+        default=d["start_timeout_s"],
+        help=f"wall seconds for every part to come up (default {d['start_timeout_s']:g})",
+    )
+    p.add_argument(
+        "--path-grace",
+        type=positive_float,
+        default=d["path_grace_s"],
+        help="wall seconds an outside controller that publishes no status gets to take its path"
+        f" before the clock starts (default {d['path_grace_s']:g})",
+    )
+    p.add_argument(
+        "--tick-deadline",
+        type=positive_float,
+        default=d["tick_deadline_s"],
+        help="lockstep: wall seconds the simulator waits for a tick's command"
+        f" (default {d['tick_deadline_s']:g})",
+    )
+    p.add_argument(
+        "--port", type=port_number, default=None, help="hub port on 127.0.0.1 (default: the OS picks one)"
+    )
+    p.add_argument("--prefix", default=None, help="key prefix (default: a fresh turnpath-<8 hex> per run)")
+    p.add_argument("--robot", default=d["robot"], help="robot namespace")
+    p.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=d["seed"],
+        help="the simulator's encoder-noise seed (default 0)",
+    )
+    p.add_argument("--log-dir", type=Path, default=None, help="write each child's log to DIR/<role>.log")
+    p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE.mcap",
+        help="record the run: every bus message plus ROS 2 topics, sim-time stamped (docs/recording.md)",
+    )
+    p.add_argument(
+        "--view",
+        type=port_number,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the run live over the Foxglove WebSocket protocol on 127.0.0.1 (default port 8765)",
+    )
+    p.add_argument(
+        "--child-log-level",
+        type=log_level,
+        default=d["child_log_level"],
+        help="log level of the child processes",
+    )
+    p.set_defaults(handler=run_run)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    return RunConfig(
+        speed_m_s=args.speed,
+        goal=tuple(args.goal) if args.goal else None,
+        timeout_s=args.timeout,
+        wall_timeout_s=args.wall_timeout,
+        start_timeout_s=args.start_timeout,
+        path_grace_s=args.path_grace,
+        tick_deadline_s=args.tick_deadline,
+        port=args.port,
+        prefix=args.prefix,
+        robot=args.robot,
+        realtime=args.realtime,
+        gui=args.gui,
+        sim=args.sim,
+        planner=args.planner,
+        controller=args.controller,
+        external_controllers=tuple(args.external_controller),
+        log_dir=args.log_dir,
+        record=args.record,
+        seed=args.seed,
+        view_port=args.view,
+        child_log_level=args.child_log_level,
+        progress=not args.quiet and not args.json and sys.stderr.isatty(),
+    )
+
+
+def run_run(args: argparse.Namespace) -> int:
+    """``turnpath-hil run``: 0 when every check passed, 1 when one failed, 2 for bad input, 130 on
+    a signal."""
+    try:
+        sc = load_scenario(args.scenario)
+        cfg = config_from_args(args)
+    except (TurnpathError, ValueError) as exc:
+        print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
+        return 2
+    outputs = (
+        ("--png", args.png, False),
+        ("--log-dir", args.log_dir, True),
+        ("--record", args.record, False),
+    )
+    for flag, target, directory in outputs:
+        problem = output_problem(target, directory=directory) if target is not None else None
+        if problem:
+            print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
+            return 2
+    try:
+        with install_stop_signals() as stop:  # SIGINT/SIGTERM end the run; its summary still prints
+            summary, monitors = run_closed_loop(sc, cfg, stop)
+    except TurnpathError as exc:
+        print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
+        return 2
+    if cfg.progress:
+        sys.stderr.write("\r" + " " * 78 + "\r")
+    if args.json:
+        print(summary_json(summary))
+    else:
+        print(summary_text(summary))
+    if args.png is not None and monitors:
+        try:
+            _draw(sc, monitors[0], args.png)
+        except OSError as exc:  # checked before the run; a verdict is never changed by a drawing
+            print(f"turnpath-hil run: --png {printable(str(args.png))}: {exc}", file=sys.stderr)
+    if summary.outcome == "interrupted":
+        return 130
+    return 0 if summary.passed else 1
+
+
+def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
+    """The first robot's planned path and driven trajectory over the scene."""
+    from turnpath_hil import viz
+
+    with monitor.lock:
+        truth, path = list(monitor.truth), monitor.path
+    trajectory = np.array([(g.x, g.y) for g in truth]) if truth else None
+    start = (truth[0].x, truth[0].y) if truth else (sc.start.x, sc.start.y)
+    viz.draw_scene(
+        sc.world,
+        sc.safety_radius,
+        out,
+        path=planned_path(path),
+        trajectory=trajectory,
+        start=start,
+        goal=path.goal if path is not None else sc.goal,
+        title=printable(f"{sc.name}: planned vs driven ({monitor.keys.robot})"),
+    )
