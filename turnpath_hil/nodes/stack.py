@@ -258,14 +258,12 @@ class ScenarioRun:
     """One scenario driven over a :class:`Stack`: the per-robot judges and the outcome."""
 
     def __init__(self, stack: Stack, sc: Scenario, goal_seq: int = 1) -> None:
-        names = [r.name for r in sc.robots] if len(sc.robots) > 1 else []
-        if names and names != [r.keys.robot for r in stack.robots]:
+        several = len(sc.robots) > 1
+        names = [r.name for r in sc.robots] if several else [stack.cfg.robot]
+        if names != [r.keys.robot for r in stack.robots]:
             raise TurnpathError(f"{sc.source}: robots {names} are not the stack's")
-        goals = (
-            [r.goal for r in sc.robots]
-            if names
-            else [stack.cfg.goal if stack.cfg.goal is not None else sc.goal]
-        )
+        one_goal = stack.cfg.goal if stack.cfg.goal is not None else sc.goal
+        goals = [r.goal for r in sc.robots] if several else [one_goal]
         self.robots = []
         for part, goal in zip(stack.robots, goals, strict=True):
             if goal is None:
