@@ -103,8 +103,8 @@ class WarmWorkers:
         self._stacks: list[Any] = []
 
     def __call__(self, task: Task, on_ready: Callable[[str, str], None] | None = None) -> Result:
-        from turnpath_hil.nodes.launcher import RunConfig
         from turnpath_hil.nodes.warm import WarmStack
+        from turnpath_hil.run_config import RunConfig
         from turnpath_hil.scenario import load_scenario
 
         t0 = time.monotonic()

@@ -154,18 +154,7 @@ class Stack:
                 children.start(f"planner{r.tag}", child_argv("planner", cfg, sc, self.endpoint, r.keys))
             if not r.external:
                 children.start(f"controller{r.tag}", child_argv("controller", cfg, sc, self.endpoint, r.keys))
-        outside = [role for role in ("sim", "planner") if getattr(cfg, role) == "external"]
-        outside += [f"controller of {r.keys.robot!r}" for r in self.robots if r.external]
-        if outside:
-            # Printed only now: a plain client session to the endpoint has just succeeded.
-            print(
-                f"waiting for external {', '.join(outside)}: connect to {self.endpoint},"
-                f" prefix {base.prefix!r} (keys in docs/protocol.md)",
-                file=sys.stderr,
-                flush=True,
-            )
-        if self.on_ready is not None:
-            self.on_ready(self.endpoint, base.prefix)
+        self.announce()  # only now: a plain client session to the endpoint has just succeeded
         for r in self.robots:
             r.monitor = Monitor(session, r.keys, self.changed)
             stack.callback(r.monitor.close)
@@ -188,6 +177,24 @@ class Stack:
                 + f" within the start timeout of {cfg.start_timeout_s:g} s",
             )
         return self
+
+    def announce(self, on_ready: Callable[[str, str], None] | None = None) -> None:
+        """Tell outside parts where to connect: the "waiting for external ...: connect to E, prefix
+        'P'" line on stderr (when a part is outside) and ``on_ready(endpoint, prefix)`` (the
+        stack's own, or ``on_ready`` when given). A warm worker repeats it for every run."""
+        cfg = self.cfg
+        outside = [role for role in ("sim", "planner") if getattr(cfg, role) == "external"]
+        outside += [f"controller of {r.keys.robot!r}" for r in self.robots if r.external]
+        if outside:
+            print(
+                f"waiting for external {', '.join(outside)}: connect to {self.endpoint},"
+                f" prefix {self.prefix!r} (keys in docs/protocol.md)",
+                file=sys.stderr,
+                flush=True,
+            )
+        ready = on_ready if on_ready is not None else self.on_ready
+        if ready is not None:
+            ready(self.endpoint, self.prefix)
 
     def end(self, outcome: str, reason: str, missed_deadlines: int = 0) -> None:
         """Publish ``run/end`` (the recorder finishes its file on it) and wait for the recorder."""

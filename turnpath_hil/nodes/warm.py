@@ -2,8 +2,8 @@
 after scenario (``turnpath-hil sweep``'s default for process runs, docs/sweeps.md).
 
 :class:`WarmStack` starts simulator, planner and controller exactly as ``run`` does for its first
-scenario (the same children, handshake and checks: :mod:`turnpath_hil.nodes.launcher`) and keeps
-them. For every next scenario, with the simulator paused, it calls the simulator's ``load`` with
+scenario (:class:`~turnpath_hil.nodes.stack.Stack`: the same children, handshake and checks) and
+keeps them. For every next scenario, with the simulator paused, it calls the simulator's ``load`` with
 the file and the run's seed (a new PyBullet client built as a fresh simulator builds it, the noise
 generator reseeded, tick 0) and goes through steps 3-5 of the handshake again on the same
 endpoint and prefix, with a goal ``seq`` one higher than the last run's. The planner and the
@@ -20,24 +20,18 @@ from __future__ import annotations
 
 import logging
 import os
-import secrets
-import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable
-from contextlib import ExitStack
 from dataclasses import replace
-from pathlib import Path
 
-import zenoh
-
-from turnpath_hil.bus import Keys, decode, encode
-from turnpath_hil.bus.messages import LoadRequest, RunEnd, ServiceReply, SimStatus
-from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
-from turnpath_hil.nodes import launcher as _launch
-from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
-from turnpath_hil.nodes.launcher import RunConfig
+from turnpath_hil.bus import decode, encode
+from turnpath_hil.bus.messages import LoadRequest, ServiceReply, SimStatus
+from turnpath_hil.errors import MessageError, NodeError
+from turnpath_hil.nodes.children import RunEnded
+from turnpath_hil.nodes.common import ServiceError, call_service
+from turnpath_hil.nodes.stack import ScenarioRun, Stack
+from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import Scenario
 from turnpath_hil.verdict import RunSummary
 
@@ -46,20 +40,6 @@ __all__ = ["WarmStack"]
 log = logging.getLogger(__name__)
 
 LOAD_TIMEOUT_S = 30.0  # [wall s] for the simulator to build the next scenario
-
-
-def _robots_of(sc: Scenario, cfg: RunConfig, base: Keys) -> list[_launch._Robot]:
-    """The robots of a run as ``run_closed_loop`` makes them: keys, goal, whose controller is outside."""
-    specs = sc.robots if len(sc.robots) > 1 else ()
-    keys = [base.for_robot(r.name) for r in specs] or [base]
-    goals = [r.goal for r in specs] or [cfg.goal if cfg.goal is not None else sc.goal]
-    robots = []
-    for k, goal in zip(keys, goals, strict=True):
-        if goal is None:
-            raise TurnpathError(f"{sc.source}: goal: no goal for robot {k.robot!r}")
-        external = cfg.controller == "external" or k.robot in cfg.external_controllers
-        robots.append(_launch._Robot(k, (float(goal[0]), float(goal[1])), external))
-    return robots
 
 
 def _robots_key(sc: Scenario) -> tuple[object, ...]:
@@ -86,14 +66,17 @@ class WarmStack:
         self.config = config
         self.stop = stop if stop is not None else threading.Event()
         self.healthy = True
-        self.runs = 0  # runs started on this stack; the k-th sends goal seq k
-        self.endpoint = ""
-        self.prefix = config.prefix or f"turnpath-{secrets.token_hex(4)}"
-        self._base = Keys(self.prefix, config.robot)
+        self.runs = 0  # runs driven on this stack; the k-th sends goal seq k
+        self._stack: Stack | None = None
         self._key: tuple[object, ...] | None = None
-        self._exit = ExitStack()
-        self._children: _launch.Children | None = None
-        self._session: zenoh.Session | None = None
+
+    @property
+    def endpoint(self) -> str:
+        return self._stack.endpoint if self._stack is not None else ""
+
+    @property
+    def prefix(self) -> str:
+        return self._stack.prefix if self._stack is not None else ""
 
     # -- what it can run ---------------------------------------------------------------------
     def fits(self, sc: Scenario) -> bool:
@@ -102,10 +85,11 @@ class WarmStack:
         return self._key is None or self._key == _robots_key(sc)
 
     def pids(self) -> dict[str, int | None]:
-        """The child processes by role (empty before the start and after :meth:`close`)."""
-        if self._children is None:
+        """The child processes by role, None for one that exited (empty when none is running)."""
+        children = self._stack.children if self._stack is not None else None
+        if children is None:
             return {}
-        return {name: p.pid if p.poll() is None else None for name, p in self._children.procs.items()}
+        return {name: p.pid if p.poll() is None else None for name, p in children.procs.items()}
 
     # -- one run -----------------------------------------------------------------------------
     def run(
@@ -114,139 +98,93 @@ class WarmStack:
         """Run ``sc`` with encoder seed ``seed`` on the kept processes (starting them for the first
         run) and return its summary. Like ``run_closed_loop`` it never raises for what happens to
         the run: a part that dies, a timeout or a signal end as the summary's outcome (and leave the
-        stack unhealthy). ``ValueError`` for a scenario that does not :meth:`fits`."""
+        stack unhealthy). ``ValueError`` for a scenario that does not :meth:`fits` or has no file,
+        :class:`~turnpath_hil.errors.TurnpathError` for one without a goal."""
         if not self.healthy:
             raise NodeError("this warm stack is broken: close it and start another")
         if not self.fits(sc):
             raise ValueError(f"{sc.source}: other robots than this warm stack runs")
         if sc.source is None:
             raise ValueError(f"scenario {sc.name!r}: a warm stack loads scenario files, this one has none")
-        cfg = replace(self.config, seed=seed)
-        t_wall = time.monotonic()
-        robots = _robots_of(sc, cfg, self._base)
-        state = _launch._State(on_ready=on_ready)
-        changed = threading.Event()
+        t0 = time.monotonic()
+        baseline = 0  # the simulator's missed-deadline counter before this run (it runs on across loads)
+        stack = self._stack
+        if stack is None:
+            stack = Stack(sc, replace(self.config, seed=seed), self.stop, on_ready, t_start=t0)
+            run = ScenarioRun(stack, sc, self.runs + 1)  # a missing goal raises here, before any start
+            self._stack, self._key = stack, _robots_key(sc)
+            begin: Callable[[], object] = stack.start
+        else:
+            run = ScenarioRun(stack, sc, self.runs + 1)
+
+            def begin() -> None:
+                nonlocal baseline
+                self._load(stack, sc, seed)
+                baseline = self._missed_deadlines(stack)
+                stack.announce(on_ready)
+
         self.runs += 1
         try:
-            with ExitStack() as run_stack:
-                if self._session is None:
-                    self._start(sc, cfg, robots, state, t_wall)
-                else:
-                    state.endpoint = self.endpoint
-                    self._load(sc, seed)
-                    self._announce(robots, state)
-                baseline = self._missed_deadlines()
-                assert self._children is not None and self._session is not None
-                _launch._drive(
-                    self._session,
-                    sc,
-                    cfg,
-                    self._base,
-                    robots,
-                    self._children,
-                    self.stop,
-                    state,
-                    changed,
-                    run_stack,
-                    t_wall,
-                    goal_seq=self.runs,
-                )
-            # The simulator's counters run on across loads: this run's misses are the difference.
-            state.missed_deadlines = max(state.missed_deadlines - baseline, 0)
-        except _launch._End as end:
-            state.outcome, state.reason = end.outcome, end.reason
-        except Interrupted:
-            state.outcome, state.reason = "interrupted", "stopped by a signal"
-        except NodeError as exc:
-            state.outcome, state.reason = "failed", str(exc)
-        if not state.ended_wall:
-            state.ended_wall = time.monotonic()
-        if state.outcome:  # the run as a whole ended early: the parts may be anywhere
-            self.healthy = False
-        self._end(state)
-        return _launch._summarise(sc, cfg, robots, state, self.prefix, t_wall)
-
-    def _start(
-        self, sc: Scenario, cfg: RunConfig, robots: list[_launch._Robot], state: _launch._State, t_wall: float
-    ) -> None:
-        """The first run: the children and steps 1-2 of run's handshake, as ``run`` does them."""
-        if cfg.log_dir is not None:
-            cfg.log_dir.mkdir(parents=True, exist_ok=True)
-            log_dir = cfg.log_dir
+            begin()
+        except NodeError as exc:  # RunEnded, Interrupted, a part that failed
+            run.end_early(exc)
         else:
-            log_dir = Path(self._exit.enter_context(tempfile.TemporaryDirectory(prefix="turnpath-warm-")))
-        self._children = _launch.Children(log_dir)
-        self._exit.callback(self._children.stop)
-        self._key = _robots_key(sc)
-        self._session = _launch._start(
-            sc, cfg, self._base, robots, self._children, self._exit, self.stop, state, t_wall
-        )
-        self.endpoint = state.endpoint
+            run.run(t0)
+            run.missed_deadlines = max(run.missed_deadlines - baseline, 0)
+        if not run.ended_wall:
+            run.ended_wall = time.monotonic()
+        if run.outcome or stack.lost:  # ended early, or went on without a part: start afresh next time
+            self.healthy = False
+        self._pause(stack)
+        stack.end(run.outcome, run.reason, run.missed_deadlines)
+        return run.summary(time.monotonic() - t0)
 
-    def _load(self, sc: Scenario, seed: int) -> None:
+    def _call(self, stack: Stack, name: str, payload: bytes | None, timeout_s: float) -> bytes:
+        if stack.session is None:
+            raise RunEnded("failed", "the stack is not started")
+        try:
+            raw = call_service(stack.session, stack.base.sim_service(name), payload, timeout_s=timeout_s)
+        except ServiceError as exc:
+            raise RunEnded("failed", f"the simulator's {name} service failed: {exc}") from None
+        if raw is None:
+            raise RunEnded("failed", f"the simulator did not answer the {name} service")
+        return raw
+
+    def _load(self, stack: Stack, sc: Scenario, seed: int) -> None:
         """The next scenario into the paused simulator (the last run paused it)."""
-        assert self._session is not None and sc.source is not None
-        request = LoadRequest(os.path.abspath(sc.source), seed)
+        assert sc.source is not None
+        request = encode(LoadRequest(os.path.abspath(sc.source), seed))
         try:
-            raw = call_service(self._session, self._base.sim_service("load"), encode(request), LOAD_TIMEOUT_S)
-            reply = decode(ServiceReply, raw) if raw is not None else None
-        except (ServiceError, MessageError) as exc:
-            raise _launch._End("failed", f"the simulator's load failed: {exc}") from None
-        if reply is None:
-            raise _launch._End("failed", "the simulator did not answer the load service")
+            reply = decode(ServiceReply, self._call(stack, "load", request, LOAD_TIMEOUT_S))
+        except MessageError as exc:
+            raise RunEnded("failed", f"the simulator's load reply: {exc}") from None
         if not reply.ok:
-            raise _launch._End("failed", f"the simulator refused to load {sc.source}: {reply.error}")
+            raise RunEnded("failed", f"the simulator refused to load {sc.source}: {reply.error}")
 
-    def _missed_deadlines(self) -> int:
-        """The simulator's missed-deadline counter now (it counts across loads)."""
-        assert self._session is not None
+    def _missed_deadlines(self, stack: Stack) -> int:
         try:
-            raw = call_service(self._session, self._base.sim_service("status"), timeout_s=5.0)
-            if raw is None:
-                raise _launch._End("failed", "the simulator did not answer the status service")
-            return int(decode(SimStatus, raw).counters.get("missed_deadlines", 0))
-        except (ServiceError, MessageError) as exc:
-            raise _launch._End("failed", f"the simulator's status failed: {exc}") from None
+            status = decode(SimStatus, self._call(stack, "status", None, 5.0))
+        except MessageError as exc:
+            raise RunEnded("failed", f"the simulator's status reply: {exc}") from None
+        return int(status.counters.get("missed_deadlines", 0))
 
-    def _announce(self, robots: list[_launch._Robot], state: _launch._State) -> None:
-        """Every run's "waiting for external ..." line (the same endpoint and prefix each time)."""
-        outside = [f"controller of {r.keys.robot!r}" for r in robots if r.external]
-        if outside:
-            print(
-                f"waiting for external {', '.join(outside)}: connect to {self.endpoint},"
-                f" prefix {self.prefix!r} (keys in docs/protocol.md)",
-                file=sys.stderr,
-                flush=True,
-            )
-        if state.on_ready is not None:
-            state.on_ready(self.endpoint, self.prefix)
-
-    def _end(self, state: _launch._State) -> None:
-        """Close the run as ``run`` does (RunEnd), with the simulator paused for the next one."""
-        if self._session is None:
+    def _pause(self, stack: Stack) -> None:
+        """The clock stopped for the next run (the drive pauses it too when it got its verdicts)."""
+        if stack.session is None or not self.healthy:
             return
         try:
-            call_service(self._session, self._base.sim_service("pause"), timeout_s=2.0)
-        except ServiceError as exc:
-            log.warning("pause at the end of the run: %s", exc)
-            self.healthy = False
-        ending = RunEnd(state.outcome, state.reason, tuple(state.lost), state.missed_deadlines)
-        try:
-            declare_publisher(self._session, self._base.run_end)(encode(ending))
-        except Exception as exc:  # the session is going down with a signal
-            log.debug("run/end: %s", exc)
+            self._call(stack, "pause", None, 2.0)
+        except RunEnded as exc:
+            log.warning("%s", exc.reason)
             self.healthy = False
 
     # -- the end -----------------------------------------------------------------------------
     def close(self) -> None:
         """Stop every child (SIGTERM, then SIGKILL) and close the session (idempotent)."""
-        try:
-            self._exit.close()
-        except (TurnpathError, OSError) as exc:
-            log.warning("closing a warm stack: %s", exc)
-        self._children = None
-        self._session = None
+        stack, self._stack = self._stack, None
         self.healthy = False
+        if stack is not None:
+            stack.close()
 
     def __enter__(self) -> WarmStack:
         return self
