@@ -54,12 +54,26 @@ def test_scenario_lists_are_not_empty() -> None:
     assert len(LOCAL_MINIMUM) >= 3, LOCAL_MINIMUM
 
 
-@pytest.mark.parametrize("scenario", PAPER + LOCAL_MINIMUM, ids=[p.stem for p in PAPER + LOCAL_MINIMUM])
-def test_robot_reaches_the_goal_without_contact(scenario: Path) -> None:
-    done = run_cli("run", str(scenario), "--json", "--quiet", "--prefix", f"t{uuid.uuid4().hex[:8]}")
-    assert done.stdout.strip(), done.stderr
-    summary = json.loads(done.stdout)
-    assert done.returncode == 0, (summary, done.stderr[-2000:])
+DRIVEN = PAPER + LOCAL_MINIMUM
+
+
+@pytest.fixture(scope="module")
+def driven() -> dict[str, dict]:
+    """Every scenario of DRIVEN driven once, by `turnpath-hil sweep --jobs 2`: each a fresh closed
+    loop of three processes under its own prefix (what `run` does), two at a time, so that one
+    loop's lockstep waits overlap the other's work. The summaries (run --json's, one JSON line
+    per scenario), by file stem; each test below checks its own."""
+    done = run_cli("sweep", *map(str, DRIVEN), "--jobs", "2", "--json", timeout=1200.0)
+    rows = [json.loads(line) for line in done.stdout.splitlines() if line.strip()]
+    assert [Path(r["file"]).stem for r in rows] == [p.stem for p in DRIVEN], done.stderr[-3000:]
+    return {Path(r["file"]).stem: r for r in rows}
+
+
+@pytest.mark.parametrize("scenario", DRIVEN, ids=[p.stem for p in DRIVEN])
+def test_robot_reaches_the_goal_without_contact(scenario: Path, driven: dict[str, dict]) -> None:
+    summary = driven[scenario.stem]
+    assert "error" not in summary, summary
+    assert summary["passed"] is True, summary  # the scenario's own expect: block
     R = summary["safety_radius_m"]
     assert summary["reached"] is True and summary["outcome"] == "reached"
     assert summary["contacts"] == 0
