@@ -59,11 +59,12 @@ DRIVEN = PAPER + LOCAL_MINIMUM
 
 @pytest.fixture(scope="module")
 def driven() -> dict[str, dict]:
-    """Every scenario of DRIVEN driven once, by `turnpath-hil sweep --jobs 2`: each a fresh closed
-    loop of three processes under its own prefix (what `run` does), two at a time, so that one
-    loop's lockstep waits overlap the other's work. The summaries (run --json's, one JSON line
-    per scenario), by file stem; each test below checks its own."""
-    done = run_cli("sweep", *map(str, DRIVEN), "--jobs", "2", "--json", timeout=1200.0)
+    """Every scenario of DRIVEN driven once by `turnpath-hil sweep` (docs/sweeps.md): the closed
+    loop's three processes on real Zenoh, started once and handed one scenario after another
+    (warm workers: `load`, then the run's handshake; bit-identical to fresh runs, test_warm.py),
+    so the 15 drives do not pay 15 start-ups. Fresh `run`s are the other tests of this module.
+    The summaries (run --json's, one JSON line per scenario) by file stem; each test checks its own."""
+    done = run_cli("sweep", *map(str, DRIVEN), "--json", timeout=1200.0)
     rows = [json.loads(line) for line in done.stdout.splitlines() if line.strip()]
     assert [Path(r["file"]).stem for r in rows] == [p.stem for p in DRIVEN], done.stderr[-3000:]
     return {Path(r["file"]).stem: r for r in rows}
