@@ -179,6 +179,7 @@ class PlannerNode:
         self.keys = keys
         self.rejects = RejectCounter("planner")
         self.world = world
+        self._world_raw = b""  # the world service's last reply, to skip decoding an unchanged world
         self._goal: LatestSlot[GoalRequest] = LatestSlot()
         self._odom: LatestSlot[Odometry] = LatestSlot()
         self._queries: queue.Queue[zenoh.Query] = queue.Queue(maxsize=64)
@@ -354,11 +355,14 @@ class PlannerNode:
             return False
         if raw is None:
             return False
+        if raw == self._world_raw and self.world is not None:
+            return False  # the same bytes as last time: no decode (a big world costs seconds)
         try:
             world = decode(WorldMessage, raw)
         except MessageError as exc:
             self.rejects.add(self.keys.sim_service("world"), exc.reason, exc.detail)
             return False
+        self._world_raw = raw
         if world == self.world:
             return False
         self.world = world
