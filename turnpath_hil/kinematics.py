@@ -18,11 +18,32 @@ __all__ = ["PlanarPose", "integrate_wheel_deltas", "twist_to_wheels", "wheels_to
 
 @dataclass(frozen=True)
 class PlanarPose:
-    """A pose in the plane: position of point P (wheel axle midpoint) and heading."""
+    """A pose in the plane: a robot's position (point P, the wheel axle midpoint) and heading, a
+    scenario's start, or where a child frame sits in its parent (a rigid transform). The one pose
+    type of the pure core; the wire has its own message (:class:`turnpath_hil.bus.messages.PoseMsg`).
+    """
 
     x: float  # [m]
     y: float  # [m]
-    yaw: float  # [rad], in [-pi, pi)
+    yaw: float = 0.0  # [rad], counter-clockwise from +x (the engine and odometry keep it in [-pi, pi))
+
+    def compose(self, other: PlanarPose) -> PlanarPose:
+        """``self · other``: ``other`` expressed in the parent frame of ``self``.
+
+        >>> PlanarPose(1.0, 0.0, math.pi / 2).compose(PlanarPose(1.0, 0.0, 0.0))
+        PlanarPose(x=1.0, y=1.0, yaw=1.5707963267948966)
+        """
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return PlanarPose(
+            self.x + c * other.x - s * other.y,
+            self.y + s * other.x + c * other.y,
+            wrap_to_pi(self.yaw + other.yaw),
+        )
+
+    def inverse(self) -> PlanarPose:
+        """The transform back: ``p.compose(p.inverse())`` is the identity (up to rounding)."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return PlanarPose(-c * self.x - s * self.y, s * self.x - c * self.y, wrap_to_pi(-self.yaw))
 
 
 def wrap_to_pi(angle: float) -> float:

@@ -28,6 +28,7 @@ import yaml
 from shapely.geometry import Polygon
 
 from turnpath_hil.errors import RobotModelError, ScenarioError
+from turnpath_hil.kinematics import PlanarPose
 from turnpath_hil.limits import (
     CLEARANCE_TOL_M,
     MAX_ABS_COORDINATE_M,
@@ -46,7 +47,6 @@ from turnpath_hil.world import (
     CircleObstacle,
     Obstacle,
     PolygonObstacle,
-    Pose2D,
     World,
 )
 
@@ -259,7 +259,7 @@ class RobotSpec:
     """One robot of a scenario: its bus namespace, start pose, goal and description."""
 
     name: str
-    start: Pose2D
+    start: PlanarPose
     goal: tuple[float, float] | None  # [m]
     urdf: Path
     wheel_joints: tuple[str, str] | None = None  # (left, right) joint names; None: found in the URDF
@@ -279,7 +279,7 @@ class Scenario:
     name: str
     world: World
     safety_radius: float  # R of the danger circles [m]
-    start: Pose2D
+    start: PlanarPose
     goal: tuple[float, float] | None  # [m]; None when the file names no goal
     source: Path | None  # the file it came from
     urdf: Path  # robot description used for the footprint check
@@ -570,7 +570,7 @@ def _robot(
         _check_clear(r, clearance, goal, safety_radius, goal_path, goal_raw)
     return RobotSpec(
         name=name,
-        start=Pose2D(sx, sy, syaw),
+        start=PlanarPose(sx, sy, syaw),
         goal=goal,
         urdf=urdf,
         wheel_joints=wheel_joints,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Bounds", "CircleObstacle", "Obstacle", "PolygonObstacle", "Pose2D", "World"]
+__all__ = ["Bounds", "CircleObstacle", "Obstacle", "PolygonObstacle", "World"]
 
 DEFAULT_OBSTACLE_HEIGHT_M = 0.3
 
@@ -65,12 +65,3 @@ class World:
 
     bounds: Bounds
     obstacles: tuple[Obstacle, ...] = ()
-
-
-@dataclass(frozen=True)
-class Pose2D:
-    """A planar pose: position and yaw, counter-clockwise from +x."""
-
-    x: float  # [m]
-    y: float  # [m]
-    yaw: float = 0.0  # [rad]

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from turnpath_hil.bus.messages import LaserScan, Odometry
+from turnpath_hil.kinematics import PlanarPose
 from turnpath_hil.ros2.codec import RosCodec
-from turnpath_hil.ros2.frames import Frames, Pose2, Transform
+from turnpath_hil.ros2.frames import Frames, Transform
 from turnpath_hil.ros2.grid import GridMap
 
 HEAD = b"\x00\x01\x00\x00"
@@ -47,8 +48,8 @@ def test_odometry(codec: RosCodec) -> None:
 
 
 def test_tf_with_two_transforms(codec: RosCodec) -> None:
-    a = Transform("odom", "base_link", Pose2(1.0, 2.0, 0.0), 2.0)
-    b = Transform("map", "odom", Pose2(-0.5, 0.25, math.pi), 2.0)
+    a = Transform("odom", "base_link", PlanarPose(1.0, 2.0, 0.0), 2.0)
+    b = Transform("map", "odom", PlanarPose(-0.5, 0.25, math.pi), 2.0)
     body = struct.pack("<I", 2)
     body += struct.pack("<iI", 2, 0) + cdr_string("odom") + b"\x00" * 3 + cdr_string("base_link")  # 4..38
     body += b"\x00" * 2 + struct.pack("<3d", 1.0, 2.0, 0.0) + struct.pack("<4d", 0.0, 0.0, 0.0, 1.0)  # 40..96
@@ -69,7 +70,7 @@ def test_laser_scan(codec: RosCodec) -> None:
 
 
 def test_path(codec: RosCodec) -> None:
-    poses = (Pose2(0.0, 0.0, 0.0), Pose2(1.0, 0.0, 0.0))
+    poses = (PlanarPose(0.0, 0.0, 0.0), PlanarPose(1.0, 0.0, 0.0))
     body = struct.pack("<iI", 3, 0) + cdr_string("map") + struct.pack("<I", 2)  # 20
     body += struct.pack("<iI", 3, 0) + cdr_string("map") + b"\x00" * 4  # 40
     body += struct.pack("<7d", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # 96

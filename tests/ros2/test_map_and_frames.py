@@ -12,9 +12,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tests.conftest import SCENARIOS
+from turnpath_hil.kinematics import PlanarPose
 from turnpath_hil.planner.path import ArcSegment, LineSegment
 from turnpath_hil.ros2.bridge import BridgeConfig, CommandSlot, Pacer, endpoints
-from turnpath_hil.ros2.frames import Pose2, map_to_odom, path_poses
+from turnpath_hil.ros2.frames import map_to_odom, path_poses
 from turnpath_hil.ros2.grid import FREE, OCCUPIED, rasterise
 from turnpath_hil.scenario import load_scenario
 from turnpath_hil.world import Bounds, PolygonObstacle, World
@@ -51,7 +52,7 @@ def test_a_too_fine_map_is_refused_with_its_size() -> None:
 def test_map_to_odom_then_odometry_gives_the_truth(
     tx: float, ty: float, tyaw: float, ox: float, oy: float, oyaw: float
 ) -> None:
-    truth, odom = Pose2(tx, ty, tyaw), Pose2(ox, oy, oyaw)
+    truth, odom = PlanarPose(tx, ty, tyaw), PlanarPose(ox, oy, oyaw)
     back = map_to_odom(truth, odom).compose(odom)
     assert back.x == pytest.approx(tx, abs=1e-9) and back.y == pytest.approx(ty, abs=1e-9)
     assert math.cos(back.yaw - tyaw) == pytest.approx(1.0, abs=1e-12)

@@ -255,10 +255,10 @@ def test_reset_restarts_time_pose_and_odometry_teleport_keeps_odometry() -> None
         assert sim.odometry() == before  # the encoders cannot see a teleport
         truth = sim.ground_truth()
         assert (truth.x, truth.y, truth.yaw) == pytest.approx((-1.0, 1.0, 1.0), abs=1e-6)
-        assert sim.wheel_target == (5.0, 5.0)
+        assert sim.wheel_target() == (5.0, 5.0)
         sim.reset()
         assert sim.tick == 0 and sim.physics_steps == 0 and sim.sim_time_s == 0.0
-        assert sim.wheel_target == (0.0, 0.0)
+        assert sim.wheel_target() == (0.0, 0.0)
         odo = sim.odometry()
         assert (odo.x, odo.y, odo.yaw) == (0.0, 0.0, 0.0)
         sim.reset(PlanarPose(1.0, 2.0, -0.5))
@@ -277,7 +277,7 @@ def test_two_robots_have_their_own_motors_and_odometry_and_touch_as_other_robot(
             if begun:
                 break
             assert math.hypot(sim.odometry(1).x - 0.5, sim.odometry(1).y) < 1e-3
-        assert sim.odometry(0).x > -0.5 and sim.wheel_target_of(1) == (0.0, 0.0)
+        assert sim.odometry(0).x > -0.5 and sim.wheel_target(1) == (0.0, 0.0)
         assert sorted((c.robot, c.label) for c in begun) == [(0, OtherRobot(1)), (1, OtherRobot(0))]
         assert sim.ground_truth(0).x < sim.ground_truth(1).x
         sim.reset()

@@ -120,7 +120,7 @@ def test_stale_and_future_ticks_are_rejected_counted_and_change_nothing(box: Sce
     with sim_loop(bus, box, max_ticks=5) as loop:
         loop.run()
         counters = loop.status().counters
-        assert loop.engine.wheel_target_of(0) == (2.0, 3.0)
+        assert loop.engine.wheel_target(0) == (2.0, 3.0)
     assert counters[f"rejected:{KEYS.cmd_wheels}:stale_tick"] == 4
     assert counters[f"rejected:{KEYS.cmd_wheels}:future_tick"] == 5
     assert (counters["rejected"], counters["commands"], counters["missed_deadlines"]) == (9, 5, 0)
@@ -135,7 +135,7 @@ def test_a_missed_deadline_holds_or_zeroes_the_last_command(
     Driver(bus, left=4.0, right=4.0, silent=lambda tick: tick == 3)
     with sim_loop(bus, box, max_ticks=6, on_miss=on_miss, tick_deadline_s=0.5) as loop:
         targets: dict[int, tuple[float, float]] = {}
-        bus.on("odom", lambda odo: targets.setdefault(odo.tick, loop.engine.wheel_target_of(0)))
+        bus.on("odom", lambda odo: targets.setdefault(odo.tick, loop.engine.wheel_target(0)))
         loop.run()
         counters = loop.status().counters
     assert bus.when("odom") == [(0, 0.0), (1, 0.0), (2, 0.0), (3, 0.0), (4, 0.5), (5, 0.5)]
@@ -148,7 +148,7 @@ def test_the_watchdog_fires_after_exactly_cmd_timeout_of_sim_time_once_and_rearm
     Driver(bus, left=5.0, right=5.0, silent=lambda tick: 5 <= tick < 30 or tick >= 40)
     with sim_loop(bus, box, max_ticks=70, cmd_timeout_s=0.25, tick_deadline_s=0.05) as loop:
         targets: dict[int, tuple[float, float]] = {}
-        bus.on("odom", lambda odo: targets.setdefault(odo.tick, loop.engine.wheel_target_of(0)))
+        bus.on("odom", lambda odo: targets.setdefault(odo.tick, loop.engine.wheel_target(0)))
         loop.run()
         counters = loop.status().counters
     events = bus.of("watchdog")
@@ -314,7 +314,7 @@ def test_robot_and_world_services_answer_what_the_engine_runs(box: Scenario) -> 
     robot, world = bus.call("robot"), bus.call("world")
     with sim_loop(bus, box, start_paused=True, max_wheel_accel_rad_s2=60.0, control_hz=40) as loop:
         loop.run_once()
-        model = loop.engine.models[0]
+        model = loop.engine.model(0)
     description = bus.answer(robot).message
     assert isinstance(description, RobotDescription)
     assert description == RobotDescription(
@@ -378,7 +378,7 @@ def test_realtime_paces_ticks_by_the_clock_and_takes_any_tick(box: Scenario) -> 
     with sim_loop(bus, box, mode="realtime", rtf=2.0, max_ticks=6) as loop:
         loop.run()
         counters = loop.status().counters
-        assert loop.engine.wheel_target_of(0) == (3.0, 3.0)
+        assert loop.engine.wheel_target(0) == (3.0, 3.0)
     assert [t for _, t in bus.when("odom")] == pytest.approx([0.01 * k for k in range(6)])  # 50 Hz at 2x
     assert (counters["commands"], counters["rejected"], counters["realtime_overruns"]) == (1, 0, 0)
 

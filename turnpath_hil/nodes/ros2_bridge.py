@@ -45,6 +45,7 @@ from turnpath_hil.bus.messages import (
     WorldMessage,
 )
 from turnpath_hil.errors import Interrupted, NodeError
+from turnpath_hil.kinematics import PlanarPose
 from turnpath_hil.nodes.common import declare_publisher, install_stop_signals
 from turnpath_hil.ros2.attachment import Attachment, gid_of_token
 from turnpath_hil.ros2.bridge import (
@@ -56,7 +57,7 @@ from turnpath_hil.ros2.bridge import (
     accept_cmd_vel,
     endpoints,
 )
-from turnpath_hil.ros2.frames import Frames, Pose2, Transform, map_to_odom, path_poses
+from turnpath_hil.ros2.frames import Frames, Transform, map_to_odom, path_poses
 from turnpath_hil.ros2.graph import NodeInfo
 from turnpath_hil.ros2.grid import rasterise
 from turnpath_hil.ros2.hashes import DISTROS
@@ -204,13 +205,13 @@ class Ros2Bridge:
                 self._answer()  # a newer tick came before this one was due (realtime sim): answer now
             self.odom = msg
             self.pubs["odom"].put(self.codec.encode_odometry(msg, self.frames))
-            base = Transform(self.frames.odom, self.frames.base, Pose2(msg.x, msg.y, msg.yaw), msg.t)
+            base = Transform(self.frames.odom, self.frames.base, PlanarPose(msg.x, msg.y, msg.yaw), msg.t)
             self.pubs["tf"].put(self.codec.encode_tf([base]))
             self.pending = (msg.tick, msg.t, self.pacer.due(msg.t, time.monotonic()))
         elif role == "ground_truth":
             if self.odom is not None and self.odom.tick == msg.tick:
                 fix = map_to_odom(
-                    Pose2(msg.x, msg.y, msg.yaw), Pose2(self.odom.x, self.odom.y, self.odom.yaw)
+                    PlanarPose(msg.x, msg.y, msg.yaw), PlanarPose(self.odom.x, self.odom.y, self.odom.yaw)
                 )
                 self.pubs["tf"].put(
                     self.codec.encode_tf([Transform(self.frames.map, self.frames.odom, fix, msg.t)])

@@ -20,7 +20,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from turnpath_hil.ros2.frames import Frames, Pose2, Transform, quaternion_of_yaw, stamp_of
+from turnpath_hil.kinematics import PlanarPose
+from turnpath_hil.ros2.frames import Frames, Transform, quaternion_of_yaw, stamp_of
 from turnpath_hil.ros2.grid import GridMap
 from turnpath_hil.ros2.hashes import Distro
 
@@ -59,7 +60,7 @@ class RosCodec:
         qx, qy, qz, qw = quaternion_of_yaw(yaw)
         return self._new("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw)
 
-    def _pose(self, p: Pose2) -> Any:
+    def _pose(self, p: PlanarPose) -> Any:
         return self._new(
             "geometry_msgs/msg/Pose",
             position=self._vec(p.x, p.y, kind="Point"),
@@ -83,7 +84,7 @@ class RosCodec:
             child_frame_id=frames.base,
             pose=self._new(
                 "geometry_msgs/msg/PoseWithCovariance",
-                pose=self._pose(Pose2(odom.x, odom.y, odom.yaw)),
+                pose=self._pose(PlanarPose(odom.x, odom.y, odom.yaw)),
                 covariance=zeros,
             ),
             twist=self._new(
@@ -129,7 +130,7 @@ class RosCodec:
         )
         return self._cdr(msg, "sensor_msgs/msg/LaserScan")
 
-    def encode_path(self, poses: Sequence[Pose2], t: float, frames: Frames) -> bytes:
+    def encode_path(self, poses: Sequence[PlanarPose], t: float, frames: Frames) -> bytes:
         stamped = [
             self._new("geometry_msgs/msg/PoseStamped", header=self._header(t, frames.map), pose=self._pose(p))
             for p in poses
@@ -146,7 +147,7 @@ class RosCodec:
             resolution=float(grid.resolution_m),
             width=grid.width,
             height=grid.height,
-            origin=self._pose(Pose2(grid.origin_x, grid.origin_y, 0.0)),
+            origin=self._pose(PlanarPose(grid.origin_x, grid.origin_y, 0.0)),
         )
         msg = self._new(
             "nav_msgs/msg/OccupancyGrid",

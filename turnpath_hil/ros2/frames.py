@@ -13,36 +13,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from turnpath_hil.kinematics import wrap_to_pi
+from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
 from turnpath_hil.planner.path import Segment
 
-__all__ = ["Frames", "Pose2", "Transform", "map_to_odom", "path_poses", "quaternion_of_yaw", "stamp_of"]
-
-
-@dataclass(frozen=True)
-class Pose2:
-    """A planar rigid transform: where a child frame sits in its parent."""
-
-    x: float  # [m]
-    y: float  # [m]
-    yaw: float  # [rad]
-
-    def compose(self, other: Pose2) -> Pose2:
-        """``self · other``: ``other`` expressed in the parent frame of ``self``.
-
-        >>> Pose2(1.0, 0.0, math.pi / 2).compose(Pose2(1.0, 0.0, 0.0))
-        Pose2(x=1.0, y=1.0, yaw=1.5707963267948966)
-        """
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return Pose2(
-            self.x + c * other.x - s * other.y,
-            self.y + s * other.x + c * other.y,
-            wrap_to_pi(self.yaw + other.yaw),
-        )
-
-    def inverse(self) -> Pose2:
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return Pose2(-c * self.x - s * self.y, s * self.x - c * self.y, wrap_to_pi(-self.yaw))
+__all__ = ["Frames", "Transform", "map_to_odom", "path_poses", "quaternion_of_yaw", "stamp_of"]
 
 
 @dataclass(frozen=True)
@@ -61,14 +35,14 @@ class Transform:
 
     parent: str
     child: str
-    pose: Pose2
+    pose: PlanarPose
     t: float  # [s] sim time
 
 
-def map_to_odom(truth: Pose2, odom: Pose2) -> Pose2:
+def map_to_odom(truth: PlanarPose, odom: PlanarPose) -> PlanarPose:
     """The ``map -> odom`` transform that makes ``map -> odom -> base_link`` equal the truth.
 
-    >>> p = map_to_odom(Pose2(1.0, 2.0, 0.5), Pose2(1.0, 2.0, 0.5))
+    >>> p = map_to_odom(PlanarPose(1.0, 2.0, 0.5), PlanarPose(1.0, 2.0, 0.5))
     >>> round(p.x, 12) + 0.0, round(p.y, 12) + 0.0, p.yaw
     (0.0, 0.0, 0.0)
     """
@@ -94,7 +68,7 @@ def stamp_of(t: float) -> tuple[int, int]:
     return total_ns // 1_000_000_000, total_ns % 1_000_000_000
 
 
-def path_poses(segments: Sequence[Segment], step_m: float = 0.05) -> tuple[Pose2, ...]:
+def path_poses(segments: Sequence[Segment], step_m: float = 0.05) -> tuple[PlanarPose, ...]:
     """A planned path as poses about every ``step_m`` (both ends included), heading along it.
 
     No segments, no poses (an empty nav_msgs/Path says "no plan").
@@ -108,11 +82,11 @@ def path_poses(segments: Sequence[Segment], step_m: float = 0.05) -> tuple[Pose2
     if not segments:
         return ()
     first = segments[0]
-    out = [Pose2(*first.start_point, wrap_to_pi(first.heading_at(0.0)))]
+    out = [PlanarPose(*first.start_point, wrap_to_pi(first.heading_at(0.0)))]
     for seg in segments:
         n = max(1, math.ceil(seg.length / step_m))
         for k in range(1, n + 1):
             s = seg.length * k / n
             x, y = seg.point_at(s)
-            out.append(Pose2(x, y, wrap_to_pi(seg.heading_at(s))))
+            out.append(PlanarPose(x, y, wrap_to_pi(seg.heading_at(s))))
     return tuple(out)

@@ -26,7 +26,6 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Protocol
 
 import numpy as np
 import pybullet as p
@@ -47,7 +46,7 @@ from turnpath_hil.sim.robot import (
 from turnpath_hil.sim.world import Label, WorldBodies, build_world, remove_world
 from turnpath_hil.world import World
 
-__all__ = ["Contact", "OdometryState", "OtherRobot", "PoseLike", "SimEngine", "steps_for_tick"]
+__all__ = ["Contact", "OdometryState", "OtherRobot", "SimEngine", "steps_for_tick"]
 
 log = logging.getLogger(__name__)
 
@@ -61,17 +60,6 @@ DEFAULT_SOLVER_ITERATIONS = 50
 #: the wheel armature the solver reaches 1e-11 in fewer sweeps (about 35) than it took to reach
 #: 1e-7 without (43). A looser residual (1e-4 and up) is faster but lets a robot at rest creep.
 SOLVER_RESIDUAL_THRESHOLD = 1e-11
-
-
-class PoseLike(Protocol):
-    """Anything with ``x``, ``y`` [m] and ``yaw`` [rad] (the scenario's Pose2D, PlanarPose, ...)."""
-
-    @property
-    def x(self) -> float: ...
-    @property
-    def y(self) -> float: ...
-    @property
-    def yaw(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -127,7 +115,7 @@ def steps_for_tick(tick: int, physics_hz: int, control_hz: int) -> int:
     return -((-(tick + 1) * physics_hz) // control_hz) + ((-tick * physics_hz) // control_hz)
 
 
-def _planar(pose: PoseLike) -> PlanarPose:
+def _planar(pose: PlanarPose) -> PlanarPose:
     x, y, yaw = float(pose.x), float(pose.y), float(pose.yaw)
     if not all(math.isfinite(v) for v in (x, y, yaw)):
         raise ValueError(f"pose must be finite, got ({x}, {y}, {yaw})")
@@ -169,7 +157,7 @@ class SimEngine:
     def __init__(
         self,
         world: World,
-        start_poses: Sequence[PoseLike],
+        start_poses: Sequence[PlanarPose],
         models: Sequence[RobotModel] | None = None,
         *,
         physics_hz: int = 240,
@@ -193,8 +181,7 @@ class SimEngine:
             models = [load_robot_model()] * len(poses)
         elif len(models) != len(poses):
             raise ValueError(f"need one robot model per start pose, got {len(models)} for {len(poses)}")
-        self.models: tuple[RobotModel, ...] = tuple(models)
-        self.model = self.models[0]
+        self._models: tuple[RobotModel, ...] = tuple(models)
         self.max_wheel_accel_rad_s2 = max_wheel_accel_rad_s2
         self.wheel_armature_kg_m2 = wheel_armature_kg_m2
         self.physics_hz = physics_hz
@@ -231,10 +218,10 @@ class SimEngine:
             raise
 
     # -- lifecycle --------------------------------------------------------------------------
-    def _load(self, world: World, start_poses: Sequence[PoseLike]) -> None:
-        if len(start_poses) != len(self.models):
+    def _load(self, world: World, start_poses: Sequence[PlanarPose]) -> None:
+        if len(start_poses) != len(self._models):
             raise ValueError(
-                f"this engine has {len(self.models)} robot(s), got {len(start_poses)} start poses"
+                f"this engine has {len(self._models)} robot(s), got {len(start_poses)} start poses"
             )
         starts = [_planar(pose) for pose in start_poses]
         for slot in self._slots:
@@ -244,7 +231,7 @@ class SimEngine:
         self.world = world
         self._world_bodies = build_world(self._cid, world, gui=self.gui)
         self._slots = []
-        for start, model in zip(starts, self.models, strict=True):
+        for start, model in zip(starts, self._models, strict=True):
             robot = SimRobot(self._cid, model, start, self.max_wheel_accel_rad_s2, self.wheel_armature_kg_m2)
             wheels = robot.wheels()
             odometer = Odometer(
@@ -286,14 +273,13 @@ class SimEngine:
     def robot_count(self) -> int:
         return len(self._slots)
 
-    @property
-    def robot_body(self) -> int:
-        """PyBullet body id of the first robot."""
-        return self._slots[0].robot.body
+    def robot_body(self, robot: int = 0) -> int:
+        """PyBullet body id of robot ``robot``."""
+        return self._slots[robot].robot.body
 
-    @property
-    def robot_bodies(self) -> tuple[int, ...]:
-        return tuple(slot.robot.body for slot in self._slots)
+    def model(self, robot: int = 0) -> RobotModel:
+        """The robot model (URDF facts) robot ``robot`` is built from."""
+        return self._models[robot]
 
     @property
     def start_poses(self) -> tuple[PlanarPose, ...]:
@@ -326,12 +312,7 @@ class SimEngine:
             raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
         return self._slots[robot].robot.command(left_rad_s, right_rad_s)
 
-    @property
-    def wheel_target(self) -> tuple[float, float]:
-        """The (saturated) wheel speed targets [rad/s] the first robot currently holds."""
-        return self._slots[0].robot.target
-
-    def wheel_target_of(self, robot: int) -> tuple[float, float]:
+    def wheel_target(self, robot: int = 0) -> tuple[float, float]:
         """The (saturated) wheel speed targets [rad/s] robot ``robot`` currently holds."""
         return self._slots[robot].robot.target
 
@@ -406,7 +387,7 @@ class SimEngine:
         return self._lidar.scan(self.ground_truth(robot).pose)
 
     # -- placing ----------------------------------------------------------------------------
-    def reset(self, pose: PoseLike | None = None, robot: int = 0) -> None:
+    def reset(self, pose: PlanarPose | None = None, robot: int = 0) -> None:
         """Every robot at rest at its start pose (robot ``robot`` at ``pose`` if given), wheels
         commanded to zero, odometry restarted there, contact state cleared, tick and time back to zero."""
         self.tick = 0
@@ -418,7 +399,7 @@ class SimEngine:
             w = slot.wheels
             slot.odometer.reset(target, (w.left_angle_rad, w.right_angle_rad))
 
-    def teleport(self, pose: PoseLike, *, reset_odometry: bool = False, robot: int = 0) -> None:
+    def teleport(self, pose: PlanarPose, *, reset_odometry: bool = False, robot: int = 0) -> None:
         """Move the robot to ``pose`` at rest, keeping its wheel command. The encoders do not see a
         teleport, so odometry keeps its old estimate unless ``reset_odometry``."""
         target = _planar(pose)
@@ -436,7 +417,7 @@ class SimEngine:
         slot.touching = frozenset()
         slot.contacts = ()
 
-    def load(self, world: World, start_poses: Sequence[PoseLike]) -> None:
+    def load(self, world: World, start_poses: Sequence[PlanarPose]) -> None:
         """Replace the world and start poses (one per robot) in the same client; the robots
         restart at their starts."""
         self._load(world, start_poses)

@@ -62,7 +62,6 @@ from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, SimEngine, contact_other
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
-from turnpath_hil.world import Pose2D
 
 __all__ = [
     "COUNTERS",
@@ -262,7 +261,7 @@ class _Service:
     empty_is_default: bool = False  # an empty payload means the request type's defaults
 
 
-def _starts(scenario: Scenario) -> list[Pose2D]:
+def _starts(scenario: Scenario) -> list[PlanarPose]:
     return [r.start for r in scenario.robots] or [scenario.start]
 
 
@@ -468,7 +467,7 @@ class SimLoop:
                 tick, left, right = cmd_w.tick, cmd_w.left_rad_s, cmd_w.right_rad_s
             else:
                 cmd_t = decode(TwistCommand, item.payload)
-                m = self.engine.models[index]
+                m = self.engine.model(index)
                 tick = cmd_t.tick
                 left, right = twist_to_wheels(
                     cmd_t.v_m_s, cmd_t.w_rad_s, m.wheel_radius_m, m.wheel_separation_m
@@ -689,7 +688,7 @@ class SimLoop:
         """What ``P/N/srv/robot`` answers for robot ``index``: the model the engine drives."""
         cached = self._descriptions.get(index)
         if cached is None:
-            m = self.engine.models[index]
+            m = self.engine.model(index)
             cached = self._descriptions[index] = RobotDescription(
                 name=self.robots[index].keys.robot,
                 wheel_radius_m=m.wheel_radius_m,
