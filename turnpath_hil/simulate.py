@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from turnpath_hil.bus.codec import encode, flat_encoder
+from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.convert import (
     path_message,
     planned_path,
@@ -33,12 +33,8 @@ from turnpath_hil.bus.convert import (
 )
 from turnpath_hil.bus.keys import DEFAULT_PREFIX, Keys
 from turnpath_hil.bus.messages import (
-    Clock,
     ContactEvent,
     ControllerStatus,
-    GroundTruth,
-    LaserScan,
-    Odometry,
     PathMessage,
     RunEnd,
     RunInfo,
@@ -49,7 +45,7 @@ from turnpath_hil.planner import PlannedPath, plan, prepare
 from turnpath_hil.planner.path import NoPath
 from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.scenario import Scenario
-from turnpath_hil.sim.engine import contact_other
+from turnpath_hil.sim.loop import TOPIC_ENCODERS, Topic, publish_tick
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
 from turnpath_hil.verdict import (
     RobotJudge,
@@ -63,8 +59,6 @@ from turnpath_hil.verdict import (
 
 __all__ = ["ControllerInput", "WheelSpeeds", "simulate"]
 
-_encode_truth = flat_encoder(GroundTruth)
-_encode_odometry = flat_encoder(Odometry)
 PHYSICS_HZ = 240  # the simulator's defaults (turnpath-hil sim --physics-hz/--control-hz)
 CONTROL_HZ = 50
 
@@ -143,39 +137,9 @@ class _Tape:
         self._base = base
         self._done_said: set[int] = set()
 
-    def publish_tick(self, engine: Any, names: list[str]) -> None:
-        tick, t = engine.tick, engine.sim_time_s
-        for i, k in enumerate(self.keys):
-            odo, wheels = engine.odometry(i), engine.wheels(i)
-            msg = Odometry(
-                tick,
-                t,
-                odo.x,
-                odo.y,
-                odo.yaw,
-                odo.v,
-                odo.w,
-                wheels.left_speed_rad_s,
-                wheels.right_speed_rad_s,
-            )
-            self.pipe.feed(k.odom, _encode_odometry(msg))
-        for i, k in enumerate(self.keys):
-            g = engine.ground_truth(i)
-            self.pipe.feed(
-                k.ground_truth, _encode_truth(GroundTruth(tick, t, g.x, g.y, g.yaw, g.vx, g.vy, g.wz))
-            )
-        self.pipe.feed(self._base.clock, encode(Clock(tick, t, time.time())))
-        for i, k in enumerate(self.keys):
-            seen: set[object] = set()
-            for c in engine.contacts(i):
-                if c.label not in seen:
-                    seen.add(c.label)
-                    event = ContactEvent(tick, t, c.x, c.y, contact_other(c.label, names), c.normal_force_n)
-                    self.pipe.feed(k.contacts, encode(event))
-            if tick % self.SCAN_EVERY == 0:
-                sc = engine.scan(i)
-                scan = LaserScan(tick, t, sc.angle_min_rad, sc.angle_increment_rad, sc.range_max_m, sc.ranges)
-                self.pipe.feed(k.scan, encode(scan))
+    def publish(self, topic: Topic, robot: int, message: Any) -> None:
+        """One message as the simulator would publish it (:func:`~turnpath_hil.sim.loop.publish_tick`)."""
+        self.pipe.feed(getattr(self.keys[robot], topic), TOPIC_ENCODERS[topic](message))
 
     def command(self, i: int, tick: int, left: float, right: float, done: bool, path_seq: int) -> None:
         k = self.keys[i]
@@ -322,41 +286,72 @@ def _drive(
     robot has its verdict (a sample is judged once the next tick exists, as ``run`` does)."""
     dt = engine.control_dt_s
     hard_stop = max(j.limit_s for j in judges) + 60.0  # the judges time out long before this
+    n = len(names)
+    odoms: list[Any] = [None] * n
+    truths: list[Any] = [None] * n
+    touching: list[list[ContactEvent]] = [[] for _ in range(n)]
+    encode_truth = TOPIC_ENCODERS["ground_truth"]
+
+    def collect(topic: Topic, robot: int, message: Any) -> None:
+        if topic == "odom":
+            odoms[robot] = message
+        elif topic == "ground_truth":
+            truths[robot] = message
+        elif topic == "contacts":
+            touching[robot].append(message)
+
+    publish: Callable[[Topic, int, Any], None] = collect
+    if tape is not None:
+
+        def publish(topic: Topic, robot: int, message: Any) -> None:
+            collect(topic, robot, message)
+            tape.publish(topic, robot, message)
+
+    scan_every, wall_clock = (_Tape.SCAN_EVERY, time.time) if tape is not None else (0, None)
     while True:
-        tick, t = engine.tick, engine.sim_time_s
-        if tape is not None:
-            tape.publish_tick(engine, names)
-        for i in range(len(names)):
-            truth = engine.ground_truth(i)
-            g = GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
-            rec = records[i]
-            if judges[i].outcome is None:
+        touched = publish_tick(engine, names, publish, wall_clock, scan_every)
+        undecided = False
+        for i in range(n):
+            judge = judges[i]
+            if judge.outcome is None:
+                rec = records[i]
+                g = truths[i]
                 # ignore (attr-defined, here and below): RobotRecord types these as read-only
                 # Sequences; the records built above hold lists, which the drive loop appends to
                 rec.truth.append(g)  # type: ignore[attr-defined]
-                rec.truth_raw.append(_encode_truth(g))  # type: ignore[attr-defined]
-                seen: set[object] = set()
-                for c in engine.contacts(i):
-                    if c.label not in seen:
-                        seen.add(c.label)
-                        other = contact_other(c.label, names)
-                        rec.contacts.append(ContactEvent(tick, t, c.x, c.y, other, c.normal_force_n))  # type: ignore[attr-defined]
+                rec.truth_raw.append(encode_truth(g))  # type: ignore[attr-defined]
+                if touched:
+                    rec.contacts.extend(touching[i])  # type: ignore[attr-defined]
                 # judge the previous sample now that its tick is complete
                 truth_list = rec.truth
                 if len(truth_list) >= 2:
-                    feed(judges[i], truth_list[-2:-1], rec.contacts)
-                    if judges[i].outcome is not None:
+                    feed(judge, truth_list[-2:-1], rec.contacts)
+                    if judges[i].outcome is not None:  # (judge.outcome would stay narrowed to None)
                         del rec.truth[-1]  # type: ignore[attr-defined]
                         del rec.truth_raw[-1]  # type: ignore[attr-defined]
-        if all(j.outcome is not None for j in judges) or t > hard_stop:
+                        continue
+                undecided = True
+        for i in touched:
+            touching[i].clear()
+        if not undecided or engine.sim_time_s > hard_stop:
             return
         for i, name in enumerate(names):
-            odo = engine.odometry(i)
+            odo = odoms[i]
             obs = ControllerInput(
-                name, tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w, planned[i], models[i], dt
+                name,
+                odo.tick,
+                odo.t,
+                odo.x,
+                odo.y,
+                odo.yaw,
+                odo.v_m_s,
+                odo.w_rad_s,
+                planned[i],
+                models[i],
+                dt,
             )
             left, right = _wheels(steps[i](obs))
             engine.apply_wheel_command(left, right, i)
             if tape is not None and paths is not None:
-                tape.command(i, tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
+                tape.command(i, odo.tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
         engine.step_tick()

@@ -21,6 +21,7 @@ import zenoh
 
 from tests.conftest import REPO, free_port
 from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session
+from turnpath_hil.bus.codec import flat_encoder
 from turnpath_hil.bus.messages import (
     ContactEvent,
     GroundTruth,
@@ -38,7 +39,7 @@ from turnpath_hil.bus.messages import (
     WorldMessage,
 )
 from turnpath_hil.nodes.common import ServiceError, call_service, wait_for_liveliness
-from turnpath_hil.nodes.sim_node import encode_scan, flat_encoder
+from turnpath_hil.sim.loop import encode_scan
 
 pytestmark = pytest.mark.slow
 

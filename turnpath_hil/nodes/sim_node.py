@@ -30,16 +30,13 @@ import zenoh
 
 from turnpath_hil.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 from turnpath_hil.bus import (
-    SCHEMA_VERSION,
     Keys,
     add_bus_arguments,
     bus_config_from_args,
     encode,
     open_session,
 )
-from turnpath_hil.bus.codec import flat_encoder
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
-from turnpath_hil.bus.messages import Clock, GroundTruth, LaserScan, Odometry
 from turnpath_hil.bus.session import listening_endpoints
 from turnpath_hil.errors import Interrupted, NodeError, ScenarioError
 from turnpath_hil.nodes.common import install_stop_signals
@@ -49,6 +46,7 @@ from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.loop import (
     ROBOT_SERVICES,
     SERVICES,
+    TOPIC_ENCODERS,
     CommandIn,
     Inbox,
     ServiceCall,
@@ -62,41 +60,11 @@ __all__ = [
     "SimNode",
     "add_parser",
     "config_from_args",
-    "encode_scan",
-    "flat_encoder",
     "main",
     "run_sim",
 ]
 
 log = logging.getLogger(__name__)
-
-
-def encode_scan(scan: LaserScan) -> bytes:
-    """``encode(scan)``, byte for byte, without the generic codec's walk over 360 floats (10x faster)."""
-    body = {
-        "v": SCHEMA_VERSION,
-        "tick": scan.tick,
-        "t": scan.t,
-        "angle_min": scan.angle_min,
-        "angle_increment": scan.angle_increment,
-        "range_max": scan.range_max,
-        "ranges": list(scan.ranges),
-    }
-    return json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
-
-
-_encode_odometry = flat_encoder(Odometry)
-_encode_ground_truth = flat_encoder(GroundTruth)
-_encode_clock = flat_encoder(Clock)
-#: How each topic's messages become bytes: the per-tick ones on the fast path, byte-identical.
-_ENCODERS: dict[Topic, Callable[[Any], bytes]] = {
-    "odom": _encode_odometry,
-    "ground_truth": _encode_ground_truth,
-    "clock": _encode_clock,
-    "scan": encode_scan,
-    "contacts": encode,
-    "watchdog": encode,
-}
 
 
 class SimNode:
@@ -120,7 +88,7 @@ class SimNode:
         self.session = session
         self.inbox = inbox if inbox is not None else Inbox()
         self.loop = SimLoop(scenario, config, keys, self.inbox, self, stop=stop)
-        self._sinks: dict[Topic, list[Callable[[bytes], None]]] = {topic: [] for topic in _ENCODERS}
+        self._sinks: dict[Topic, list[Callable[[bytes], None]]] = {topic: [] for topic in TOPIC_ENCODERS}
         self._declared: list[Any] = []
         try:
             self._declare()
@@ -194,7 +162,7 @@ class SimNode:
 
     # -- the loop's outbox ---------------------------------------------------------------------
     def publish(self, topic: Topic, robot: int, message: Any) -> None:
-        self._sinks[topic][robot](_ENCODERS[topic](message))
+        self._sinks[topic][robot](TOPIC_ENCODERS[topic](message))
 
     def reply(self, call: ServiceCall, message: Any) -> None:
         query = call.token

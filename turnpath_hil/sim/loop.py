@@ -21,13 +21,14 @@ imports no zenoh (a test checks it); see docs/simulator.md for the rules it impl
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import queue
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -35,7 +36,7 @@ from typing import Any, Final, Literal, Protocol
 
 import numpy as np
 
-from turnpath_hil.bus.codec import RejectCounter, decode
+from turnpath_hil.bus.codec import SCHEMA_VERSION, RejectCounter, decode, encode, flat_encoder
 from turnpath_hil.bus.convert import world_message
 from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
@@ -70,6 +71,7 @@ __all__ = [
     "ROBOT_SERVICES",
     "SERVICES",
     "SERVICE_TABLE",
+    "TOPIC_ENCODERS",
     "WAKE",
     "CommandIn",
     "Inbox",
@@ -79,6 +81,8 @@ __all__ = [
     "SimConfig",
     "SimLoop",
     "Topic",
+    "encode_scan",
+    "publish_tick",
 ]
 
 log = logging.getLogger(__name__)
@@ -104,6 +108,90 @@ REALTIME_SLACK_S = 0.5
 
 #: Where an output goes: the per-robot keys of docs/protocol.md, and ``clock`` (robot 0, one key).
 Topic = Literal["odom", "ground_truth", "clock", "contacts", "scan", "watchdog"]
+
+
+def encode_scan(scan: LaserScan) -> bytes:
+    """``encode(scan)``, byte for byte, without the generic codec's walk over 360 floats (10x faster)."""
+    body = {
+        "v": SCHEMA_VERSION,
+        "tick": scan.tick,
+        "t": scan.t,
+        "angle_min": scan.angle_min,
+        "angle_increment": scan.angle_increment,
+        "range_max": scan.range_max,
+        "ranges": list(scan.ranges),
+    }
+    return json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
+
+
+#: How each topic's messages become bytes (the simulator's and ``simulate(record=...)``'s): the
+#: per-tick ones on the fast path, byte-identical to :func:`~turnpath_hil.bus.codec.encode`.
+TOPIC_ENCODERS: Mapping[Topic, Callable[[Any], bytes]] = MappingProxyType(
+    {
+        "odom": flat_encoder(Odometry),
+        "ground_truth": flat_encoder(GroundTruth),
+        "clock": flat_encoder(Clock),
+        "scan": encode_scan,
+        "contacts": encode,
+        "watchdog": encode,
+    }
+)
+
+
+def publish_tick(
+    engine: SimEngine,
+    names: Sequence[str],
+    publish: Callable[[Topic, int, Any], None],
+    wall_clock: Callable[[], float] | None,
+    scan_every: int,
+) -> list[int]:
+    """Everything about the engine's current tick k, in the simulator's order: every robot's
+    odometry first (the controllers start on it while the rest is still being published; measured
+    no slower than odometry last), then ground truth, the clock (``wall_clock()``), each robot's
+    contacts (one event per thing touched) and, every ``scan_every`` ticks (0: never), its lidar.
+    ``wall_clock`` None: no clock message.
+
+    The per-tick core of both lockstep loops: :class:`SimLoop` (``turnpath-hil sim``) and
+    :func:`turnpath_hil.simulate` publish through it. Returns the robot of each contact event."""
+    tick, t = engine.tick, engine.sim_time_s
+    robots = range(len(names))
+    for i in robots:
+        odo, wheels = engine.odometry(i), engine.wheels(i)
+        msg_odo = Odometry(
+            tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w,
+            wheels.left_speed_rad_s, wheels.right_speed_rad_s,
+        )  # fmt: skip
+        publish("odom", i, msg_odo)
+    for i in robots:
+        truth = engine.ground_truth(i)
+        publish(
+            "ground_truth", i, GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+        )
+    if wall_clock is not None:  # None: nobody listens to the clock (simulate without a recording)
+        publish("clock", 0, Clock(tick, t, wall_clock()))
+    scan_now = scan_every and tick % scan_every == 0
+    touched: list[int] = []
+    for i in robots:
+        contacts = engine.contacts(i)
+        if contacts:
+            seen = set()
+            for c in contacts:
+                if c.label in seen:
+                    continue
+                seen.add(c.label)
+                publish(
+                    "contacts",
+                    i,
+                    ContactEvent(tick, t, c.x, c.y, contact_other(c.label, names), c.normal_force_n),
+                )
+                touched.append(i)
+        if scan_now:
+            scan = engine.scan(i)
+            msg_scan = LaserScan(
+                tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
+            )
+            publish("scan", i, msg_scan)
+    return touched
 
 
 @dataclass(frozen=True)
@@ -516,41 +604,10 @@ class SimLoop:
         return contact_other(contact.label, self.names)
 
     def _publish_state(self) -> None:
-        """Everything about tick k. Every robot's odometry goes first: the controllers start on it
-        while the rest is still being published (measured no slower than odometry last)."""
-        e, publish = self.engine, self._out.publish
-        tick, t = e.tick, e.sim_time_s
-        for robot in self.robots:
-            i = robot.index
-            odo, wheels = e.odometry(i), e.wheels(i)
-            msg_odo = Odometry(
-                tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w,
-                wheels.left_speed_rad_s, wheels.right_speed_rad_s,
-            )  # fmt: skip
-            publish("odom", i, msg_odo)
-        for robot in self.robots:
-            truth = e.ground_truth(robot.index)
-            msg_truth = GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
-            publish("ground_truth", robot.index, msg_truth)
-        publish("clock", 0, Clock(tick, t, self._wall_clock()))
-        scan_now = self._scan_every and tick % self._scan_every == 0
-        for robot in self.robots:
-            contacts = e.contacts(robot.index)
-            if contacts:
-                seen = set()
-                for c in contacts:
-                    if c.label in seen:
-                        continue
-                    seen.add(c.label)
-                    msg = ContactEvent(tick, t, c.x, c.y, self._other(c), c.normal_force_n)
-                    publish("contacts", robot.index, msg)
-                    self._count("contacts", robot.index)
-            if scan_now:
-                scan = e.scan(robot.index)
-                msg_scan = LaserScan(
-                    tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
-                )
-                publish("scan", robot.index, msg_scan)
+        """Everything about tick k (:func:`publish_tick`), counting the contact events."""
+        touched = publish_tick(self.engine, self.names, self._out.publish, self._wall_clock, self._scan_every)
+        for index in touched:
+            self._count("contacts", index)
 
     # -- services ---------------------------------------------------------------------------
     def service_key(self, name: str, robot: int = 0) -> str:
