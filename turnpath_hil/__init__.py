@@ -13,13 +13,16 @@ The library (``import turnpath_hil as th``; docs/api.md)::
 Layout (each part its own OS process under ``run``, talking only over Zenoh):
 
 - :mod:`turnpath_hil.world`, :mod:`turnpath_hil.scenario`: the shared world model and its YAML files;
-- :mod:`turnpath_hil.kinematics`: the differential-drive kinematics of §2 (eq. 8-12), pure;
+- :mod:`turnpath_hil.kinematics`: the differential-drive kinematics of §2 (eq. 8-12) and
+  ``PlanarPose``, the one planar pose type, pure;
+- :mod:`turnpath_hil.run_config`: ``RunConfig``, every option of ``run``/``launch``, pure;
 - :mod:`turnpath_hil.geometry`, :mod:`turnpath_hil.planner`: the turning-point planner (pure);
 - :mod:`turnpath_hil.control`: the turning-mode controller (pure);
 - :mod:`turnpath_hil.verdict`: the verdict and metrics of a run from ground truth (pure);
-- :mod:`turnpath_hil.sim`: the PyBullet world and robot (no networking);
+- :mod:`turnpath_hil.sim`: the PyBullet world and robot, and the simulator's loop (no networking);
 - :mod:`turnpath_hil.bus`: Zenoh sessions, key names and the typed wire messages;
-- :mod:`turnpath_hil.nodes`: the thin process shells (simulator, planner, controller, launcher);
+- :mod:`turnpath_hil.nodes`: the thin process shells (simulator, planner, controller, launcher:
+  its child processes, bus monitor and the run as "start a stack" + "drive one scenario");
 - :mod:`turnpath_hil.cli`: the ``turnpath-hil`` command.
 
 Names are imported when first used, so ``import turnpath_hil`` loads neither pybullet nor zenoh.
