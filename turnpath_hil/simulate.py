@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from turnpath_hil.bus.codec import encode, flat_encoder
+from turnpath_hil.bus.codec import encode, flat_encoder, flat_values_encoder
 from turnpath_hil.bus.convert import (
     path_message,
     planned_path,
@@ -64,6 +64,7 @@ from turnpath_hil.verdict import (
 __all__ = ["ControllerInput", "WheelSpeeds", "simulate"]
 
 _encode_truth = flat_encoder(GroundTruth)
+_truth_payload = flat_values_encoder(GroundTruth)
 _encode_odometry = flat_encoder(Odometry)
 PHYSICS_HZ = 240  # the simulator's defaults (turnpath-hil sim --physics-hz/--control-hz)
 CONTROL_HZ = 50
@@ -114,9 +115,14 @@ class _OurController:
         self.done = False
 
     def __call__(self, obs: ControllerInput) -> WheelSpeeds:
-        out, self.state = control_step(self.state, obs.x, obs.y, obs.yaw, self.track, self.params)
-        self.done = self.done or out.mode == "done"
-        return WheelSpeeds(out.left_rad_s, out.right_rad_s)
+        return WheelSpeeds(*self.step(obs.x, obs.y, obs.yaw))
+
+    def step(self, x: float, y: float, yaw: float) -> tuple[float, float]:
+        """The wheel speeds for the odometry pose (what ``__call__`` returns, without the wrappers)."""
+        out, self.state = control_step(self.state, x, y, yaw, self.track, self.params)
+        if out.mode == "done":
+            self.done = True
+        return out.left_rad_s, out.right_rad_s
 
 
 class _Tape:
@@ -322,41 +328,56 @@ def _drive(
     robot has its verdict (a sample is judged once the next tick exists, as ``run`` does)."""
     dt = engine.control_dt_s
     hard_stop = max(j.limit_s for j in judges) + 60.0  # the judges time out long before this
+    ours = [step if isinstance(step, _OurController) else None for step in steps]
+    robots = range(len(names))
     while True:
         tick, t = engine.tick, engine.sim_time_s
         if tape is not None:
             tape.publish_tick(engine, names)
-        for i in range(len(names)):
+        for i in robots:
+            if judges[i].outcome is not None:
+                continue
+            judge = judges[i]
             truth = engine.ground_truth(i)
-            g = GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+            values = (tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+            g = GroundTruth(*values)
             rec = records[i]
-            if judges[i].outcome is None:
-                # ignore (attr-defined, here and below): RobotRecord types these as read-only
-                # Sequences; the records built above hold lists, which the drive loop appends to
-                rec.truth.append(g)  # type: ignore[attr-defined]
-                rec.truth_raw.append(_encode_truth(g))  # type: ignore[attr-defined]
+            # ignore (attr-defined, here and below): RobotRecord types these as read-only
+            # Sequences; the records built above hold lists, which the drive loop appends to
+            truth_list = rec.truth
+            truth_list.append(g)  # type: ignore[attr-defined]
+            rec.truth_raw.append(_truth_payload(values) or encode(g))  # type: ignore[attr-defined]
+            touched = engine.contacts(i)
+            if touched:
                 seen: set[object] = set()
-                for c in engine.contacts(i):
+                for c in touched:
                     if c.label not in seen:
                         seen.add(c.label)
                         other = contact_other(c.label, names)
                         rec.contacts.append(ContactEvent(tick, t, c.x, c.y, other, c.normal_force_n))  # type: ignore[attr-defined]
-                # judge the previous sample now that its tick is complete
-                truth_list = rec.truth
-                if len(truth_list) >= 2:
-                    feed(judges[i], truth_list[-2:-1], rec.contacts)
-                    if judges[i].outcome is not None:
-                        del rec.truth[-1]  # type: ignore[attr-defined]
-                        del rec.truth_raw[-1]  # type: ignore[attr-defined]
+            # judge the previous sample now that its tick is complete
+            if len(truth_list) >= 2:
+                if rec.contacts:
+                    feed(judge, truth_list[-2:-1], rec.contacts)
+                else:  # (what feed() does without contacts)
+                    prev = truth_list[-2]
+                    judge.feed(prev.tick, prev.t, prev.x, prev.y, prev.vx, prev.vy, prev.w_rad_s)
+                if judge.outcome is not None:
+                    del rec.truth[-1]  # type: ignore[attr-defined]
+                    del rec.truth_raw[-1]  # type: ignore[attr-defined]
         if all(j.outcome is not None for j in judges) or t > hard_stop:
             return
-        for i, name in enumerate(names):
+        for i in robots:
             odo = engine.odometry(i)
-            obs = ControllerInput(
-                name, tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w, planned[i], models[i], dt
-            )
-            left, right = _wheels(steps[i](obs))
+            step, our = steps[i], ours[i]
+            if our is not None:  # our controller: no wrappers (the same values as through them)
+                left, right = our.step(odo.x, odo.y, odo.yaw)
+            else:
+                obs = ControllerInput(
+                    names[i], tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w, planned[i], models[i], dt
+                )
+                left, right = _wheels(step(obs))
             engine.apply_wheel_command(left, right, i)
             if tape is not None and paths is not None:
-                tape.command(i, tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
+                tape.command(i, tick, left, right, getattr(step, "done", False), paths[i].seq)
         engine.step_tick()

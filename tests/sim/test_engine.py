@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pybullet as p
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -322,3 +323,89 @@ def test_without_the_wheel_armature_the_drift_depends_on_the_heading() -> None:
     along_x, oblique = (straight_drift_m(deg, wheel_armature_kg_m2=0.0) for deg in (0, 30))
     assert oblique > 5.0 * max(along_x, DRIFT_FLOOR_M)
     assert oblique > 1e-3
+
+
+def _bumping_drive(engine: SimEngine, ticks: int = 400) -> list[object]:
+    """Two robots in a row: the one behind rams the one in front into an obstacle, then both back
+    into the wall; everything a tick reports."""
+    seen: list[object] = []
+    for k in range(ticks):
+        for i in range(engine.robot_count):
+            speed = (4.0, 9.0)[i] if k < 200 else -9.0
+            engine.apply_wheel_command(speed, speed + (0.3 if k > 300 else 0.0), robot=i)
+        begun = engine.step_tick()
+        seen.append([(c.label, c.x, c.y, c.z, c.normal_force_n, c.robot) for c in begun])
+        for i in range(engine.robot_count):
+            seen += [engine.ground_truth(i), engine.odometry(i), engine.wheels(i)]
+            seen.append([(c.label, c.x, c.y, c.normal_force_n) for c in engine.contacts(i)])
+    return seen
+
+
+CROWDED = World(
+    Bounds(-1.0, -1.0, 1.5, 1.0),
+    (PolygonObstacle(((0.5, -0.3), (0.8, -0.3), (0.8, 0.3), (0.5, 0.3))), CircleObstacle((-0.5, 0.6), 0.15)),
+)
+CROWDED_STARTS = [PlanarPose(0.0, 0.0, 0.0), PlanarPose(-0.5, 0.0, 0.0)]
+
+
+def test_skipping_contact_queries_far_from_everything_changes_nothing(monkeypatch) -> None:
+    """The per-tick broadphase check only saves calls: querying contacts after every physics
+    step of every tick (as before it) gives the same contacts, poses and odometry bit for bit."""
+    watched_ticks = []
+    steps_watched = SimEngine._steps_watched
+
+    def counting(self, steps, ramps, watched):  # type: ignore[no-untyped-def]
+        watched_ticks.append(len(watched))
+        return steps_watched(self, steps, ramps, watched)
+
+    monkeypatch.setattr(SimEngine, "_steps_watched", counting)
+    with SimEngine(CROWDED, CROWDED_STARTS) as sim:
+        gated = _bumping_drive(sim)
+    assert 0 < len(watched_ticks) < 400  # some ticks were checked, not all: the gate did skip
+    monkeypatch.setattr(SimEngine, "_may_touch", lambda self, slot, tick_s: True)
+    with SimEngine(CROWDED, CROWDED_STARTS) as sim:
+        always = _bumping_drive(sim)
+    assert gated == always
+    labels = [c[0][0] for c in gated if isinstance(c, list) and c]
+    assert "wall" in labels and any(isinstance(label, OtherRobot) for label in labels)  # it did touch
+
+
+def test_the_contact_gate_sees_what_is_near_and_nothing_else() -> None:
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
+        slot = sim._slots[0]
+        assert not sim._may_touch(slot, 0.02)  # 3 m from every wall
+        sim.teleport(PlanarPose(2.8, 0.0, 0.0))
+        assert sim._may_touch(slot, 0.02)  # the wall is 0.2 m away
+
+
+def test_a_reused_client_gives_the_same_results_as_a_fresh_one(monkeypatch) -> None:
+    import turnpath_hil.sim.engine as engine_module
+
+    monkeypatch.setattr(engine_module, "_idle", [])
+    with SimEngine(CROWDED, CROWDED_STARTS) as sim:
+        fresh_cid, fresh = sim.client_id, _bumping_drive(sim, 200)
+    assert engine_module._idle == [fresh_cid]  # reset and kept, not disconnected
+    with SimEngine(CROWDED, CROWDED_STARTS) as sim:
+        assert sim.client_id == fresh_cid
+        again = _bumping_drive(sim, 200)
+    assert again == fresh
+    monkeypatch.setattr(engine_module, "IDLE_CLIENTS", 0)
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
+        cid = sim.client_id
+    assert engine_module._idle == [] and not p.isConnected(cid)  # none kept: disconnected
+
+
+def test_motor_ramp_plan_is_what_advance_does_step_by_step() -> None:
+    with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as a, SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as b:
+        planned, stepped = a._slots[0].robot, b._slots[0].robot
+        for target in [(10.0, -3.0), (2.5, 2.5), (-10.0, 10.0), (0.0, 0.0), (0.0, 0.0)]:
+            planned.command(*target)
+            stepped.command(*target)
+            by_plan, by_step = [], []
+            for setpoint in planned.ramp(12, 1 / 240):
+                if setpoint is not None:
+                    planned.send(setpoint)
+                by_plan.append(planned.setpoint)
+                stepped.advance(1 / 240)
+                by_step.append(stepped.setpoint)
+            assert by_plan == by_step

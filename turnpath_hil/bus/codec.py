@@ -15,6 +15,7 @@ import dataclasses
 import json
 import logging
 import math
+import operator
 import threading
 import types
 import typing
@@ -26,7 +27,16 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin
 from turnpath_hil.errors import MessageError
 from turnpath_hil.limits import DEFAULT_MESSAGE_BYTES, MAX_ABS_FLOAT, MAX_INT, MAX_ITEMS, MAX_STR
 
-__all__ = ["SCHEMA_VERSION", "RejectCounter", "decode", "encode", "flat_encoder", "from_wire", "to_wire"]
+__all__ = [
+    "SCHEMA_VERSION",
+    "RejectCounter",
+    "decode",
+    "encode",
+    "flat_encoder",
+    "flat_values_encoder",
+    "from_wire",
+    "to_wire",
+]
 
 log = logging.getLogger(__name__)
 
@@ -349,6 +359,34 @@ class RejectCounter:
         return run
 
 
+def flat_values_encoder(cls: type) -> Callable[[tuple[Any, ...]], bytes | None]:
+    """The payload of a flat message of int and float fields from its field values in order, the
+    bytes ``encode`` gives (precompiled); None when a value is not finite (then ``encode`` the
+    message, which rejects it exactly as for every other message).
+
+    >>> from turnpath_hil.bus.messages import Clock
+    >>> flat_values_encoder(Clock)((3, 0.06, 1.5)), flat_values_encoder(Clock)((3, 0.06, math.nan))
+    (b'{"v":1,"tick":3,"t":0.06,"wall":1.5}', None)
+    """
+    parts = []
+    for f in dataclasses.fields(cls):
+        if f.type not in ("int", "float", int, float):
+            raise TypeError(f"{cls.__name__}.{f.name}: only int and float fields can use the fast path")
+        parts.append(f'"{f.name}":' + ("%d" if f.type in ("int", int) else "%r"))
+    template = f'{{"v":{SCHEMA_VERSION},' + ",".join(parts) + "}"
+    isfinite = math.isfinite
+
+    def run(values: tuple[Any, ...]) -> bytes | None:
+        try:
+            finite = isfinite(sum(values))  # NaN or an infinity anywhere makes the sum non-finite
+        except OverflowError:  # an int too large for a float
+            finite = False
+        # (finite values whose sum overflows come back as None too: the codec decides)
+        return (template % values).encode() if finite else None
+
+    return run
+
+
 def flat_encoder(cls: type) -> Callable[[Any], bytes]:
     """A fast encoder for a flat message of int and float fields, byte-identical to ``encode``.
 
@@ -357,21 +395,11 @@ def flat_encoder(cls: type) -> Callable[[Any], bytes]:
     back to :func:`turnpath_hil.bus.encode`, which rejects it exactly as for every other message.
     """
     names = [f.name for f in dataclasses.fields(cls)]
-    hints = {f.name: f.type for f in dataclasses.fields(cls)}
-    parts = []
-    for name in names:
-        kind = hints[name]
-        if kind not in ("int", "float", int, float):
-            raise TypeError(f"{cls.__name__}.{name}: only int and float fields can use the fast path")
-        parts.append(f'"{name}":' + ("%d" if kind in ("int", int) else "%r"))
-    template = f'{{"v":{SCHEMA_VERSION},' + ",".join(parts) + "}"
-    float_names = [n for n in names if hints[n] in ("float", float)]
-    isfinite = math.isfinite
+    of_values = flat_values_encoder(cls)
+    values_of = operator.attrgetter(*names) if len(names) > 1 else (lambda m: (getattr(m, names[0]),))
 
     def run(msg: Any) -> bytes:
-        values = tuple(getattr(msg, n) for n in names)
-        if not all(isfinite(getattr(msg, n)) for n in float_names):
-            return encode(msg)
-        return (template % values).encode()
+        raw = of_values(values_of(msg))
+        return encode(msg) if raw is None else raw
 
     return run

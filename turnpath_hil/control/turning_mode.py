@@ -16,7 +16,7 @@ to the goal, and the acceleration limit. Wheel speeds come from the kinematics o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal
 
 from turnpath_hil.control.tracking import PathTrack, project
@@ -153,9 +153,8 @@ def _emit(
     r, sep = params.wheel_radius_m, params.wheel_separation_m
     v, w = r * (left + right) / 2.0, r * (right - left) / sep
     out = ControlOutput(left, right, v, w, mode, seg, cross, head, dist, remaining)
-    return out, replace(
-        state, speed_m_s=min(speed, max(v, 0.0)), mode=mode, left_rad_s=left, right_rad_s=right
-    )
+    # (the constructor, not dataclasses.replace: this runs every tick, replace costs 10x more)
+    return out, ControllerState(state.segment_index, min(speed, max(v, 0.0)), mode, left, right)
 
 
 def _stop(
@@ -169,7 +168,7 @@ def _stop(
 ) -> tuple[ControlOutput, ControllerState]:
     """Zero wheel speeds: from standstill at once, from motion along the wheel acceleration limit."""
     out = ControlOutput(0.0, 0.0, 0.0, 0.0, mode, seg, cross, head, dist, remaining)
-    return out, replace(state, speed_m_s=0.0, mode=mode, left_rad_s=0.0, right_rad_s=0.0)
+    return out, ControllerState(state.segment_index, 0.0, mode, 0.0, 0.0)
 
 
 def _speed_limit(track: PathTrack, s: float, params: ControlParams) -> float:
@@ -204,7 +203,7 @@ def control_step(
     dist_goal = math.hypot(gx - x, gy - y)
     remaining = max(track.length - p.s, 0.0)
     heading_error = wrap_to_pi(yaw - p.heading)
-    state = replace(state, segment_index=p.index)
+    state = ControllerState(p.index, state.speed_m_s, state.mode, state.left_rad_s, state.right_rad_s)
 
     if remaining <= 1e-4 or (dist_goal <= params.goal_tolerance_m and remaining <= params.goal_tolerance_m):
         return _stop(state, "done", p.index, p.cross_track_m, heading_error, dist_goal, remaining)

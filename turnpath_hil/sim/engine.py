@@ -9,7 +9,17 @@ and the schedule is deterministic. Simulated time is ``tick / control_hz``.
 
 Per tick the engine applies the held wheel commands, steps physics, checks robot contacts after
 every physics step (one ``getContactPoints(bodyA=robot)`` query per robot, no all-pairs scan), and
-reads the wheel encoders once (odometry at the control rate, like a real robot's driver).
+reads the wheel encoders once (odometry at the control rate, like a real robot's driver). A robot
+that cannot touch anything during a tick skips those queries: one broadphase query per tick
+(``getOverlappingObjects`` around the robot, widened by how far it can move in the tick) finds no
+wall, obstacle or other robot near it, so every per-step query would have found nothing but the
+floor. The result is the same bit for bit; only the Python calls are saved.
+
+A closed engine does not disconnect a headless (DIRECT) client: it resets it
+(``resetSimulation``, an empty world as from a fresh ``connect``) and keeps up to
+:data:`IDLE_CLIENTS` of them for the next engine of the process, which saves ``connect``'s 25-30 ms
+per engine (``simulate`` builds one per call). A reset client gives the same results bit for bit
+as a new one (tests/sim/test_engine.py).
 
 Several robots share the client and the physics step; each has its own motors, encoders,
 odometer and contact state, and is addressed by its index (``robot=i``, 0 by default) in the
@@ -23,6 +33,7 @@ import logging
 import math
 import os
 import sys
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from types import TracebackType
@@ -61,6 +72,39 @@ DEFAULT_SOLVER_ITERATIONS = 50
 #: the wheel armature the solver reaches 1e-11 in fewer sweeps (about 35) than it took to reach
 #: 1e-7 without (43). A looser residual (1e-4 and up) is faster but lets a robot at rest creep.
 SOLVER_RESIDUAL_THRESHOLD = 1e-11
+#: Headless clients a process keeps, reset, for its next engines (0: always disconnect).
+IDLE_CLIENTS = 2
+#: Slack [m] around a robot in the per-tick "can it touch anything" broadphase query: more than
+#: Bullet's contact breaking threshold (0.02 m), which both the robot's and the obstacles'
+#: broadphase boxes carry, so no contact point can exist outside the queried box.
+CONTACT_SLACK_M = 0.05
+#: Speed [m/s] added to a robot's current speed for how far it can get within one tick: more than
+#: its motors can add in a tick (1.5 N m at 33 mm on 1 kg: about 2 m/s² x 20 ms).
+CONTACT_SPEED_SLACK_M_S = 2.0
+
+_idle: list[int] = []  # reset DIRECT clients of this process, ready for the next engine
+_idle_lock = threading.Lock()
+
+
+def _direct_client() -> int:
+    """A headless client: a kept one if there is one, else a new connection."""
+    with _idle_lock:
+        if _idle:
+            return _idle.pop()
+    return p.connect(p.DIRECT)
+
+
+def _release_client(cid: int) -> None:
+    """Reset a headless client and keep it for the next engine, or disconnect it."""
+    try:
+        p.resetSimulation(physicsClientId=cid)
+    except p.error:  # not connected any more: nothing to keep
+        return
+    with _idle_lock:
+        if len(_idle) < IDLE_CLIENTS:
+            _idle.append(cid)
+            return
+    p.disconnect(cid)
 
 
 class PoseLike(Protocol):
@@ -199,6 +243,10 @@ class SimEngine:
         self.wheel_armature_kg_m2 = wheel_armature_kg_m2
         self.physics_hz = physics_hz
         self.control_hz = control_hz
+        # Physics steps per tick repeat every control_hz / gcd ticks (5, 5, 5, 5, 4 at 240/50).
+        period = control_hz // math.gcd(physics_hz, control_hz)
+        self._schedule = tuple(steps_for_tick(k, physics_hz, control_hz) for k in range(period))
+        self._dt = 1.0 / physics_hz
         self.encoder = encoder or EncoderModel()
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self.gui = gui
@@ -209,7 +257,7 @@ class SimEngine:
         ):
             # PyBullet would print "cannot connect to X server" and end the whole process.
             raise NodeError("--gui needs a display, but DISPLAY is not set (run headless without --gui)")
-        self._cid = p.connect(p.GUI if gui else p.DIRECT)
+        self._cid = p.connect(p.GUI) if gui else _direct_client()
         if self._cid < 0:
             raise RuntimeError("cannot connect to PyBullet")
         try:
@@ -227,7 +275,7 @@ class SimEngine:
             self._load(world, poses)
             self._lidar = Lidar(self._cid, lidar or LidarConfig())
         except BaseException:
-            p.disconnect(self._cid)
+            self.close()
             raise
 
     # -- lifecycle --------------------------------------------------------------------------
@@ -245,7 +293,14 @@ class SimEngine:
         self._world_bodies = build_world(self._cid, world, gui=self.gui)
         self._slots = []
         for start, model in zip(starts, self.models, strict=True):
-            robot = SimRobot(self._cid, model, start, self.max_wheel_accel_rad_s2, self.wheel_armature_kg_m2)
+            robot = SimRobot(
+                self._cid,
+                model,
+                start,
+                self.max_wheel_accel_rad_s2,
+                self.wheel_armature_kg_m2,
+                visuals=self.gui,
+            )
             wheels = robot.wheels()
             odometer = Odometer(
                 start,
@@ -261,14 +316,20 @@ class SimEngine:
         self._labels: dict[int, Label | OtherRobot] = dict(self._world_bodies.labels)
         for index, slot in enumerate(self._slots):
             self._labels[slot.robot.body] = OtherRobot(index)
+        # What a robot's broadphase query may find without anything being near: itself and the ground.
+        self._quiet_of = {
+            slot.robot.body: frozenset((slot.robot.body, self._world_bodies.ground)) for slot in self._slots
+        }
 
     def close(self) -> None:
-        """Disconnect the PyBullet client (idempotent)."""
+        """Disconnect the PyBullet client, or reset a headless one and keep it for the process's
+        next engine (idempotent)."""
         if self._cid >= 0:
-            try:
-                p.disconnect(self._cid)
-            finally:
-                self._cid = -1
+            cid, self._cid = self._cid, -1
+            if self.gui:
+                p.disconnect(cid)
+            else:
+                _release_client(cid)
 
     def __enter__(self) -> SimEngine:
         return self
@@ -337,21 +398,64 @@ class SimEngine:
 
     def step_tick(self) -> tuple[Contact, ...]:
         """Advance exactly one control tick. Returns contacts that began during it (new labels per robot)."""
-        cid, labels, slots = self._cid, self._labels, self._slots
-        n = len(slots)
-        touching = [set(slot.touching) for slot in slots]
-        contacts: list[list[Contact]] = [[] for _ in slots]
+        cid, slots = self._cid, self._slots
+        steps = self._schedule[self.tick % len(self._schedule)]
+        tick_s = steps * self._dt
+        step_simulation = p.stepSimulation
+        # The motors' set-points before each physics step (they depend on nothing the physics does).
+        ramps = []
+        watched = []  # robots that can touch something this tick: a contact query after every step
+        for i, slot in enumerate(slots):
+            robot = slot.robot
+            if robot.setpoint != robot.target:
+                ramps.append((robot, robot.ramp(steps, self._dt)))
+            if slot.touching or self._may_touch(slot, tick_s):
+                watched.append((i, slot))
         begun: list[Contact] = []
-        steps = steps_for_tick(self.tick, self.physics_hz, self.control_hz)
-        dt = 1.0 / self.physics_hz
+        if watched:
+            begun = self._steps_watched(steps, ramps, watched)
+        elif ramps:
+            for k in range(steps):
+                for robot, plan in ramps:
+                    setpoint = plan[k]
+                    if setpoint is not None:
+                        robot.send(setpoint)
+                step_simulation(physicsClientId=cid)
+        else:
+            for _ in range(steps):
+                step_simulation(physicsClientId=cid)
+        self.physics_steps += steps
+        self.tick += 1
+        # (a robot not watched touched nothing before and after: its contact state stays empty)
+        # Speeds over the physics time that really elapsed (4 or 5 steps), not the nominal tick.
+        elapsed_s = steps / self.physics_hz
+        for slot in slots:
+            slot.wheels = wheels = slot.robot.wheels()
+            slot.odometer.read(wheels.left_angle_rad, wheels.right_angle_rad, elapsed_s)
+            slot.truth = None
+        return tuple(begun)
+
+    def _steps_watched(
+        self,
+        steps: int,
+        ramps: list[tuple[SimRobot, list[tuple[float, float] | None]]],
+        watched: list[tuple[int, _Slot]],
+    ) -> list[Contact]:
+        """The physics steps of a tick in which some robots can touch something: after every
+        step one ``getContactPoints(bodyA=robot)`` per watched robot; sets their contact state."""
+        cid, labels = self._cid, self._labels
         get_contacts, step_simulation = p.getContactPoints, p.stepSimulation
-        advances = [slot.robot.advance for slot in slots]
-        bodies = [slot.robot.body for slot in slots]
-        for _ in range(steps):
-            for advance in advances:
-                advance(dt)
+        touching = {i: set(slot.touching) for i, slot in watched}
+        contacts: dict[int, list[Contact]] = {i: [] for i, _slot in watched}
+        begun: list[Contact] = []
+        for k in range(steps):
+            for robot, plan in ramps:
+                setpoint = plan[k]
+                if setpoint is not None:
+                    robot.send(setpoint)
             step_simulation(physicsClientId=cid)
-            for i, body in enumerate(bodies):
+            for i, slot in watched:
+                body = slot.robot.body
                 now: set[Label | OtherRobot] = set()
                 found: list[Contact] = []
                 for point in get_contacts(bodyA=body, physicsClientId=cid):
@@ -367,18 +471,24 @@ class SimEngine:
                             begun.append(contact)
                 touching[i] = now
                 contacts[i] = found
-        self.physics_steps += steps
-        self.tick += 1
-        # Speeds over the physics time that really elapsed (4 or 5 steps), not the nominal tick.
-        elapsed_s = steps / self.physics_hz
-        for i in range(n):
-            slot = slots[i]
+        for i, slot in watched:
             slot.touching = frozenset(touching[i])
             slot.contacts = tuple(contacts[i])
-            slot.wheels = wheels = slot.robot.wheels()
-            slot.odometer.read(wheels.left_angle_rad, wheels.right_angle_rad, elapsed_s)
-            slot.truth = None
-        return tuple(begun)
+        return begun
+
+    def _may_touch(self, slot: _Slot, tick_s: float) -> bool:
+        """Whether a wall, an obstacle or another robot lies in the broadphase within reach of this
+        robot during the next ``tick_s`` seconds (if not, no contact can arise in the tick)."""
+        truth = slot.truth
+        if truth is None:  # the state as of the last tick: what ground_truth() would read
+            truth = slot.truth = slot.robot.state()
+        speed = math.hypot(truth.vx, truth.vy) + CONTACT_SPEED_SLACK_M_S
+        r = slot.robot.reach_m + CONTACT_SLACK_M + speed * tick_s
+        near = p.getOverlappingObjects(
+            (truth.x - r, truth.y - r, -1e3), (truth.x + r, truth.y + r, 1e3), physicsClientId=self._cid
+        )
+        # The broadphase also lists the robot's own links and the ground: anything else is near.
+        return bool(near) and any(uid not in self._quiet_of[slot.robot.body] for uid, _link in near)
 
     # -- reading ----------------------------------------------------------------------------
     def odometry(self, robot: int = 0) -> OdometryState:

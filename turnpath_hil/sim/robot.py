@@ -166,7 +166,11 @@ class SimRobot:
         pose: PlanarPose,
         max_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
         armature_kg_m2: float = DEFAULT_WHEEL_ARMATURE_KG_M2,
+        *,
+        visuals: bool = True,
     ) -> None:
+        """``visuals``: load the URDF's visual shapes too (only a GUI shows them; headless,
+        without them, loading is about twice as fast and the physics is the same)."""
         if not (math.isfinite(max_accel_rad_s2) and max_accel_rad_s2 >= 0.0):
             raise ValueError(f"max_accel_rad_s2 must be >= 0 (0 = unlimited), got {max_accel_rad_s2}")
         if not (math.isfinite(armature_kg_m2) and armature_kg_m2 >= 0.0):
@@ -182,7 +186,9 @@ class SimRobot:
             str(pybullet_urdf(model)),
             basePosition=root_pos,
             baseOrientation=orn,
-            flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
+            flags=p.URDF_USE_INERTIA_FROM_FILE
+            | p.URDF_USE_IMPLICIT_CYLINDER
+            | (0 if visuals else p.URDF_IGNORE_VISUAL_SHAPES),
             physicsClientId=cid,
         )
         joints: dict[str, int] = {}
@@ -206,11 +212,12 @@ class SimRobot:
             self._root_in_p, (0.0, 0.0, 0.0, 1.0), info[3], info[4]
         )  # the inertial frame in P's frame
         self._inv_inertial = p.invertTransform(self._inertial_pos, self._inertial_orn)
+        self.reach_m = self._reach(pose)
         self._max_speed = model.max_wheel_speed_rad_s
         self._forces = (model.max_wheel_torque_nm, model.max_wheel_torque_nm)
         self._target = (0.0, 0.0)  # what was commanded (clipped to the speed limit)
         self._setpoint = (math.nan, math.nan)  # what the motors track now (ramps towards the target)
-        self._send((0.0, 0.0))
+        self.send((0.0, 0.0))
 
     def _add_armature(self, joint: int, armature_kg_m2: float) -> None:
         """Add ``armature`` about the joint axis to the wheel link's principal inertias.
@@ -227,6 +234,18 @@ class SimRobot:
         new = tuple(d + armature_kg_m2 * (c / norm) ** 2 for d, c in zip(diagonal, axis, strict=True))
         p.changeDynamics(self.body, joint, localInertiaDiagonal=new, physicsClientId=cid)
 
+    def _reach(self, pose: PlanarPose) -> float:
+        """How far [m] from P, in the plane, any part of the robot can be, whatever its heading and
+        wheel angles: each link's distance from P plus the half-diagonal of its bounding box (a
+        link turning about an axis through its box centre, like a wheel, stays within it)."""
+        cid, reach = self._cid, 0.0
+        for link in range(-1, p.getNumJoints(self.body, physicsClientId=cid)):
+            lo, hi = p.getAABB(self.body, link, physicsClientId=cid)
+            centre = [(a + b) / 2.0 for a, b in zip(lo, hi, strict=True)]
+            half = math.dist(lo, hi) / 2.0
+            reach = max(reach, math.hypot(centre[0] - pose.x, centre[1] - pose.y) + half)
+        return reach
+
     # -- motors -----------------------------------------------------------------------------
     def command(self, left_rad_s: float, right_rad_s: float) -> tuple[float, float]:
         """Set the wheel speed targets, clipped to the motor limit; returns what was applied.
@@ -237,19 +256,37 @@ class SimRobot:
         lim = self._max_speed
         self._target = (min(max(left_rad_s, -lim), lim), min(max(right_rad_s, -lim), lim))
         if not self._max_accel:
-            self._send(self._target)
+            self.send(self._target)
         return self._target
 
     def advance(self, dt_s: float) -> None:
         """Move the motors' set-points towards the targets by at most ``max_accel * dt`` (call
         once before every physics step; nothing to do once they are there)."""
-        if self._setpoint == self._target:
-            return
-        step = self._max_accel * dt_s
-        (l0, r0), (l1, r1) = self._setpoint, self._target
-        self._send((l0 + min(max(l1 - l0, -step), step), r0 + min(max(r1 - r0, -step), step)))
+        setpoint = self.ramp(1, dt_s)[0]
+        if setpoint is not None:
+            self.send(setpoint)
 
-    def _send(self, setpoint: tuple[float, float]) -> None:
+    def ramp(self, steps: int, dt_s: float) -> list[tuple[float, float] | None]:
+        """The set-points :meth:`advance` would send before each of the next ``steps`` physics
+        steps of ``dt_s`` (None: no change at that step), for the caller to :meth:`send`."""
+        setpoint, target = self._setpoint, self._target
+        if setpoint == target:
+            return [None] * steps
+        step = self._max_accel * dt_s
+        l1, r1 = target
+        plan: list[tuple[float, float] | None] = []
+        for _ in range(steps):
+            if setpoint == target:
+                plan.append(None)
+                continue
+            l0, r0 = setpoint
+            new = (l0 + min(max(l1 - l0, -step), step), r0 + min(max(r1 - r0, -step), step))
+            plan.append(None if new == setpoint else new)
+            setpoint = new
+        return plan
+
+    def send(self, setpoint: tuple[float, float]) -> None:
+        """Have the motors track ``setpoint`` [rad/s] from the next physics step on."""
         if setpoint != self._setpoint:
             p.setJointMotorControlArray(
                 self.body,
@@ -304,7 +341,7 @@ class SimRobot:
             state = p.getJointState(self.body, joint, physicsClientId=cid)
             p.resetJointState(self.body, joint, state[0], 0.0, physicsClientId=cid)
         if self._max_accel:
-            self._send((0.0, 0.0))  # the wheels stand still: ramp up to the target from rest
+            self.send((0.0, 0.0))  # the wheels stand still: ramp up to the target from rest
 
     def remove(self) -> None:
         p.removeBody(self.body, physicsClientId=self._cid)

@@ -82,7 +82,16 @@ def _prism(cid: int, ring: tuple[tuple[float, float], ...], height: float, gui: 
 def build_world(cid: int, world: World, *, gui: bool = False) -> WorldBodies:
     """Create ground, walls and obstacles of ``world`` in client ``cid`` and label every body."""
     plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-    ground = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=plane, physicsClientId=cid)
+    # Headless, the ground gets a speck of an invisible visual shape: without one PyBullet's
+    # renderer builds a textured plane for it (2-20 ms per world, a tenth of a paper simulate()).
+    speck = -1
+    if not gui:
+        speck = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=(1e-3, 1e-3, 1e-3), rgbaColor=(0, 0, 0, 0), physicsClientId=cid
+        )
+    ground = p.createMultiBody(
+        baseMass=0.0, baseCollisionShapeIndex=plane, baseVisualShapeIndex=speck, physicsClientId=cid
+    )
     # PyBullet multiplies friction coefficients: the floor's 1.0 leaves the robot's URDF values as they are.
     p.changeDynamics(ground, -1, lateralFriction=FLOOR_FRICTION, physicsClientId=cid)
     labels: dict[int, Label] = {}
