@@ -1,8 +1,13 @@
-"""Between wire messages and the pure core's types (World, planner results)."""
+"""Between wire messages and the pure core's types (World, planner results).
+
+Imports neither the planners nor the scenario loader (both load shapely): the controller and the
+launcher read paths and worlds through this module, and start faster without them.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.messages import (
@@ -19,8 +24,10 @@ from turnpath_hil.bus.messages import (
 from turnpath_hil.errors import ScenarioError
 from turnpath_hil.limits import MAX_ITEMS, MAX_STR
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath
-from turnpath_hil.scenario import Scenario
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
+
+if TYPE_CHECKING:
+    from turnpath_hil.scenario import Scenario
 
 __all__ = [
     "check_world_message",

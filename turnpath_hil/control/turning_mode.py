@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from turnpath_hil.control.tracking import PathTrack, project
 from turnpath_hil.kinematics import twist_to_wheels, wrap_to_pi
 from turnpath_hil.planner.path import ArcSegment
-from turnpath_hil.robot_model import RobotModel
+
+if TYPE_CHECKING:  # (the robot model loads numpy; the control law does not need it)
+    from turnpath_hil.robot_model import RobotModel
 
 __all__ = ["ControlOutput", "ControlParams", "ControllerState", "Mode", "control_step"]
 

@@ -2,7 +2,9 @@
 
 A thin shell around :func:`turnpath_hil.control.control_step`. Every odometry sample is answered
 with a wheel command carrying the same tick, which is what the simulator's lockstep mode waits for;
-before a path arrives the answer is "stand still". Zenoh callbacks only fill latest-value slots.
+before a path arrives the answer is "stand still". The answer is computed in the pose subscriber's
+callback (no hand-over to another thread on the lockstep round trip), a new path is taken in the
+path subscriber's callback; one lock keeps the two in order.
 """
 
 from __future__ import annotations
@@ -45,7 +47,6 @@ from turnpath_hil.nodes.common import (
     declare_publisher,
     install_stop_signals,
 )
-from turnpath_hil.robot_model import load_robot_model
 
 __all__ = ["ControllerNode", "add_parser", "fetch_robot", "params_from", "run_controller"]
 
@@ -69,20 +70,25 @@ class ControllerNode:
         self.params = params
         self.status_every = max(1, status_every)
         self.rejects = RejectCounter("controller")
-        self._pose: LatestSlot[Odometry | GroundTruth] = LatestSlot()
         self._path: LatestSlot[PathMessage] = LatestSlot()
         pose_cls: type[Odometry | GroundTruth] = Odometry if pose_source == "odom" else GroundTruth
         pose_key = keys.odom if pose_source == "odom" else keys.ground_truth
         decode_pose = self.rejects.decoder(pose_cls, pose_key)
         decode_path = self.rejects.decoder(PathMessage, keys.path)
-        self._subs = [
-            session.declare_subscriber(
-                pose_key, lambda s: self._pose.offer(decode_pose(s.payload.to_bytes()))
-            ),
-            session.declare_subscriber(
-                keys.path, lambda s: self._path.offer(decode_path(s.payload.to_bytes()))
-            ),
-        ]
+        self._lock = threading.Lock()  # one tick or one path change at a time
+        self._closed = False
+
+        def on_pose(sample: zenoh.Sample) -> None:
+            pose = decode_pose(sample.payload.to_bytes())
+            if pose is not None:
+                with self._lock:
+                    if not self._closed:
+                        self.tick(pose)
+
+        def on_path(sample: zenoh.Sample) -> None:
+            self._path.offer(decode_path(sample.payload.to_bytes()))
+            self.take_path_now()
+
         self._cmd = declare_publisher(session, keys.cmd_wheels, express=True)
         self._status = declare_publisher(session, keys.controller_status, droppable=True)
         self._token = session.liveliness().declare_token(keys.alive_controller)
@@ -92,6 +98,10 @@ class ControllerNode:
         self.state = ControllerState()
         self.ticks = 0
         self.last_tick = -1
+        self._subs = [
+            session.declare_subscriber(pose_key, on_pose),
+            session.declare_subscriber(keys.path, on_path),
+        ]
 
     def fetch_latched_path(self, timeout_s: float = 0.5) -> None:
         """Ask the planner for its current path (it answers queries on the path key)."""
@@ -100,6 +110,7 @@ class ControllerNode:
                 msg = self.rejects.decoder(PathMessage, self.keys.path)(reply.ok.payload.to_bytes())
                 if msg is not None:
                     self._path.put(msg)
+                    self.take_path_now()
                 return
 
     def _take_path(self) -> bool:
@@ -147,17 +158,21 @@ class ControllerNode:
         )
         self._status(encode(status))
 
-    def spin(self, stop: threading.Event) -> None:
-        """Answer every pose; between poses, take a new path at once and say so in a status (so a
-        launcher that holds the clock until the controller has its path can start it)."""
-        while not stop.is_set():
-            pose = self._pose.take(0.02)
-            if pose is not None:
-                self.tick(pose)
-            elif self._take_path():
+    def take_path_now(self) -> None:
+        """Follow a newer path at once and say so in a status (so a launcher that holds the clock
+        until the controller has its path can start it)."""
+        with self._lock:
+            if not self._closed and self._take_path():
                 self._publish_status(self.state.mode, self.state.segment_index, 0.0, 0.0, math.nan)
 
+    def spin(self, stop: threading.Event) -> None:
+        """Wait until ``stop``: the subscribers' callbacks answer every pose and take every path."""
+        while not stop.wait(0.5):
+            pass
+
     def close(self) -> None:
+        with self._lock:
+            self._closed = True  # a callback still in flight does nothing more
         self._token.undeclare()
         for sub in self._subs:
             sub.undeclare()
@@ -241,6 +256,8 @@ def params_from(robot: RobotDescription, speed_m_s: float, control_hz: float | N
 def run_controller(args: argparse.Namespace) -> int:
     params = None
     if args.urdf is not None:
+        from turnpath_hil.robot_model import load_robot_model  # (numpy: only with --urdf)
+
         try:
             model = load_robot_model(
                 args.urdf, wheel_joints=args.wheel_joints, max_wheel_speed_rad_s=args.max_wheel_speed

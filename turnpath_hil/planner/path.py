@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from numpy.typing import NDArray
+if TYPE_CHECKING:  # numpy loads on the first sample(): a controller never needs it
+    import numpy as np
+    from numpy.typing import NDArray
 
 from turnpath_hil.kinematics import wrap_to_pi
 
@@ -156,6 +157,8 @@ class PlannedPath:
             pts += [seg.point_at(seg.length * k / n) for k in range(1, n + 1)]
         if not self.segments:
             pts.append(self.goal)
+        import numpy as np
+
         return np.asarray(pts, dtype=float)
 
 
