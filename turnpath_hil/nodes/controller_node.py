@@ -91,7 +91,6 @@ class ControllerNode:
 
         self._cmd = declare_publisher(session, keys.cmd_wheels, express=True)
         self._status = declare_publisher(session, keys.controller_status, droppable=True)
-        self._token = session.liveliness().declare_token(keys.alive_controller)
         self.track: PathTrack | None = None
         self.path_seq = -1
         self.path_status = "none"
@@ -102,6 +101,8 @@ class ControllerNode:
             session.declare_subscriber(pose_key, on_pose),
             session.declare_subscriber(keys.path, on_path),
         ]
+        # Last: whoever sees the token can publish poses and paths at once.
+        self._token = session.liveliness().declare_token(keys.alive_controller)
 
     def fetch_latched_path(self, timeout_s: float = 0.5) -> None:
         """Ask the planner for its current path (it answers queries on the path key)."""
