@@ -68,21 +68,14 @@ class Lidar:
         dx = heading_cos * self._cos - heading_sin * self._sin
         dy = heading_sin * self._cos + heading_cos * self._sin
         n = c.beams
-        start = np.empty((n, 3))
-        start[:, 0], start[:, 1], start[:, 2] = pose.x, pose.y, c.height_m
-        end = start.copy()
-        end[:, 0] += c.range_max_m * dx
-        end[:, 1] += c.range_max_m * dy
-        results = p.rayTestBatch(start.tolist(), end.tolist(), physicsClientId=self._cid)
-        ranges = []
-        hits = []
-        for body, _link, fraction, *_rest in results:
-            if body < 0:
-                ranges.append(c.range_max_m)
-                hits.append(False)
-            else:
-                ranges.append(max(c.range_min_m, fraction * c.range_max_m))
-                hits.append(True)
-        return Scan(
-            c.angle_min_rad, c.angle_increment_rad, c.range_min_m, c.range_max_m, tuple(ranges), tuple(hits)
-        )
+        end = np.empty((n, 3))
+        end[:, 0] = pose.x + c.range_max_m * dx
+        end[:, 1] = pose.y + c.range_max_m * dy
+        end[:, 2] = c.height_m
+        origin = [pose.x, pose.y, c.height_m]  # (one list for every beam: PyBullet only reads it)
+        results = p.rayTestBatch([origin] * n, end.tolist(), physicsClientId=self._cid)
+        # Each result is (body, link, fraction, position, normal); body -1 is no hit.
+        rmin, rmax = c.range_min_m, c.range_max_m
+        ranges = tuple(max(rmin, r[2] * rmax) if r[0] >= 0 else rmax for r in results)
+        hits = tuple(r[0] >= 0 for r in results)
+        return Scan(c.angle_min_rad, c.angle_increment_rad, rmin, rmax, ranges, hits)
