@@ -69,26 +69,26 @@ def controller_alive_key(keys: Keys) -> str:
 
 # ---- the trivial controller (its own process) -----------------------------------------------------
 def run_controller(endpoint: str, keys: Keys) -> int:
-    """Answer every odometry sample with a constant wheel command for the same tick, until SIGTERM."""
+    """Answer every odometry sample with a constant wheel command for the same tick, until SIGTERM;
+    like ``turnpath-hil controller``, in the subscriber's callback (no hand-over to another thread)."""
     stop = threading.Event()
-    inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
 
     def on_signal(_signum: int, _frame: object) -> None:
         stop.set()
-        inbox.put(None)
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     with open_session(BusConfig(connect=(endpoint,))) as session:
         pub = session.declare_publisher(keys.cmd_wheels, express=True)
-        sub = session.declare_subscriber(keys.odom, lambda s: inbox.put(s.payload.to_bytes()))
-        token = session.liveliness().declare_token(controller_alive_key(keys))
-        while not stop.is_set():
-            raw = inbox.get()
-            if raw is None:
-                break
-            odo = decode(Odometry, raw)
+
+        def on_odometry(sample: object) -> None:
+            odo = decode(Odometry, sample.payload.to_bytes())  # type: ignore[attr-defined]
             pub.put(encode(WheelCommand(odo.tick, *CIRCLE)))
+
+        sub = session.declare_subscriber(keys.odom, on_odometry)
+        token = session.liveliness().declare_token(controller_alive_key(keys))
+        while not stop.wait(0.5):
+            pass
         token.undeclare()
         sub.undeclare()
         pub.undeclare()
@@ -309,6 +309,7 @@ def closed_loop(scenario_path: Path, ticks: int, repeat: int, log_dir: Path) -> 
                 raise SystemExit("controller did not come up")
             step = encode(StepRequest(n=50))
             call_service(session, keys.sim_service("step"), step, timeout_s=30.0)  # warm up
+            cpu0 = {proc.pid: _cpu_s(proc.pid) for proc in (sim, ctl)}
             rates = []
             for _ in range(repeat):
                 t0 = time.perf_counter()
@@ -318,6 +319,7 @@ def closed_loop(scenario_path: Path, ticks: int, repeat: int, log_dir: Path) -> 
                 wall = time.perf_counter() - t0
                 assert raw is not None and decode(ServiceReply, raw).ok, raw
                 rates.append(ticks / wall)
+            cpu = {pid: (_cpu_s(pid) - c0) / (ticks * repeat) for pid, c0 in cpu0.items()}
             status = call_service(session, keys.sim_service("status"))
             best, median = max(rates), statistics.median(rates)
             rows = [
@@ -325,7 +327,12 @@ def closed_loop(scenario_path: Path, ticks: int, repeat: int, log_dir: Path) -> 
                     f"lockstep loop via Zenoh, 2 processes, {ticks} ticks x {repeat}",
                     f"{median:,.0f} ticks/s (best {best:,.0f})",
                     f"{median / 50:.1f}x real time (best {best / 50:.1f}x)",
-                )
+                ),
+                (
+                    "CPU per tick (all threads, /proc): simulator / controller",
+                    f"{cpu[sim.pid] * 1e6:.0f} us / {cpu[ctl.pid] * 1e6:.0f} us",
+                    f"simulator alone: {0.02 / cpu[sim.pid]:.0f}x real time of CPU",
+                ),
             ]
             counters = decode_status_counters(status)
             rows.append(
@@ -338,6 +345,12 @@ def closed_loop(scenario_path: Path, ticks: int, repeat: int, log_dir: Path) -> 
             return rows
     finally:
         _stop([ctl, sim])
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (every thread), from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def decode_status_counters(raw: bytes | None) -> dict[str, int]:

@@ -2,7 +2,8 @@
 """simulate(): the closed loop in one process, no network, on every paper scenario.
 
 One row per scenario: sim time of the drive, wall time of the whole call (planning, engine
-start-up, drive, summary) and of the drive alone, and the real-time factors. The issue's target:
+start-up, drive, summary) and of the drive alone, the call's CPU time (``time.process_time``: on
+a shared machine steadier than the wall clock), and the real-time factors. The issue's target:
 at least 100x real time on the paper world on a 2-core machine.
 
     python bench/simulate.py [--repeat 3] [SCENARIO ...]
@@ -32,31 +33,35 @@ def main() -> int:
     print(f"# {machine_line()}")
     print(
         f"{'scenario':<14} {'outcome':<9} {'sim s':>7} {'call s':>7} {'drive s':>8}"
-        f" {'x call':>7} {'x drive':>8}"
+        f" {'cpu s':>7} {'x call':>7} {'x drive':>8} {'x cpu':>7}"
     )
-    ratios, drive_ratios, total_wall, total_sim = [], [], 0.0, 0.0
+    ratios, drive_ratios, total_wall, total_sim, total_cpu = [], [], 0.0, 0.0, 0.0
     for path in files:
         sc = load_scenario(path)
-        walls, drives = [], []
+        walls, drives, cpus = [], [], []
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             s = simulate(sc)
             walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
             drives.append(s.drive_wall_s)
-        wall, drive = statistics.median(walls), statistics.median(drives)
+        wall, drive, cpu = statistics.median(walls), statistics.median(drives), statistics.median(cpus)
         total_wall += wall
+        total_cpu += cpu
         total_sim += s.sim_time_s
         ratios.append(s.sim_time_s / wall)
         drive_ratios.append(s.sim_time_s / drive)
         print(
             f"{sc.name[:14]:<14} {s.outcome:<9} {s.sim_time_s:>7.2f} {wall:>7.3f} {drive:>8.3f}"
-            f" {s.sim_time_s / wall:>7.1f} {s.sim_time_s / drive:>8.1f}"
+            f" {cpu:>7.3f} {s.sim_time_s / wall:>7.1f} {s.sim_time_s / drive:>8.1f}"
+            f" {s.sim_time_s / cpu:>7.1f}"
         )
     print(
         f"all {len(files)}: {total_sim:.1f} s of sim time in {total_wall:.2f} s wall"
         f" ({total_sim / total_wall:.1f}x; median per scenario {statistics.median(ratios):.1f}x call,"
         f" {statistics.median(drive_ratios):.1f}x drive);"
-        f" {60 * len(files) / total_wall:.0f} scenarios per minute"
+        f" {60 * len(files) / total_wall:.0f} scenarios per minute;"
+        f" CPU {total_cpu:.2f} s ({total_sim / total_cpu:.1f}x)"
     )
     return 0
 
