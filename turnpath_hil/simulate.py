@@ -108,9 +108,14 @@ class _OurController:
         self.done = False
 
     def __call__(self, obs: ControllerInput) -> WheelSpeeds:
-        out, self.state = control_step(self.state, obs.x, obs.y, obs.yaw, self.track, self.params)
-        self.done = self.done or out.mode == "done"
-        return WheelSpeeds(out.left_rad_s, out.right_rad_s)
+        return WheelSpeeds(*self.step(obs.x, obs.y, obs.yaw))
+
+    def step(self, x: float, y: float, yaw: float) -> tuple[float, float]:
+        """The wheel speeds for the odometry pose (what ``__call__`` returns, without the wrappers)."""
+        out, self.state = control_step(self.state, x, y, yaw, self.track, self.params)
+        if out.mode == "done":
+            self.done = True
+        return out.left_rad_s, out.right_rad_s
 
 
 class _Tape:
@@ -308,6 +313,7 @@ def _drive(
             tape.publish(topic, robot, message)
 
     scan_every, wall_clock = (_Tape.SCAN_EVERY, time.time) if tape is not None else (0, None)
+    ours = [step if isinstance(step, _OurController) else None for step in steps]
     while True:
         touched = publish_tick(engine, names, publish, wall_clock, scan_every)
         undecided = False
@@ -337,20 +343,24 @@ def _drive(
             return
         for i, name in enumerate(names):
             odo = odoms[i]
-            obs = ControllerInput(
-                name,
-                odo.tick,
-                odo.t,
-                odo.x,
-                odo.y,
-                odo.yaw,
-                odo.v_m_s,
-                odo.w_rad_s,
-                planned[i],
-                models[i],
-                dt,
-            )
-            left, right = _wheels(steps[i](obs))
+            our = ours[i]
+            if our is not None:  # our controller: no wrappers (the same values as through them)
+                left, right = our.step(odo.x, odo.y, odo.yaw)
+            else:
+                obs = ControllerInput(
+                    name,
+                    odo.tick,
+                    odo.t,
+                    odo.x,
+                    odo.y,
+                    odo.yaw,
+                    odo.v_m_s,
+                    odo.w_rad_s,
+                    planned[i],
+                    models[i],
+                    dt,
+                )
+                left, right = _wheels(steps[i](obs))
             engine.apply_wheel_command(left, right, i)
             if tape is not None and paths is not None:
                 tape.command(i, odo.tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
