@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import inspect
 import socket
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis.strategies import SearchStrategy
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO / "scenarios"
@@ -18,6 +24,42 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def examples(
+    base: settings, default: int, soak: int, **strategies: SearchStrategy[Any]
+) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """``@given(**strategies)`` with ``base``'s settings, as two tests: ``default`` examples in README's
+    test command and ``soak`` examples under the ``soak`` marker (README's soak command; .ci/run runs
+    both). The test's other arguments (pytest parameters, fixtures) pass through. Each test draws
+    from its own fixed stream (``base`` should be derandomized): the name and the pytest arguments'
+    ``repr`` seed it, so the default run is the same inputs every time and the soak run extends them."""
+
+    def wrap(fn: Callable[..., None]) -> Callable[..., None]:
+        outer = [p for name, p in inspect.signature(fn).parameters.items() if name not in strategies]
+
+        def test(n_examples: int, **bound: Any) -> None:  # pytest passes every argument by name
+
+            def run(**drawn: Any) -> None:
+                fn(**bound, **drawn)
+
+            # hypothesis derives a derandomized test's stream from its name: one per test and case
+            case = hashlib.sha256(f"{fn.__module__}.{fn.__qualname__}{sorted(bound.items())!r}".encode())
+            run.__name__ = f"{fn.__name__}_{case.hexdigest()[:16]}"
+            settings(base, max_examples=n_examples)(given(**strategies)(run))()
+
+        test.__name__, test.__qualname__, test.__doc__ = fn.__name__, fn.__qualname__, fn.__doc__
+        test.__module__ = fn.__module__
+        test.__signature__ = inspect.Signature(  # type: ignore[attr-defined]  # what pytest reads
+            [*outer, inspect.Parameter("n_examples", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+        )
+        cases = [
+            pytest.param(default, id=f"{default}-examples"),
+            pytest.param(soak, id=f"{soak}-examples", marks=pytest.mark.soak),
+        ]
+        return pytest.mark.parametrize("n_examples", cases)(test)
+
+    return wrap
 
 
 @pytest.fixture

@@ -9,9 +9,10 @@ from typing import Any
 
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import settings
 from hypothesis import strategies as st
 
+from tests.conftest import examples
 from turnpath_hil.errors import ScenarioError
 from turnpath_hil.scenario import _Loader, _obstacle, _obstacles, _read_yaml, _Reader
 from turnpath_hil.text import printable
@@ -23,6 +24,9 @@ NUMBER_TEXT = st.one_of(
     st.sampled_from(["1e3", "-2.5E-1", "1.5e+2", "0", "-0", ".5", "+1", "0x1F", "1_000", "010", "1e400"]),
     st.sampled_from(["yes", "null", "~", "'1.0'", '"2"', "nan", ".inf", "abc"]),
 )
+
+#: 75 examples per property in the default suite, 300 under soak; a fixed stream each.
+READER = settings(derandomize=True, deadline=None, database=None)
 
 
 @st.composite
@@ -52,8 +56,10 @@ def obstacle_lines(draw: Any) -> str:
     return "\n".join(lines)
 
 
-@settings(max_examples=300, deadline=None)
-@given(block=obstacle_lines(), after=st.sampled_from(["", "goal: [1, 2]\n", "\nsafety_radius: 0.2\n"]))
+AFTER = st.sampled_from(["", "goal: [1, 2]\n", "\nsafety_radius: 0.2\n"])
+
+
+@examples(READER, 75, 300, block=obstacle_lines(), after=AFTER)
 def test_the_reader_gives_what_the_full_loader_gives(block: str, after: str) -> None:
     text = f"name: t\nbounds: [0, 0, 4, 4]\nobstacles:\n{block}\n{after}"
     try:
@@ -132,8 +138,7 @@ ITEM = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None)
-@given(items=st.lists(ITEM, max_size=6), scale=st.sampled_from([1.0, 0.01]))
+@examples(READER, 75, 300, items=st.lists(ITEM, max_size=6), scale=st.sampled_from([1.0, 0.01]))
 def test_bulk_obstacle_checks_agree_with_one_by_one(items: list[Any], scale: float) -> None:
     bounds = Bounds(0, 0, 4, 4)
     r = _Reader("t.yaml", scale)

@@ -25,9 +25,10 @@ from collections.abc import Iterator
 from typing import Any, Literal, Union, get_args, get_origin
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
+from tests.conftest import examples
 from turnpath_hil.bus import RejectCounter, decode, encode, messages
 from turnpath_hil.bus.codec import DEFAULT_MAX_BYTES, MAX_ABS_FLOAT, MAX_INT
 from turnpath_hil.errors import MessageError
@@ -38,7 +39,8 @@ REASONS = frozenset({"too_large", "not_json", "bad_version", "missing_field", "u
 MESSAGE_TYPES = [getattr(messages, name) for name in messages.__all__]
 IDS = [cls.__name__ for cls in MESSAGE_TYPES]
 
-FUZZ = settings(derandomize=True, deadline=None, max_examples=30, database=None,
+#: Each property with each message type: 10 examples in the default suite, 30 under soak.
+FUZZ = settings(derandomize=True, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 #: Tally of every input the properties fed to ``decode``: "accepted" or the rejection reason.
@@ -217,8 +219,7 @@ def limit_of(cls: type) -> int:
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(msg=st.data())
+@examples(FUZZ, 10, 30, msg=st.data())
 def test_valid_messages_round_trip(cls: type, msg: st.DataObject) -> None:
     value = msg.draw(instances(cls))
     assert check(cls, encode(value)) is None
@@ -226,8 +227,7 @@ def test_valid_messages_round_trip(cls: type, msg: st.DataObject) -> None:
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(payload=st.binary(max_size=256))
+@examples(FUZZ, 10, 30, payload=st.binary(max_size=256))
 def test_random_bytes_are_rejected_or_round_trip(cls: type, payload: bytes) -> None:
     check(cls, payload)
 
@@ -246,8 +246,7 @@ JSON_VALUES = json_values(finite=False)
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_right_keys_with_random_values_are_rejected_or_round_trip(cls: type, data: st.DataObject) -> None:
     """Objects shaped like the message (its field names, a version) but holding arbitrary JSON values."""
     names = [f.name for f in _fields(cls)]
@@ -257,8 +256,7 @@ def test_right_keys_with_random_values_are_rejected_or_round_trip(cls: type, dat
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_truncated_valid_json_is_not_json(cls: type, data: st.DataObject) -> None:
     payload = encode(data.draw(instances(cls)))
     cut = data.draw(st.integers(min_value=0, max_value=len(payload) - 1))
@@ -266,8 +264,7 @@ def test_truncated_valid_json_is_not_json(cls: type, data: st.DataObject) -> Non
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_flipped_bytes_in_valid_json_are_rejected_or_round_trip(cls: type, data: st.DataObject) -> None:
     payload = bytearray(encode(data.draw(instances(cls))))
     for _ in range(data.draw(st.integers(1, 4))):
@@ -276,8 +273,7 @@ def test_flipped_bytes_in_valid_json_are_rejected_or_round_trip(cls: type, data:
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_a_wrongly_typed_field_is_rejected(cls: type, data: st.DataObject) -> None:
     doc = wire(data.draw(instances(cls)))
     path, tp, _meta = data.draw(st.sampled_from([n for n in nodes(cls, doc) if n[0]]))
@@ -286,8 +282,7 @@ def test_a_wrongly_typed_field_is_rejected(cls: type, data: st.DataObject) -> No
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_nan_and_infinity_anywhere_are_not_finite(cls: type, data: st.DataObject) -> None:
     doc = wire(data.draw(instances(cls)))
     path, _tp, _meta = data.draw(st.sampled_from([n for n in nodes(cls, doc) if n[0]]))
@@ -310,8 +305,7 @@ def _has_numbers(tp: Any) -> bool:
 
 
 @pytest.mark.parametrize("cls", [c for c in MESSAGE_TYPES if _has_numbers(c)], ids=lambda c: c.__name__)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_out_of_range_numbers_are_rejected(cls: type, data: st.DataObject) -> None:
     doc = wire(data.draw(instances(cls)))
     numeric = _numeric_nodes(cls, doc)
@@ -354,8 +348,7 @@ def _get(doc: Any, path: KeyPath) -> Any:
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_a_missing_field_is_rejected_unless_it_has_a_default(cls: type, data: st.DataObject) -> None:
     doc = wire(data.draw(instances(cls)))
     path, tp = data.draw(st.sampled_from(_struct_nodes(cls, doc)))
@@ -368,8 +361,7 @@ def test_a_missing_field_is_rejected_unless_it_has_a_default(cls: type, data: st
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_an_extra_field_is_rejected(cls: type, data: st.DataObject) -> None:
     doc = wire(data.draw(instances(cls)))
     path, tp = data.draw(st.sampled_from(_struct_nodes(cls, doc)))
@@ -381,8 +373,7 @@ def test_an_extra_field_is_rejected(cls: type, data: st.DataObject) -> None:
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_a_duplicated_field_is_rejected(cls: type, data: st.DataObject) -> None:
     payload = encode(data.draw(instances(cls)))
     name = data.draw(st.sampled_from(["v", *(f.name for f in _fields(cls))]))
@@ -390,8 +381,7 @@ def test_a_duplicated_field_is_rejected(cls: type, data: st.DataObject) -> None:
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@FUZZ
-@given(data=st.data())
+@examples(FUZZ, 10, 30, data=st.data())
 def test_wrong_or_missing_versions_are_rejected(cls: type, data: st.DataObject) -> None:
     doc = wire(data.draw(instances(cls)))
     version = data.draw(st.sampled_from([0, 2, -1, 10**6, 2**70, "1", 1.0, 1.5, True, False, [1], {"v": 1}]))
@@ -401,8 +391,7 @@ def test_wrong_or_missing_versions_are_rejected(cls: type, data: st.DataObject) 
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=IDS)
-@settings(FUZZ, max_examples=8)
-@given(data=st.data())
+@examples(FUZZ, 4, 8, data=st.data())
 def test_oversize_payloads_are_too_large_before_parsing(cls: type, data: st.DataObject) -> None:
     payload = encode(data.draw(instances(cls)))
     limit = limit_of(cls)
@@ -447,8 +436,7 @@ HOSTILE = st.one_of(
 )
 
 
-@FUZZ
-@given(payloads=st.lists(HOSTILE, min_size=1, max_size=40))
+@examples(FUZZ, 10, 30, payloads=st.lists(HOSTILE, min_size=1, max_size=40))
 def test_reject_counter_counts_every_rejected_input_by_reason(payloads: list[bytes]) -> None:
     counter = RejectCounter("fuzz")
     key = "fuzz/robot/cmd/wheels"

@@ -9,9 +9,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import assume, event, given, settings
+from hypothesis import assume, event, settings
 from hypothesis import strategies as st
 
+from tests.conftest import examples
 from tests.planner._check import arcs_ok, g1_defect, sampled_clearance
 from turnpath_hil.planner import NoPath, PlannedPath, plan, plan_reference
 from turnpath_hil.scenegen import random_world
@@ -55,8 +56,8 @@ def _valid_endpoint(world: World, p: tuple[float, float], R: float) -> bool:
     return world_clearance(world, *p) >= R + 1e-6
 
 
-@settings(derandomize=True, max_examples=400, deadline=None)
-@given(scenes())
+# 100 scenes in the default suite (about a quarter of the CPU), the 400 under soak.
+@examples(settings(derandomize=True, deadline=None, database=None), 100, 400, scene=scenes())
 def test_paths_are_safe_g1_exact_and_no_path_matches_the_reference(scene):
     world, start, goal, R = scene
     assume(_valid_endpoint(world, start, R) and _valid_endpoint(world, goal, R))
