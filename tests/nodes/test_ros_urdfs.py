@@ -1,7 +1,10 @@
 """Robots as ROS publishes them (xacro-expanded URDFs, tests/fixtures/urdf/) load and drive with no
 edits: other joint names, base_footprint roots, absent package:// meshes, no <limit>, cylinder
 tyres, box/cylinder/sphere casters. The physics checks use the real PyBullet engine; the closed
-loop runs ``turnpath-hil run --json`` as real processes over loopback Zenoh."""
+loop runs ``turnpath-hil run --json`` as real processes over loopback Zenoh where the test is
+about what reaches them (package paths, mesh warnings, a scenario's wheel joints and speed limit),
+and ``simulate()`` (the same engine, planner, controller and verdict, in this process) where it
+is about the robot alone (the kobuki fixture)."""
 
 from __future__ import annotations
 
@@ -10,6 +13,7 @@ import math
 import os
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -17,7 +21,9 @@ import pytest
 from tests.conftest import SCENARIOS
 from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
 from turnpath_hil.robot_model import load_robot_model
+from turnpath_hil.scenario import load_scenario
 from turnpath_hil.sim.engine import SimEngine
+from turnpath_hil.simulate import simulate
 from turnpath_hil.world import Bounds, World
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "urdf"
@@ -119,14 +125,12 @@ CASES = [
     pytest.param("burger", "", id="burger-meshes-absent"),
     pytest.param("burger", "env", id="burger-meshes-on-ros-package-path"),
     pytest.param("burger", "flag", id="burger-meshes-on-package-path-flag"),
-    pytest.param("kobuki", "", id="kobuki"),
     pytest.param("compact", "", id="compact-named-wheels-slow-motors"),
 ]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(("name", "meshes"), CASES)
-def test_run_drives_fig9a_with_a_ros_urdf(name: str, meshes: str, tmp_path: Path) -> None:
+def fig9a_with(name: str, tmp_path: Path) -> Path:
+    """fig9a driven by the ``name`` fixture (its wheel joints and speed limit in the scenario)."""
     urdf, wheels, speed = ROBOTS[name]
     text = (SCENARIOS / "paper" / "fig9a.yaml").read_text()
     assert "urdf:" not in text
@@ -138,6 +142,29 @@ def test_run_drives_fig9a_with_a_ros_urdf(name: str, meshes: str, tmp_path: Path
     text = text.replace("robot:\n", "robot:\n" + "\n".join(lines) + "\n", 1)
     scenario = tmp_path / f"fig9a_{name}.yaml"
     scenario.write_text(text)
+    return scenario
+
+
+def check_drive(s: dict) -> None:
+    assert s["outcome"] == "reached", s
+    assert s["max_cross_track_m"] <= 0.03, s
+    assert s["goal_error_m"] <= 0.03, s
+    assert s["contacts"] == 0, s
+    assert s["min_clearance_m"] >= s["safety_radius_m"] - 0.02, s
+    assert s["driven_length_m"] <= s["planned_length_m"] * 1.03, s
+
+
+def test_simulate_drives_fig9a_with_the_kobuki_urdf(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    monkeypatch.delenv("TURNPATH_HIL_URDF", raising=False)
+    check_drive(asdict(simulate(load_scenario(fig9a_with("kobuki", tmp_path)))))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("name", "meshes"), CASES)
+def test_run_drives_fig9a_with_a_ros_urdf(name: str, meshes: str, tmp_path: Path) -> None:
+    speed = ROBOTS[name][2]
+    scenario = fig9a_with(name, tmp_path)
     env = {k: v for k, v in os.environ.items() if k not in ("ROS_PACKAGE_PATH", "TURNPATH_HIL_URDF")}
     flags: list[str] = []
     if meshes == "env":
@@ -155,12 +182,7 @@ def test_run_drives_fig9a_with_a_ros_urdf(name: str, meshes: str, tmp_path: Path
     assert done.stdout.strip(), done.stderr
     s = json.loads(done.stdout)
     assert done.returncode == 0, s
-    assert s["outcome"] == "reached", s
-    assert s["max_cross_track_m"] <= 0.03, s
-    assert s["goal_error_m"] <= 0.03, s
-    assert s["contacts"] == 0, s
-    assert s["min_clearance_m"] >= s["safety_radius_m"] - 0.02, s
-    assert s["driven_length_m"] <= s["planned_length_m"] * 1.03, s
+    check_drive(s)
     warned = "package:// mesh(es) not found" in done.stderr
     assert warned is not bool(meshes), done.stderr  # one warning when they are absent, none when found
     if speed:  # the scenario's wheel speed limit reached the simulator and the controller
