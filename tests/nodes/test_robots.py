@@ -72,8 +72,10 @@ def test_each_robots_kinematics_drive_it(variant, top: float, tmp_path: Path) ->
 
 @pytest.mark.slow
 def test_run_hands_the_robot_to_the_controller_through_the_robot_service(tmp_path: Path) -> None:
-    """Bigger wheels, a wider track and slower motors at once: a controller that took any of the
-    three from anywhere but the robot service (our bundled robot's constants) misses the limits."""
+    """Bigger wheels, a wider track and slower motors at once, through the robot service. A
+    controller using our bundled robot's speed limit fails here (stopped_short, tried by editing
+    params_from); one using the bundled wheel radius or track still passes, as it did in the three
+    separate runs this replaces: the closed loop's feedback covers them (docs/testing.md)."""
     scenario = scenario_with(slow_motors(wide_track(big_wheels(DIFFBOT))), tmp_path)
     done = subprocess.run(
         [sys.executable, "-m", "turnpath_hil.cli", "run", str(scenario), "--json", "--quiet"],
