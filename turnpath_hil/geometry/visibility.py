@@ -188,16 +188,7 @@ def _bin_bound(
     >>> float(h[0]), float(h[BINS // 2 - 1]), float(h[BINS // 2])
     (2.0, 2.0, 5.0)
     """
-    step = TWO_PI / BINS
-    width = hi - lo
-    start = np.mod(lo, TWO_PI)
-    first = np.ceil(start / step).astype(np.int64)
-    last = np.floor((start + np.minimum(width, TWO_PI)) / step).astype(np.int64) - 1
-    count = np.where(width > 0, np.maximum(last - first + 1, 0), 0)
-    h = np.full(BINS, reach)
-    if count.sum():
-        cells = ragged_ranges(first, count) % BINS
-        np.minimum.at(h, cells, np.repeat(dist, count))
+    h: NDArray[np.float64] = _bin_bound_grouped(lo, hi, dist, np.zeros(len(lo), dtype=np.int64), 1, reach)[0]
     return h
 
 

@@ -395,15 +395,12 @@ class SimEngine:
         begun: list[Contact] = []
         if watched:
             begun = self._steps_watched(steps, ramps, watched)
-        elif ramps:
+        else:
             for k in range(steps):
                 for robot, plan in ramps:
                     setpoint = plan[k]
                     if setpoint is not None:
                         robot.send(setpoint)
-                step_simulation(physicsClientId=cid)
-        else:
-            for _ in range(steps):
                 step_simulation(physicsClientId=cid)
         self.physics_steps += steps
         self.tick += 1
