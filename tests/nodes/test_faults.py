@@ -666,7 +666,7 @@ class FloodResult:
     clean_ticks: int
     flood_hash: str
     done_tick: int
-    flood_ticks: tuple[int, int]  # the simulator's ticks when the first flood began and ended
+    flood_ticks: tuple[int, int]  # the simulator's ticks when the first round began and ended
     sim_counters: dict[str, int]
     planner_counters: dict[str, int]
     keys: Keys
@@ -753,7 +753,10 @@ def flood(tmp_path_factory: pytest.TempPathFactory) -> FloodResult:
 
 @pytest.mark.soak
 def test_a_flood_of_malformed_messages_leaves_the_trajectory_unchanged(flood: FloodResult) -> None:
-    assert flood.flood_ticks[0] < flood.flood_ticks[1] < flood.done_tick, flood.flood_ticks  # mid-run
+    # The first round began mid-drive and the simulator ticked while it came in. On a fast loop
+    # the drive can end before the round does: then the whole rest of the drive ran under it.
+    began, ended = flood.flood_ticks
+    assert began < flood.done_tick and began < ended, (flood.flood_ticks, flood.done_tick)
     assert flood.done_tick == flood.clean_ticks
     assert flood.flood_hash == flood.clean_hash
     assert flood.sim_counters.get("missed_deadlines", 0) == 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import threading
 import time
@@ -78,7 +79,9 @@ class StopEvent(threading.Event):
             self._previous[signum] = signal.signal(signum, handler)
 
     def restore(self) -> None:
-        """Put back the SIGTERM and SIGINT handlers that were there before (idempotent)."""
+        """Put back the SIGTERM and SIGINT handlers that were there before (idempotent), and cancel
+        the hang report a signal armed."""
+        faulthandler.cancel_dump_traceback_later()
         previous, self._previous = self._previous, {}
         for signum, handler in previous.items():
             signal.signal(signum, handler)
@@ -88,6 +91,11 @@ class StopEvent(threading.Event):
 
     def __exit__(self, *exc: object) -> None:
         self.restore()
+
+
+#: Seconds after a stop signal at which a process that has not exited yet prints the stack of
+#: every thread to stderr (``faulthandler``): a shutdown that hangs names where, in the log.
+HANG_REPORT_S = 6.0
 
 
 def install_stop_signals(*, wake: Callable[[], None] | None = None) -> StopEvent:
@@ -101,6 +109,11 @@ def install_stop_signals(*, wake: Callable[[], None] | None = None) -> StopEvent
     stop = StopEvent()
 
     def handler(signum: int, _frame: Any) -> None:
+        if not stop.is_set():  # still alive HANG_REPORT_S later: every thread's stack to stderr
+            try:
+                faulthandler.dump_traceback_later(HANG_REPORT_S, exit=False)
+            except (OSError, ValueError):  # a stderr without a file descriptor (captured): no report
+                pass
         stop.set()
         if wake is not None:
             wake()
