@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import signal
 import threading
@@ -110,10 +111,8 @@ def install_stop_signals(*, wake: Callable[[], None] | None = None) -> StopEvent
 
     def handler(signum: int, _frame: Any) -> None:
         if not stop.is_set():  # still alive HANG_REPORT_S later: every thread's stack to stderr
-            try:
+            with contextlib.suppress(OSError, ValueError):  # a stderr without a descriptor: none
                 faulthandler.dump_traceback_later(HANG_REPORT_S, exit=False)
-            except (OSError, ValueError):  # a stderr without a file descriptor (captured): no report
-                pass
         stop.set()
         if wake is not None:
             wake()
