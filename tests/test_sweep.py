@@ -350,12 +350,10 @@ def test_no_scenario_files_exit_2(tmp_path: Path, capsys) -> None:
 
 
 def test_process_runs_pass_the_seed_to_the_simulator() -> None:
-    from turnpath_hil.nodes.children import child_argv as _child_argv
-    from turnpath_hil.run_config import RunConfig
-    from turnpath_hil.scenario import load_scenario
-
-    sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper" / "fig9a.yaml")
     from turnpath_hil.bus import Keys
+    from turnpath_hil.nodes.children import sim_argv
+    from turnpath_hil.run_config import RunConfig
 
-    argv = _child_argv("sim", RunConfig(seed=3), sc, "tcp/127.0.0.1:0", Keys("p"))
+    fig9a = Path(__file__).resolve().parent.parent / "scenarios" / "paper" / "fig9a.yaml"
+    argv = sim_argv(RunConfig(seed=3), fig9a, ["tcp/127.0.0.1:0"], Keys("p"))
     assert argv[argv.index("--seed") + 1] == "3"

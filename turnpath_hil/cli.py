@@ -10,6 +10,7 @@ turnpath-hil controller          the controller process alone
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import importlib
 import logging
@@ -101,16 +102,35 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     return parser
 
 
+#: Sub-commands whose process ends with ``os._exit`` as soon as the command returned: by then it
+#: has closed what it owns (sessions, files, its children), and the interpreter's own teardown of
+#: numpy, PyBullet and zenoh took 0.1-0.2 s of every run's shut-down (and could hang on a thread
+#: a bounded close gave up on).
+FAST_EXIT = frozenset({"sim", "planner", "controller", "record", "ros2", "run"})
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one sub-command; its exit code. Ctrl-C at any point (imports, parsing, the command)
-    ends with 130 (128 + SIGINT) and no traceback."""
+    ends with 130 (128 + SIGINT) and no traceback. As a process (``argv`` None), the commands of
+    :data:`FAST_EXIT` end the process here."""
     try:
-        return _main(argv)
+        code = _main(argv)
     except KeyboardInterrupt:
-        return 130
+        code = 130
     except BrokenPipeError:  # stdout closed early (`| head`): no traceback at exit either
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
+        code = 1
+    if argv is None and next((a for a in sys.argv[1:] if a in COMMANDS), None) in FAST_EXIT:
+        _exit_now(code)
+    return code
+
+
+def _exit_now(code: int) -> NoReturn:
+    logging.shutdown()  # flush the log handlers
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):  # a closed or broken stream: nothing left to say
+            stream.flush()
+    os._exit(code)
 
 
 def _main(argv: Sequence[str] | None) -> int:

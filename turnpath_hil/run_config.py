@@ -5,6 +5,7 @@ are read from here). Pure: no zenoh, no processes."""
 from __future__ import annotations
 
 import math
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -62,3 +63,7 @@ class RunConfig:
                     f"RunConfig.{name} must be internal or external, got {getattr(self, name)!r}"
                 )
         Keys(self.prefix or "p", self.robot)  # raises ValueError for a bad prefix or robot name
+
+    def run_keys(self) -> Keys:
+        """The keys of a run with this configuration: ``prefix``, or a fresh ``turnpath-<8 hex>``."""
+        return Keys(self.prefix or f"turnpath-{secrets.token_hex(4)}", self.robot)

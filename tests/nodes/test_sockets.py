@@ -85,7 +85,7 @@ def socket_inodes(pid: int) -> set[int]:
 
 
 def sockets_of(pid: int) -> list[SocketInfo]:
-    """Every inet socket ``pid`` holds (unix sockets are not on the network and are skipped)."""
+    """Every inet socket ``pid`` holds (unix sockets, not on the network: :func:`unix_sockets_of`)."""
     inodes = socket_inodes(pid)
     out = []
     for proto in ("tcp", "tcp6", "udp", "udp6"):
@@ -135,6 +135,36 @@ def descendants(pid: int) -> list[int]:
         found += kids
         frontier = kids
     return found
+
+
+@dataclass(frozen=True)
+class UnixSocket:
+    """One unix stream socket held by a process (``/proc/<pid>/net/unix``)."""
+
+    pid: int
+    path: str  # the bound path ("" for a client's end)
+    listening: bool
+    connected: bool
+
+    def __str__(self) -> str:
+        state = "LISTEN" if self.listening else "CONNECTED" if self.connected else "unconnected"
+        return f"pid {self.pid} unix {self.path or '-'} {state}"
+
+
+SO_ACCEPTCON = 0x10000  # /proc/net/unix Flags of a listening socket
+SS_CONNECTED = "03"
+
+
+def unix_sockets_of(pid: int) -> list[UnixSocket]:
+    """Every unix stream socket ``pid`` holds (SOCK_STREAM = type 0001)."""
+    inodes = socket_inodes(pid)
+    out = []
+    for line in Path(f"/proc/{pid}/net/unix").read_text().splitlines()[1:]:
+        cols = line.split()
+        if int(cols[6]) in inodes and cols[4] == "0001":
+            path = cols[7] if len(cols) > 7 else ""
+            out.append(UnixSocket(pid, path, bool(int(cols[3], 16) & SO_ACCEPTCON), cols[5] == SS_CONNECTED))
+    return out
 
 
 def _role(pid: int) -> str:
@@ -228,17 +258,26 @@ def test_no_process_of_a_run_exposes_anything_beyond_loopback(sim: str) -> None:
             pids = [launcher.pid, *descendants(launcher.pid), *([robot.pid] if robot is not None else [])]
             assert len(pids) == 1 + 3, pids  # the launcher; simulator (or stand-in), planner, controller
             found = [s for pid in pids for s in sockets_of(pid)]
+            local = [u for pid in pids for u in unix_sockets_of(pid)]
         listeners = [s for s in found if s.listening]
-        report = "\n".join(str(s) for s in found)
+        report = "\n".join([*(str(s) for s in found), *(str(u) for u in local)])
         # one listener, the hub's, on loopback: the simulator the launcher started, or with
         # --sim external the launcher itself (for the outside simulator to connect to)
         hub_pid = launcher.pid if sim == "external" else next(pid for pid in pids if _role(pid) == "sim")
         assert [(s.pid, s.local) for s in listeners] == [(hub_pid, ("127.0.0.1", port))], report
         assert violations(found) == [], report
         print(f"\n{len(pids)} processes, {len(found)} inet sockets:\n{report}")
+        # Our own children may be on the hub's unix socket instead (the launcher chose its path, in
+        # a directory only this user can enter); nobody else listens on one.
+        unix_listeners = [u for u in local if u.listening and u.path]
+        assert all(u.pid == hub_pid for u in unix_listeners), report
+        for u in unix_listeners:
+            assert os.stat(os.path.dirname(u.path)).st_mode & 0o077 == 0, report
         for pid in pids:  # each part really is on the bus (a connection to the hub), not hiding elsewhere
             hub = ("127.0.0.1", port)
-            assert any(hub in (s.remote, s.local) for s in found if s.pid == pid), report
+            on_tcp = any(hub in (s.remote, s.local) for s in found if s.pid == pid)
+            on_unix = bool(unix_listeners) and any(u.connected for u in local if u.pid == pid)
+            assert on_tcp or on_unix, report
     finally:
         procs = [p for p in (launcher, robot) if p is not None]
         for proc in procs:

@@ -1,14 +1,28 @@
 """The bus: Zenoh sessions with safe defaults, key names, and the typed wire messages.
 
-The session helpers are imported lazily (PEP 562), so code that only needs the message types and
+Every name is imported lazily (PEP 562): code that only needs key names (the launcher's first
+steps) loads neither the message types nor zenoh, and code that only needs the message types and
 their codec (the in-process :func:`turnpath_hil.simulate`, recordings) does not load zenoh.
 """
 
-from typing import Any
+from __future__ import annotations
 
-from turnpath_hil.bus import messages
-from turnpath_hil.bus.codec import SCHEMA_VERSION, RejectCounter, decode, encode
-from turnpath_hil.bus.keys import Keys
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from turnpath_hil.bus import messages
+    from turnpath_hil.bus.codec import SCHEMA_VERSION, RejectCounter, decode, encode
+    from turnpath_hil.bus.keys import Keys
+    from turnpath_hil.bus.session import (
+        DEFAULT_ENDPOINT,
+        BusConfig,
+        add_bus_arguments,
+        bus_config_from_args,
+        close_bounded,
+        keys_from_args,
+        open_session,
+    )
 
 __all__ = [
     "DEFAULT_ENDPOINT",
@@ -26,20 +40,26 @@ __all__ = [
     "open_session",
 ]
 
-_SESSION = {
-    "DEFAULT_ENDPOINT",
-    "BusConfig",
-    "add_bus_arguments",
-    "bus_config_from_args",
-    "close_bounded",
-    "keys_from_args",
-    "open_session",
+_HOME = {
+    "SCHEMA_VERSION": "codec",
+    "RejectCounter": "codec",
+    "decode": "codec",
+    "encode": "codec",
+    "Keys": "keys",
+    "DEFAULT_ENDPOINT": "session",
+    "BusConfig": "session",
+    "add_bus_arguments": "session",
+    "bus_config_from_args": "session",
+    "close_bounded": "session",
+    "keys_from_args": "session",
+    "open_session": "session",
 }
 
 
 def __getattr__(name: str) -> Any:
-    if name in _SESSION:
-        from turnpath_hil.bus import session
-
-        return getattr(session, name)
-    raise AttributeError(f"module 'turnpath_hil.bus' has no attribute {name!r}")
+    if name == "messages":
+        return importlib.import_module("turnpath_hil.bus.messages")
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module 'turnpath_hil.bus' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"turnpath_hil.bus.{home}"), name)

@@ -12,20 +12,21 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from turnpath_hil.argtypes import finite_float, non_negative_int, output_problem, port_number, positive_float
-from turnpath_hil.bus.convert import planned_path
 from turnpath_hil.cli import log_level
 from turnpath_hil.errors import TurnpathError
-from turnpath_hil.nodes.common import install_stop_signals
-from turnpath_hil.nodes.launcher import run_closed_loop
-from turnpath_hil.nodes.monitor import Monitor
+from turnpath_hil.nodes.children import SimStart
 from turnpath_hil.run_config import RunConfig
-from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.text import printable
-from turnpath_hil.verdict import summary_json, summary_text
+
+if TYPE_CHECKING:
+    from turnpath_hil.nodes.monitor import Monitor
+    from turnpath_hil.scenario import Scenario
+
+# Light on purpose: run_run starts the simulator before it imports the launcher, the scenario
+# reader and the verdict (numpy, shapely, yaml, zenoh), so the two import at the same time.
 
 __all__ = ["add_parser", "config_from_args", "run_run"]
 
@@ -172,7 +173,6 @@ def run_run(args: argparse.Namespace) -> int:
     """``turnpath-hil run``: 0 when every check passed, 1 when one failed, 2 for bad input, 130 on
     a signal."""
     try:
-        sc = load_scenario(args.scenario)
         cfg = config_from_args(args)
     except (TurnpathError, ValueError) as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
@@ -187,9 +187,31 @@ def run_run(args: argparse.Namespace) -> int:
         if problem:
             print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
             return 2
+    # Our simulator reads the file itself: it starts now, and is stopped if the file is refused.
+    # (Starting the planner and controller here too was measured slower: four processes
+    # importing at once on two cores delay the simulator, which the run waits for first.)
+    ahead = SimStart(cfg, args.scenario.resolve(), cfg.run_keys()) if cfg.sim == "internal" else None
+    try:
+        return _run(args, cfg, ahead)
+    finally:
+        if ahead is not None:
+            ahead.close()  # idempotent: the run closes it as it ends
+
+
+def _run(args: argparse.Namespace, cfg: RunConfig, ahead: SimStart | None) -> int:
+    from turnpath_hil.nodes.common import install_stop_signals
+    from turnpath_hil.nodes.launcher import run_closed_loop
+    from turnpath_hil.scenario import load_scenario
+    from turnpath_hil.verdict import summary_json, summary_text
+
+    try:
+        sc = load_scenario(args.scenario)
+    except (TurnpathError, ValueError) as exc:
+        print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
+        return 2
     try:
         with install_stop_signals() as stop:  # SIGINT/SIGTERM end the run; its summary still prints
-            summary, monitors = run_closed_loop(sc, cfg, stop)
+            summary, monitors = run_closed_loop(sc, cfg, stop, sim_start=ahead)
     except TurnpathError as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2
@@ -211,7 +233,10 @@ def run_run(args: argparse.Namespace) -> int:
 
 def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
     """The first robot's planned path and driven trajectory over the scene."""
+    import numpy as np
+
     from turnpath_hil import viz
+    from turnpath_hil.bus.convert import planned_path
 
     with monitor.lock:
         truth, path = list(monitor.truth), monitor.path

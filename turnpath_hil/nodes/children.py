@@ -12,22 +12,40 @@ import json
 import logging
 import os
 import select
+import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
-from collections.abc import Callable
-from contextlib import suppress
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack, suppress
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from turnpath_hil.bus.keys import Keys
 from turnpath_hil.cli import PARENT_ENV
 from turnpath_hil.errors import NodeError
-from turnpath_hil.run_config import RunConfig
-from turnpath_hil.scenario import Scenario
 
-__all__ = ["Children", "RunEnded", "check_alive", "child_argv", "read_ready", "wait_until"]
+if TYPE_CHECKING:  # this module stays light: the CLI starts the simulator before its heavy imports
+    from turnpath_hil.bus.keys import Keys
+    from turnpath_hil.run_config import RunConfig
+    from turnpath_hil.scenario import Scenario
+
+__all__ = [
+    "Children",
+    "RunEnded",
+    "SimStart",
+    "check_alive",
+    "child_argv",
+    "log_dir",
+    "read_ready",
+    "robot_parts",
+    "sim_argv",
+    "start_clients",
+    "wait_until",
+]
 
 log = logging.getLogger(__name__)
 
@@ -78,33 +96,46 @@ class Children:
         tail = self.tail(name)
         return f"{name} exited with code {code}" + (f": {tail}" if tail else " (no output)")
 
-    def stop(self) -> None:
-        for p in self.procs.values():
+    def stop(self, names: Sequence[str] | None = None) -> None:
+        """SIGTERM, then SIGKILL after :data:`STOP_GRACE_S`: every child, or those ``names`` (they
+        are forgotten then)."""
+        procs = list(self.procs.values()) if names is None else [self.procs.pop(n) for n in names]
+        for p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + STOP_GRACE_S
-        for p in self.procs.values():
+        for p in procs:
             try:
                 p.wait(max(deadline - time.monotonic(), 0.01))
             except subprocess.TimeoutExpired:
                 p.kill()
-        for p in self.procs.values():  # reap the killed ones; a very loaded host may take a while
+        for p in procs:  # reap the killed ones; a very loaded host may take a while
             with suppress(subprocess.TimeoutExpired):
                 p.wait(5.0)
 
 
-def child_argv(role: str, cfg: RunConfig, sc: Scenario, endpoint: str, keys: Keys) -> list[str]:
-    """The command line of our ``sim``, ``planner`` or ``controller`` for this run."""
+def sim_argv(cfg: RunConfig, scenario: Path, listen: list[str], keys: Keys) -> list[str]:
+    """The command line of our simulator for this run, listening on ``listen``."""
+    argv = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level]
+    argv += ["sim", str(scenario)]
+    for endpoint in listen:
+        argv += ["--listen", endpoint]
+    argv += ["--prefix", keys.prefix, "--robot", keys.robot]
+    argv += ["--mode", "realtime" if cfg.realtime else "lockstep", "--start-paused"]
+    argv += ["--tick-deadline", repr(cfg.tick_deadline_s), "--seed", str(cfg.seed)]
+    return [*argv, "--gui"] if cfg.gui else argv
+
+
+def child_argv(role: str, cfg: RunConfig, sc: Scenario | None, endpoint: str, keys: Keys) -> list[str]:
+    """The command line of our ``planner`` or ``controller`` for this run (:func:`sim_argv` for the
+    simulator). ``sc`` is needed with an outside simulator only (then they read the file)."""
     base = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level, role]
     bus = ["--connect", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
-    if role == "sim":
-        argv = [*base, str(sc.source), "--listen", endpoint, "--prefix", keys.prefix, "--robot", keys.robot]
-        argv += ["--mode", "realtime" if cfg.realtime else "lockstep", "--start-paused"]
-        argv += ["--tick-deadline", repr(cfg.tick_deadline_s), "--seed", str(cfg.seed)]
-        return [*argv, "--gui"] if cfg.gui else argv
+    if cfg.sim == "external" and sc is None:
+        raise ValueError("with an outside simulator, the planner and controller need the scenario")
     if role == "controller":
         argv = [*base, *bus, "--speed", repr(cfg.speed_m_s)]
-        if cfg.sim == "external":  # an outside simulator may serve no robot service: the file's robot
+        if cfg.sim == "external" and sc is not None:  # it may serve no robot service: the file's robot
             spec = next((r for r in sc.robots if r.name == keys.robot), sc.robots[0])
             argv += ["--urdf", str(spec.urdf)]
             if spec.wheel_joints is not None:
@@ -112,9 +143,122 @@ def child_argv(role: str, cfg: RunConfig, sc: Scenario, endpoint: str, keys: Key
             if spec.max_wheel_speed_rad_s is not None:
                 argv += ["--max-wheel-speed", repr(spec.max_wheel_speed_rad_s)]
         return argv
-    if cfg.sim == "external":  # no world service to ask: the planner reads the scenario itself
+    if cfg.sim == "external" and sc is not None:  # no world service to ask: it reads the file itself
         return [*base, str(sc.source), *bus]
     return [*base, *bus]
+
+
+def robot_parts(cfg: RunConfig, keys: Sequence[Keys]) -> list[tuple[Keys, bool, str]]:
+    """Each robot of a run as (its keys, whether its controller is outside code, the suffix of its
+    children's names: "" for one robot, "-<name>" for several)."""
+    several = len(keys) > 1
+    outside = [cfg.controller == "external" or k.robot in cfg.external_controllers for k in keys]
+    return [(k, out, f"-{k.robot}" if several else "") for k, out in zip(keys, outside, strict=True)]
+
+
+def start_clients(
+    children: Children,
+    cfg: RunConfig,
+    sc: Scenario | None,
+    endpoint: str,
+    robots: Sequence[tuple[Keys, bool, str]],
+) -> list[str]:
+    """Start the recorder, the viewer, the planners and our controllers of a run (as ``cfg`` says),
+    connecting to ``endpoint``; their names."""
+    base_argv = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level]
+    bus_argv = ["--connect", endpoint, "--prefix", robots[0][0].prefix]
+    started = []
+    if cfg.record is not None:  # before the clock starts: the launcher waits for its token
+        children.start("recorder", [*base_argv, "record", str(cfg.record), *bus_argv])
+        started.append("recorder")
+    if cfg.view_port is not None:
+        children.start("viewer", [*base_argv, "view", "--port", str(cfg.view_port), *bus_argv])
+        started.append("viewer")
+    for keys, external, tag in robots:
+        if cfg.planner == "internal":
+            children.start(f"planner{tag}", child_argv("planner", cfg, sc, endpoint, keys))
+            started.append(f"planner{tag}")
+        if not external:
+            children.start(f"controller{tag}", child_argv("controller", cfg, sc, endpoint, keys))
+            started.append(f"controller{tag}")
+    return started
+
+
+def log_dir(cfg: RunConfig, cleanup: ExitStack) -> Path:
+    """Where a run's children log: ``cfg.log_dir`` (made if missing), else a temporary directory
+    that ``cleanup`` removes."""
+    if cfg.log_dir is not None:
+        cfg.log_dir.mkdir(parents=True, exist_ok=True)
+        return cfg.log_dir
+    return Path(cleanup.enter_context(tempfile.TemporaryDirectory(prefix="turnpath-run-")))
+
+
+#: Retry schedule of the children's connection to the simulator's unix socket (Zenoh endpoint
+#: metadata): they start before it listens, and Zenoh's default first retry comes after 1 s.
+LOCAL_RETRY = "retry_period_init_ms=10;retry_period_max_ms=100;retry_period_increase_factor=1.5"
+_SUN_PATH_MAX = 107  # a unix socket's path, in bytes, on Linux (sun_path is 108 with its NUL)
+
+
+class SimStart:
+    """Our simulator, started ahead of the rest of its stack: the first step of
+    :meth:`~turnpath_hil.nodes.stack.Stack.start`, which the command line takes before its own
+    heavy imports (``turnpath-hil run``), so the simulator imports while the launcher does.
+
+    It listens on ``tcp/127.0.0.1:<port or 0>`` (for outside parts; the endpoint comes back on the
+    ready pipe, :meth:`endpoint`) and, where the platform has them, on a unix socket in a private
+    directory (``local``), whose path is known at once: our other children start with it right
+    away and connect as soon as the simulator listens. :meth:`close` stops every child and removes
+    the directories (idempotent); a :class:`Stack` that takes it over closes it with itself.
+    """
+
+    def __init__(self, cfg: RunConfig, scenario: Path, keys: Keys) -> None:
+        self.t_start = time.monotonic()
+        self.keys = keys
+        self._exit = ExitStack()
+        try:
+            self.local = self._local_endpoint()
+            self.children = Children(log_dir(cfg, self._exit))
+            self._exit.callback(self.children.stop)
+            listen = [f"tcp/127.0.0.1:{cfg.port or 0}", *([self.local] if self.local else [])]
+            ready_r, ready_w = os.pipe()
+            self._ready_r: int | None = ready_r
+            self._exit.callback(self._close_ready)
+            try:
+                argv = [*sim_argv(cfg, scenario, listen, keys), "--ready-fd", str(ready_w)]
+                self.children.start("sim", argv, pass_fds=(ready_w,))
+            finally:
+                os.close(ready_w)
+        except BaseException:
+            self._exit.close()
+            raise
+
+    def _local_endpoint(self) -> str | None:
+        if not hasattr(socket, "AF_UNIX"):
+            return None
+        where = tempfile.mkdtemp(prefix="tp-")  # mode 0700: only this user can connect
+        self._exit.callback(shutil.rmtree, where, ignore_errors=True)
+        path = os.path.join(where, "bus.sock")
+        return f"unixsock-stream/{path}" if len(os.fsencode(path)) <= _SUN_PATH_MAX else None
+
+    @property
+    def client_endpoint(self) -> str | None:
+        """What our children connect to before the simulator listens (``local`` with a quick retry)."""
+        return f"{self.local}#{LOCAL_RETRY}" if self.local else None
+
+    def endpoint(self, deadline: float, stop: threading.Event) -> str:
+        """The TCP endpoint from the ready pipe (it listens there by then); see :func:`read_ready`."""
+        fd, self._ready_r = self._ready_r, None
+        if fd is None:
+            raise NodeError("the simulator's ready pipe was read already")
+        return read_ready(fd, self.children, deadline, stop)
+
+    def _close_ready(self) -> None:
+        fd, self._ready_r = self._ready_r, None
+        if fd is not None:
+            os.close(fd)
+
+    def close(self) -> None:
+        self._exit.close()
 
 
 def read_ready(fd: int, children: Children, deadline: float, stop: threading.Event) -> str:

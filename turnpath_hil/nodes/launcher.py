@@ -37,6 +37,7 @@ from typing import Any
 from turnpath_hil.bus import Keys
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
 from turnpath_hil.errors import NodeError
+from turnpath_hil.nodes.children import SimStart
 from turnpath_hil.nodes.monitor import Monitor
 from turnpath_hil.nodes.stack import ScenarioRun, Stack, drive_scenario, start_stack
 from turnpath_hil.run_config import RunConfig
@@ -71,16 +72,22 @@ def run_closed_loop(
     cfg: RunConfig,
     stop: threading.Event | None = None,
     on_ready: Callable[[str, str], None] | None = None,
+    sim_start: SimStart | None = None,
 ) -> tuple[RunSummary, list[Monitor]]:
     """Start the parts, drive every robot to its goal, judge it, stop every child.
 
     Never raises for what happens to the run (a part that does not come up, dies, or a signal):
     those end as outcome ``failed``/``interrupted`` in the summary. Returns the summary and the
-    per-robot records.
+    per-robot records. ``sim_start``: our simulator, started ahead for ``sc.source`` (the command
+    line does, before its heavy imports); the run takes it over, and its wall time counts from it.
     """
-    t_wall = time.monotonic()
-    stack = Stack(sc, cfg, stop, on_ready, t_start=t_wall)
-    run = ScenarioRun(stack, sc)  # a missing goal raises here, before any process starts
+    t_wall = sim_start.t_start if sim_start is not None else time.monotonic()
+    stack = Stack(sc, cfg, stop, on_ready, t_start=t_wall, sim_start=sim_start)
+    try:
+        run = ScenarioRun(stack, sc)  # a missing goal raises here, before any other process starts
+    except BaseException:
+        stack.close()
+        raise
     with stack:
         try:
             stack.start()

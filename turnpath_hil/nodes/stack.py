@@ -21,17 +21,13 @@ from __future__ import annotations
 import functools
 import logging
 import math
-import os
-import secrets
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
-from pathlib import Path
 
 import zenoh
 
@@ -40,7 +36,15 @@ from turnpath_hil.bus.convert import planned_path, run_info
 from turnpath_hil.bus.messages import GoalRequest, RunEnd, SimStatus
 from turnpath_hil.bus.session import listening_endpoints
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
-from turnpath_hil.nodes.children import Children, RunEnded, child_argv, read_ready, wait_until
+from turnpath_hil.nodes.children import (
+    Children,
+    RunEnded,
+    SimStart,
+    log_dir,
+    robot_parts,
+    start_clients,
+    wait_until,
+)
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
 from turnpath_hil.nodes.monitor import Monitor, Tokens
 from turnpath_hil.run_config import RunConfig
@@ -81,23 +85,23 @@ class Stack:
         stop: threading.Event | None = None,
         on_ready: Callable[[str, str], None] | None = None,
         t_start: float | None = None,
+        sim_start: SimStart | None = None,
     ) -> None:
         self.scenario = sc  # the simulator's (and an outside simulator's planner's) file
         self.cfg = cfg
         self.stop = stop or threading.Event()
         self.on_ready = on_ready  # (endpoint, prefix) once a plain client can connect
-        self.t_start = time.monotonic() if t_start is None else t_start
-        self.base = Keys(cfg.prefix or f"turnpath-{secrets.token_hex(4)}", cfg.robot)
+        # Our simulator, when it was started ahead (for sc.source, with this stack's keys); the
+        # stack takes it over: start() goes on from it, close() stops it.
+        self.sim_start = sim_start
+        if t_start is None:
+            t_start = sim_start.t_start if sim_start is not None else time.monotonic()
+        self.t_start = t_start
+        self.base = sim_start.keys if sim_start is not None else cfg.run_keys()
         several = len(sc.robots) > 1
         keys = [self.base.for_robot(r.name) for r in sc.robots] if several else [self.base]
-        self.robots = [
-            StackRobot(
-                k,
-                cfg.controller == "external" or k.robot in cfg.external_controllers,
-                f"-{k.robot}" if several else "",
-            )
-            for k in keys
-        ]
+        self._parts = robot_parts(cfg, keys)
+        self.robots = [StackRobot(k, external, tag) for k, external, tag in self._parts]
         self.endpoint = ""
         self.changed = threading.Event()  # set by every callback: something arrived
         self.lost: list[str] = []  # children the drive went on without (a planner, once the path was out)
@@ -118,42 +122,33 @@ class Stack:
         """Steps 1-3 of the handshake: the hub, the launcher's session, the other children, and
         every liveliness token within ``start_timeout_s`` of ``t_start``."""
         cfg, sc, base, stack = self.cfg, self.scenario, self.base, self._exit
-        if cfg.log_dir is not None:
-            cfg.log_dir.mkdir(parents=True, exist_ok=True)
-            log_dir = cfg.log_dir
-        else:
-            log_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="turnpath-run-")))
-        children = self.children = Children(log_dir)
-        stack.callback(children.stop)
         deadline = self.t_start + cfg.start_timeout_s
-        listen = f"tcp/127.0.0.1:{cfg.port or 0}"
         if cfg.sim == "internal":
-            ready_r, ready_w = os.pipe()
-            try:
-                argv = [*child_argv("sim", cfg, sc, listen, base), "--ready-fd", str(ready_w)]
-                children.start("sim", argv, pass_fds=(ready_w,))
-            finally:
-                os.close(ready_w)
-            self.endpoint = read_ready(ready_r, children, deadline, self.stop)
-            bus = BusConfig(connect=(self.endpoint,), connect_timeout_s=max(deadline - time.monotonic(), 0.1))
+            sim, self.sim_start = self.sim_start, None
+            if sim is None:
+                if sc.source is None:
+                    raise NodeError("the scenario has no file (Scenario.source): our simulator reads one")
+                sim = SimStart(cfg, sc.source, base)
+            stack.callback(sim.close)
+            self.children = sim.children
+            if sim.client_endpoint is not None:  # they import while the simulator starts
+                self._start_clients(sim.client_endpoint)
+            self.endpoint = sim.endpoint(deadline, self.stop)
+            ours = sim.local or self.endpoint
+            bus = BusConfig(connect=(ours,), connect_timeout_s=max(deadline - time.monotonic(), 0.1))
             session = stack.enter_context(open_session(bus, stop=self.stop))
+            if sim.client_endpoint is None:
+                self._start_clients(self.endpoint)
         else:
+            self.children = Children(log_dir(cfg, stack))
+            stack.callback(self.children.stop)
+            listen = f"tcp/127.0.0.1:{cfg.port or 0}"
             session = stack.enter_context(open_session(BusConfig(listen=(listen,)), stop=self.stop))
             self.endpoint = (
                 listen if cfg.port else next(e for e in listening_endpoints(session) if e.startswith("tcp/"))
             )
+            self._start_clients(self.endpoint)
         self.session = session
-        base_argv = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level]
-        bus_argv = ["--connect", self.endpoint, "--prefix", base.prefix]
-        if cfg.record is not None:  # before the clock starts: the launcher waits for its token
-            children.start("recorder", [*base_argv, "record", str(cfg.record), *bus_argv])
-        if cfg.view_port is not None:
-            children.start("viewer", [*base_argv, "view", "--port", str(cfg.view_port), *bus_argv])
-        for r in self.robots:
-            if cfg.planner == "internal":
-                children.start(f"planner{r.tag}", child_argv("planner", cfg, sc, self.endpoint, r.keys))
-            if not r.external:
-                children.start(f"controller{r.tag}", child_argv("controller", cfg, sc, self.endpoint, r.keys))
         self.announce()  # only now: a plain client session to the endpoint has just succeeded
         for r in self.robots:
             r.monitor = Monitor(session, r.keys, self.changed)
@@ -165,6 +160,7 @@ class Stack:
             expected[r.keys.alive_controller] = f"controller of {r.keys.robot!r}"
         tokens = self.tokens = Tokens(session, list(expected), self.changed)
         stack.callback(tokens.close)
+        children = self.children
         if not wait_until(
             "tokens", lambda: not tokens.missing(list(expected)), children, self.stop, deadline, self.changed
         ):
@@ -177,6 +173,11 @@ class Stack:
                 + f" within the start timeout of {cfg.start_timeout_s:g} s",
             )
         return self
+
+    def _start_clients(self, endpoint: str) -> None:
+        """The recorder, viewer, planners and our controllers, connecting to ``endpoint``."""
+        assert self.children is not None
+        start_clients(self.children, self.cfg, self.scenario, endpoint, self._parts)
 
     def announce(self, on_ready: Callable[[str, str], None] | None = None) -> None:
         """Tell outside parts where to connect: the "waiting for external ...: connect to E, prefix
@@ -214,6 +215,8 @@ class Stack:
 
     def close(self) -> None:
         """Stop watching, close the session, stop every child (within 2 s)."""
+        if self.sim_start is not None:  # started ahead, never taken over by start()
+            self.sim_start.close()
         self._exit.close()
 
     def __enter__(self) -> Stack:
