@@ -6,11 +6,19 @@ its processes needs) and stop when the stack closes; the drive's summary is the 
 
 from __future__ import annotations
 
+import re
+import threading
+import time
+import uuid
+
 import pytest
 
-from tests.conftest import SCENARIOS
+from tests.conftest import REPO, SCENARIOS
+from turnpath_hil.bus import BusConfig, Keys, encode, open_session
+from turnpath_hil.bus.messages import PathMessage
 from turnpath_hil.errors import TurnpathError
 from turnpath_hil.nodes.launcher import run_closed_loop
+from turnpath_hil.nodes.monitor import Monitor
 from turnpath_hil.nodes.stack import Stack, drive_scenario, start_stack
 from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import load_scenario
@@ -40,3 +48,90 @@ def test_a_scenario_with_other_robots_than_the_stack_is_refused_before_any_goal(
         stack = Stack(started_with, RunConfig())  # not started: the check needs no process
         with pytest.raises(TurnpathError, match="not the stack's"):
             drive_scenario(stack, driven)
+
+
+# ---- what docs/protocol.md promises an outside part ("Under run", steps 2 and 4) -----------------
+
+PROTOCOL = (REPO / "docs" / "protocol.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("scenario", "options", "roles"),
+    [
+        ("paper/fig9a.yaml", {"controller": "external"}, "controller of 'robot'"),
+        ("paper/fig9a.yaml", {"planner": "external"}, "planner"),
+        (
+            "paper/fig9a.yaml",
+            {"planner": "external", "controller": "external"},
+            "planner, controller of 'robot'",
+        ),
+        ("paper/fig9a.yaml", {"sim": "external"}, "sim"),
+        ("families/two_robots.yaml", {"external_controllers": ("r2",)}, "controller of 'r2'"),
+        ("paper/fig9a.yaml", {}, None),
+    ],
+)
+def test_the_announcement_is_the_documented_line_and_the_documented_regex_parses_it(
+    scenario: str, options: dict[str, object], roles: str | None, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An outside client parses the line with the regular expression docs/protocol.md gives, for
+    every role: the role list is the documented form, the endpoint and prefix come back intact."""
+    pattern = re.search(r"Parse it with the\s+regular expression `([^`]+)`", PROTOCOL)
+    assert pattern is not None, "docs/protocol.md no longer gives the regular expression"
+    stack = Stack(load_scenario(SCENARIOS / scenario), RunConfig(prefix="turnpath-3f9a0c1d", **options))  # type: ignore[arg-type]
+    stack.endpoint = "tcp/127.0.0.1:41235"  # not started: announce needs no process
+    got: list[tuple[str, str]] = []
+    stack.announce(lambda endpoint, prefix: got.append((endpoint, prefix)))
+    err = capsys.readouterr().err
+    assert got == [("tcp/127.0.0.1:41235", "turnpath-3f9a0c1d")]  # launch()'s on_ready, every time
+    if roles is None:
+        assert err == "", "no outside part: no line"
+        return
+    assert err == (
+        f"waiting for external {roles}: connect to tcp/127.0.0.1:41235, prefix 'turnpath-3f9a0c1d'"
+        " (keys in docs/protocol.md)\n"
+    )
+    match = re.search(pattern.group(1), err)
+    assert match is not None and match.groups() == ("tcp/127.0.0.1:41235", "turnpath-3f9a0c1d")
+
+
+def test_the_launcher_takes_only_the_path_that_answers_its_goal_seq() -> None:
+    """Step 4: a path with another goal_seq is ignored (an outside planner that leaves goal_seq 0
+    is never heard), and of the paths answering the goal the one with the highest seq counts."""
+    keys = Keys(f"t{uuid.uuid4().hex[:8]}")
+    changed = threading.Event()
+
+    def path(seq: int, goal_seq: int) -> bytes:
+        return encode(
+            PathMessage(seq, goal_seq, "ok", "", (0.5, 0.5), (1.5, 2.5), 0.22, 2.2, 0.3, 0.1, (), ())
+        )
+
+    with open_session(BusConfig(listen=("tcp/127.0.0.1:0",))) as session:
+        monitor = Monitor(session, keys, changed)
+        put = session.declare_publisher(keys.path)
+        try:
+            monitor.begin(1)
+
+            def held_seq(expected: int) -> int | None:
+                """The seq of the path the monitor holds, once it is ``expected`` (or after 10 s)."""
+                deadline = time.monotonic() + 10.0
+                while time.monotonic() < deadline:
+                    with monitor.lock:
+                        held = monitor.path.seq if monitor.path is not None else None
+                    if held == expected:
+                        return held
+                    changed.wait(0.1)
+                    changed.clear()
+                return held
+
+            # One publisher, one subscriber: samples arrive in order, so once the later one is
+            # held the earlier one was seen (and, with another goal_seq, passed over).
+            put.put(path(seq=7, goal_seq=0))
+            put.put(path(seq=3, goal_seq=1))
+            assert held_seq(3) == 3, "a path for goal 0 must not answer goal 1"
+            put.put(path(seq=2, goal_seq=1))  # older than the one held
+            put.put(path(seq=9, goal_seq=0))  # another goal
+            put.put(path(seq=4, goal_seq=1))
+            assert held_seq(4) == 4
+        finally:
+            put.undeclare()
+            monitor.close()
