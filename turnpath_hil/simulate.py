@@ -185,6 +185,9 @@ def simulate(
 ) -> RunSummary:
     """Plan, drive and judge ``scenario`` in this process; the :class:`RunSummary` of ``run``.
 
+    ``scenario`` is a loaded :class:`Scenario` (``load_scenario(path)``: unlike :func:`launch`,
+    this function does not load a path for you).
+
     ``controller`` (optional) replaces ours for every robot: a callable taking a
     :class:`ControllerInput` and returning the wheel speeds. ``speed_m_s`` is our controller's
     cruise speed and the time limit's speed; ``timeout_s`` overrides the time limit; ``record``
