@@ -18,8 +18,8 @@ from pathlib import Path
 
 from _machine import machine_line  # bench/_machine.py (the script folder is on sys.path)
 
+from turnpath_hil.inprocess import simulate
 from turnpath_hil.scenario import load_scenario
-from turnpath_hil.simulate import simulate
 
 REPO = Path(__file__).resolve().parent.parent
 

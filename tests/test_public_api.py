@@ -55,3 +55,23 @@ def test_the_api_doc_examples_run_as_written(tmp_path) -> None:
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert "EXAMPLES OK" in done.stdout
+
+
+def test_plan_and_simulate_take_a_path_as_they_take_the_loaded_scenario() -> None:
+    fig9a = REPO / "scenarios" / "paper" / "fig9a.yaml"
+    sc = th.load_scenario(fig9a)
+    by_path, loaded = th.plan(str(fig9a)), th.plan(sc)
+    assert isinstance(by_path, th.PlannedPath) and isinstance(loaded, th.PlannedPath)
+    assert by_path.length == loaded.length
+    assert th.simulate(fig9a).truth_sha256 == th.simulate(sc).truth_sha256
+    with pytest.raises(th.ScenarioError, match="no such file"):
+        th.simulate(REPO / "no-such-scenario.yaml")
+
+
+def test_no_submodule_shadows_an_exported_name() -> None:
+    """``import turnpath_hil.X`` sets the package's attribute X to the module: a module named like
+    an export (``simulate.py`` once was) would replace ``th.X`` for everyone after the import."""
+    import pkgutil
+
+    submodules = {m.name for m in pkgutil.iter_modules(th.__path__)}
+    assert sorted(submodules & set(th.__all__)) == []

@@ -40,7 +40,7 @@ _EXPORTS = {
     "Bounds": "turnpath_hil.world",
     "CircleObstacle": "turnpath_hil.world",
     "ControlParams": "turnpath_hil.control",
-    "ControllerInput": "turnpath_hil.simulate",
+    "ControllerInput": "turnpath_hil.inprocess",
     "ControllerState": "turnpath_hil.control",
     "Expect": "turnpath_hil.verdict",
     "Interrupted": "turnpath_hil.errors",
@@ -62,7 +62,7 @@ _EXPORTS = {
     "ServiceError": "turnpath_hil.errors",
     "SimEngine": "turnpath_hil.sim.engine",
     "TurnpathError": "turnpath_hil.errors",
-    "WheelSpeeds": "turnpath_hil.simulate",
+    "WheelSpeeds": "turnpath_hil.inprocess",
     "World": "turnpath_hil.world",
     "control_step": "turnpath_hil.control",
     "launch": "turnpath_hil.nodes.launcher",
@@ -70,7 +70,7 @@ _EXPORTS = {
     "load_scenario": "turnpath_hil.scenario",
     "parse_scenario": "turnpath_hil.scenario",
     "plan": "turnpath_hil._api",
-    "simulate": "turnpath_hil.simulate",
+    "simulate": "turnpath_hil.inprocess",
 }
 
 __all__ = [
@@ -138,12 +138,12 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerl
         ServiceError,
         TurnpathError,
     )
+    from turnpath_hil.inprocess import ControllerInput, WheelSpeeds, simulate
     from turnpath_hil.nodes.launcher import Launch, launch
     from turnpath_hil.planner import NoPath, PlannedPath
     from turnpath_hil.robot_model import RobotModel, load_robot_model
     from turnpath_hil.run_config import RunConfig
     from turnpath_hil.scenario import Scenario, load_scenario, parse_scenario
     from turnpath_hil.sim.engine import SimEngine
-    from turnpath_hil.simulate import ControllerInput, WheelSpeeds, simulate
     from turnpath_hil.verdict import Expect, RobotSummary, RunSummary
     from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import os
+
 from turnpath_hil.planner import NoPath, PlannedPath, prepare
 from turnpath_hil.planner import plan as plan_in_world
-from turnpath_hil.scenario import Scenario
+from turnpath_hil.scenario import Scenario, load_scenario
 
 __all__ = ["plan"]
 
 
 def plan(
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike[str],
     *,
     start: tuple[float, float] | None = None,
     goal: tuple[float, float] | None = None,
@@ -23,7 +25,11 @@ def plan(
     >>> path = th.plan(th.load_scenario("scenarios/paper/fig9a.yaml"))
     >>> round(path.length, 3), len(path.turning_points) > 0
     (2.274, True)
+
+    ``scenario`` may also be the path of a scenario file (loaded as :func:`load_scenario` does).
     """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
     spec = scenario.robots[robot]
     s = start if start is not None else (spec.start.x, spec.start.y)
     g = goal if goal is not None else spec.goal

@@ -50,8 +50,8 @@ class Turnpath:
 
     def simulate(self, scenario: str | os.PathLike[str] | Any, **options: Any) -> Any:
         """:func:`turnpath_hil.simulate` (in this process, no network)."""
+        from turnpath_hil.inprocess import simulate
         from turnpath_hil.scenario import Scenario, load_scenario
-        from turnpath_hil.simulate import simulate
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(Path(scenario))
         return simulate(sc, **options)

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import REPO, SCENARIOS
+from turnpath_hil.inprocess import simulate
 from turnpath_hil.scenario import load_scenario
-from turnpath_hil.simulate import simulate
 
 DIFFBOT = (REPO / "urdf" / "diffbot.urdf").read_text()
 

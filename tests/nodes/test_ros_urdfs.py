@@ -19,11 +19,11 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import SCENARIOS
+from turnpath_hil.inprocess import simulate
 from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
 from turnpath_hil.robot_model import load_robot_model
 from turnpath_hil.scenario import load_scenario
 from turnpath_hil.sim.engine import SimEngine
-from turnpath_hil.simulate import simulate
 from turnpath_hil.world import Bounds, World
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "urdf"

@@ -132,6 +132,11 @@ def test_the_launcher_takes_only_the_path_that_answers_its_goal_seq() -> None:
             put.put(path(seq=9, goal_seq=0))  # another goal
             put.put(path(seq=4, goal_seq=1))
             assert held_seq(4) == 4
+            # what a timeout's reason says of them
+            expected = "2 path(s) for another goal ignored (2 with goal_seq 0; the goal's seq is 1)"
+            assert monitor.ignored_paths() == expected
+            monitor.begin(2)  # the next run of a warm stack starts from nothing
+            assert monitor.ignored_paths() == ""
         finally:
             put.undeclare()
             monitor.close()

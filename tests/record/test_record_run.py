@@ -264,8 +264,8 @@ def test_simulate_records_what_report_judges_again(tmp_path: Path) -> None:
     """simulate(record=...) writes the run as run --record would: report gives its own summary."""
     from dataclasses import asdict
 
+    from turnpath_hil.inprocess import simulate
     from turnpath_hil.scenario import load_scenario
-    from turnpath_hil.simulate import simulate
 
     summary = asdict(simulate(load_scenario(FIG9A), record=tmp_path / "sim.mcap"))
     rep = report(tmp_path / "sim.mcap")

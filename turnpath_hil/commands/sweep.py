@@ -8,7 +8,7 @@ Where the runs go:
   the simulator's ``load`` (the same ground truth as a fresh run of each);
 * ``--fresh``: each run is a fresh ``turnpath-hil run`` (:func:`~turnpath_hil.nodes.launcher.run_closed_loop`:
   its own processes, port and key prefix), ``--jobs N`` of them at a time;
-* ``--in-process``: :func:`~turnpath_hil.simulate.simulate` (no network, the same ground truth as a
+* ``--in-process``: :func:`~turnpath_hil.inprocess.simulate` (no network, the same ground truth as a
   lockstep run); ``--jobs N > 1`` in N worker processes that import everything once and then take
   run after run;
 * ``--dask ADDRESS``: the same runs as tasks on a Dask cluster (the optional ``dask`` extra).
@@ -72,7 +72,7 @@ def run_task(
     try:
         sc = load_scenario(task.path)
         if task.mode == "in-process":
-            from turnpath_hil.simulate import simulate
+            from turnpath_hil.inprocess import simulate
 
             _import_pybullet_quietly()
 
@@ -202,7 +202,7 @@ def _processes(todo: Sequence[Task], jobs: int, stop: threading.Event, done: Don
     """simulate() in ``jobs`` worker processes (forked from a server that imported the planner once;
     pybullet imported once per worker), each taking run after run."""
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["turnpath_hil.simulate", "turnpath_hil.commands.sweep"])
+    ctx.set_forkserver_preload(["turnpath_hil.inprocess", "turnpath_hil.commands.sweep"])
     with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
         _drain({pool.submit(run_task, t): t for t in todo}, stop, done)
 

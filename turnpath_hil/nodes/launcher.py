@@ -6,9 +6,11 @@ The handshake, in order (docs/protocol.md, "Under run"):
 
 1. The simulator listens on ``tcp/127.0.0.1:0`` (the OS picks a free port, so no other process
    can take it between choosing and binding), starts paused, and writes the endpoint it got to a
-   pipe the launcher reads. A run uses a key prefix of its own (``turnpath-<8 hex>``).
-2. The launcher opens a plain Zenoh client session to that endpoint; only then does it print the
-   endpoint and start the planner(s) and controller(s), which connect to the same endpoint.
+   pipe the launcher reads. A run uses a key prefix of its own (``turnpath-<8 hex>``). It also
+   listens on a unix socket whose path the launcher chose (:class:`~turnpath_hil.nodes.children.SimStart`),
+   so the planner(s) and controller(s) start right away and connect there once it listens.
+2. The launcher opens a plain Zenoh client session to the simulator; only then does it print the
+   TCP endpoint for outside parts.
 3. It waits for every liveliness token (sim, planner, each robot's controller) within
    ``--start-timeout``; a child that exits meanwhile ends the run at once with its last log lines.
 4. It sends each robot's goal while the simulator is still paused, waits for the path, and for

@@ -30,6 +30,7 @@ class Monitor:
         self.status: ControllerStatus | None = None
         self.statuses_done: set[int] = set()  # path seqs the controller said "done" on
         self.path: PathMessage | None = None
+        self.other_goal_paths: dict[int, int] = {}  # goal_seq -> paths seen for that other goal
         self.goal_seq: int | None = None  # the goal whose path counts (None: before the first)
         self.changed = changed
         decode_truth = self.rejects.decoder(GroundTruth, keys.ground_truth)
@@ -62,6 +63,7 @@ class Monitor:
             if self.goal_seq is not None:
                 del self.truth[:], self.truth_raw[:], self.contacts[:], self.watchdogs[:]
                 self.statuses_done.clear()
+                self.other_goal_paths.clear()
                 self.status = self.path = None
             self.goal_seq = goal_seq
 
@@ -71,8 +73,20 @@ class Monitor:
             self.statuses_done.add(msg.path_seq)
 
     def _on_path(self, msg: PathMessage) -> None:
-        if msg.goal_seq == (self.goal_seq or 1) and (self.path is None or msg.seq >= self.path.seq):
+        if msg.goal_seq != (self.goal_seq or 1):  # for another goal: kept count of, for the reason
+            self.other_goal_paths[msg.goal_seq] = self.other_goal_paths.get(msg.goal_seq, 0) + 1
+        elif self.path is None or msg.seq >= self.path.seq:
             self.path = msg
+
+    def ignored_paths(self) -> str:
+        """What the run ignored as paths for another goal, for a reason ("" if none)."""
+        with self.lock:
+            seen = dict(self.other_goal_paths)
+        if not seen:
+            return ""
+        counts = ", ".join(f"{n} with goal_seq {g}" for g, n in sorted(seen.items()))
+        total = sum(seen.values())
+        return f"{total} path(s) for another goal ignored ({counts}; the goal's seq is {self.goal_seq or 1})"
 
     def _handler(self, key: str, cls: type, sink: Callable[[Any], None]) -> Callable[[zenoh.Sample], None]:
         decode_one = self.rejects.decoder(cls, key)

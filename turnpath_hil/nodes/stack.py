@@ -339,7 +339,9 @@ class ScenarioRun:
             return all(r.monitor is not None and r.monitor.path is not None for r in robots)
 
         if not wait_until("paths", paths_in, children, stop, wall_deadline, changed):
-            raise RunEnded("timeout", f"no path within the wall timeout of {cfg.wall_timeout_s:g} s")
+            ignored = "; ".join(r.monitor.ignored_paths() for r in robots if r.monitor is not None)
+            reason = f"no path within the wall timeout of {cfg.wall_timeout_s:g} s"
+            raise RunEnded("timeout", f"{reason}: {ignored}" if ignored else reason)
         driving = []
         for r in robots:
             assert r.monitor is not None and r.monitor.path is not None

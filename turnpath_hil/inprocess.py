@@ -44,7 +44,7 @@ from turnpath_hil.control import ControllerState, ControlParams, PathTrack, cont
 from turnpath_hil.planner import PlannedPath, plan, prepare
 from turnpath_hil.planner.path import NoPath
 from turnpath_hil.robot_model import RobotModel
-from turnpath_hil.scenario import Scenario
+from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.loop import TOPIC_ENCODERS, Topic, publish_tick
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
 from turnpath_hil.verdict import (
@@ -175,7 +175,7 @@ def _wheels(value: Any) -> tuple[float, float]:
 
 
 def simulate(
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike[str],
     controller: Controller | None = None,
     *,
     speed_m_s: float = 0.25,
@@ -185,8 +185,8 @@ def simulate(
 ) -> RunSummary:
     """Plan, drive and judge ``scenario`` in this process; the :class:`RunSummary` of ``run``.
 
-    ``scenario`` is a loaded :class:`Scenario` (``load_scenario(path)``: unlike :func:`launch`,
-    this function does not load a path for you).
+    ``scenario`` is a :class:`Scenario` or the path of a scenario file (loaded as
+    :func:`load_scenario` does, as :func:`launch` does).
 
     ``controller`` (optional) replaces ours for every robot: a callable taking a
     :class:`ControllerInput` and returning the wheel speeds. ``speed_m_s`` is our controller's
@@ -198,6 +198,8 @@ def simulate(
     from turnpath_hil.sim.engine import SimEngine  # pybullet only when simulating
 
     t_wall = time.monotonic()
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
     specs = scenario.robots
     several = len(specs) > 1
     names = [r.name for r in specs] if several else ["robot"]
