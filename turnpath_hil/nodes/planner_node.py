@@ -56,7 +56,6 @@ from turnpath_hil.nodes.common import (
     install_stop_signals,
 )
 from turnpath_hil.planner import NoPath, PlannedPath, PreparedWorld, plan
-from turnpath_hil.scenario import load_scenario
 
 __all__ = ["PlanWorker", "PlannerNode", "add_parser", "run_planner"]
 
@@ -455,6 +454,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def run_planner(args: argparse.Namespace) -> int:
     world = None
     if args.scenario is not None:
+        from turnpath_hil.scenario import load_scenario  # only with a file: yaml, URDFs
+
         try:
             sc = load_scenario(args.scenario)
         except TurnpathError as exc:
