@@ -57,6 +57,7 @@ class MemoryBus:
         self.published: list[Published] = []
         self.answers: list[Answer] = []
         self.reactions: list[Callable[[Published], None]] = []
+        self.unheard: set[Topic] = set()  # topics nobody subscribes to (listened() says so)
         self.overflow = 0
         self._limit = limit
         self._ready: deque[InboxItem] = deque()
@@ -110,6 +111,9 @@ class MemoryBus:
 
     def reject(self, call: ServiceCall, text: str) -> None:
         self.answers.append(Answer(self.now, call, None, text))
+
+    def listened(self, topic: Topic, robot: int) -> bool:
+        return topic not in self.unheard
 
     # -- what a test sends ----------------------------------------------------------------------
     def send(self, item: InboxItem, delay_s: float = 0.0) -> None:

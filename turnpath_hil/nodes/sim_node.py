@@ -88,7 +88,7 @@ class SimNode:
         self.session = session
         self.inbox = inbox if inbox is not None else Inbox()
         self.loop = SimLoop(scenario, config, keys, self.inbox, self, stop=stop)
-        self._sinks: dict[Topic, list[Callable[[bytes], None]]] = {topic: [] for topic in TOPIC_ENCODERS}
+        self._sinks: dict[Topic, list[zenoh.Publisher]] = {topic: [] for topic in TOPIC_ENCODERS}
         self._declared: list[Any] = []
         try:
             self._declare()
@@ -99,7 +99,7 @@ class SimNode:
     def _declare(self) -> None:
         s, put = self.session, self.inbox.put
 
-        def publisher(key: str, *, droppable: bool = False, express: bool = True) -> Callable[[bytes], None]:
+        def publisher(key: str, *, droppable: bool = False, express: bool = True) -> zenoh.Publisher:
             pub = s.declare_publisher(
                 key,
                 congestion_control=zenoh.CongestionControl.DROP
@@ -109,7 +109,7 @@ class SimNode:
                 express=express,  # no batching delay: the lockstep round trip waits on the tick's messages
             )
             self._declared.append(pub)
-            return pub.put
+            return pub
 
         def on_query(name: str, robot: int) -> Callable[[zenoh.Query], None]:
             def run(query: zenoh.Query) -> None:
@@ -162,7 +162,12 @@ class SimNode:
 
     # -- the loop's outbox ---------------------------------------------------------------------
     def publish(self, topic: Topic, robot: int, message: Any) -> None:
-        self._sinks[topic][robot](TOPIC_ENCODERS[topic](message))
+        self._sinks[topic][robot].put(TOPIC_ENCODERS[topic](message))
+
+    def listened(self, topic: Topic, robot: int) -> bool:
+        status = self._sinks[topic][robot].matching_status  # ~1 us: from Zenoh's own routing tables
+        # a MatchingStatus at run time (eclipse-zenoh 1.x), typed bool in the package's stubs
+        return bool(getattr(status, "matching", status))
 
     def reply(self, call: ServiceCall, message: Any) -> None:
         query = call.token

@@ -21,6 +21,7 @@ imports no zenoh (a test checks it); see docs/simulator.md for the rules it impl
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -144,11 +145,13 @@ def publish_tick(
     publish: Callable[[Topic, int, Any], None],
     wall_clock: Callable[[], float] | None,
     scan_every: int,
+    scan_wanted: Callable[[int], bool] | None = None,
 ) -> list[int]:
     """Everything about the engine's current tick k, in the simulator's order: every robot's
     odometry first (the controllers start on it while the rest is still being published; measured
     no slower than odometry last), then ground truth, the clock (``wall_clock()``), each robot's
-    contacts (one event per thing touched) and, every ``scan_every`` ticks (0: never), its lidar.
+    contacts (one event per thing touched) and, every ``scan_every`` ticks (0: never), its lidar,
+    unless ``scan_wanted(robot)`` says nobody would receive it (the rays change nothing else).
     ``wall_clock`` None: no clock message.
 
     The per-tick core of both lockstep loops: :class:`SimLoop` (``turnpath-hil sim``) and
@@ -185,7 +188,7 @@ def publish_tick(
                     ContactEvent(tick, t, c.x, c.y, contact_other(c.label, names), c.normal_force_n),
                 )
                 touched.append(i)
-        if scan_now:
+        if scan_now and (scan_wanted is None or scan_wanted(i)):
             scan = engine.scan(i)
             msg_scan = LaserScan(
                 tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
@@ -327,6 +330,10 @@ class Outbox(Protocol):
     def reject(self, call: ServiceCall, text: str) -> None:
         """Answer ``call`` with an error reply ``text`` (a malformed request: ``rejected:<reason>: ...``)."""
 
+    def listened(self, topic: Topic, robot: int) -> bool:
+        """Whether anything subscribes to ``topic`` of robot ``robot`` now: the loop casts no lidar
+        rays for a scan nobody would receive."""
+
 
 @dataclass
 class _Robot:
@@ -402,6 +409,7 @@ class SimLoop:
         self._scan_every = 0
         if config.lidar is not None:
             self._scan_every = max(1, round(config.control_hz / config.lidar.rate_hz))
+        self._scan_wanted = functools.partial(outbox.listened, "scan")
         self._descriptions: dict[int, RobotDescription] = {}
 
     def _build_engine(self, scenario: Scenario, seed: int) -> SimEngine:
@@ -612,7 +620,9 @@ class SimLoop:
 
     def _publish_state(self) -> None:
         """Everything about tick k (:func:`publish_tick`), counting the contact events."""
-        touched = publish_tick(self.engine, self.names, self._out.publish, self._wall_clock, self._scan_every)
+        touched = publish_tick(
+            self.engine, self.names, self._out.publish, self._wall_clock, self._scan_every, self._scan_wanted
+        )
         for index in touched:
             self._count("contacts", index)
 
