@@ -495,11 +495,11 @@ def test_a_lidar_sweep_goes_out_every_control_hz_over_rate_ticks(box: Scenario) 
     assert all(len(s.ranges) == 360 and s.range_max == 3.0 for s in scans)
 
 
-def _drive_counting_rays(box: Scenario, heard: bool) -> tuple[list[tuple[float, ...]], int, int]:
-    """21 ticks with a 5 Hz lidar: (ground truth, scans published, scans cast)."""
+def _drive_counting_rays(box: Scenario, heard: bool) -> tuple[list[tuple[float, ...]], int, int, int]:
+    """21 ticks with a 5 Hz lidar: (ground truth, scans published, scans cast, clock messages)."""
     bus = MemoryBus()
     if not heard:
-        bus.unheard.add("scan")
+        bus.unheard.update(("scan", "clock"))
     Driver(bus)
     cast = []
     with sim_loop(bus, box, max_ticks=21, lidar=LidarConfig(rate_hz=5.0, range_max_m=3.0)) as loop:
@@ -512,12 +512,12 @@ def _drive_counting_rays(box: Scenario, heard: bool) -> tuple[list[tuple[float, 
         loop.engine.scan = counted  # type: ignore[method-assign]  # counting the calls
         loop.run()
     truth = [(g.tick, g.x, g.y, g.yaw) for g in bus.of("ground_truth")]
-    return truth, len(bus.of("scan")), len(cast)
+    return truth, len(bus.of("scan")), len(cast), len(bus.of("clock"))
 
 
-def test_no_rays_are_cast_for_a_scan_nobody_subscribes_to(box: Scenario) -> None:
-    """The lidar's work is skipped while ``listened("scan")`` is False, and nothing else changes:
-    the ground truth of the drive is the same tick for tick."""
+def test_no_clock_and_no_rays_for_what_nobody_subscribes_to(box: Scenario) -> None:
+    """A clock or scan message nobody would receive is skipped (no lidar rays cast for it), and
+    nothing else changes: the ground truth of the drive is the same tick for tick."""
     heard, unheard = _drive_counting_rays(box, True), _drive_counting_rays(box, False)
-    assert heard[1:] == (3, 3) and unheard[1:] == (0, 0)
+    assert heard[1:] == (3, 3, 21) and unheard[1:] == (0, 0, 0)
     assert heard[0] == unheard[0] and len(heard[0]) == 21

@@ -21,7 +21,6 @@ imports no zenoh (a test checks it); see docs/simulator.md for the rules it impl
 
 from __future__ import annotations
 
-import functools
 import json
 import logging
 import math
@@ -145,14 +144,15 @@ def publish_tick(
     publish: Callable[[Topic, int, Any], None],
     wall_clock: Callable[[], float] | None,
     scan_every: int,
-    scan_wanted: Callable[[int], bool] | None = None,
+    listened: Callable[[Topic, int], bool] | None = None,
 ) -> list[int]:
     """Everything about the engine's current tick k, in the simulator's order: every robot's
     odometry first (the controllers start on it while the rest is still being published; measured
     no slower than odometry last), then ground truth, the clock (``wall_clock()``), each robot's
-    contacts (one event per thing touched) and, every ``scan_every`` ticks (0: never), its lidar,
-    unless ``scan_wanted(robot)`` says nobody would receive it (the rays change nothing else).
-    ``wall_clock`` None: no clock message.
+    contacts (one event per thing touched) and, every ``scan_every`` ticks (0: never), its lidar.
+    ``wall_clock`` None: no clock message. The two droppable topics, clock and scan, are skipped
+    while ``listened(topic, robot)`` says nothing subscribes (no rays cast: they change nothing
+    else); odometry, ground truth and contacts always go out.
 
     The per-tick core of both lockstep loops: :class:`SimLoop` (``turnpath-hil sim``) and
     :func:`turnpath_hil.simulate` publish through it. Returns the robot of each contact event."""
@@ -170,7 +170,7 @@ def publish_tick(
         publish(
             "ground_truth", i, GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
         )
-    if wall_clock is not None:  # None: nobody listens to the clock (simulate without a recording)
+    if wall_clock is not None and (listened is None or listened("clock", 0)):  # None: simulate, no recording
         publish("clock", 0, Clock(tick, t, wall_clock()))
     scan_now = scan_every and tick % scan_every == 0
     touched: list[int] = []
@@ -188,7 +188,7 @@ def publish_tick(
                     ContactEvent(tick, t, c.x, c.y, contact_other(c.label, names), c.normal_force_n),
                 )
                 touched.append(i)
-        if scan_now and (scan_wanted is None or scan_wanted(i)):
+        if scan_now and (listened is None or listened("scan", i)):
             scan = engine.scan(i)
             msg_scan = LaserScan(
                 tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
@@ -331,8 +331,8 @@ class Outbox(Protocol):
         """Answer ``call`` with an error reply ``text`` (a malformed request: ``rejected:<reason>: ...``)."""
 
     def listened(self, topic: Topic, robot: int) -> bool:
-        """Whether anything subscribes to ``topic`` of robot ``robot`` now: the loop casts no lidar
-        rays for a scan nobody would receive."""
+        """Whether anything subscribes to ``topic`` of robot ``robot`` now: the loop skips a clock
+        or scan message nobody would receive (and casts no lidar rays for it)."""
 
 
 @dataclass
@@ -409,7 +409,6 @@ class SimLoop:
         self._scan_every = 0
         if config.lidar is not None:
             self._scan_every = max(1, round(config.control_hz / config.lidar.rate_hz))
-        self._scan_wanted = functools.partial(outbox.listened, "scan")
         self._descriptions: dict[int, RobotDescription] = {}
 
     def _build_engine(self, scenario: Scenario, seed: int) -> SimEngine:
@@ -621,7 +620,7 @@ class SimLoop:
     def _publish_state(self) -> None:
         """Everything about tick k (:func:`publish_tick`), counting the contact events."""
         touched = publish_tick(
-            self.engine, self.names, self._out.publish, self._wall_clock, self._scan_every, self._scan_wanted
+            self.engine, self.names, self._out.publish, self._wall_clock, self._scan_every, self._out.listened
         )
         for index in touched:
             self._count("contacts", index)
