@@ -14,6 +14,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis.strategies import SearchStrategy
 
+# No per-example deadline (Hypothesis' default is 200 ms of wall time): that is a wall-clock
+# assertion, and on a shared 2-core machine one slow example made a property test fail for no
+# fault of the code. The example counts bound the tests' time instead.
+settings.register_profile("turnpath", deadline=None)
+settings.load_profile("turnpath")
+
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO / "scenarios"
 FIXTURES = Path(__file__).resolve().parent / "fixtures"

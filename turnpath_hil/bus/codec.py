@@ -96,6 +96,11 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return out
 
 
+#: One decoder for every payload (``json.loads`` with hooks builds a new one per call): NaN and
+#: Infinity rejected, a key given twice rejected.
+_STRICT_JSON = json.JSONDecoder(parse_constant=_no_constants, object_pairs_hook=_no_duplicates)
+
+
 def decode(cls: type[T], payload: bytes | bytearray | memoryview | str) -> T:
     """Strictly decode ``payload`` into ``cls`` or raise :class:`MessageError`.
 
@@ -115,7 +120,7 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview | str) -> T:
     if len(raw) > limit:
         raise _reject("too_large", f"{len(raw)} bytes > {limit}")
     try:
-        data = json.loads(raw.decode("utf-8"), parse_constant=_no_constants, object_pairs_hook=_no_duplicates)
+        data = _STRICT_JSON.decode(raw.decode("utf-8"))
     except MessageError:
         raise
     except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, int digit limit
