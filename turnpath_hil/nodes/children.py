@@ -20,7 +20,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from contextlib import ExitStack, suppress
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -41,9 +41,7 @@ __all__ = [
     "child_argv",
     "log_dir",
     "read_ready",
-    "robot_parts",
     "sim_argv",
-    "start_clients",
     "wait_until",
 ]
 
@@ -96,10 +94,9 @@ class Children:
         tail = self.tail(name)
         return f"{name} exited with code {code}" + (f": {tail}" if tail else " (no output)")
 
-    def stop(self, names: Sequence[str] | None = None) -> None:
-        """SIGTERM, then SIGKILL after :data:`STOP_GRACE_S`: every child, or those ``names`` (they
-        are forgotten then)."""
-        procs = list(self.procs.values()) if names is None else [self.procs.pop(n) for n in names]
+    def stop(self) -> None:
+        """SIGTERM, then SIGKILL after :data:`STOP_GRACE_S`, to every child still running."""
+        procs = list(self.procs.values())
         for p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -146,42 +143,6 @@ def child_argv(role: str, cfg: RunConfig, sc: Scenario | None, endpoint: str, ke
     if cfg.sim == "external" and sc is not None:  # no world service to ask: it reads the file itself
         return [*base, str(sc.source), *bus]
     return [*base, *bus]
-
-
-def robot_parts(cfg: RunConfig, keys: Sequence[Keys]) -> list[tuple[Keys, bool, str]]:
-    """Each robot of a run as (its keys, whether its controller is outside code, the suffix of its
-    children's names: "" for one robot, "-<name>" for several)."""
-    several = len(keys) > 1
-    outside = [cfg.controller == "external" or k.robot in cfg.external_controllers for k in keys]
-    return [(k, out, f"-{k.robot}" if several else "") for k, out in zip(keys, outside, strict=True)]
-
-
-def start_clients(
-    children: Children,
-    cfg: RunConfig,
-    sc: Scenario | None,
-    endpoint: str,
-    robots: Sequence[tuple[Keys, bool, str]],
-) -> list[str]:
-    """Start the recorder, the viewer, the planners and our controllers of a run (as ``cfg`` says),
-    connecting to ``endpoint``; their names."""
-    base_argv = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level]
-    bus_argv = ["--connect", endpoint, "--prefix", robots[0][0].prefix]
-    started = []
-    if cfg.record is not None:  # before the clock starts: the launcher waits for its token
-        children.start("recorder", [*base_argv, "record", str(cfg.record), *bus_argv])
-        started.append("recorder")
-    if cfg.view_port is not None:
-        children.start("viewer", [*base_argv, "view", "--port", str(cfg.view_port), *bus_argv])
-        started.append("viewer")
-    for keys, external, tag in robots:
-        if cfg.planner == "internal":
-            children.start(f"planner{tag}", child_argv("planner", cfg, sc, endpoint, keys))
-            started.append(f"planner{tag}")
-        if not external:
-            children.start(f"controller{tag}", child_argv("controller", cfg, sc, endpoint, keys))
-            started.append(f"controller{tag}")
-    return started
 
 
 def log_dir(cfg: RunConfig, cleanup: ExitStack) -> Path:

@@ -40,9 +40,8 @@ from turnpath_hil.nodes.children import (
     Children,
     RunEnded,
     SimStart,
+    child_argv,
     log_dir,
-    robot_parts,
-    start_clients,
     wait_until,
 )
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
@@ -100,8 +99,14 @@ class Stack:
         self.base = sim_start.keys if sim_start is not None else cfg.run_keys()
         several = len(sc.robots) > 1
         keys = [self.base.for_robot(r.name) for r in sc.robots] if several else [self.base]
-        self._parts = robot_parts(cfg, keys)
-        self.robots = [StackRobot(k, external, tag) for k, external, tag in self._parts]
+        self.robots = [
+            StackRobot(
+                k,
+                cfg.controller == "external" or k.robot in cfg.external_controllers,
+                f"-{k.robot}" if several else "",
+            )
+            for k in keys
+        ]
         self.endpoint = ""
         self.changed = threading.Event()  # set by every callback: something arrived
         self.lost: list[str] = []  # children the drive went on without (a planner, once the path was out)
@@ -176,8 +181,19 @@ class Stack:
 
     def _start_clients(self, endpoint: str) -> None:
         """The recorder, viewer, planners and our controllers, connecting to ``endpoint``."""
-        assert self.children is not None
-        start_clients(self.children, self.cfg, self.scenario, endpoint, self._parts)
+        cfg, sc, children = self.cfg, self.scenario, self.children
+        assert children is not None
+        base_argv = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level]
+        bus_argv = ["--connect", endpoint, "--prefix", self.base.prefix]
+        if cfg.record is not None:  # before the clock starts: the launcher waits for its token
+            children.start("recorder", [*base_argv, "record", str(cfg.record), *bus_argv])
+        if cfg.view_port is not None:
+            children.start("viewer", [*base_argv, "view", "--port", str(cfg.view_port), *bus_argv])
+        for r in self.robots:
+            if cfg.planner == "internal":
+                children.start(f"planner{r.tag}", child_argv("planner", cfg, sc, endpoint, r.keys))
+            if not r.external:
+                children.start(f"controller{r.tag}", child_argv("controller", cfg, sc, endpoint, r.keys))
 
     def announce(self, on_ready: Callable[[str, str], None] | None = None) -> None:
         """Tell outside parts where to connect: the "waiting for external ...: connect to E, prefix
