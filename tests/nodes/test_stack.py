@@ -6,10 +6,14 @@ its processes needs) and stop when the stack closes; the drive's summary is the 
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 import threading
 import time
 import uuid
+from pathlib import Path
 
 import pytest
 
@@ -140,3 +144,30 @@ def test_the_launcher_takes_only_the_path_that_answers_its_goal_seq() -> None:
         finally:
             put.undeclare()
             monitor.close()
+
+
+def test_a_refused_file_stops_the_simulator_started_ahead_and_leaves_nothing(tmp_path) -> None:
+    """``run`` starts our simulator before it has read the scenario (docs/protocol.md, step 1);
+    when the file is refused the command still exits 2 naming it, and the simulator, its log
+    directory and its socket directory are gone."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\nsafety_radius: -1\n")
+    private, logs = tmp_path / "tmp", tmp_path / "logs"
+    private.mkdir()
+    done = subprocess.run(
+        [sys.executable, "-m", "turnpath_hil.cli", "run", str(bad), "--log-dir", str(logs)],
+        cwd=REPO, env={**os.environ, "TMPDIR": str(private)}, capture_output=True, text=True, timeout=60,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.startswith("turnpath-hil run: bad.yaml: ") and len(done.stderr.splitlines()) == 1
+    assert (logs / "sim.log").exists()  # it was started before the file was read
+    assert os.listdir(private) == []  # its socket directory is gone
+    running = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if str(bad).encode() in (entry / "cmdline").read_bytes():
+                    running.append(entry.name)
+            except OSError:
+                continue
+    assert running == []
