@@ -28,6 +28,7 @@ from turnpath_hil.bus import (
     keys_from_args,
     open_session,
 )
+from turnpath_hil.bus.codec import flat_encoder
 from turnpath_hil.bus.convert import segments_of
 from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
@@ -52,6 +53,7 @@ from turnpath_hil.nodes.common import (
 __all__ = ["ControllerNode", "add_parser", "fetch_robot", "params_from", "run_controller"]
 
 log = logging.getLogger(__name__)
+_ENCODE_COMMAND = flat_encoder(WheelCommand)  # every tick: byte for byte encode(), 5x faster
 
 
 class ControllerNode:
@@ -156,7 +158,7 @@ class ControllerNode:
             self._await_tick0 = False
         out, self.state = control_step(self.state, pose.x, pose.y, pose.yaw, self.track, self.params)
         cmd = WheelCommand(pose.tick, out.left_rad_s, out.right_rad_s)
-        self._cmd(encode(cmd))
+        self._cmd(_ENCODE_COMMAND(cmd))
         self.ticks += 1
         self.last_tick = pose.tick
         if self.ticks % self.status_every == 0 or out.mode == "done":
