@@ -110,56 +110,30 @@ def engine_tick_us(ticks: int = 1000) -> float:
 
 def twist_error_pct() -> float:
     """Worst relative error [%] of ground-truth v and θ̇ over 1 s of steady motion against eq. 8-12,
-    over the cases of test_steady_twist_matches_eq_8_to_12 (measured as it does)."""
-    from turnpath_hil.kinematics import PlanarPose, wheels_to_twist, wrap_to_pi
-    from turnpath_hil.robot_model import load_robot_model
-    from turnpath_hil.sim.engine import SimEngine
-    from turnpath_hil.world import Bounds, World
+    over the cases of test_steady_twist_matches_eq_8_to_12 (with its measurement)."""
+    from tests.sim.test_engine import MODEL, steady_twist
+    from turnpath_hil.kinematics import wheels_to_twist
 
-    model = load_robot_model()
     worst = 0.0
     for left, right in ((6.0, 6.0), (3.0, 6.0), (6.0, 2.0), (2.0, 8.0), (-4.0, 4.0)):
-        v, w = wheels_to_twist(left, right, model.wheel_radius_m, model.wheel_separation_m)
-        with SimEngine(World(Bounds(-3.0, -3.0, 3.0, 3.0)), [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-            sim.apply_wheel_command(left, right)
-            for _ in range(25):
-                sim.step_tick()
-            path, turned = 0.0, 0.0
-            prev = sim.ground_truth()
-            for _ in range(50):
-                sim.step_tick()
-                now = sim.ground_truth()
-                step = math.hypot(now.x - prev.x, now.y - prev.y)
-                heading = math.cos(math.atan2(now.y - prev.y, now.x - prev.x) - prev.yaw) if step > 0 else 1.0
-                path += math.copysign(step, heading)
-                turned += wrap_to_pi(now.yaw - prev.yaw)
-                prev = now
-            duration = 50 * sim.control_dt_s
-            if abs(v) > 1e-9:
-                worst = max(worst, abs(path / duration - v) / abs(v) * 100)
-            if abs(w) > 1e-9:
-                worst = max(worst, abs(turned / duration - w) / abs(w) * 100)
+        v, w = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
+        v_truth, w_truth, *_ = steady_twist(left, right)
+        if abs(v) > 1e-9:
+            worst = max(worst, abs(v_truth - v) / abs(v) * 100)
+        if abs(w) > 1e-9:
+            worst = max(worst, abs(w_truth - w) / abs(w) * 100)
     return worst
 
 
 def spin_drift_mm() -> float:
     """Ground truth's distance from the start [mm] after a 360° spin on the spot and a stop
-    (test_spin_360_degrees_in_place)."""
-    from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
+    (test_spin_360_degrees_in_place, with its measurement)."""
+    from tests.sim.test_engine import OPEN, spin_one_turn
+    from turnpath_hil.kinematics import PlanarPose
     from turnpath_hil.sim.engine import SimEngine
-    from turnpath_hil.world import Bounds, World
 
-    with SimEngine(World(Bounds(-3.0, -3.0, 3.0, 3.0)), [PlanarPose(0.5, -0.5, 0.3)]) as sim:
-        sim.apply_wheel_command(-4.0, 4.0)
-        turned, prev = 0.0, sim.odometry().yaw
-        while turned < 2.0 * math.pi:
-            sim.step_tick()
-            yaw = sim.odometry().yaw
-            turned += wrap_to_pi(yaw - prev)
-            prev = yaw
-        sim.apply_wheel_command(0.0, 0.0)
-        for _ in range(25):
-            sim.step_tick()
+    with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)]) as sim:
+        spin_one_turn(sim, -4.0, 4.0, 10_000)
         truth = sim.ground_truth()
         return math.hypot(truth.x - 0.5, truth.y + 0.5) * 1e3
 

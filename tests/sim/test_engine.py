@@ -48,31 +48,35 @@ def test_drive_straight_one_metre_odometry_matches_ground_truth() -> None:
         assert abs(truth.forward_speed_m_s) < 1e-3  # stopped
 
 
+def spin_one_turn(sim: SimEngine, left: float, right: float, max_ticks: int) -> None:
+    """Spin with these wheel speeds until odometry has turned a full turn, then stop and settle
+    for 25 ticks (also bench/physics_rate.py's measurement)."""
+    sim.apply_wheel_command(left, right)
+    turned, prev = 0.0, sim.odometry().yaw
+    while turned < 2.0 * math.pi:
+        sim.step_tick()
+        yaw = sim.odometry().yaw
+        turned += wrap_to_pi(yaw - prev)
+        prev = yaw
+        assert sim.tick < max_ticks
+    sim.apply_wheel_command(0.0, 0.0)
+    run_ticks(sim, 25)
+
+
 def test_spin_360_degrees_in_place() -> None:
     with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)]) as sim:
-        sim.apply_wheel_command(-4.0, 4.0)
-        turned, prev = 0.0, sim.odometry().yaw
-        while turned < 2.0 * math.pi:
-            sim.step_tick()
-            yaw = sim.odometry().yaw
-            turned += wrap_to_pi(yaw - prev)
-            prev = yaw
-            assert sim.tick < 500
-        sim.apply_wheel_command(0.0, 0.0)
-        run_ticks(sim, 25)
+        spin_one_turn(sim, -4.0, 4.0, 500)
         odo, truth = sim.odometry(), sim.ground_truth()
         assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.02  # 0.3 % of a turn
         assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.005  # turned on the spot
         assert math.hypot(odo.x - 0.5, odo.y + 0.5) < 0.005
 
 
-@pytest.mark.parametrize(
-    ("left", "right", "rel"),
-    [(6.0, 6.0, 0.005), (3.0, 6.0, 0.005), (6.0, 2.0, 0.005), (2.0, 8.0, 0.005), (-4.0, 4.0, 0.005)],
-    ids=["straight", "R0.24-left", "R0.16-right", "R0.13-left", "spin"],
-)
-def test_steady_twist_matches_eq_8_to_12(left: float, right: float, rel: float) -> None:
-    v, w = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
+def steady_twist(left: float, right: float) -> tuple[float, float, float, float, float]:
+    """Drive these wheel speeds past the spin-up (25 ticks), then over 1 s: ground truth's v and
+    θ̇, odometry's integrated v and θ̇, and odometry's last θ̇ estimate (also
+    bench/physics_rate.py's measurement)."""
+    v, _ = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         sim.apply_wheel_command(left, right)
         run_ticks(sim, 25)  # past the spin-up
@@ -89,15 +93,32 @@ def test_steady_twist_matches_eq_8_to_12(left: float, right: float, rel: float) 
             odo_turned += wrap_to_pi(odo.yaw - prev_odo.yaw)
             prev, prev_odo = now, odo
         duration = 50 * sim.control_dt_s
-        # Ground truth over 1 s: eq. 8 (v) and eq. 12 (θ̇) within the scrub, plus a small floor.
-        assert path / duration == pytest.approx(v, abs=rel * abs(v) + 2e-3)
-        assert turned / duration == pytest.approx(w, abs=rel * abs(w) + 5e-3)
-        # Odometry integrates the same equations from the encoders.
-        assert odo_path / duration == pytest.approx(v, abs=0.01 * abs(v) + 2e-3)
-        assert odo_turned / duration == pytest.approx(w, abs=0.01 * abs(w) + 5e-3)
-        # One encoder tick over the shortest (4-step) interval is the resolution of the speed estimate.
-        w_quantum = (2 * math.pi / 4096) * MODEL.wheel_radius_m / MODEL.wheel_separation_m / (4 / 240)
-        assert sim.odometry().w == pytest.approx(w, abs=0.02 * abs(w) + 1.5 * w_quantum)
+        return (
+            path / duration,
+            turned / duration,
+            odo_path / duration,
+            odo_turned / duration,
+            sim.odometry().w,
+        )
+
+
+@pytest.mark.parametrize(
+    ("left", "right", "rel"),
+    [(6.0, 6.0, 0.005), (3.0, 6.0, 0.005), (6.0, 2.0, 0.005), (2.0, 8.0, 0.005), (-4.0, 4.0, 0.005)],
+    ids=["straight", "R0.24-left", "R0.16-right", "R0.13-left", "spin"],
+)
+def test_steady_twist_matches_eq_8_to_12(left: float, right: float, rel: float) -> None:
+    v, w = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
+    v_truth, w_truth, v_odo, w_odo, w_estimate = steady_twist(left, right)
+    # Ground truth over 1 s: eq. 8 (v) and eq. 12 (θ̇) within the scrub, plus a small floor.
+    assert v_truth == pytest.approx(v, abs=rel * abs(v) + 2e-3)
+    assert w_truth == pytest.approx(w, abs=rel * abs(w) + 5e-3)
+    # Odometry integrates the same equations from the encoders.
+    assert v_odo == pytest.approx(v, abs=0.01 * abs(v) + 2e-3)
+    assert w_odo == pytest.approx(w, abs=0.01 * abs(w) + 5e-3)
+    # One encoder tick over the shortest (4-step) interval is the resolution of the speed estimate.
+    w_quantum = (2 * math.pi / 4096) * MODEL.wheel_radius_m / MODEL.wheel_separation_m / (4 / 240)
+    assert w_estimate == pytest.approx(w, abs=0.02 * abs(w) + 1.5 * w_quantum)
 
 
 @given(v=st.floats(-1.0, 1.0), w=st.floats(-5.0, 5.0))
