@@ -4,6 +4,7 @@
     python bench/sim.py --only decompose      # just the table of section 4
     python bench/sim.py --only obstacles      # just the table of section 5
     python bench/sim.py --only loop [--scenario ...]   # just the lockstep row of section 2
+    python bench/sim.py --only loop --sim-args '--physics-hz 120 --solver-iterations 30'
     python bench/sim.py --only startup [--scenario ...]   # just the table of section 6
 
 1. Bare physics: ``stepSimulation`` of this robot in this world (steps/s), then the engine's
@@ -40,6 +41,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -287,14 +289,16 @@ def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
             proc.wait()
 
 
-def closed_loop(scenario_path: Path, ticks: int, repeat: int, log_dir: Path) -> list[tuple[str, str, str]]:
+def closed_loop(
+    scenario_path: Path, ticks: int, repeat: int, log_dir: Path, sim_args: Sequence[str] = ()
+) -> list[tuple[str, str, str]]:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     keys = Keys(f"bench{port}", "robot")
     bus = ["--prefix", keys.prefix, "--robot", keys.robot]
     sim = _start(
         [sys.executable, "-m", "turnpath_hil.nodes.sim_node", str(scenario_path), "--listen", endpoint,
-         "--start-paused", *bus],
+         "--start-paused", *bus, *sim_args],
         log_dir / "bench-sim.log",
     )  # fmt: skip
     ctl = _start(
@@ -422,6 +426,11 @@ def main() -> int:
         default="all",
         help="run only one part",
     )
+    parser.add_argument(
+        "--sim-args",
+        default="",
+        help="extra simulator flags for the lockstep row, e.g. '--physics-hz 120 --solver-iterations 30'",
+    )
     parser.add_argument("--role", choices=("bench", "controller"), default="bench", help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", default="", help=argparse.SUPPRESS)
     parser.add_argument("--prefix", default="bench", help=argparse.SUPPRESS)
@@ -437,7 +446,7 @@ def main() -> int:
     elif args.only == "startup":
         rows = startup(args.scenario)
     elif args.only == "loop":
-        rows = closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
+        rows = closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir, args.sim_args.split())
     else:
         rows = bare_physics(args.scenario, args.steps)
         rows += closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
@@ -449,7 +458,8 @@ def main() -> int:
     print(f"python {platform.python_version()}")
     shown = args.scenario.relative_to(REPO) if args.scenario.is_relative_to(REPO) else args.scenario
     print(f"scenario: {shown}")
-    print("physics 240 Hz, control 50 Hz\n")
+    extra = f" (lockstep simulator: {args.sim_args})" if args.sim_args else ""
+    print(f"physics 240 Hz, control 50 Hz{extra}\n")
     width = max(len(r[0]) for r in rows)
     print(f"| {'measurement'.ljust(width)} | result | |")
     print(f"|{'-' * (width + 2)}|---|---|")
