@@ -330,10 +330,16 @@ def test_planner_accepts_odometry_goal_plan_request_and_path_query(tmp_path: Pat
         _planner(h, str(FIG9A))
         put_odom, put_goal = h.publisher(k.odom), h.publisher(k.goal)
 
-        # Odometry: the next plan starts at the odometry pose, not at the scenario's start.
-        put_odom(encode(Odometry(7, 0.14, 0.52, 0.55, 1.1, 0.0, 0.0, 0.0, 0.0)))
-        put_goal(encode(GoalRequest(1.5, 2.5, seq=7)))
-        path = paths.wait_for(lambda p: p.goal_seq == 7)
+        # Odometry: the next plan starts at the odometry pose, not at the scenario's start. The
+        # odometry and the goal are two keys, handed to the planner on two callback threads, so
+        # a goal sent right after the odometry may overtake it: send both again (a new goal seq)
+        # until a path starts there; a planner that ignores odometry never gets there.
+        for seq in range(7, 12):
+            put_odom(encode(Odometry(7, 0.14, 0.52, 0.55, 1.1, 0.0, 0.0, 0.0, 0.0)))
+            put_goal(encode(GoalRequest(1.5, 2.5, seq=seq)))
+            path = paths.wait_for(lambda p, seq=seq: p.goal_seq == seq)
+            if path.start == (0.52, 0.55):
+                break
         assert (path.status, path.start, path.goal) == ("ok", (0.52, 0.55), (1.5, 2.5))
         assert path.segments and path.turning_points and path.length > math.dist(path.start, path.goal)
 
@@ -349,8 +355,8 @@ def test_planner_accepts_odometry_goal_plan_request_and_path_query(tmp_path: Pat
         assert planned.status == "ok" and planned.start == (0.5, 0.5) and planned.segments
 
         # A goal nobody can reach gets a typed no_path, not silence.
-        put_goal(encode(GoalRequest(2.5, 2.5, seq=8)))  # inside obstacle 4 of fig9a
-        refused = paths.wait_for(lambda p: p.goal_seq == 8)
+        put_goal(encode(GoalRequest(2.5, 2.5, seq=20)))  # inside obstacle 4 of fig9a
+        refused = paths.wait_for(lambda p: p.goal_seq == 20)
         assert refused.status == "no_path" and refused.reason == "goal_blocked" and refused.segments == ()
 
         status = statuses.wait_for(lambda s: s.plans >= 2)
