@@ -413,9 +413,12 @@ def test_external_planner_passes_the_planner_conformance_checks(tmp_path: Path) 
         h.wait_alive(k.alive_planner, "external_planner")
         put_goal, put_odom = h.publisher(k.goal), h.publisher(k.odom)
 
-        put_odom(encode(Odometry(7, 0.14, 0.52, 0.55, 1.1, 0.0, 0.0, 0.0, 0.0)))
-        put_goal(encode(GoalRequest(1.5, 2.5, seq=7)))
-        path = paths.wait_for(lambda p: p.goal_seq == 7)
+        for seq in range(7, 12):  # a goal may overtake the odometry just before it (two keys): again
+            put_odom(encode(Odometry(7, 0.14, 0.52, 0.55, 1.1, 0.0, 0.0, 0.0, 0.0)))
+            put_goal(encode(GoalRequest(1.5, 2.5, seq=seq)))
+            path = paths.wait_for(lambda p, seq=seq: p.goal_seq == seq)
+            if path.start == (0.52, 0.55):
+                break
         assert (path.status, path.start, path.goal, len(path.segments)) == ("ok", (0.52, 0.55), (1.5, 2.5), 1)
         kind, raw = query(h.session, k.path, consolidate=True, timeout_s=5.0)
         assert kind == "ok", raw
@@ -424,17 +427,18 @@ def test_external_planner_passes_the_planner_conformance_checks(tmp_path: Path) 
             put_goal(payload)
         for _, payload, _ in ODOM_CASES:
             put_odom(payload)
-        put_goal(encode(GoalRequest(2.0, 2.0, seq=8)))
-        assert paths.wait_for(lambda p: p.goal_seq == 8).start == (0.52, 0.55)  # no bad odometry was taken
+        first = seq - 6  # goals planned so far
+        put_goal(encode(GoalRequest(2.0, 2.0, seq=20)))
+        assert paths.wait_for(lambda p: p.goal_seq == 20).start == (0.52, 0.55)  # no bad odometry was taken
         expected: dict[str, int] = {}
         for key, cases in ((k.goal, GOAL_CASES), (k.odom, ODOM_CASES)):
             for _, _, reason in cases:
                 expected[f"rejected:{key}:{reason}"] = expected.get(f"rejected:{key}:{reason}", 0) + 1
         # Goals and odometry arrive on different keys, so the last bad odometry may be counted after
         # the second plan: wait for the status (published once a second too) that counted them all.
-        status = statuses.wait_for(lambda s: s.plans == 2 and s.counters == expected)
+        status = statuses.wait_for(lambda s: s.plans == first + 1 and s.counters == expected)
         assert status.counters == expected
-        assert [p.seq for p in paths.snapshot()] == [1, 2]
+        assert [p.seq for p in paths.snapshot()] == list(range(1, first + 2))
         assert paths.undecodable == [] and statuses.undecodable == []
         h.assert_running("external_planner")
 
