@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import SCENARIOS
+from tests.sim.test_engine import spin_one_turn
 from turnpath_hil.inprocess import simulate
 from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
 from turnpath_hil.robot_model import load_robot_model
@@ -48,17 +49,7 @@ def test_spin_in_place_stays_on_p(name: str) -> None:
     model = model_of(name)
     speed = 0.4 * model.max_wheel_speed_rad_s
     with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)], [model]) as sim:
-        sim.apply_wheel_command(-speed, speed)
-        turned, prev = 0.0, sim.odometry().yaw
-        while turned < 2.0 * math.pi:
-            sim.step_tick()
-            yaw = sim.odometry().yaw
-            turned += wrap_to_pi(yaw - prev)
-            prev = yaw
-            assert sim.tick < 1500
-        sim.apply_wheel_command(0.0, 0.0)
-        for _ in range(25):
-            sim.step_tick()
+        spin_one_turn(sim, -speed, speed, 1500)
         odo, truth = sim.odometry(), sim.ground_truth()
         # Sphere tyres and casters: 0.01 deg and 0.01 mm measured; kept as cylinders, the kobuki
         # fixture's yaw was 26 deg off after two turns (docs/robot.md).
