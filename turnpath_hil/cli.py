@@ -74,6 +74,11 @@ def log_level(text: str) -> str:
     return level
 
 
+def command_of(argv: Sequence[str]) -> str | None:
+    """The sub-command named in ``argv`` (its first word that is one), before any parsing."""
+    return next((a for a in argv if a in COMMANDS), None)
+
+
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser = OneLineParser(prog="turnpath-hil", description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -88,7 +93,7 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
         " (repeatable; the processes `run` starts inherit it)",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    wanted = next((a for a in argv if a in COMMANDS), None)
+    wanted = command_of(argv)
     for name, module in COMMANDS.items():
         if wanted is not None and name != wanted:
             sub.add_parser(name)  # listed in help, parsed only when chosen
@@ -120,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # stdout closed early (`| head`): no traceback at exit either
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         code = 1
-    if argv is None and next((a for a in sys.argv[1:] if a in COMMANDS), None) in FAST_EXIT:
+    if argv is None and command_of(sys.argv[1:]) in FAST_EXIT:
         _exit_now(code)
     return code
 
