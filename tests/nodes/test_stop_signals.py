@@ -23,7 +23,10 @@ CHILD = textwrap.dedent(
 def _run(report_s: float, shutdown_s: float) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-c", CHILD, str(report_s), str(shutdown_s)],
-        capture_output=True, text=True, timeout=60, check=True,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
     )
 
 
@@ -36,3 +39,32 @@ def test_a_shutdown_that_hangs_past_the_report_time_prints_every_threads_stack()
 def test_a_prompt_shutdown_prints_nothing() -> None:
     done = _run(report_s=3.0, shutdown_s=0.0)
     assert done.stderr == "" and done.stdout == "exited\n", done.stderr
+
+
+# The signal goes to another thread (as the kernel often does, to one of Zenoh's), while the main
+# thread is blocked in a long wait with a timeout, as the paused simulator waits on its inbox.
+OTHER_THREAD = textwrap.dedent(
+    """
+    import queue, signal, sys, threading, time
+    from turnpath_hil.nodes import common
+    inbox = queue.SimpleQueue()
+    with common.install_stop_signals(wake=lambda: inbox.put("WAKE")) as stop:
+        other = threading.Thread(target=lambda: (time.sleep(0.2), signal.pthread_kill(threading.get_ident(), signal.SIGTERM), time.sleep(30)), daemon=True)
+        other.start()
+        try:
+            got = inbox.get(timeout=float(sys.argv[1]))
+        except queue.Empty:
+            got = "timed out"
+        print(got, stop.is_set(), flush=True)
+    print(signal.getsignal(signal.SIGTERM) is signal.SIG_DFL, signal.set_wakeup_fd(-1), flush=True)
+    """
+)
+
+
+def test_a_signal_taken_by_another_thread_wakes_a_blocked_main_thread_at_once() -> None:
+    done = subprocess.run(
+        [sys.executable, "-c", OTHER_THREAD, "20"], capture_output=True, text=True, timeout=60, check=True
+    )
+    # Before the wakeup pipe the handler ran only once the main thread's 20 s wait had run out.
+    # After the with: the default handler and no wakeup descriptor again (restored).
+    assert done.stdout.split("\n")[:2] == ["WAKE True", "True -1"], (done.stdout, done.stderr)

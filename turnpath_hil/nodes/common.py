@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import faulthandler
+import os
 import signal
 import threading
 import time
@@ -69,15 +70,27 @@ class LatestSlot(Generic[T]):
 
 class StopEvent(threading.Event):
     """The event :func:`install_stop_signals` returns; also a context manager that puts the signal
-    handlers it replaced back on exit (:meth:`restore`)."""
+    handlers it replaced back on exit (:meth:`restore`).
+
+    The kernel hands a process's signal to any of its threads, often one of Zenoh's. Python then
+    runs the handler in the main thread only when that thread next runs Python code: a main thread
+    blocked in a wait with a timeout (the paused simulator's inbox, 0.5 s) saw SIGTERM only when
+    the wait ran out. So the signal's number also goes to a pipe (``signal.set_wakeup_fd``, written
+    by the C-level handler in whichever thread got it) that a small thread reads: it runs the
+    handler at once, and the main thread's own call of it later finds the event already set."""
 
     def __init__(self) -> None:
         super().__init__()
         self._previous: dict[int, Any] = {}
+        self._wakeup: tuple[int, int] | None = None  # (the previous wakeup fd, our pipe's write end)
 
     def _take(self, handler: Callable[[int, Any], None]) -> None:
         for signum in (signal.SIGTERM, signal.SIGINT):
             self._previous[signum] = signal.signal(signum, handler)
+        r, w = os.pipe()
+        os.set_blocking(w, False)  # the C handler must never block
+        self._wakeup = (signal.set_wakeup_fd(w, warn_on_full_buffer=False), w)
+        threading.Thread(target=_read_signals, args=(r, handler), name="stop-signals", daemon=True).start()
 
     def restore(self) -> None:
         """Put back the SIGTERM and SIGINT handlers that were there before (idempotent), and cancel
@@ -86,12 +99,37 @@ class StopEvent(threading.Event):
         previous, self._previous = self._previous, {}
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        wakeup, self._wakeup = self._wakeup, None
+        if wakeup is not None:
+            old_fd, w = wakeup
+            signal.set_wakeup_fd(old_fd)
+            os.close(w)  # the reader sees the end of the pipe and closes its end
 
     def __enter__(self) -> StopEvent:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.restore()
+
+
+def _read_signals(r: int, handler: Callable[[int, Any], None]) -> None:
+    """The thread behind :class:`StopEvent`: the handler for each SIGTERM/SIGINT the pipe brings."""
+    stops = (signal.SIGTERM, signal.SIGINT)
+    try:
+        while True:
+            try:
+                data = os.read(r, 64)
+            except InterruptedError:
+                continue
+            if not data:
+                return
+            for signum in data:
+                if signum in stops:
+                    handler(signum, None)
+    except OSError:
+        return
+    finally:
+        os.close(r)
 
 
 #: Seconds after a stop signal at which a process that has not exited yet prints the stack of
