@@ -155,7 +155,9 @@ class ClearanceField:
             lines = shapely.linestrings(np.stack([pa, pb], axis=1))
             hits = self.tree.query(lines, predicate="dwithin", distance=limit * (1 - 1e-12))
             # dwithin is "distance <= d"; scale down so that exactly-tangent lines stay free.
-            ok[cand[np.unique(owner[hits[0]])]] = False
+            # (Repeated indices are fine for this assignment; np.unique would also import numpy.ma,
+            # 30 ms on a process's first query, through np.ma.is_masked.)
+            ok[cand[owner[hits[0]]]] = False
         if len(self.circle_radii) and ok.any():
             cand = np.flatnonzero(ok)
             lines = shapely.linestrings(np.stack([a[cand], b[cand]], axis=1))

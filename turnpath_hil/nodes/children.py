@@ -4,13 +4,18 @@ and what ends a run when one dies. No zenoh here; :mod:`turnpath_hil.nodes.stack
 Every child gets ``TURNPATH_HIL_PARENT_PID`` (:data:`turnpath_hil.cli.PARENT_ENV`) in its
 environment, so it asks the kernel to end it with the launcher (``PR_SET_PDEATHSIG``, see
 :func:`turnpath_hil.cli.tie_to_parent`); :meth:`Children.stop` ends them all within 2 s.
+
+Before the first child starts, :func:`precompile` makes sure our own modules have bytecode, so
+the children do not each compile them from source (see there).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import logging
 import os
+import py_compile
 import select
 import shutil
 import signal
@@ -34,12 +39,14 @@ if TYPE_CHECKING:  # this module stays light: the CLI starts the simulator befor
     from turnpath_hil.scenario import Scenario
 
 __all__ = [
+    "PRECOMPILE_ENV",
     "Children",
     "RunEnded",
     "SimStart",
     "check_alive",
     "child_argv",
     "log_dir",
+    "precompile",
     "read_ready",
     "sim_argv",
     "wait_until",
@@ -49,6 +56,62 @@ log = logging.getLogger(__name__)
 
 STOP_GRACE_S = 1.5  # SIGTERM, then SIGKILL after this: all children are gone within 2 s
 TAIL_LINES = 6  # a dead child's last log lines in the reason
+#: ``0`` here turns :func:`precompile` off (Python's own PYTHONDONTWRITEBYTECODE is then obeyed).
+PRECOMPILE_ENV = "TURNPATH_HIL_PRECOMPILE"
+_precompiled = False
+
+
+def _fresh(source: Path, cached: str) -> bool:
+    """Whether ``cached`` is the bytecode Python would accept for ``source`` (timestamp pyc)."""
+    try:
+        with open(cached, "rb") as f:
+            head = f.read(16)
+        st = source.stat()
+    except OSError:
+        return False
+    return (
+        len(head) == 16
+        and head[:4] == importlib.util.MAGIC_NUMBER
+        and head[4:8] == b"\0\0\0\0"  # flags 0: validated by the source's mtime and size
+        and int.from_bytes(head[8:12], "little") == int(st.st_mtime) & 0xFFFFFFFF
+        and int.from_bytes(head[12:16], "little") == st.st_size & 0xFFFFFFFF
+    )
+
+
+def precompile(package: Path | None = None) -> int:
+    """Write the missing or stale bytecode of our own package (``turnpath_hil``); returns how
+    many modules it compiled.
+
+    Only when ``sys.dont_write_bytecode`` is set (``PYTHONDONTWRITEBYTECODE``, as in many CI
+    containers): Python then compiles every imported module from source in every process and keeps
+    nothing, and a run starts four Python processes at once, so an editable install paid about
+    360 ms of CPU per run compiling our sources (docs/benchmarks.md, "run start-up, third pass").
+    The files go where Python itself puts them (``__pycache__`` next to each source, ignored by
+    git), as pip does for installed packages whatever the variable says. Third-party packages are
+    not touched. ``TURNPATH_HIL_PRECOMPILE=0`` turns this off; a read-only tree is left alone. Once
+    per process, a few milliseconds when everything is fresh."""
+    global _precompiled
+    if _precompiled or not sys.dont_write_bytecode or os.environ.get(PRECOMPILE_ENV) == "0":
+        return 0
+    _precompiled = True
+    root = package or Path(__file__).resolve().parent.parent
+    done = 0
+    for source in sorted(root.rglob("*.py")):
+        cached = importlib.util.cache_from_source(str(source))
+        if _fresh(source, cached):
+            continue
+        try:
+            py_compile.compile(
+                str(source),
+                cfile=cached,
+                doraise=True,
+                invalidation_mode=py_compile.PycInvalidationMode.TIMESTAMP,
+            )
+        except (OSError, py_compile.PyCompileError) as exc:  # read-only tree: leave it as it is
+            log.debug("no bytecode for %s: %s", source, exc)
+            break
+        done += 1
+    return done
 
 
 class RunEnded(NodeError):
@@ -72,6 +135,7 @@ class Children:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def start(self, name: str, argv: list[str], pass_fds: tuple[int, ...] = ()) -> None:
+        precompile()
         env = dict(os.environ)
         env[PARENT_ENV] = str(os.getpid())  # the child asks the kernel to end it with us
         with open(self.log_dir / f"{name}.log", "wb") as out:
@@ -100,15 +164,19 @@ class Children:
         for p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + STOP_GRACE_S
+        t0 = time.monotonic()
+        deadline = t0 + STOP_GRACE_S
         for p in procs:
             try:
                 p.wait(max(deadline - time.monotonic(), 0.01))
             except subprocess.TimeoutExpired:
                 p.kill()
+            log.debug("child %d gone after %.3f s", p.pid, time.monotonic() - t0)
         for p in procs:  # reap the killed ones; a very loaded host may take a while
             with suppress(subprocess.TimeoutExpired):
                 p.wait(5.0)
+        if procs:
+            log.debug("children stopped: %s", ", ".join(f"{n} {p.returncode}" for n, p in self.procs.items()))
 
 
 def sim_argv(cfg: RunConfig, scenario: Path, listen: list[str], keys: Keys) -> list[str]:
@@ -156,7 +224,7 @@ def log_dir(cfg: RunConfig, cleanup: ExitStack) -> Path:
 
 #: Retry schedule of the children's connection to the simulator's unix socket (Zenoh endpoint
 #: metadata): they start before it listens, and Zenoh's default first retry comes after 1 s.
-LOCAL_RETRY = "retry_period_init_ms=10;retry_period_max_ms=100;retry_period_increase_factor=1.5"
+LOCAL_RETRY = "retry_period_init_ms=10;retry_period_max_ms=20;retry_period_increase_factor=1.5"
 _SUN_PATH_MAX = 107  # a unix socket's path, in bytes, on Linux (sun_path is 108 with its NUL)
 
 
@@ -271,12 +339,14 @@ def wait_until(
 ) -> bool:
     """Wait until ``ready()`` (True) or ``deadline`` (False); a dead child (but those named in
     ``allowed_dead``) or a signal ends the run."""
-    while not ready():
+    while True:
+        changed.clear()  # before the test: a change that comes after it ends the wait below at once
+        if ready():
+            break
         check_alive(children, stop, allowed_dead)
         left = deadline - time.monotonic()
         if left <= 0:
             return False
         changed.wait(min(left, 0.1))
-        changed.clear()
     log.debug("ready: %s", what)
     return True

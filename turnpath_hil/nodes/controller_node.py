@@ -248,6 +248,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
+#: Pause between asks for the robot while the simulator is still building its world (it listens
+#: before its services exist, and the controller declares its token only once it has the robot).
+ROBOT_RETRY_S = 0.02
+
+
 def fetch_robot(
     session: zenoh.Session, keys: Keys, stop: threading.Event, timeout_s: float | None = None
 ) -> RobotDescription | None:
@@ -263,7 +268,7 @@ def fetch_robot(
         robot = decode_robot(raw) if raw is not None else None
         if robot is not None:
             return robot
-        stop.wait(0.1)
+        stop.wait(ROBOT_RETRY_S)
     return None
 
 

@@ -142,6 +142,7 @@ class Stack:
             ours = sim.local or self.endpoint
             bus = BusConfig(connect=(ours,), connect_timeout_s=max(deadline - time.monotonic(), 0.1))
             session = stack.enter_context(open_session(bus, stop=self.stop))
+            log.debug("session open on %s", ours)
             if sim.client_endpoint is None:
                 self._start_clients(self.endpoint)
         else:
@@ -412,6 +413,7 @@ class ScenarioRun:
         own_controllers = {f"controller{r.part.tag}" for r in robots}
         outside_tokens = {r.keys.alive_controller for r in robots if r.part.external}
         while True:
+            changed.clear()  # before judging: a sample that comes after it ends the wait at once
             _judge_new_samples(robots)
             if all(r.judge is not None and r.judge.outcome is not None for r in robots):
                 break
@@ -433,7 +435,6 @@ class ScenarioRun:
             if cfg.progress:
                 _progress(robots[0])
             changed.wait(0.05)
-            changed.clear()
         self.ended_wall = time.monotonic()
         if cfg.sim == "internal":
             self._finish_sim(session)
