@@ -49,6 +49,7 @@ __all__ = [
     "precompile",
     "read_ready",
     "sim_argv",
+    "wait_exit",
     "wait_until",
 ]
 
@@ -168,7 +169,7 @@ class Children:
         deadline = t0 + STOP_GRACE_S
         for p in procs:
             try:
-                p.wait(max(deadline - time.monotonic(), 0.01))
+                wait_exit(p, max(deadline - time.monotonic(), 0.01))
             except subprocess.TimeoutExpired:
                 p.kill()
             log.debug("child %d gone after %.3f s", p.pid, time.monotonic() - t0)
@@ -177,6 +178,24 @@ class Children:
                 p.wait(5.0)
         if procs:
             log.debug("children stopped: %s", ", ".join(f"{n} {p.returncode}" for n, p in self.procs.items()))
+
+
+def wait_exit(proc: subprocess.Popen[bytes], timeout_s: float) -> int:
+    """``proc.wait(timeout_s)``, but told by the kernel when the process ends (a pidfd) instead of
+    polling: ``Popen.wait`` with a timeout sleeps up to 50 ms between looks, which was most of the
+    35-70 ms a run's children took to stop."""
+    if proc.returncode is None:
+        try:
+            fd = os.pidfd_open(proc.pid)
+        except OSError:  # a kernel without pidfds: Popen's own wait
+            return proc.wait(timeout_s)
+        try:
+            ready, _, _ = select.select([fd], [], [], timeout_s)  # readable once it has exited
+        finally:
+            os.close(fd)
+        if not ready:
+            raise subprocess.TimeoutExpired(proc.args, timeout_s)
+    return proc.wait()
 
 
 def sim_argv(cfg: RunConfig, scenario: Path, listen: list[str], keys: Keys) -> list[str]:

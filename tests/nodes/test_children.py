@@ -1,5 +1,5 @@
-"""children.precompile: our modules get bytecode once, so the children of a run do not each
-compile them from source when PYTHONDONTWRITEBYTECODE is set."""
+"""Helpers of nodes/children.py: ``precompile`` (our modules get bytecode once, so the children of
+a run do not each compile them from source when PYTHONDONTWRITEBYTECODE is set) and ``wait_exit``."""
 
 from __future__ import annotations
 
@@ -98,3 +98,17 @@ def test_an_unwritable_cache_directory_is_left_alone(package: Path) -> None:
     (package / "__pycache__").write_text("not a directory")  # writing below it fails, even as root
     assert children.precompile(package) == 0  # no exception: the run starts as before
     assert (package / "__pycache__").read_text() == "not a directory"
+
+
+def test_wait_exit_returns_the_exit_code_and_times_out_like_popen_wait() -> None:
+    quick = subprocess.Popen([sys.executable, "-c", "import sys; sys.exit(3)"])
+    assert children.wait_exit(quick, 30.0) == 3
+    assert children.wait_exit(quick, 0.01) == 3  # already reaped: at once
+    slow = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            children.wait_exit(slow, 0.05)
+        assert slow.poll() is None
+    finally:
+        slow.kill()
+        slow.wait()
