@@ -49,8 +49,11 @@ OTHER_THREAD = textwrap.dedent(
     from turnpath_hil.nodes import common
     inbox = queue.SimpleQueue()
     with common.install_stop_signals(wake=lambda: inbox.put("WAKE")) as stop:
-        other = threading.Thread(target=lambda: (time.sleep(0.2), signal.pthread_kill(threading.get_ident(), signal.SIGTERM), time.sleep(30)), daemon=True)
-        other.start()
+        def other():
+            time.sleep(0.2)
+            signal.pthread_kill(threading.get_ident(), signal.SIGTERM)  # to this thread only
+            time.sleep(30)
+        threading.Thread(target=other, daemon=True).start()
         try:
             got = inbox.get(timeout=float(sys.argv[1]))
         except queue.Empty:
