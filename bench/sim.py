@@ -6,6 +6,7 @@
     python bench/sim.py --only loop [--scenario ...]   # just the lockstep row of section 2
     python bench/sim.py --only loop --sim-args '--physics-hz 120 --solver-iterations 30'
     python bench/sim.py --only startup [--scenario ...]   # just the table of section 6
+    python bench/sim.py --only ceiling        # the loop of 2, the engine tick of 1, the round trip of 3
 
 1. Bare physics: ``stepSimulation`` of this robot in this world (steps/s), then the engine's
    whole control tick (motors, contacts every step, encoders) in ticks/s and x real time.
@@ -13,7 +14,8 @@
    process, on loopback Zenoh; the ``step`` service runs N ticks, timed from here.
 3. Round trip: this process listens like the simulator and publishes Odometry; the same trivial
    controller, connected to it, answers with a WheelCommand for that tick (strict decode, encode);
-   wall time from put to arrival (median, p99).
+   wall time from put to arrival (median, p99). From 1 and 3, the ceiling of any lockstep loop
+   here: 20 ms / (engine tick + round trip), the speed-up with no other work in either process.
 4. Convex decomposition of concave obstacles (``sim/decompose.py``): random star-shaped polygons
    (about half the vertices reflex) of 100 to 2000 vertices, best of 3, with the piece count.
 5. Obstacle count: the engine's tick (and bare ``stepSimulation``) in ``random_200``'s world and
@@ -54,6 +56,8 @@ from turnpath_hil.bus.messages import Odometry, ServiceReply, StepRequest, Wheel
 from turnpath_hil.nodes.common import call_service, wait_for_liveliness  # noqa: E402
 
 DEFAULT_SCENARIO = REPO / "scenarios" / "paper" / "fig9a.yaml"
+#: Numbers the ceiling row is computed from (filled in by the measurements that find them).
+MEASURED: dict[str, float] = {}
 #: Wheel speeds [rad/s] of every run: a right-hand circle of R = 0.24 m at 0.2 m/s that stays clear
 #: of the walls and obstacles from fig9a's start (contacts would cost extra time per step).
 CIRCLE = (8.0, 4.0)
@@ -130,6 +134,8 @@ def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
                 for _ in range(ticks):
                     sim.step_tick()
                 best_ticks = max(best_ticks, ticks / (time.perf_counter() - t0))
+            if iterations == DEFAULT_SOLVER_ITERATIONS:
+                MEASURED["tick_us"] = 1e6 / best_ticks
             rows.append(
                 (
                     f"engine step_tick (contacts, encoders), {iterations} iterations",
@@ -404,6 +410,7 @@ def _round_trip(session: object, keys: Keys, n: int) -> list[tuple[str, str, str
                 samples.append(time.perf_counter() - t0)
         samples.sort()
         median = samples[len(samples) // 2] * 1e6
+        MEASURED["rtt_us"] = median
         p99 = samples[int(len(samples) * 0.99)] * 1e6
         return [
             (f"odometry -> command round trip, {n} samples", f"median {median:.0f} us", f"p99 {p99:.0f} us")
@@ -411,6 +418,20 @@ def _round_trip(session: object, keys: Keys, n: int) -> list[tuple[str, str, str
     finally:
         sub.undeclare()
         pub.undeclare()
+
+
+def ceiling() -> list[tuple[str, str, str]]:
+    """What no lockstep loop through Zenoh can beat here: one engine tick plus one odometry ->
+    command round trip per 20 ms control tick, with nothing else in either process."""
+    tick_us, rtt_us = MEASURED["tick_us"], MEASURED["rtt_us"]
+    x = 20_000.0 / (tick_us + rtt_us)
+    return [
+        (
+            "ceiling: 20 ms / (engine tick + round trip median)",
+            f"{x:.1f}x real time",
+            f"{tick_us:.0f} us + {rtt_us:.0f} us per tick",
+        )
+    ]
 
 
 def main() -> int:
@@ -422,7 +443,7 @@ def main() -> int:
     parser.add_argument("--log-dir", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")))
     parser.add_argument(
         "--only",
-        choices=("all", "decompose", "obstacles", "loop", "startup"),
+        choices=("all", "decompose", "obstacles", "loop", "startup", "ceiling"),
         default="all",
         help="run only one part",
     )
@@ -447,10 +468,16 @@ def main() -> int:
         rows = startup(args.scenario)
     elif args.only == "loop":
         rows = closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir, args.sim_args.split())
+    elif args.only == "ceiling":
+        rows = closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
+        rows += bare_physics(args.scenario, args.steps)
+        rows += round_trip(3000, args.log_dir)
+        rows += ceiling()
     else:
         rows = bare_physics(args.scenario, args.steps)
         rows += closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
         rows += round_trip(3000, args.log_dir)
+        rows += ceiling()
         rows += decomposition()
         rows += obstacle_count()
     load = os.getloadavg()[0]
