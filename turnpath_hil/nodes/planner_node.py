@@ -16,11 +16,13 @@ and a goal still waiting behind a newer one is not planned at all.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import queue
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -100,7 +102,8 @@ class PlanWorker:
     The thread is a daemon: a stop signal need not wait for a long plan to end.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, on_done: Callable[[], None] = lambda: None) -> None:
+        self._on_done = on_done  # told after each PlanDone is queued (the node's loop wakes on it)
         self._jobs: queue.Queue[PlanJob | WorldMessage | None] = queue.Queue()
         self._done: queue.Queue[PlanDone] = queue.Queue()
         self._loaded: WorldMessage | None = None
@@ -156,17 +159,19 @@ class PlanWorker:
                 except (TurnpathError, ValueError) as exc:  # reported again by the first plan on it
                     log.error("world %r: %s", item.name, exc)
                 continue
-            if item.query is None and item.generation < self.latest_generation:
-                self._done.put(PlanDone(item, None))
-                continue
-            try:
-                pw = self._prepared_for(item.world)
-                result = plan(pw.world, item.start, item.goal, pw.R, prepared=pw)
-            except (TurnpathError, ValueError) as exc:
-                log.error("plan %s -> %s failed: %s", item.start, item.goal, exc)
-                self._done.put(PlanDone(item, None, str(exc)))
-                continue
-            self._done.put(PlanDone(item, result))
+            self._done.put(self._plan(item))
+            self._on_done()
+
+    def _plan(self, item: PlanJob) -> PlanDone:
+        if item.query is None and item.generation < self.latest_generation:
+            return PlanDone(item, None)
+        try:
+            pw = self._prepared_for(item.world)
+            result = plan(pw.world, item.start, item.goal, pw.R, prepared=pw)
+        except (TurnpathError, ValueError) as exc:
+            log.error("plan %s -> %s failed: %s", item.start, item.goal, exc)
+            return PlanDone(item, None, str(exc))
+        return PlanDone(item, result)
 
 
 class PlannerNode:
@@ -181,23 +186,29 @@ class PlannerNode:
         self._world_raw = b""  # the world service's last reply, to skip decoding an unchanged world
         self._goal: LatestSlot[GoalRequest] = LatestSlot()
         self._odom: LatestSlot[Odometry] = LatestSlot()
-        self._queries: queue.Queue[zenoh.Query] = queue.Queue(maxsize=64)
+        # Queries to answer, and None: a nudge that something else came (a goal, a RunEnd, a plan).
+        self._queries: queue.Queue[zenoh.Query | None] = queue.Queue(maxsize=64)
         decode_goal = self.rejects.decoder(GoalRequest, keys.goal)
         decode_odom = self.rejects.decoder(Odometry, keys.odom)
         decode_end = self.rejects.decoder(RunEnd, keys.run_end)
         #: Set by a RunEnd on P/run/end: the run is over, the next goal belongs to another one.
         self._run_ended = threading.Event()
+
+        def on_goal(sample: zenoh.Sample) -> None:
+            self._goal.offer(decode_goal(sample.payload.to_bytes()))
+            self._nudge()
+
+        def on_run_end(sample: zenoh.Sample) -> None:
+            if decode_end(sample.payload.to_bytes()) is not None:
+                self._run_ended.set()
+                self._nudge()
+
         self._subs = [
-            session.declare_subscriber(
-                keys.goal, lambda s: self._goal.offer(decode_goal(s.payload.to_bytes()))
-            ),
+            session.declare_subscriber(keys.goal, on_goal),
             session.declare_subscriber(
                 keys.odom, lambda s: self._odom.offer(decode_odom(s.payload.to_bytes()))
             ),
-            session.declare_subscriber(
-                keys.run_end,
-                lambda s: self._run_ended.set() if decode_end(s.payload.to_bytes()) is not None else None,
-            ),
+            session.declare_subscriber(keys.run_end, on_run_end),
         ]
         self._queryables: list[Any] = [
             session.declare_queryable(keys.plan_service, self._enqueue),
@@ -219,9 +230,14 @@ class PlannerNode:
         self._jobs_in_flight = 0  # goal and service jobs with the worker, stale ones included
         self._service_in_flight = 0
         self._state = ""
-        self.worker = PlanWorker()
+        self.worker = PlanWorker(on_done=self._nudge)
         if world is not None:
             self.worker.load(world)
+
+    def _nudge(self) -> None:
+        """Wake the loop now (it also looks every 20 ms); a full queue wakes it anyway."""
+        with contextlib.suppress(queue.Full):
+            self._queries.put_nowait(None)
 
     def _enqueue(self, query: zenoh.Query) -> None:
         try:
@@ -418,6 +434,8 @@ class PlannerNode:
             try:
                 query = self._queries.get(timeout=0.02)
             except queue.Empty:
+                continue
+            if query is None:
                 continue
             kept = False
             try:
