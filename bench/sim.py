@@ -7,6 +7,7 @@
     python bench/sim.py --only loop --sim-args '--physics-hz 120 --solver-iterations 30'
     python bench/sim.py --only startup [--scenario ...]   # just the table of section 6
     python bench/sim.py --only ceiling        # the loop of 2, the engine tick of 1, the round trip of 3
+    python bench/sim.py --only counts         # start-up and loop for 5 / 50 / 200 obstacles
 
 1. Bare physics: ``stepSimulation`` of this robot in this world (steps/s), then the engine's
    whole control tick (motors, contacts every step, encoders) in ticks/s and x real time.
@@ -207,7 +208,7 @@ STARTUP_MODULES = (
 )
 
 
-def startup(scenario_path: Path, repeat: int = 5) -> list[tuple[str, str, str]]:
+def startup(scenario_path: Path, repeat: int = 5, imports: bool = True) -> list[tuple[str, str, str]]:
     import json
 
     env = {**os.environ, "PYTHONPATH": str(REPO)}
@@ -232,7 +233,7 @@ def startup(scenario_path: Path, repeat: int = 5) -> list[tuple[str, str, str]]:
             f"min {min(gaps):.2f}",
         ),
     ]
-    for module in STARTUP_MODULES:
+    for module in STARTUP_MODULES if imports else ():
         spent = []
         for _ in range(repeat):
             probe = f"import time; t = time.perf_counter(); import {module}; print(time.perf_counter() - t)"
@@ -420,6 +421,24 @@ def _round_trip(session: object, keys: Keys, n: int) -> list[tuple[str, str, str
         pub.undeclare()
 
 
+#: The obstacle counts of ``--only counts``: the paper world (5) and two random fields.
+COUNT_SCENARIOS = ("paper/fig9a.yaml", "families/random_50.yaml", "families/random_200.yaml")
+
+
+def by_obstacle_count(ticks: int, repeat: int, log_dir: Path) -> list[tuple[str, str, str]]:
+    """Start-up and the lockstep loop for 5, 50 and 200 obstacles (issue 12's table)."""
+    from turnpath_hil.scenario import load_scenario
+
+    rows = []
+    for name in COUNT_SCENARIOS:
+        path = REPO / "scenarios" / name
+        n = len(load_scenario(path).world.obstacles)
+        tag = f"{path.stem} ({n} obstacles): "
+        rows += [(tag + a, b, c) for a, b, c in startup(path, imports=False)]
+        rows += [(tag + a, b, c) for a, b, c in closed_loop(path, ticks, repeat, log_dir)]
+    return rows
+
+
 def ceiling() -> list[tuple[str, str, str]]:
     """What no lockstep loop through Zenoh can beat here: one engine tick plus one odometry ->
     command round trip per 20 ms control tick, with nothing else in either process."""
@@ -443,7 +462,7 @@ def main() -> int:
     parser.add_argument("--log-dir", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")))
     parser.add_argument(
         "--only",
-        choices=("all", "decompose", "obstacles", "loop", "startup", "ceiling"),
+        choices=("all", "decompose", "obstacles", "loop", "startup", "ceiling", "counts"),
         default="all",
         help="run only one part",
     )
@@ -468,6 +487,8 @@ def main() -> int:
         rows = startup(args.scenario)
     elif args.only == "loop":
         rows = closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir, args.sim_args.split())
+    elif args.only == "counts":
+        rows = by_obstacle_count(args.ticks, args.repeat, args.log_dir)
     elif args.only == "ceiling":
         rows = closed_loop(args.scenario, args.ticks, args.repeat, args.log_dir)
         rows += bare_physics(args.scenario, args.steps)
