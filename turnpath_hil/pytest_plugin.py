@@ -77,9 +77,11 @@ class Turnpath:
         for proc in self._procs:
             if proc.poll() is None:
                 proc.terminate()
+        from turnpath_hil.nodes.children import wait_exit  # light: no zenoh
+
         for proc in self._procs:
             try:
-                proc.wait(5)
+                wait_exit(proc, 5.0)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()

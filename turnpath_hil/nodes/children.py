@@ -330,7 +330,7 @@ def read_ready(fd: int, children: Children, deadline: float, stop: threading.Eve
     if b"\n" not in buf:
         proc = children.procs["sim"]
         with suppress(subprocess.TimeoutExpired):
-            proc.wait(1.0)
+            wait_exit(proc, 1.0)
         raise RunEnded(
             "failed", children.death_reason("sim") if proc.poll() is not None else "sim closed its pipe"
         )

@@ -42,6 +42,7 @@ from turnpath_hil.nodes.children import (
     SimStart,
     child_argv,
     log_dir,
+    wait_exit,
     wait_until,
 )
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
@@ -226,7 +227,7 @@ class Stack:
         recorder = self.children.procs.get("recorder") if self.children is not None else None
         if recorder is not None:  # it finishes the file on RunEnd and exits by itself
             try:
-                recorder.wait(RECORDER_FINISH_S)
+                wait_exit(recorder, RECORDER_FINISH_S)
             except subprocess.TimeoutExpired:
                 log.warning("the recorder did not finish within %.0f s; stopping it", RECORDER_FINISH_S)
 
