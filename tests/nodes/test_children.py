@@ -112,3 +112,46 @@ def test_wait_exit_returns_the_exit_code_and_times_out_like_popen_wait() -> None
     finally:
         slow.kill()
         slow.wait()
+
+
+def test_wait_exit_without_pidfds_falls_back_to_popen_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(_pid: int) -> int:
+        raise OSError("no pidfds here")
+
+    monkeypatch.setattr(os, "pidfd_open", refuse)
+    quick = subprocess.Popen([sys.executable, "-c", "import sys; sys.exit(4)"])
+    assert children.wait_exit(quick, 30.0) == 4
+    monkeypatch.delattr(os, "pidfd_open")  # a platform without it at all
+    slow = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            children.wait_exit(slow, 0.05)
+    finally:
+        slow.kill()
+        slow.wait()
+
+
+def test_a_module_that_does_not_compile_does_not_stop_the_others(package: Path) -> None:
+    (package / "a.py").write_text("def broken(:\n")  # sorted before sub/
+    assert children.precompile(package) == 3
+    assert not _cached(package / "a.py").exists() and _cached(package / "sub" / "b.py").exists()
+
+
+def test_hash_based_bytecode_and_other_users_trees_are_left_alone(
+    package: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import py_compile
+
+    b = package / "sub" / "b.py"
+    py_compile.compile(
+        str(b), cfile=str(_cached(b)), invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH
+    )
+    hashed = _cached(b).read_bytes()
+    assert children.precompile(package) == 3  # all but b
+    assert _cached(b).read_bytes() == hashed
+    for p in package.rglob("*.pyc"):
+        p.unlink()
+    children._precompiled = False
+    monkeypatch.setattr(os, "geteuid", lambda: package.stat().st_uid + 1)
+    assert children.precompile(package) == 0
+    assert not list(package.rglob("*.pyc"))

@@ -71,3 +71,42 @@ def test_a_signal_taken_by_another_thread_wakes_a_blocked_main_thread_at_once() 
     # Before the wakeup pipe the handler ran only once the main thread's 20 s wait had run out.
     # After the with: the default handler and no wakeup descriptor again (restored).
     assert done.stdout.split("\n")[:2] == ["WAKE True", "True -1"], (done.stdout, done.stderr)
+
+
+SCOPES = textwrap.dedent(
+    """
+    import os, signal, threading, time
+    from turnpath_hil.nodes import common
+
+    def readers():
+        return sum(t.name == "stop-signals" for t in threading.enumerate())
+
+    # Nested, closed in order (what with-blocks do): each scope's SIGTERM sets its event.
+    with common.install_stop_signals() as outer:
+        with common.install_stop_signals() as inner:
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert inner.wait(5.0) and outer.wait(5.0)  # the inner passes the byte on to the outer
+    # One after the other: a fresh scope works after a closed one.
+    for _ in range(3):
+        with common.install_stop_signals() as again:
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert again.wait(5.0)
+    deadline = time.monotonic() + 5.0
+    while readers() and time.monotonic() < deadline:  # each closed scope's reader ends
+        time.sleep(0.01)
+    print(readers(), signal.set_wakeup_fd(-1), signal.getsignal(signal.SIGTERM) is signal.SIG_DFL)
+    # Closed out of order: no error (the wakeup descriptor stays with the scope still open).
+    a = common.install_stop_signals()
+    b = common.install_stop_signals()
+    a.restore()
+    b.restore()
+    print("out of order: ok")
+    """
+)
+
+
+def test_stop_scopes_nest_and_give_everything_back() -> None:
+    done = subprocess.run([sys.executable, "-c", SCOPES], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    # No reader left, no wakeup descriptor set, the default SIGTERM handler back.
+    assert done.stdout.splitlines() == ["0 -1 True", "out of order: ok"], (done.stdout, done.stderr)

@@ -70,11 +70,12 @@ def _fresh(source: Path, cached: str) -> bool:
         st = source.stat()
     except OSError:
         return False
-    return (
-        len(head) == 16
-        and head[:4] == importlib.util.MAGIC_NUMBER
-        and head[4:8] == b"\0\0\0\0"  # flags 0: validated by the source's mtime and size
-        and int.from_bytes(head[8:12], "little") == int(st.st_mtime) & 0xFFFFFFFF
+    if len(head) != 16 or head[:4] != importlib.util.MAGIC_NUMBER:
+        return False
+    if head[4:8] != b"\0\0\0\0":  # hash-based bytecode (SOURCE_DATE_EPOCH builds): Python's to judge
+        return True
+    return (  # timestamp bytecode: valid while the source's mtime and size are the recorded ones
+        int.from_bytes(head[8:12], "little") == int(st.st_mtime) & 0xFFFFFFFF
         and int.from_bytes(head[12:16], "little") == st.st_size & 0xFFFFFFFF
     )
 
@@ -88,14 +89,20 @@ def precompile(package: Path | None = None) -> int:
     nothing, and a run starts four Python processes at once, so an editable install paid about
     360 ms of CPU per run compiling our sources (docs/benchmarks.md, "run start-up, third pass").
     The files go where Python itself puts them (``__pycache__`` next to each source, ignored by
-    git), as pip does for installed packages whatever the variable says. Third-party packages are
-    not touched. ``TURNPATH_HIL_PRECOMPILE=0`` turns this off; a read-only tree is left alone. Once
-    per process, a few milliseconds when everything is fresh."""
+    git), as pip does for installed packages whatever the variable says: this overrides the
+    variable for our own package. Third-party packages are not touched, nor is a tree that belongs
+    to another user or cannot be written; ``TURNPATH_HIL_PRECOMPILE=0`` turns this off. Once per
+    process, a few milliseconds when everything is fresh."""
     global _precompiled
     if _precompiled or not sys.dont_write_bytecode or os.environ.get(PRECOMPILE_ENV) == "0":
         return 0
     _precompiled = True
     root = package or Path(__file__).resolve().parent.parent
+    try:
+        if root.stat().st_uid != os.geteuid():  # another user's tree (a bind mount, say): not ours
+            return 0
+    except OSError:
+        return 0
     done = 0
     for source in sorted(root.rglob("*.py")):
         cached = importlib.util.cache_from_source(str(source))
@@ -108,7 +115,10 @@ def precompile(package: Path | None = None) -> int:
                 doraise=True,
                 invalidation_mode=py_compile.PycInvalidationMode.TIMESTAMP,
             )
-        except (OSError, py_compile.PyCompileError) as exc:  # read-only tree: leave it as it is
+        except py_compile.PyCompileError as exc:  # a module being edited: Python reports it on import
+            log.debug("no bytecode for %s: %s", source, exc)
+            continue
+        except OSError as exc:  # read-only tree: leave it as it is
             log.debug("no bytecode for %s: %s", source, exc)
             break
         done += 1
@@ -184,17 +194,23 @@ def wait_exit(proc: subprocess.Popen[bytes], timeout_s: float) -> int:
     """``proc.wait(timeout_s)``, but told by the kernel when the process ends (a pidfd) instead of
     polling: ``Popen.wait`` with a timeout sleeps up to 50 ms between looks, which was most of the
     35-70 ms a run's children took to stop."""
-    if proc.returncode is None:
-        try:
-            fd = os.pidfd_open(proc.pid)
-        except OSError:  # a kernel without pidfds: Popen's own wait
-            return proc.wait(timeout_s)
-        try:
-            ready, _, _ = select.select([fd], [], [], timeout_s)  # readable once it has exited
-        finally:
-            os.close(fd)
-        if not ready:
+    pidfd_open = getattr(os, "pidfd_open", None)
+    if proc.returncode is not None or pidfd_open is None:
+        return proc.wait(timeout_s)
+    try:
+        fd = pidfd_open(proc.pid)
+    except OSError:  # a kernel without pidfds: Popen's own wait
+        return proc.wait(timeout_s)
+    try:
+        code = proc.poll()
+        if code is not None:  # reaped meanwhile: the pid may be another process's by now
+            return code
+        watch = select.poll()  # (not select.select: descriptors >= 1024 in a busy process)
+        watch.register(fd, select.POLLIN)
+        if not watch.poll(max(timeout_s, 0.0) * 1000.0):  # readable once it has exited
             raise subprocess.TimeoutExpired(proc.args, timeout_s)
+    finally:
+        os.close(fd)
     return proc.wait()
 
 
@@ -312,6 +328,8 @@ class SimStart:
 def read_ready(fd: int, children: Children, deadline: float, stop: threading.Event) -> str:
     """The endpoint the simulator wrote to its ready pipe (it listens there by then)."""
     buf = b""
+    watch = select.poll()  # (not select.select: descriptors >= 1024 in a process running many runs)
+    watch.register(fd, select.POLLIN)
     try:
         while b"\n" not in buf:
             if stop.is_set():
@@ -319,8 +337,7 @@ def read_ready(fd: int, children: Children, deadline: float, stop: threading.Eve
             left = deadline - time.monotonic()
             if left <= 0:
                 raise RunEnded("failed", "the simulator did not report its endpoint within the start timeout")
-            ready, _, _ = select.select([fd], [], [], min(left, 0.1))
-            if ready:
+            if watch.poll(min(left, 0.1) * 1000.0):  # readable, or the write end closed (POLLHUP)
                 chunk = os.read(fd, 65536)
                 if not chunk:
                     break  # the simulator closed the pipe without a line: it is exiting

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import faulthandler
+import logging
 import os
 import signal
 import threading
@@ -26,6 +27,7 @@ __all__ = [
 ]
 
 T = TypeVar("T")
+log = logging.getLogger(__name__)
 
 
 class LatestSlot(Generic[T]):
@@ -72,38 +74,81 @@ class StopEvent(threading.Event):
     """The event :func:`install_stop_signals` returns; also a context manager that puts the signal
     handlers it replaced back on exit (:meth:`restore`).
 
-    The kernel hands a process's signal to any of its threads, often one of Zenoh's. Python then
-    runs the handler in the main thread only when that thread next runs Python code: a main thread
-    blocked in a wait with a timeout (the paused simulator's inbox, 0.5 s) saw SIGTERM only when
-    the wait ran out. So the signal's number also goes to a pipe (``signal.set_wakeup_fd``, written
-    by the C-level handler in whichever thread got it) that a small thread reads: it runs the
-    handler at once, and the main thread's own call of it later finds the event already set."""
+    The kernel hands a process's signal to any of its threads, often one of Zenoh's, and Python
+    runs a Python-level handler in the main thread only when that thread next runs Python code: a
+    main thread blocked in a wait with a timeout (the paused simulator's inbox, 0.5 s) saw SIGTERM
+    only when the wait ran out. So the C-level handler's byte on a wakeup pipe
+    (``signal.set_wakeup_fd``, written in whichever thread got the signal) is what counts: a small
+    thread reads it and runs the handler at once. The Python-level handler does nothing (setting an
+    event inside a signal handler can deadlock a main thread that is inside that event's wait).
+    Bytes of other signals are passed on to the wakeup descriptor that was there before (asyncio's,
+    say); a stop scope inside another one therefore wakes both."""
 
     def __init__(self) -> None:
         super().__init__()
         self._previous: dict[int, Any] = {}
         self._wakeup: tuple[int, int] | None = None  # (the previous wakeup fd, our pipe's write end)
+        self._lock = threading.Lock()  # the reader's handler calls against restore()
+        self._restored = False
 
     def _take(self, handler: Callable[[int, Any], None]) -> None:
-        for signum in (signal.SIGTERM, signal.SIGINT):
-            self._previous[signum] = signal.signal(signum, handler)
         r, w = os.pipe()
         os.set_blocking(w, False)  # the C handler must never block
-        self._wakeup = (signal.set_wakeup_fd(w, warn_on_full_buffer=False), w)
-        threading.Thread(target=_read_signals, args=(r, handler), name="stop-signals", daemon=True).start()
+        old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        self._wakeup = (old_fd, w)
+        reader = threading.Thread(
+            target=self._read, args=(r, handler, old_fd), name="stop-signals", daemon=True
+        )
+        reader.start()
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            self._previous[signum] = signal.signal(signum, _ignore)
+
+    def _read(self, r: int, handler: Callable[[int, Any], None], forward: int) -> None:
+        """The reader thread: the handler for each SIGTERM/SIGINT the pipe brings."""
+        stops = (signal.SIGTERM, signal.SIGINT)
+        try:
+            while True:
+                try:
+                    data = os.read(r, 64)
+                except InterruptedError:
+                    continue
+                if not data:
+                    return
+                if forward >= 0:
+                    with contextlib.suppress(OSError):
+                        os.write(forward, data)
+                for signum in data:
+                    if signum in stops:
+                        with self._lock:
+                            if not self._restored:
+                                handler(signum, None)
+        except OSError:
+            return
+        finally:
+            os.close(r)
 
     def restore(self) -> None:
-        """Put back the SIGTERM and SIGINT handlers that were there before (idempotent), and cancel
-        the hang report a signal armed."""
-        faulthandler.cancel_dump_traceback_later()
-        previous, self._previous = self._previous, {}
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+        """Put back the SIGTERM and SIGINT handlers and the wakeup descriptor that were there
+        before (idempotent), and cancel the hang report a signal armed. From the main thread;
+        nested scopes close in the reverse order they were opened, as with-blocks do."""
+        with self._lock:
+            self._restored = True
         wakeup, self._wakeup = self._wakeup, None
         if wakeup is not None:
             old_fd, w = wakeup
-            signal.set_wakeup_fd(old_fd)
-            os.close(w)  # the reader sees the end of the pipe and closes its end
+            current = signal.set_wakeup_fd(-1)
+            if current == w:
+                try:
+                    signal.set_wakeup_fd(old_fd)
+                except (ValueError, OSError):  # the previous owner closed its descriptor meanwhile
+                    log.debug("wakeup fd %d is gone; none set", old_fd)
+                os.close(w)  # the reader sees the end of the pipe and closes its end
+            else:  # another scope took it after us and is still open: keep ours for it to go back to
+                signal.set_wakeup_fd(current)
+        previous, self._previous = self._previous, {}
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        faulthandler.cancel_dump_traceback_later()
 
     def __enter__(self) -> StopEvent:
         return self
@@ -112,24 +157,8 @@ class StopEvent(threading.Event):
         self.restore()
 
 
-def _read_signals(r: int, handler: Callable[[int, Any], None]) -> None:
-    """The thread behind :class:`StopEvent`: the handler for each SIGTERM/SIGINT the pipe brings."""
-    stops = (signal.SIGTERM, signal.SIGINT)
-    try:
-        while True:
-            try:
-                data = os.read(r, 64)
-            except InterruptedError:
-                continue
-            if not data:
-                return
-            for signum in data:
-                if signum in stops:
-                    handler(signum, None)
-    except OSError:
-        return
-    finally:
-        os.close(r)
+def _ignore(_signum: int, _frame: Any) -> None:
+    """The Python-level handler of a stop signal: nothing (see :class:`StopEvent`)."""
 
 
 #: Seconds after a stop signal at which a process that has not exited yet prints the stack of
@@ -141,7 +170,7 @@ def install_stop_signals(*, wake: Callable[[], None] | None = None) -> StopEvent
     """An event set by SIGTERM or SIGINT, so the main loop can wind down and close its session.
 
     ``wake`` is called after the event is set, for a loop blocked on something else than the
-    event (the simulator's inbox); it must be safe in a signal handler. A process's ``main`` keeps
+    event (the simulator's inbox); it runs on the signal reader's thread. A process's ``main`` keeps
     the handlers for its life (``stop = install_stop_signals()``); a caller that runs in-process
     (the launcher, tests) scopes them: ``with install_stop_signals() as stop: ...``.
     """

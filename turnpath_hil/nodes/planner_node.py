@@ -188,6 +188,7 @@ class PlannerNode:
         self._odom: LatestSlot[Odometry] = LatestSlot()
         # Queries to answer, and None: a nudge that something else came (a goal, a RunEnd, a plan).
         self._queries: queue.Queue[zenoh.Query | None] = queue.Queue(maxsize=64)
+        self._nudged = threading.Event()  # a nudge is in the queue
         decode_goal = self.rejects.decoder(GoalRequest, keys.goal)
         decode_odom = self.rejects.decoder(Odometry, keys.odom)
         decode_end = self.rejects.decoder(RunEnd, keys.run_end)
@@ -195,8 +196,10 @@ class PlannerNode:
         self._run_ended = threading.Event()
 
         def on_goal(sample: zenoh.Sample) -> None:
-            self._goal.offer(decode_goal(sample.payload.to_bytes()))
-            self._nudge()
+            goal = decode_goal(sample.payload.to_bytes())
+            if goal is not None:
+                self._goal.put(goal)
+                self._nudge()
 
         def on_run_end(sample: zenoh.Sample) -> None:
             if decode_end(sample.payload.to_bytes()) is not None:
@@ -235,7 +238,11 @@ class PlannerNode:
             self.worker.load(world)
 
     def _nudge(self) -> None:
-        """Wake the loop now (it also looks every 20 ms); a full queue wakes it anyway."""
+        """Wake the loop now (it also looks every 20 ms). One nudge at a time waits in the queue,
+        so nudges never crowd out queries; a full queue wakes the loop anyway."""
+        if self._nudged.is_set():
+            return
+        self._nudged.set()
         with contextlib.suppress(queue.Full):
             self._queries.put_nowait(None)
 
@@ -435,7 +442,8 @@ class PlannerNode:
                 query = self._queries.get(timeout=0.02)
             except queue.Empty:
                 continue
-            if query is None:
+            if query is None:  # a nudge: the loop's next pass looks at what it is about
+                self._nudged.clear()
                 continue
             kept = False
             try:
