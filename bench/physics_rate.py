@@ -38,9 +38,11 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))  # also when loaded as a pytest plugin
+
+from _engine import fastest_s  # noqa: E402  (bench/_engine.py)
 
 DEFAULT_SETTINGS = "240/50,200/50,160/50,120/50,100/50,240/30,240/20,120/30,120/20"
-CIRCLE = (8.0, 4.0)  # bench/sim.py's circle from fig9a's start
 
 
 def _set_defaults(func: Any, **values: Any) -> None:
@@ -96,16 +98,13 @@ def engine_tick_us(ticks: int = 1000) -> float:
     from turnpath_hil.sim.engine import SimEngine
 
     sc = load_scenario(REPO / "scenarios" / "paper" / "fig9a.yaml")
-    best = math.inf
     with SimEngine(sc.world, [sc.start], [sc.robot]) as sim:
-        for _ in range(3):
-            sim.reset()
-            sim.apply_wheel_command(*CIRCLE)
-            c0 = time.process_time()
+
+        def engine_ticks() -> None:
             for _ in range(ticks):
                 sim.step_tick()
-            best = min(best, (time.process_time() - c0) / ticks)
-    return best * 1e6
+
+        return fastest_s(sim, engine_ticks, clock=time.process_time) / ticks * 1e6
 
 
 def twist_error_pct() -> float:

@@ -50,7 +50,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from _machine import cpu_model  # noqa: E402  (bench/_machine.py; the script folder is on sys.path)
+from _engine import CIRCLE, fastest_s  # noqa: E402  (bench/_engine.py; the script folder is on sys.path)
+from _machine import cpu_model  # noqa: E402
 
 from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session  # noqa: E402
 from turnpath_hil.bus.messages import Odometry, ServiceReply, StepRequest, WheelCommand  # noqa: E402
@@ -59,9 +60,6 @@ from turnpath_hil.nodes.common import call_service, wait_for_liveliness  # noqa:
 DEFAULT_SCENARIO = REPO / "scenarios" / "paper" / "fig9a.yaml"
 #: Numbers the ceiling row is computed from (filled in by the measurements that find them).
 MEASURED: dict[str, float] = {}
-#: Wheel speeds [rad/s] of every run: a right-hand circle of R = 0.24 m at 0.2 m/s that stays clear
-#: of the walls and obstacles from fig9a's start (contacts would cost extra time per step).
-CIRCLE = (8.0, 4.0)
 
 
 def free_port() -> int:
@@ -117,24 +115,20 @@ def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
             for _ in range(25):
                 sim.step_tick()
             cid = sim.client_id
-            best = 0.0
-            for _ in range(3):
-                sim.reset()
-                sim.apply_wheel_command(*CIRCLE)
-                t0 = time.perf_counter()
+
+            def physics_steps(cid: int = cid) -> None:  # (called right here: the default only binds)
                 for _ in range(steps):
                     p.stepSimulation(physicsClientId=cid)
-                best = max(best, steps / (time.perf_counter() - t0))
+
+            best = steps / fastest_s(sim, physics_steps)
             rows.append((f"bare stepSimulation, {iterations} solver iterations", f"{best:,.0f} steps/s", ""))
             ticks = steps * sim.control_hz // sim.physics_hz
-            best_ticks = 0.0
-            for _ in range(3):
-                sim.reset()
-                sim.apply_wheel_command(*CIRCLE)
-                t0 = time.perf_counter()
+
+            def engine_ticks(ticks: int = ticks) -> None:
                 for _ in range(ticks):
                     sim.step_tick()
-                best_ticks = max(best_ticks, ticks / (time.perf_counter() - t0))
+
+            best_ticks = ticks / fastest_s(sim, engine_ticks)
             if iterations == DEFAULT_SOLVER_ITERATIONS:
                 MEASURED["tick_us"] = 1e6 / best_ticks
             rows.append(
