@@ -192,3 +192,22 @@ def test_on_expand_sees_every_expanded_node_and_changes_nothing():
         chain.append((hooked[0][key].circle, hooked[0][key].orient))
         key = hooked[0][key].parent
     assert set(chain) <= {(c, o) for c, o, _ in seen}
+
+
+def test_the_search_loops_float_angle_delta_is_ccw_delta_bit_for_bit():
+    """The search's inner loop turns angles in Python floats (`_ccw`); the array form is
+    `ccw_delta`. They must agree to the last bit, or warm and cold answers could drift apart."""
+    import numpy as np
+
+    from turnpath_hil.geometry import ccw_delta
+    from turnpath_hil.planner.turning_points import _ccw
+
+    rng = np.random.default_rng(13)
+    two_pi = 2 * math.pi
+    edge = [0.0, -0.0, 1e-13, -1e-13, two_pi, -two_pi, two_pi - 1e-9, two_pi - 1e-10, math.pi, -math.pi]
+    a = np.concatenate([rng.uniform(-10, 10, 4000), np.repeat(edge, len(edge))])
+    b = np.concatenate([rng.uniform(-10, 10, 4000), np.tile(edge, len(edge))])
+    b[:500] = a[:500] - rng.uniform(-1e-9, 1e-9, 500)  # nearly a full turn or none
+    want = ccw_delta(a, b)
+    got = np.array([_ccw(x, y) for x, y in zip(a.tolist(), b.tolist(), strict=True)])
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))

@@ -61,6 +61,7 @@ log = logging.getLogger(__name__)
 TOL = CLEARANCE_TOL_M  # the one tolerance, shared with the scenario loader (turnpath_hil/limits.py)
 #: Angular tolerance [rad] for cone and free-arc membership.
 ANG_TOL = 1e-9
+TWO_PI = 2 * np.pi
 
 Point = tuple[float, float]
 
@@ -76,6 +77,22 @@ class _OutEdges:
     depart_point: NDArray[np.float64]
     arrive_point: NDArray[np.float64]
     length: NDArray[np.float64]
+    _lists: tuple[list[Any], ...] | None = None
+
+    def lists(self) -> tuple[list[Any], ...]:
+        """(target, target_orient, depart_angle, length, arrive_angle, arrive_point, depart_point)
+        as Python lists, for the search loop (points as [x, y])."""
+        if self._lists is None:
+            self._lists = (
+                self.target.tolist(),
+                self.target_orient.tolist(),
+                self.depart_angle.tolist(),
+                self.length.tolist(),
+                self.arrive_angle.tolist(),
+                self.arrive_point.tolist(),
+                self.depart_point.tolist(),
+            )
+        return self._lists
 
 
 def _in_cone(
@@ -83,6 +100,12 @@ def _in_cone(
 ) -> NDArray[np.bool_]:
     d = np.mod(angle - start + ANG_TOL, 2 * np.pi)
     return d <= sweep + 2 * ANG_TOL
+
+
+def _ccw(from_angle: float, to_angle: float) -> float:
+    """:func:`ccw_delta` of two floats (Python's float ``%`` and ``np.mod`` are the same operation)."""
+    d = (to_angle - from_angle) % TWO_PI
+    return 0.0 if d > TWO_PI - 1e-9 else d
 
 
 class PreparedWorld:
@@ -235,12 +258,14 @@ class PreparedWorld:
 
     def arc_budget(self, i: int, angle: float, orient: int) -> float:
         """How far [rad] one may turn on circle i from ``angle`` in direction ``orient`` and stay free."""
-        arcs = self.free_arcs(i)
+        arcs = self._free.get(i)
+        if arcs is None:
+            arcs = self.free_arcs(i)
         best = -1.0
-        for lo, hi in arcs:
-            if hi - lo >= 2 * np.pi - 1e-12:
-                return 2 * np.pi
-            a = lo + float(ccw_delta(lo, angle, 0.0))
+        for lo, hi in arcs.tolist():
+            if hi - lo >= TWO_PI - 1e-12:
+                return TWO_PI
+            a = lo + (angle - lo) % TWO_PI  # ccw_delta(lo, angle, eps=0), in floats
             if a > hi + ANG_TOL:
                 a -= 2 * np.pi  # angle just below lo
                 if a < lo - ANG_TOL:
@@ -441,7 +466,7 @@ def _prepare_equal(world: World, R: float) -> PreparedWorld:
 Key = tuple[int, int, int, int]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class _Node:
     circle: int
     orient: int
@@ -514,6 +539,8 @@ def _search(
     # Incumbent: the cheapest goal leg found so far, checked eagerly so it is a true upper bound
     # that prunes every candidate with f >= it (branch and bound on top of A*).
     best_goal = math.inf
+    # Straight line from each leg's end to the goal, per (circle, winding) of this query.
+    to_goal: dict[tuple[int, int], list[float]] = {}
 
     expansions = 0
     while heap:
@@ -542,9 +569,7 @@ def _search(
         # Leg to the goal (Remark 4.4: the goal is seen from this circle).
         leg = goal_legs.get((i, oi))
         if leg is not None:
-            sweep = float(
-                ccw_delta(node.arrive_angle, leg[0]) if oi > 0 else ccw_delta(leg[0], node.arrive_angle)
-            )
+            sweep = _ccw(node.arrive_angle, leg[0]) if oi > 0 else _ccw(leg[0], node.arrive_angle)
             gkey = (i, oi, -2, 0)
             g_goal = node.g + rho * sweep + leg[1]
             if (
@@ -556,27 +581,27 @@ def _search(
                 goal_node = _Node(-2, 0, 0.0, tp, key, leg[0], leg[2], g_goal)
                 pending[gkey] = (g_goal, key, functools.partial(_given, goal_node))
                 heapq.heappush(heap, (g_goal, next(tie), gkey))
-        # Legs to further turning points.
+        # Legs to further turning points, in floats: a handful per pair, where numpy's per-call
+        # cost would dominate (the same IEEE operations in the same order as the array form).
         e = pw.out_edges(i, oi)
         if len(e.target) == 0:
             continue
-        sweep_all = (
-            ccw_delta(node.arrive_angle, e.depart_angle)
-            if oi > 0
-            else ccw_delta(e.depart_angle, node.arrive_angle)
-        )
-        g_new = node.g + rho * sweep_all + e.length
-        f_new = g_new + np.hypot(e.arrive_point[:, 0] - t[0], e.arrive_point[:, 1] - t[1])
-        idx = np.flatnonzero((sweep_all <= budget + ANG_TOL) & (f_new < best_goal))
-        for k, tj, to, gk, fk in zip(
-            idx.tolist(),
-            e.target[idx].tolist(),
-            e.target_orient[idx].tolist(),
-            g_new[idx].tolist(),
-            f_new[idx].tolist(),
-            strict=True,
-        ):
-            nkey = (i, oi, tj, to)
+        target, target_orient, depart, leg_len = e.lists()[:4]
+        h_goal = to_goal.get((i, oi))
+        if h_goal is None:
+            h_goal = to_goal[(i, oi)] = np.hypot(
+                e.arrive_point[:, 0] - t[0], e.arrive_point[:, 1] - t[1]
+            ).tolist()
+        a0, g0, limit = node.arrive_angle, node.g, budget + ANG_TOL
+        for k, dep in enumerate(depart):
+            sweep = _ccw(a0, dep) if oi > 0 else _ccw(dep, a0)
+            if sweep > limit:
+                continue
+            gk = g0 + rho * sweep + leg_len[k]
+            fk = gk + h_goal[k]
+            if not fk < best_goal:
+                continue
+            nkey = (i, oi, target[k], target_orient[k])
             if nkey in closed:
                 continue
             old = pending.get(nkey)
@@ -628,16 +653,9 @@ def _given(node: _Node) -> _Node:
 
 
 def _edge_node(e: _OutEdges, k: int, parent: Key, g: float) -> _Node:
-    return _Node(
-        int(e.target[k]),
-        int(e.target_orient[k]),
-        float(e.arrive_angle[k]),
-        (float(e.arrive_point[k, 0]), float(e.arrive_point[k, 1])),
-        parent,
-        float(e.depart_angle[k]),
-        (float(e.depart_point[k, 0]), float(e.depart_point[k, 1])),
-        g,
-    )
+    target, target_orient, depart, _, arrive, arrive_point, depart_point = e.lists()
+    ap, dp = arrive_point[k], depart_point[k]
+    return _Node(target[k], target_orient[k], arrive[k], (ap[0], ap[1]), parent, depart[k], (dp[0], dp[1]), g)
 
 
 def _build_path(
