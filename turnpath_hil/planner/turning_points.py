@@ -135,6 +135,7 @@ class PreparedWorld:
             np.array([c.radius for c in self.circle_obstacles], dtype=float),
         )
         self._free: dict[int, NDArray[np.float64]] = {}
+        self._free_lists: dict[int, list[list[float]]] = {}  # the same arcs, for arc_budget
         self._out: dict[tuple[int, int], _OutEdges] = {}
         self._raw_free: shapely.Geometry | None = None
         self.prepare_ms = (time.perf_counter() - t0) * 1e3
@@ -258,11 +259,11 @@ class PreparedWorld:
 
     def arc_budget(self, i: int, angle: float, orient: int) -> float:
         """How far [rad] one may turn on circle i from ``angle`` in direction ``orient`` and stay free."""
-        arcs = self._free.get(i)
+        arcs = self._free_lists.get(i)
         if arcs is None:
-            arcs = self.free_arcs(i)
+            arcs = self._free_lists[i] = self.free_arcs(i).tolist()
         best = -1.0
-        for lo, hi in arcs.tolist():
+        for lo, hi in arcs:
             if hi - lo >= TWO_PI - 1e-12:
                 return TWO_PI
             a = lo + (angle - lo) % TWO_PI  # ccw_delta(lo, angle, eps=0), in floats
