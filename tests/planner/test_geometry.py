@@ -192,3 +192,42 @@ def test_free_arcs_of_many_circles_at_once_are_each_circles_own(seed):
 def test_ragged_ranges_concatenate_the_ranges():
     assert ragged_ranges(np.array([3, 7, 0]), np.array([0, 2, 1])).tolist() == [7, 8, 0]
     assert ragged_ranges(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)).tolist() == []
+
+
+@settings(max_examples=40)
+@given(st.integers(0, 10_000), st.integers(5, 60))
+def test_free_space_from_a_union_without_islands_has_the_full_unions_components(seed, n):
+    """`raw_free_space` leaves islands out of the union; which free points share a component must
+    not change. Dense random boxes, L shapes, rings with holes and shapes across the box edge."""
+    from turnpath_hil.geometry.obstacles import free_component_of, raw_free_space
+
+    rng = np.random.default_rng(seed)
+    bounds = Bounds(0, 0, 6, 6)
+    shapes = []
+    for _ in range(n):
+        x, y = rng.uniform(-0.5, 6.5, 2)
+        w, h = rng.uniform(0.1, 1.2, 2)
+        kind = rng.integers(4)
+        if kind == 0:
+            shapes.append(box(x, y, x + w, y + h))
+        elif kind == 1:  # an L
+            shapes.append(box(x, y, x + w, y + 0.2).union(box(x, y, x + 0.2, y + h)))
+        elif kind == 2:  # a ring: free space inside its hole
+            shapes.append(
+                box(x, y, x + w + 0.5, y + h + 0.5).difference(
+                    box(x + 0.2, y + 0.2, x + w + 0.3, y + h + 0.3)
+                )
+            )
+        else:
+            shapes.append(Point(x, y).buffer(w / 2, quad_segs=8))
+    arr = np.array(shapes, dtype=object)
+    full = shapely.box(0, 0, 6, 6).difference(shapely.union_all(arr))
+    fast = raw_free_space(bounds, arr)
+    pts = rng.uniform(0, 6, (80, 2))
+    pts = pts[~shapely.intersects(shapely.union_all(arr), shapely.points(pts))]  # free points only
+    want = [free_component_of(full, *p) for p in pts]
+    got = [free_component_of(fast, *p) for p in pts]
+    assert None not in want and None not in got
+    for i in range(len(pts)):
+        for j in range(i):
+            assert (want[i] == want[j]) == (got[i] == got[j]), (pts[i], pts[j])

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from shapely.geometry import MultiPolygon, Point, Polygon, box
+from shapely.geometry import Point, Polygon, box
 
-from turnpath_hil.world import CircleObstacle, PolygonObstacle, World
+from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
 __all__ = [
     "DangerCircles",
@@ -27,6 +27,7 @@ __all__ = [
     "danger_circles",
     "dangerous_gaps",
     "merge_polygons",
+    "raw_free_space",
     "raw_obstacle_geometry",
     "raw_polygons",
 ]
@@ -244,9 +245,33 @@ def dangerous_gaps(world: World, R: float) -> ObstacleClusters:
 
 def free_component_of(region: shapely.Geometry, x: float, y: float) -> int | None:
     """Index of the polygon of ``region`` (Polygon or MultiPolygon) that contains (x, y), else None."""
-    parts = list(region.geoms) if isinstance(region, MultiPolygon) else [region]
-    p = Point(x, y)
-    for k, part in enumerate(parts):
-        if part.covers(p):
-            return k
-    return None
+    parts = shapely.get_parts(region)
+    hit = np.flatnonzero(shapely.covers(parts, shapely.points(x, y)))
+    return int(hit[0]) if len(hit) else None
+
+
+def raw_free_space(bounds: Bounds, shapes: NDArray[np.object_]) -> shapely.Geometry:
+    """The box minus the obstacles ``shapes`` (polygons), with the same components around every
+    free point as the box minus their union, built from a union of only some of them.
+
+    An *island* (a polygon without holes that meets no other shape and lies strictly inside the box)
+    is left out of the union: a closed topological disc inside one component of the rest does not
+    split it (its complement in a connected open set stays connected), and the points in question
+    are free, so not on it. In a random field most obstacles are islands, so the union (the cost at
+    10,000 obstacles: over a second) shrinks to the clusters that touch each other or the walls.
+
+    >>> from shapely.geometry import box as b
+    >>> ring = b(1, 1, 5, 5).difference(b(2, 2, 4, 4))  # an island with a hole, kept: it encloses
+    >>> free = raw_free_space(Bounds(0, 0, 8, 8), np.array([ring, b(6, 6, 7, 7)], dtype=object))
+    >>> free_component_of(free, 3, 3) != free_component_of(free, 0.5, 0.5)
+    True
+    """
+    outer = shapely.box(bounds.xmin, bounds.ymin, bounds.xmax, bounds.ymax)
+    shapes = np.asarray(shapes, dtype=object).reshape(-1)
+    if len(shapes) == 0:
+        return outer
+    a, c = shapely.STRtree(shapes).query(shapes, predicate="intersects")
+    meets = np.zeros(len(shapes), dtype=bool)
+    meets[a[a != c]] = True
+    island = ~meets & shapely.contains_properly(outer, shapes) & (shapely.get_num_interior_rings(shapes) == 0)
+    return outer.difference(shapely.union_all(shapes[~island]))

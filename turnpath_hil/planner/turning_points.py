@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from shapely.geometry import box
 
 from turnpath_hil.geometry import (
     ClearanceField,
@@ -44,9 +43,8 @@ from turnpath_hil.geometry import (
     ccw_delta,
     danger_circles,
     directed_tangents,
-    raw_obstacle_geometry,
 )
-from turnpath_hil.geometry.obstacles import free_component_of, raw_polygons
+from turnpath_hil.geometry.obstacles import CIRCLE_QUAD_SEGS, free_component_of, raw_free_space, raw_polygons
 from turnpath_hil.geometry.visibility import BINS, BlockerIndex, bin_of
 from turnpath_hil.limits import CLEARANCE_TOL_M
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath, Segment
@@ -374,10 +372,17 @@ class PreparedWorld:
 
     # -- "no path": why -------------------------------------------------------------------------
     def raw_free_space(self) -> shapely.Geometry:
+        """The box minus the raw obstacles (circles as polygons of CIRCLE_QUAD_SEGS per quarter):
+        its components tell an enclosed goal from a too narrow gap (:func:`raw_free_space`)."""
         if self._raw_free is None:
-            b = self.world.bounds
-            obstacles = shapely.unary_union(raw_obstacle_geometry(self.world))
-            self._raw_free = box(b.xmin, b.ymin, b.xmax, b.ymax).difference(obstacles)
+            f = self.field
+            discs = shapely.buffer(
+                shapely.points(f.circle_centers), f.circle_radii, quad_segs=CIRCLE_QUAD_SEGS
+            )
+            shapes = np.concatenate(
+                [np.asarray(self.polygons, dtype=object), np.asarray(discs, dtype=object)]
+            )
+            self._raw_free = raw_free_space(self.world.bounds, shapes)
         return self._raw_free
 
 
