@@ -30,7 +30,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -75,7 +75,7 @@ class _OutEdges:
     depart_point: NDArray[np.float64]
     arrive_point: NDArray[np.float64]
     length: NDArray[np.float64]
-    _lists: tuple[list[Any], ...] | None = None
+    _lists: tuple[list[Any], ...] | None = field(default=None, repr=False, compare=False)
 
     def lists(self) -> tuple[list[Any], ...]:
         """(target, target_orient, depart_angle, length, arrive_angle, arrive_point, depart_point)
