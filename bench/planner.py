@@ -6,6 +6,7 @@ Run from the repository root::
     PYTHONPATH=. python bench/planner.py --no-ompl    # skip OMPL
     PYTHONPATH=. python bench/planner.py --scale      # only the scaling table (200..10,000, 650k line)
     PYTHONPATH=. python bench/planner.py --lazy-count 2000 2000 --density 2.5  # what lazy edges would check
+    PYTHONPATH=. python bench/planner.py --answers /tmp/a.json  # every answer to the bit, to compare trees
 
 Prints Markdown tables: one row per scenario family and planner, then planning time against
 obstacle count with the fitted growth exponent (log-log least squares). Timings are wall-clock on
@@ -36,6 +37,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from tests.planner._check import sampled_clearance  # noqa: E402
+from turnpath_hil.errors import TurnpathError  # noqa: E402
 from turnpath_hil.planner import NoPath, PlannedPath, plan, plan_reference  # noqa: E402
 from turnpath_hil.planner.turning_points import PreparedWorld  # noqa: E402
 from turnpath_hil.scenario import load_scenario  # noqa: E402
@@ -512,6 +514,41 @@ def lazy_count(n: int, seed: int, density: float) -> list[str]:
     ]
 
 
+def answers(path: Path) -> list[str]:
+    """Every answer, to the last bit, of 41 scenes cold and warm, written to ``path`` as JSON.
+
+    Random fields of 60-2,000 obstacles (density 2.5) and every scenario file with a goal; per
+    scene the length as ``float.hex`` and the ``repr`` of every segment (or the no-path reason).
+    Two trees' files compare equal with ``cmp`` when a change keeps the planner's answers.
+    """
+    cases = []
+    for n, seeds in ((60, range(5)), (200, range(4)), (500, range(2)), (1000, (1000,)), (2000, (2000, 3000))):
+        for seed in seeds:
+            c = scale_case(n, seed, 2.5)
+            cases.append((f"random {n} seed {seed}", c.world, c.start, c.goal, c.R))
+    for f in sorted(SC.glob("**/*.yaml")):
+        try:
+            sc = load_scenario(f)
+        except TurnpathError:  # the files that are meant to be refused
+            continue
+        if sc.goal is not None:
+            cases.append(
+                (str(f.relative_to(REPO)), sc.world, (sc.start.x, sc.start.y), sc.goal, sc.safety_radius)
+            )
+
+    def key(res: PlannedPath | NoPath) -> list[object]:
+        if isinstance(res, PlannedPath):
+            return [res.length.hex(), [repr(sg) for sg in res.segments]]
+        return [res.reason]
+
+    out = {}
+    for name, world, s, g, R in cases:
+        pw = PreparedWorld(world, R)
+        out[name] = [key(plan(world, s, g, R, prepared=pw)), key(plan(world, s, g, R, prepared=pw))]
+    path.write_text(json.dumps(out, indent=0))
+    return [f"{len(out)} scenes, cold and warm, written to {path}"]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-ompl", dest="ompl", action="store_false", help="skip OMPL even if installed")
@@ -530,7 +567,13 @@ def main() -> int:
     ap.add_argument(
         "--lazy-count", nargs=2, type=int, metavar=("N", "SEED"), help="what lazy edges would check"
     )
+    ap.add_argument(
+        "--answers", type=Path, metavar="FILE", help="write every answer of 41 scenes (A/B check)"
+    )
     args = ap.parse_args()
+    if args.answers:
+        print("\n".join(answers(args.answers)))
+        return 0
     if args.lazy_count:
         print("\n".join(lazy_count(args.lazy_count[0], args.lazy_count[1], args.density)))
         return 0

@@ -231,3 +231,37 @@ def test_free_space_from_a_union_without_islands_has_the_full_unions_components(
     for i in range(len(pts)):
         for j in range(i):
             assert (want[i] == want[j]) == (got[i] == got[j]), (pts[i], pts[j])
+
+
+@pytest.mark.parametrize(
+    ("side", "shapes", "inside", "outside"),
+    [
+        # An L across the box's corner cuts the corner off: it touches no other shape, only the walls.
+        (6, [box(5.3, 5.3, 6.3, 5.5).union(box(5.3, 5.3, 5.5, 6.3))], (5.8, 5.8), (1.0, 1.0)),
+        # Two U shapes that only touch at two points enclose (2, 2).
+        (
+            8,
+            [
+                shapely.Polygon([(1, 1), (3, 1), (3, 2), (2.8, 2), (2.8, 1.2), (1.2, 1.2), (1.2, 2), (1, 2)]),
+                shapely.Polygon([(1, 2), (1.2, 2), (1.2, 2.8), (2.8, 2.8), (2.8, 2), (3, 2), (3, 3), (1, 3)]),
+            ],
+            (2.0, 2.0),
+            (5.0, 5.0),
+        ),
+        # A multi-part shape with a ring in it encloses (3, 3) although it touches nothing.
+        (
+            8,
+            [shapely.MultiPolygon([box(1, 1, 5, 5).difference(box(2, 2, 4, 4)), box(5.5, 5.5, 5.8, 5.8)])],
+            (3, 3),
+            (0.5, 0.5),
+        ),
+    ],
+    ids=["wall-corner", "touching-at-points", "multipolygon-ring"],
+)
+def test_free_space_without_islands_keeps_what_encloses(side, shapes, inside, outside):
+    """The cases a random test rarely draws: walls, touching at single points, multi-part shapes."""
+    from turnpath_hil.geometry.obstacles import free_component_of, raw_free_space
+
+    free = raw_free_space(Bounds(0, 0, side, side), np.array(shapes, dtype=object))
+    a, b = free_component_of(free, *inside), free_component_of(free, *outside)
+    assert a is not None and b is not None and a != b

@@ -254,11 +254,12 @@ def raw_free_space(bounds: Bounds, shapes: NDArray[np.object_]) -> shapely.Geome
     """The box minus the obstacles ``shapes`` (polygons), with the same components around every
     free point as the box minus their union, built from a union of only some of them.
 
-    An *island* (a polygon without holes that meets no other shape and lies strictly inside the box)
-    is left out of the union: a closed topological disc inside one component of the rest does not
-    split it (its complement in a connected open set stays connected), and the points in question
-    are free, so not on it. In a random field most obstacles are islands, so the union (the cost at
-    10,000 obstacles: over a second) shrinks to the clusters that touch each other or the walls.
+    An *island* (a Polygon without holes that intersects no other shape and lies strictly inside
+    the box; multi-part shapes are always kept) is left out of the union: a closed topological
+    disc inside one component of the rest does not split it (its complement in a connected open
+    set stays connected), and the points in question are free, so not on it. In a random field
+    most obstacles are islands, so the union (the cost at 10,000 obstacles: over a second) shrinks
+    to the clusters that meet each other or the box edge.
 
     >>> from shapely.geometry import box as b
     >>> ring = b(1, 1, 5, 5).difference(b(2, 2, 4, 4))  # an island with a hole, kept: it encloses
@@ -273,5 +274,6 @@ def raw_free_space(bounds: Bounds, shapes: NDArray[np.object_]) -> shapely.Geome
     a, c = shapely.STRtree(shapes).query(shapes, predicate="intersects")
     meets = np.zeros(len(shapes), dtype=bool)
     meets[a[a != c]] = True
-    island = ~meets & shapely.contains_properly(outer, shapes) & (shapely.get_num_interior_rings(shapes) == 0)
+    plain = (shapely.get_type_id(shapes) == 3) & (shapely.get_num_interior_rings(shapes) == 0)
+    island = ~meets & shapely.contains_properly(outer, shapes) & plain
     return outer.difference(shapely.union_all(shapes[~island]))

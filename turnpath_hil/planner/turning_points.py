@@ -78,8 +78,8 @@ class _OutEdges:
     _lists: tuple[list[Any], ...] | None = field(default=None, repr=False, compare=False)
 
     def lists(self) -> tuple[list[Any], ...]:
-        """(target, target_orient, depart_angle, length, arrive_angle, arrive_point, depart_point)
-        as Python lists, for the search loop (points as [x, y])."""
+        """(target, target_orient, depart_angle, length, arrive_angle) as Python lists, for the
+        search loop (the points stay in numpy: only the legs taken from the queue need them)."""
         if self._lists is None:
             self._lists = (
                 self.target.tolist(),
@@ -87,8 +87,6 @@ class _OutEdges:
                 self.depart_angle.tolist(),
                 self.length.tolist(),
                 self.arrive_angle.tolist(),
-                self.arrive_point.tolist(),
-                self.depart_point.tolist(),
             )
         return self._lists
 
@@ -472,7 +470,7 @@ def _prepare_equal(world: World, R: float) -> PreparedWorld:
 Key = tuple[int, int, int, int]
 
 
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class _Node:
     circle: int
     orient: int
@@ -601,7 +599,7 @@ def _search(
         a0, g0, limit = node.arrive_angle, node.g, budget + ANG_TOL
         for k, dep in enumerate(depart):
             sweep = _ccw(a0, dep) if oi > 0 else _ccw(dep, a0)
-            if sweep > limit:
+            if not sweep <= limit:
                 continue
             gk = g0 + rho * sweep + leg_len[k]
             fk = gk + h_goal[k]
@@ -659,9 +657,10 @@ def _given(node: _Node) -> _Node:
 
 
 def _edge_node(e: _OutEdges, k: int, parent: Key, g: float) -> _Node:
-    target, target_orient, depart, _, arrive, arrive_point, depart_point = e.lists()
-    ap, dp = arrive_point[k], depart_point[k]
-    return _Node(target[k], target_orient[k], arrive[k], (ap[0], ap[1]), parent, depart[k], (dp[0], dp[1]), g)
+    target, target_orient, depart, _, arrive = e.lists()
+    ax, ay = e.arrive_point[k].tolist()
+    dx, dy = e.depart_point[k].tolist()
+    return _Node(target[k], target_orient[k], arrive[k], (ax, ay), parent, depart[k], (dx, dy), g)
 
 
 def _build_path(
