@@ -195,12 +195,12 @@ def test_on_expand_sees_every_expanded_node_and_changes_nothing():
 
 
 def test_the_search_loops_float_angle_delta_is_ccw_delta_bit_for_bit():
-    """The search's inner loop turns angles in Python floats (`_ccw`); the array form is
+    """The search's inner loop turns angles in Python floats (`ccw_delta_float`); the array form is
     `ccw_delta`. They must agree to the last bit, or warm and cold answers could drift apart."""
     import numpy as np
 
     from turnpath_hil.geometry import ccw_delta
-    from turnpath_hil.planner.turning_points import _ccw
+    from turnpath_hil.geometry.tangents import ccw_delta_float as _ccw
 
     rng = np.random.default_rng(13)
     two_pi = 2 * math.pi

@@ -12,17 +12,19 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
-from numpy.typing import NDArray
-from shapely.geometry import Point, Polygon, box
+from numpy.typing import ArrayLike, NDArray
+from shapely.geometry import Polygon, box
 
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
 __all__ = [
     "DangerCircles",
     "ObstacleClusters",
+    "circle_discs",
     "cspace_obstacles",
     "danger_circles",
     "dangerous_gaps",
@@ -176,12 +178,18 @@ def danger_circles(
     )
 
 
+def circle_discs(centers: ArrayLike, radii: ArrayLike) -> Any:
+    """Circle obstacles as polygons of CIRCLE_QUAD_SEGS segments per quarter: one (centre,
+    radius), or arrays of them (then an array of polygons)."""
+    return shapely.buffer(shapely.points(centers), radii, quad_segs=CIRCLE_QUAD_SEGS)
+
+
 def raw_obstacle_geometry(world: World) -> list[Polygon]:
     """Every obstacle as a shapely polygon (circles approximated) for drawing and topology."""
     out: list[Polygon] = []
     for o in world.obstacles:
         if isinstance(o, CircleObstacle):
-            out.append(Point(o.center).buffer(o.radius, quad_segs=CIRCLE_QUAD_SEGS))
+            out.append(circle_discs(o.center, o.radius))
         else:
             p = Polygon(o.points)
             out.append(p if p.is_valid else shapely.make_valid(p))

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ccw_delta", "directed_tangents", "wrap_to_2pi"]
+__all__ = ["TWO_PI", "ccw_delta", "ccw_delta_float", "directed_tangents", "wrap_to_2pi"]
 
 TWO_PI = 2.0 * math.pi
 
@@ -40,6 +40,17 @@ def ccw_delta(from_angle: ArrayLike, to_angle: ArrayLike, eps: float = 1e-9) -> 
     """
     d = np.mod(np.asarray(to_angle, dtype=float) - np.asarray(from_angle, dtype=float), TWO_PI)
     return np.where(d > TWO_PI - eps, 0.0, d)
+
+
+def ccw_delta_float(from_angle: float, to_angle: float, eps: float = 1e-9) -> float:
+    """:func:`ccw_delta` of two Python floats, bit for bit (Python's float ``%`` and ``np.mod``
+    are the same operation), without numpy's per-call cost: for the planner's search loop.
+
+    >>> ccw_delta_float(3 * math.pi / 2, 0.0) == float(ccw_delta(3 * math.pi / 2, 0.0))
+    True
+    """
+    d = (to_angle - from_angle) % TWO_PI
+    return 0.0 if d > TWO_PI - eps else d
 
 
 def directed_tangents(

@@ -44,7 +44,8 @@ from turnpath_hil.geometry import (
     danger_circles,
     directed_tangents,
 )
-from turnpath_hil.geometry.obstacles import CIRCLE_QUAD_SEGS, free_component_of, raw_free_space, raw_polygons
+from turnpath_hil.geometry.obstacles import circle_discs, free_component_of, raw_free_space, raw_polygons
+from turnpath_hil.geometry.tangents import TWO_PI, ccw_delta_float
 from turnpath_hil.geometry.visibility import BINS, BlockerIndex, bin_of
 from turnpath_hil.limits import CLEARANCE_TOL_M
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath, Segment
@@ -59,7 +60,6 @@ log = logging.getLogger(__name__)
 TOL = CLEARANCE_TOL_M  # the one tolerance, shared with the scenario loader (turnpath_hil/limits.py)
 #: Angular tolerance [rad] for cone and free-arc membership.
 ANG_TOL = 1e-9
-TWO_PI = 2 * np.pi
 
 Point = tuple[float, float]
 
@@ -96,12 +96,6 @@ def _in_cone(
 ) -> NDArray[np.bool_]:
     d = np.mod(angle - start + ANG_TOL, 2 * np.pi)
     return d <= sweep + 2 * ANG_TOL
-
-
-def _ccw(from_angle: float, to_angle: float) -> float:
-    """:func:`ccw_delta` of two floats (Python's float ``%`` and ``np.mod`` are the same operation)."""
-    d = (to_angle - from_angle) % TWO_PI
-    return 0.0 if d > TWO_PI - 1e-9 else d
 
 
 class PreparedWorld:
@@ -262,9 +256,9 @@ class PreparedWorld:
         for lo, hi in arcs:
             if hi - lo >= TWO_PI - 1e-12:
                 return TWO_PI
-            a = lo + (angle - lo) % TWO_PI  # ccw_delta(lo, angle, eps=0), in floats
+            a = lo + ccw_delta_float(lo, angle, 0.0)
             if a > hi + ANG_TOL:
-                a -= 2 * np.pi  # angle just below lo
+                a -= TWO_PI  # angle just below lo
                 if a < lo - ANG_TOL:
                     continue
             best = max(best, (hi - a) if orient > 0 else (a - lo))
@@ -370,13 +364,11 @@ class PreparedWorld:
 
     # -- "no path": why -------------------------------------------------------------------------
     def raw_free_space(self) -> shapely.Geometry:
-        """The box minus the raw obstacles (circles as polygons of CIRCLE_QUAD_SEGS per quarter):
+        """The box minus the raw obstacles (circles as polygons, :func:`circle_discs`):
         its components tell an enclosed goal from a too narrow gap (:func:`raw_free_space`)."""
         if self._raw_free is None:
             f = self.field
-            discs = shapely.buffer(
-                shapely.points(f.circle_centers), f.circle_radii, quad_segs=CIRCLE_QUAD_SEGS
-            )
+            discs = circle_discs(f.circle_centers, f.circle_radii)
             shapes = np.concatenate(
                 [np.asarray(self.polygons, dtype=object), np.asarray(discs, dtype=object)]
             )
@@ -573,7 +565,11 @@ def _search(
         # Leg to the goal (Remark 4.4: the goal is seen from this circle).
         leg = goal_legs.get((i, oi))
         if leg is not None:
-            sweep = _ccw(node.arrive_angle, leg[0]) if oi > 0 else _ccw(leg[0], node.arrive_angle)
+            sweep = (
+                ccw_delta_float(node.arrive_angle, leg[0])
+                if oi > 0
+                else ccw_delta_float(leg[0], node.arrive_angle)
+            )
             gkey = (i, oi, -2, 0)
             g_goal = node.g + rho * sweep + leg[1]
             if (
@@ -598,7 +594,7 @@ def _search(
             ).tolist()
         a0, g0, limit = node.arrive_angle, node.g, budget + ANG_TOL
         for k, dep in enumerate(depart):
-            sweep = _ccw(a0, dep) if oi > 0 else _ccw(dep, a0)
+            sweep = ccw_delta_float(a0, dep) if oi > 0 else ccw_delta_float(dep, a0)
             if not sweep <= limit:
                 continue
             gk = g0 + rho * sweep + leg_len[k]
