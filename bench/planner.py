@@ -7,6 +7,7 @@ Run from the repository root::
     PYTHONPATH=. python bench/planner.py --scale      # only the scaling table (200..10,000, 650k line)
     PYTHONPATH=. python bench/planner.py --lazy-count 2000 2000 --density 2.5  # what lazy edges would check
     PYTHONPATH=. python bench/planner.py --answers /tmp/a.json  # every answer to the bit, to compare trees
+    PYTHONPATH=. python bench/planner.py --free-space 10000 10000  # cold query vs the no-path reason
 
 Prints Markdown tables: one row per scenario family and planner, then planning time against
 obstacle count with the fitted growth exponent (log-log least squares). Timings are wall-clock on
@@ -549,6 +550,22 @@ def answers(path: Path) -> list[str]:
     return [f"{len(out)} scenes, cold and warm, written to {path}"]
 
 
+def free_space_split(n: int, seed: int, density: float) -> list[str]:
+    """CPU time of a cold query on a scale scene, and of the raw free space alone (what a "no
+    path" answer builds for its reason), each on its own new PreparedWorld."""
+    case = scale_case(n, seed, density)
+    pw = PreparedWorld(case.world, case.R)
+    c0 = time.process_time()
+    res = plan(case.world, case.start, case.goal, case.R, prepared=pw)
+    cold = (time.process_time() - c0) * 1e3
+    fresh = PreparedWorld(case.world, case.R)
+    c0 = time.process_time()
+    fresh.raw_free_space()
+    space = (time.process_time() - c0) * 1e3
+    kind = type(res).__name__
+    return [f"{n} obstacles seed {seed}: {kind}, cold {cold:.0f} ms CPU, raw free space {space:.0f} ms CPU"]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-ompl", dest="ompl", action="store_false", help="skip OMPL even if installed")
@@ -570,7 +587,17 @@ def main() -> int:
     ap.add_argument(
         "--answers", type=Path, metavar="FILE", help="write every answer of 41 scenes (A/B check)"
     )
+    ap.add_argument(
+        "--free-space",
+        nargs=2,
+        type=int,
+        metavar=("N", "SEED"),
+        help="cold query vs the no-path reason's free space",
+    )
     args = ap.parse_args()
+    if args.free_space:
+        print("\n".join(free_space_split(args.free_space[0], args.free_space[1], args.density)))
+        return 0
     if args.answers:
         print("\n".join(answers(args.answers)))
         return 0
