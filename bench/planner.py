@@ -423,7 +423,7 @@ def scale_table(
 
 
 def lazy_count(n: int, seed: int, density: float) -> list[str]:
-    """What lazy edge evaluation would check (docs/planner.md, "Cold queries, fourth pass").
+    """What lazy edge evaluation would check (docs/planner.md, "Limits").
 
     Runs the cold query once, counting the legs today's preparation sends to the collision check,
     then the same search again (warm, same expansions) and, at every expanded node, computes the

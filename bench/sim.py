@@ -420,7 +420,7 @@ COUNT_SCENARIOS = ("paper/fig9a.yaml", "families/random_50.yaml", "families/rand
 
 
 def by_obstacle_count(ticks: int, repeat: int, log_dir: Path) -> list[tuple[str, str, str]]:
-    """Start-up and the lockstep loop for 5, 50 and 200 obstacles (issue 12's table)."""
+    """Start-up and the lockstep loop for 5, 50 and 200 obstacles (docs/benchmarks.md's table)."""
     from turnpath_hil.scenario import load_scenario
 
     rows = []

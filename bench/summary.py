@@ -3,8 +3,8 @@
 
 The summary measures the ground-truth track: driven length, clearance of every sample to every
 obstacle (one STRtree nearest-query per sample), cross-track error against the planned path
-(sampled every 5 mm), goal error. Before it was vectorised it took 30 s, 68 s and 131 s at 500,
-1,000 and 2,000 obstacles (issue 14). Prints one row per (obstacles, samples).
+(sampled every 5 mm), goal error, all vectorised (a per-sample Python loop takes 30 s, 68 s and
+131 s at 500, 1,000 and 2,000 obstacles). Prints one row per (obstacles, samples).
 
     python bench/summary.py [--repeat 3]
 """

@@ -70,7 +70,8 @@ def test_plan_and_simulate_take_a_path_as_they_take_the_loaded_scenario() -> Non
 
 def test_no_submodule_shadows_an_exported_name() -> None:
     """``import turnpath_hil.X`` sets the package's attribute X to the module: a module named like
-    an export (``simulate.py`` once was) would replace ``th.X`` for everyone after the import."""
+    an export (a ``simulate.py`` beside ``th.simulate``) would replace ``th.X`` for everyone after the
+    import."""
     import pkgutil
 
     submodules = {m.name for m in pkgutil.iter_modules(th.__path__)}

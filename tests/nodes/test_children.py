@@ -96,7 +96,7 @@ def test_nothing_is_written_when_python_writes_bytecode_itself_or_it_is_turned_o
 
 def test_an_unwritable_cache_directory_is_left_alone(package: Path) -> None:
     (package / "__pycache__").write_text("not a directory")  # writing below it fails, even as root
-    assert children.precompile(package) == 0  # no exception: the run starts as before
+    assert children.precompile(package) == 0  # no exception: the run starts anyway
     assert (package / "__pycache__").read_text() == "not a directory"
 
 

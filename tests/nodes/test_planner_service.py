@@ -37,7 +37,7 @@ pytestmark = pytest.mark.slow
 
 HANG_S = 180.0  # wall seconds: a hang guard for the long plan, not a timing claim
 N_OBSTACLES = 10_000
-DENSITY = 2.5  # obstacles per m² (issue 13's 1,000 in 20 x 20 m)
+DENSITY = 2.5  # obstacles per m² (1,000 in 20 x 20 m, bench/planner.py's family)
 
 
 def big_world() -> tuple[WorldMessage, dict[str, tuple[float, float]]]:

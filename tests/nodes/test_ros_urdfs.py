@@ -52,7 +52,7 @@ def test_spin_in_place_stays_on_p(name: str) -> None:
         spin_one_turn(sim, -speed, speed, 1500)
         odo, truth = sim.odometry(), sim.ground_truth()
         # Sphere tyres and casters: 0.01 deg and 0.01 mm measured; kept as cylinders, the kobuki
-        # fixture's yaw was 26 deg off after two turns (docs/robot.md).
+        # fixture's yaw is 26 deg off after two turns (docs/robot.md).
         assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.002
         assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.001
 
@@ -70,7 +70,7 @@ def test_straight_drive_odometry_matches_ground_truth(name: str) -> None:
         for _ in range(25):
             sim.step_tick()
         odo, truth = sim.odometry(), sim.ground_truth()
-        # 0.5 rad off the world's axes, where a slipping tyre shows (docs/robot.md, issue 14):
+        # 0.5 rad off the world's axes, where a slipping tyre shows (docs/robot.md, "Direction of travel"):
         # 0.02 mm measured; the burger's hovering box caster made it 7 mm.
         assert math.hypot(truth.x - odo.x, truth.y - odo.y) < 0.001
         assert abs(wrap_to_pi(truth.yaw - 0.5)) < 0.01  # drove straight

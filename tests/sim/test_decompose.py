@@ -108,7 +108,7 @@ def test_not_a_simple_polygon_is_refused() -> None:
 
 def test_time_grows_near_linearly() -> None:
     # Ratio within one run, not a wall-clock limit: 8x the vertices may cost at most 30x the time
-    # (n log n predicts about 10x; the cubic merge it replaced took 500x).
+    # (n log n predicts about 10x; a cubic greedy all-pairs merge takes 500x).
     rng = np.random.default_rng(7)
     small, large = star(250, rng), star(2000, rng)
 

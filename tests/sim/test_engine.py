@@ -371,7 +371,7 @@ CROWDED_STARTS = [PlanarPose(0.0, 0.0, 0.0), PlanarPose(-0.5, 0.0, 0.0)]
 
 def test_skipping_contact_queries_far_from_everything_changes_nothing(monkeypatch) -> None:
     """The per-tick broadphase check only saves calls: querying contacts after every physics
-    step of every tick (as before it) gives the same contacts, poses and odometry bit for bit."""
+    step of every tick (no check) gives the same contacts, poses and odometry bit for bit."""
     watched_ticks = []
     steps_watched = SimEngine._steps_watched
 

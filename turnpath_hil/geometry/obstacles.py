@@ -69,8 +69,9 @@ def raw_polygons(world: World) -> NDArray[np.object_]:
 
     No union (unlike :func:`merge_polygons`): built in O(V) vectorised calls, it is what the planner
     uses. Distances to the raw polygons equal distances to their union, and every convex corner of
-    the union is a convex corner of a raw polygon (docs/planner.md, "Scaling"), so nothing is lost.
-    A self-intersecting polygon is split into valid parts by ``make_valid``.
+    the union is a convex corner of a raw polygon (docs/planner.md, "Why the answer stays exact at
+    scale"), so nothing is lost. A self-intersecting polygon is split into valid parts by
+    ``make_valid``.
 
     >>> from turnpath_hil.world import Bounds
     >>> a = PolygonObstacle(((0, 0), (1, 0), (1, 1), (0, 1)))

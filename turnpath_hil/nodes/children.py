@@ -86,8 +86,8 @@ def precompile(package: Path | None = None) -> int:
 
     Only when ``sys.dont_write_bytecode`` is set (``PYTHONDONTWRITEBYTECODE``, as in many CI
     containers): Python then compiles every imported module from source in every process and keeps
-    nothing, and a run starts four Python processes at once, so an editable install paid about
-    360 ms of CPU per run compiling our sources (docs/benchmarks.md, "run start-up, third pass").
+    nothing, and a run starts four Python processes at once, so an editable install would pay about
+    360 ms of CPU per run compiling our sources (docs/benchmarks.md, "`run` start-up").
     The files go where Python itself puts them (``__pycache__`` next to each source, ignored by
     git), as pip does for installed packages whatever the variable says: this overrides the
     variable for our own package. Third-party packages are not touched, nor is a tree that belongs

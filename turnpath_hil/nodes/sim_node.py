@@ -9,7 +9,7 @@ are encoded and published or sent as replies. This file keeps the CLI, its flags
 announce and the stop signals.
 
 Every robot of the scenario is served under its own namespace (``Keys(prefix, robot.name)``); a
-one-robot scenario under the ``--robot`` namespace, as before.
+one-robot scenario under the ``--robot`` namespace.
 
 See ``docs/simulator.md`` for the time model and ``docs/protocol.md`` for keys and messages.
 """

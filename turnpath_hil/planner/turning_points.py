@@ -106,7 +106,7 @@ class PreparedWorld:
     needs them: the danger circles, their STRtree and the blocker index of
     :mod:`turnpath_hil.geometry.visibility`. Filled per circle the search reaches (shared by all
     later queries): its free arcs and its clear legs. ``exhaustive=True`` offers every circle as a
-    leg target, as before the visibility bound (a test oracle and the benchmark's "before").
+    leg target, with no visibility bound (a test oracle and the benchmark's length comparison).
     """
 
     def __init__(self, world: World, R: float, exhaustive: bool = False) -> None:
