@@ -5,7 +5,8 @@
 Synthetic bus traffic of a lockstep run (per tick and robot: odometry, ground truth, a wheel
 command; the clock; a 360-beam scan every 10th tick) is stamped, translated to ROS 2 and written,
 raw and CDR, into an in-memory MCAP file exactly as ``turnpath-hil record`` does (no network:
-the Zenoh side only enqueues). Best of 3. Prints a table; the numbers go to ``docs/recording.md``.
+the Zenoh side only enqueues). Best of 3. Prints a table; the numbers go to ``docs/benchmarks.md``
+(section "Recording").
 """
 
 from __future__ import annotations
