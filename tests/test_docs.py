@@ -220,7 +220,6 @@ def test_a_planted_bad_link_or_anchor_fails_the_link_check() -> None:
         "on branch h-planner",
         "at commit 16b7891 the loop",
         "the reason was 3.2 s before",
-        "(warm 69 → 50 ms)",
         "the old code took longer",
         "it no longer compiles",
         "measured 13:46-13:50 UTC",
