@@ -41,7 +41,11 @@ HISTORY: dict[str, list[str]] = {
     ],
     "issue number": [r"\bissues? \d+\b", r"(?<![\w&/])#\d+\b(?!-)"],
     "item of an issue": [r"\bitems? \d+\b"],
-    "the issue itself": [r"\b(this|the|that) issue('s)?\b"],
+    "the issue itself": [
+        r"\b(this|that) issue\b",
+        r"\bthe issue('s|s')? (asks|says|measured|wants|targets?|numbers?|suggestion)\b",
+        r"\bthe issue's\b",
+    ],
     "work session": [
         r"\b(this|that|last|previous|earlier|next|later) session\b",
         r"\bthe session after\b",
@@ -52,7 +56,7 @@ HISTORY: dict[str, list[str]] = {
         r"\bother (engineers|helpers|sessions)'?\b",
         r"\bhelpers?'s? (jobs|tests|benchmarks|running|installing)\b",
     ],
-    "branch name": [r"\bh-[a-z][a-z0-9]*\b"],
+    "branch name": [r"\bh-(?!bridge\b|infinity\b)[a-z][a-z0-9]*\b"],
     "commit reference": [
         r"\bcommits? `?(?=[0-9]{0,11}[a-f])[0-9a-f]{7,12}\b",
         r"\b(at|in|until|since|of|main|before|after) `?(?=[0-9]{0,6}[a-f])[0-9a-f]{7}`?(?![0-9a-f])",
@@ -215,6 +219,8 @@ def test_a_planted_bad_link_or_anchor_fails_the_link_check() -> None:
         "Measured 2026-12-21 on this machine.",
         "### Cold queries, fifth pass",
         "the targets of issue 13 are met",
+        "as the issue asks",
+        "the issue's targets",
         "see #13 for the numbers",
         "as measured in the last session",
         "on branch h-planner",
@@ -236,7 +242,8 @@ def test_a_planted_history_word_fails_the_history_check(line: str) -> None:
         "1,309 passed in 3:59; a run that passed, a bypass, the pass/fail column",
         "close the Zenoh session before exiting; every session of ours; the session's key prefix",
         "fig9a's `truth_sha256` is `b640702f8687df1a`; prefix 'turnpath-3f9a0c1d'",
-        "odometry -> command round trip; known issues are listed below",
+        "odometry -> command round trip; known issues are listed below; the issue tracker",
+        "an H-bridge motor driver; an H-infinity controller",
         "the first path is published; `turnpath-hil` itself",
     ],
 )
