@@ -287,7 +287,7 @@ def fit_exponent(ns: list[int], ts: list[float]) -> float:
     return float(np.polyfit(x, y, 1)[0])
 
 
-#: Scaling family: the issue's 2,000 random polygons in 20 x 20 m (5 per m², radii 0.05-0.15 m,
+#: Scaling family: 2,000 random polygons in 20 x 20 m (5 per m², radii 0.05-0.15 m,
 #: 10 % circles, R = 0.2 m), other sizes at the same density (side 20 m * sqrt(n / 2000)).
 SCALE_SIZES = (200, 500, 1000, 2000, 5000, 10000)
 SCALE_DENSITY = 5.0  # obstacles per m²
@@ -425,12 +425,12 @@ def scale_table(
 def lazy_count(n: int, seed: int, density: float) -> list[str]:
     """What lazy edge evaluation would check (docs/planner.md, "Limits").
 
-    Runs the cold query once, counting the legs today's preparation sends to the collision check,
+    Runs the cold query once, counting the legs the planner's preparation sends to the collision check,
     then the same search again (warm, same expansions) and, at every expanded node, computes the
     exact f = g + arc + leg + |arrival - goal| of its legs to *every* circle (tangent, both cones,
     within the node's free turning budget; no visibility bound). A lazy A* that keeps exactness has
     to collision-check every distinct leg with f < L*: without the bound, all of them; with the
-    bound, those of today's checked legs that have f < L*.
+    bound, those of the planner's checked legs that have f < L*.
     """
     from turnpath_hil.geometry import ccw_delta, directed_tangents
     from turnpath_hil.planner import turning_points as tpm
@@ -505,13 +505,13 @@ def lazy_count(n: int, seed: int, density: float) -> list[str]:
         f"| cold query CPU [ms] | {cold_cpu * 1e3:.0f} |",
         f"| L* / straight line | {L_star / float(np.hypot(*(t - s))):.4f} |",
         f"| nodes expanded / distinct (circle, winding) pairs | {len(pn)} / {len(pairs)} |",
-        f"| today: legs collision-checked (calls, clear, CPU [ms]) | {stats['legs']} ({stats['calls']}, "
+        f"| planner: legs collision-checked (calls, clear, CPU [ms]) | {stats['legs']} ({stats['calls']}, "
         f"{stats['clear']}, {stats['cpu'] * 1e3:.0f}) |",
         f"| legs with f < L* per expanded node (median / mean / p90 / max) | {np.median(pn):.1f} / "
         f"{pn.mean():.1f} / {np.percentile(pn, 90):.0f} / {pn.max()} |",
         f"| nodes without any leg of f < L* | {int((pn == 0).sum())} |",
         f"| lazy, no visibility bound: distinct legs to check (clear) | {len(low)} ({clear}) |",
-        f"| lazy, bound kept: today's checked legs with f < L* | {with_bound} |",
+        f"| lazy, bound kept: the planner's checked legs with f < L* | {with_bound} |",
     ]
 
 

@@ -188,7 +188,7 @@ def run_run(args: argparse.Namespace) -> int:
             print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
             return 2
     # Our simulator reads the file itself: it starts now, and is stopped if the file is refused.
-    # (Starting the planner and controller here too was measured slower: four processes
+    # (Starting the planner and controller here too is slower, measured: four processes
     # importing at once on two cores delay the simulator, which the run waits for first.)
     ahead = SimStart(cfg, args.scenario.resolve(), cfg.run_keys()) if cfg.sim == "internal" else None
     try:
