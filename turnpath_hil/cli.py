@@ -5,6 +5,9 @@ turnpath-hil plan SCENARIO       plan once and print / draw the path (no simulat
 turnpath-hil sim SCENARIO        the PyBullet simulator process alone
 turnpath-hil planner [SCENARIO]  the planner service alone
 turnpath-hil controller          the controller process alone
+turnpath-hil scenarios           list the bundled scenarios (SCENARIO may be one's name), or copy them out
+
+``python -m turnpath_hil`` is the same command.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ COMMANDS = {
     "view": "turnpath_hil.nodes.viewer",
     "sweep": "turnpath_hil.commands.sweep",
     "ros2": "turnpath_hil.nodes.ros2_bridge",
+    "scenarios": "turnpath_hil.commands.scenarios",
 }
 
 
@@ -80,7 +84,10 @@ def command_of(argv: Sequence[str]) -> str | None:
 
 
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    from turnpath_hil import __version__
+
     parser = OneLineParser(prog="turnpath-hil", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"turnpath-hil {__version__}")
     parser.add_argument(
         "--log-level", type=log_level, default="WARNING", help="DEBUG, INFO, WARNING (default), ERROR"
     )
@@ -94,8 +101,9 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     wanted = command_of(argv)
+    lazy = wanted is not None or "--version" in argv  # `--version` alone imports no command
     for name, module in COMMANDS.items():
-        if wanted is not None and name != wanted:
+        if lazy and name != wanted:
             sub.add_parser(name)  # listed in help, parsed only when chosen
             continue
         try:

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from turnpath_hil.bundled import robot_urdf
 from turnpath_hil.errors import RobotModelError
 
 __all__ = [
@@ -50,8 +51,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Bundled robot. Override with the ``TURNPATH_HIL_URDF`` environment variable or an explicit path.
-DEFAULT_URDF = Path(__file__).resolve().parent.parent / "urdf" / "diffbot.urdf"
+#: Bundled robot (:func:`turnpath_hil.bundled.robot_urdf`, from any working directory). Override with
+#: the ``TURNPATH_HIL_URDF`` environment variable or an explicit path.
+DEFAULT_URDF = robot_urdf()
 
 #: Wheel speed limit [rad/s] of a wheel joint without ``<limit velocity>``: the bundled robot's
 #: (an XL430 servo, 0.33 m/s on 33 mm wheels). A scenario's ``robot.max_wheel_speed`` overrides it.

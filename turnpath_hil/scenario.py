@@ -27,6 +27,7 @@ import shapely
 import yaml
 from shapely.geometry import Polygon
 
+from turnpath_hil.bundled import resolve_scenario
 from turnpath_hil.errors import RobotModelError, ScenarioError
 from turnpath_hil.kinematics import PlanarPose
 from turnpath_hil.limits import (
@@ -843,11 +844,15 @@ def _bounds_list(b: Bounds) -> list[float]:
 def load_scenario(path: str | os.PathLike[str], *, for_bus: bool = True) -> Scenario:
     """Read and validate a scenario file; raise :class:`ScenarioError` naming file, field and value.
 
+    ``path`` is a file, or the name of a bundled scenario (``"paper/fig9a"``; an existing file of
+    that name wins; :func:`turnpath_hil.bundled.resolve_scenario`). A relative ``urdf:`` in the
+    file is read relative to the file's folder.
+
     ``for_bus`` (the default): the world must also fit the simulator's world message on the bus
     (``run``, ``sim``, the planner service). ``turnpath-hil plan`` passes False: it plans on this
     host and takes any world within the file limits of :mod:`turnpath_hil.limits`.
     """
-    p = Path(path)
+    p = resolve_scenario(path)
     label = p.name
     try:
         with p.open("rb") as f:

@@ -16,6 +16,7 @@ to the others. All seeds and repeats of a file stay in its shard.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -25,6 +26,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from turnpath_hil.bundled import SCENARIO_SUFFIXES, resolve_scenario, resolve_scenario_dir
+from turnpath_hil.errors import ScenarioError
 from turnpath_hil.text import printable
 from turnpath_hil.verdict import RunSummary, finite_or_null
 
@@ -44,7 +47,6 @@ __all__ = [
     "tasks",
 ]
 
-SCENARIO_SUFFIXES = (".yaml", ".yml")
 
 Mode = Literal["process", "in-process"]
 
@@ -95,15 +97,22 @@ class Result:
 def collect(paths: Iterable[str | os.PathLike[str]]) -> list[str]:
     """The scenario files of ``paths`` in order: a file as named (even a missing or bad one: it
     becomes an error testcase), a directory searched recursively for ``*.yaml``/``*.yml``,
-    sorted by path. A file named twice is run once.
+    sorted by path. A path that does not exist may name bundled scenarios instead (``paper/fig9a``,
+    the folder ``paper``; :mod:`turnpath_hil.bundled`). A file named twice is run once.
 
     >>> collect(["scenarios/paper"])[:2]
     ['scenarios/paper/fig10a.yaml', 'scenarios/paper/fig10b.yaml']
+    >>> [Path(f).name for f in collect(["paper/fig9a", "paper"])][:2]
+    ['fig9a.yaml', 'fig10a.yaml']
     """
     out: list[str] = []
     seen: set[str] = set()
     for raw in paths:
-        p = Path(raw)
+        p, named = Path(raw), os.fspath(raw)
+        if not p.exists():  # a bundled folder or scenario name; else left as named, an error testcase
+            with contextlib.suppress(ScenarioError):
+                p = resolve_scenario_dir(p) or resolve_scenario(p)
+                named = os.fspath(p)
         if p.is_dir():
             found = sorted(
                 (f for f in p.rglob("*") if f.suffix in SCENARIO_SUFFIXES and f.is_file()),
@@ -111,7 +120,7 @@ def collect(paths: Iterable[str | os.PathLike[str]]) -> list[str]:
             )
             names = [f.as_posix() for f in found]
         else:
-            names = [os.fspath(raw)]
+            names = [named]
         for name in names:
             key = os.path.realpath(name)
             if key not in seen:

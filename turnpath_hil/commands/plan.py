@@ -28,7 +28,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="plan once and print / draw the path (no simulator)",
         description="Plan the shortest path with clearance >= R (seed paper §4, exact) for a scenario.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML file")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML file, or a bundled one's name")
     p.add_argument(
         "--start", nargs=2, type=finite_float, metavar=("X", "Y"), help="start [m], overrides the file"
     )

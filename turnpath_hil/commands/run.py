@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from turnpath_hil.argtypes import finite_float, non_negative_int, output_problem, port_number, positive_float
+from turnpath_hil.bundled import resolve_scenario
 from turnpath_hil.cli import log_level
 from turnpath_hil.errors import TurnpathError
 from turnpath_hil.nodes.children import SimStart
@@ -40,7 +41,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="the closed loop: simulator + planner + controller, to the goal",
         description=__doc__.split("\n\n")[0],
     )
-    p.add_argument("scenario", type=Path)
+    p.add_argument(
+        "scenario", type=Path, metavar="SCENARIO", help="scenario YAML file, or a bundled one's name"
+    )
     p.add_argument(
         "--goal", nargs=2, type=finite_float, metavar=("X", "Y"), help="override the scenario's goal [m]"
     )
@@ -187,25 +190,30 @@ def run_run(args: argparse.Namespace) -> int:
         if problem:
             print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
             return 2
+    try:
+        path = resolve_scenario(args.scenario)  # a file, or a bundled scenario's name (paper/fig9a)
+    except TurnpathError as exc:
+        print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
+        return 2
     # Our simulator reads the file itself: it starts now, and is stopped if the file is refused.
     # (Starting the planner and controller here too was measured slower: four processes
     # importing at once on two cores delay the simulator, which the run waits for first.)
-    ahead = SimStart(cfg, args.scenario.resolve(), cfg.run_keys()) if cfg.sim == "internal" else None
+    ahead = SimStart(cfg, path.resolve(), cfg.run_keys()) if cfg.sim == "internal" else None
     try:
-        return _run(args, cfg, ahead)
+        return _run(args, path, cfg, ahead)
     finally:
         if ahead is not None:
             ahead.close()  # idempotent: the run closes it as it ends
 
 
-def _run(args: argparse.Namespace, cfg: RunConfig, ahead: SimStart | None) -> int:
+def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart | None) -> int:
     from turnpath_hil.nodes.common import install_stop_signals
     from turnpath_hil.nodes.launcher import run_closed_loop
     from turnpath_hil.scenario import load_scenario
     from turnpath_hil.verdict import summary_json, summary_text
 
     try:
-        sc = load_scenario(args.scenario)
+        sc = load_scenario(path)
     except (TurnpathError, ValueError) as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2

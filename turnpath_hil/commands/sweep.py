@@ -294,7 +294,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="run every scenario of files and directories; table, JSON lines, JUnit XML",
         description=__doc__.split("\n\n")[0].replace("``", ""),
     )
-    p.add_argument("paths", nargs="+", metavar="SCENARIO_OR_DIR", help="scenario files and directories")
+    p.add_argument(
+        "paths",
+        nargs="+",
+        metavar="SCENARIO_OR_DIR",
+        help="scenario files and directories, or bundled names (paper/fig9a, paper)",
+    )
     p.add_argument("--jobs", type=positive_int, default=1, help="runs at a time (default 1)")
     p.add_argument("--json", action="store_true", help="one JSON line per run on stdout instead of the table")
     p.add_argument("--junit", type=Path, metavar="FILE", help="write JUnit XML (one testcase per run)")

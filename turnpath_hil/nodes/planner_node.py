@@ -470,7 +470,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         nargs="?",
         type=Path,
         default=None,
-        help="read the world from this file instead of the simulator's world service",
+        help="read the world from this file (or bundled scenario name) instead of the simulator's"
+        " world service",
     )
     add_bus_arguments(p, listen_by_default=False)
     p.set_defaults(handler=run_planner)

@@ -200,7 +200,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="the PyBullet simulator process on Zenoh",
         description="Simulate the robot of SCENARIO and serve it on Zenoh like real hardware.",
     )
-    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario YAML file")
+    p.add_argument(
+        "scenario", type=Path, metavar="SCENARIO", help="scenario YAML file, or a bundled one's name"
+    )
     p.add_argument(
         "--mode",
         choices=("lockstep", "realtime"),
