@@ -22,6 +22,17 @@ from .conftest import REPO, SCENARIOS
 
 PAPER = sorted(f.stem for f in (SCENARIOS / "paper").glob("*.yaml"))
 
+#: "3.10", "3.11", ... from the classifiers in pyproject.toml: the one list of supported Pythons
+CLASSIFIERS = importlib.metadata.metadata("turnpath-hil").get_all("Classifier") or []
+SUPPORTED = sorted(
+    (
+        c.rsplit("::", 1)[1].strip()
+        for c in CLASSIFIERS
+        if c.startswith("Programming Language :: Python :: 3.")
+    ),
+    key=lambda v: tuple(map(int, v.split("."))),
+)
+
 
 @pytest.fixture
 def elsewhere(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
@@ -182,3 +193,10 @@ def test_version_is_single_sourced() -> None:
     for argv in (["-m", "turnpath_hil", "--version"], ["-m", "turnpath_hil.cli", "--version"]):
         done = subprocess.run([sys.executable, *argv], capture_output=True, text=True, timeout=60)
         assert (done.returncode, done.stdout, done.stderr) == (0, f"turnpath-hil {th.__version__}\n", "")
+
+
+def test_the_supported_pythons_are_stated() -> None:
+    """README names the classifiers' range; tests/test_installed.py runs the wheel on each one found."""
+    this = f"{sys.version_info.major}.{sys.version_info.minor}"
+    assert this in SUPPORTED and SUPPORTED[0] == "3.10", SUPPORTED
+    assert f"Python {SUPPORTED[0]} to {SUPPORTED[-1]}" in (REPO / "README.md").read_text()
