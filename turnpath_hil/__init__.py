@@ -2,7 +2,7 @@
 
 The library (``import turnpath_hil as th``; docs/api.md)::
 
-    sc = th.load_scenario("scenarios/paper/fig9a.yaml")   # Scenario (frozen, SI units)
+    sc = th.load_scenario("paper/fig9a")                    # Scenario (SI units): bundled name or file
     path = th.plan(sc)                                      # PlannedPath | NoPath
     summary = th.simulate(sc)                               # RunSummary, in one process, no network
     summary = th.simulate(sc, controller=my_step)           # your controller as a Python callable
@@ -33,6 +33,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+#: The one source of the version: pyproject.toml reads it (``[tool.setuptools.dynamic]``), and
+#: ``turnpath-hil --version`` prints it. CHANGELOG.md lists what each version changed.
 __version__ = "0.1.0"
 
 #: public name -> the module that defines it
