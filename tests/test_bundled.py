@@ -16,7 +16,7 @@ import turnpath_hil as th
 from turnpath_hil import bundled
 from turnpath_hil.cli import main
 from turnpath_hil.robot_model import DEFAULT_URDF
-from turnpath_hil.sweep import collect
+from turnpath_hil.sweep import collect, tasks
 
 from .conftest import REPO, SCENARIOS
 
@@ -181,11 +181,17 @@ def test_run_refuses_an_unknown_name_before_starting_anything(
 
 
 def test_sweep_collects_bundled_names_and_folders(elsewhere: Path) -> None:
-    paper = [str(SCENARIOS.resolve() / "paper" / f"{n}.yaml") for n in PAPER]
-    assert collect(["paper"]) == paper
-    fig9a = paper[PAPER.index("fig9a")]
-    assert collect(["paper/fig9a", "paper"]) == [fig9a, *(p for p in paper if p != fig9a)]
+    names = [f"paper/{n}" for n in PAPER]
+    assert collect(["paper"]) == names
+    assert collect(["paper/fig9a", "paper"]) == ["paper/fig9a", *(n for n in names if n != "paper/fig9a")]
+    assert collect(["paper/fig9a.yaml", "paper/fig9a"]) == ["paper/fig9a.yaml"]  # one file, run once
     assert collect(["nope.yaml"]) == ["nope.yaml"]  # left as named: the sweep reports it as an error
+    runs = tasks(["paper/fig9a", "nope.yaml"])
+    assert [t.path for t in runs] == [
+        str(SCENARIOS.resolve() / "paper" / "fig9a.yaml"),
+        str(elsewhere / "nope.yaml"),
+    ]
+    assert runs[0].label == "fig9a [seed 0]"
 
 
 def test_version_is_single_sourced() -> None:

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from turnpath_hil.bundled import SCENARIO_SUFFIXES, resolve_scenario, resolve_scenario_dir
+from turnpath_hil.bundled import SCENARIO_SUFFIXES, resolve_scenario, resolve_scenario_dir, scenarios_root
 from turnpath_hil.errors import ScenarioError
 from turnpath_hil.text import printable
 from turnpath_hil.verdict import RunSummary, finite_or_null
@@ -42,6 +42,7 @@ __all__ = [
     "junit_xml",
     "parse_shard",
     "progress_line",
+    "scenario_file",
     "shard",
     "table",
     "tasks",
@@ -97,36 +98,53 @@ class Result:
 def collect(paths: Iterable[str | os.PathLike[str]]) -> list[str]:
     """The scenario files of ``paths`` in order: a file as named (even a missing or bad one: it
     becomes an error testcase), a directory searched recursively for ``*.yaml``/``*.yml``,
-    sorted by path. A path that does not exist may name bundled scenarios instead (``paper/fig9a``,
-    the folder ``paper``; :mod:`turnpath_hil.bundled`). A file named twice is run once.
+    sorted by path. A path that does not exist may name bundled scenarios instead: one
+    (``paper/fig9a``) or a folder of them (``paper``), listed by name (:mod:`turnpath_hil.bundled`).
+    A file named twice is run once.
 
     >>> collect(["scenarios/paper"])[:2]
     ['scenarios/paper/fig10a.yaml', 'scenarios/paper/fig10b.yaml']
-    >>> [Path(f).name for f in collect(["paper/fig9a", "paper"])][:2]
-    ['fig9a.yaml', 'fig10a.yaml']
+    >>> collect(["paper/fig9a", "paper"])[:3]
+    ['paper/fig9a', 'paper/fig10a', 'paper/fig10b']
     """
     out: list[str] = []
     seen: set[str] = set()
     for raw in paths:
-        p, named = Path(raw), os.fspath(raw)
-        if not p.exists():  # a bundled folder or scenario name; else left as named, an error testcase
-            with contextlib.suppress(ScenarioError):
-                p = resolve_scenario_dir(p) or resolve_scenario(p)
-                named = os.fspath(p)
-        if p.is_dir():
-            found = sorted(
-                (f for f in p.rglob("*") if f.suffix in SCENARIO_SUFFIXES and f.is_file()),
-                key=lambda f: f.as_posix(),
-            )
-            names = [f.as_posix() for f in found]
-        else:
-            names = [named]
-        for name in names:
-            key = os.path.realpath(name)
+        for name, file in _expand(raw):
+            key = os.path.realpath(file)
             if key not in seen:
                 seen.add(key)
                 out.append(name)
     return out
+
+
+def _expand(raw: str | os.PathLike[str]) -> list[tuple[str, str]]:
+    """(name to show, its file) for each scenario one argument of :func:`collect` names."""
+
+    def under(folder: Path) -> list[Path]:
+        found = (f for f in folder.rglob("*") if f.suffix in SCENARIO_SUFFIXES and f.is_file())
+        return sorted(found, key=lambda f: f.as_posix())
+
+    p, named = Path(raw), os.fspath(raw)
+    if p.is_dir():
+        return [(f.as_posix(), f.as_posix()) for f in under(p)]
+    if not p.exists():
+        folder = resolve_scenario_dir(p)
+        if folder is not None:
+            root = scenarios_root()
+            return [(f.relative_to(root).with_suffix("").as_posix(), os.fspath(f)) for f in under(folder)]
+        with contextlib.suppress(ScenarioError):  # else left as named: the run reports the error
+            return [(named, os.fspath(resolve_scenario(p)))]
+    return [(named, named)]
+
+
+def scenario_file(name: str) -> str:
+    """The absolute file of a name :func:`collect` returned (a path, or a bundled scenario's name);
+    the name made absolute when it is neither (the run reports it missing)."""
+    if not os.path.exists(name):
+        with contextlib.suppress(ScenarioError):
+            return os.fspath(resolve_scenario(name))
+    return os.path.abspath(name)
 
 
 _SHARD = re.compile(r"\s*(\d+)\s*/\s*(\d+)\s*")
@@ -170,7 +188,7 @@ def tasks(
     if repeat < 1:
         raise ValueError(f"repeat must be at least 1, got {repeat}")
     return [
-        Task(f, os.path.abspath(f), seed, k, repeat, mode, controller)
+        Task(f, scenario_file(f), seed, k, repeat, mode, controller)
         for f in files
         for seed in seeds
         for k in range(1, repeat + 1)
