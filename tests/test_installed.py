@@ -157,6 +157,9 @@ def _smoke(venv: Path, workdir: Path) -> dict[str, object]:
         assert site in Path(str(loop[key])).resolve().parents, (key, loop[key])
     assert loop["truth"] == run["truth_sha256"]  # one closed loop, in-process or as processes
 
+    swept = _ok(_call([cli, "sweep", "paper", "--in-process"], workdir, RUN_TIMEOUT_S))
+    assert f"{len([n for n in bundled.scenario_names() if n.startswith('paper/')])} passed" in swept, swept
+
     copies = workdir / "copies"
     _ok(_call([cli, "scenarios", "--copy", copies], workdir, 60))
     plan = json.loads(_ok(_call([cli, "plan", copies / "paper" / "fig9a.yaml", "--json"], workdir, 120)))
