@@ -29,12 +29,14 @@ from turnpath_hil.text import printable
 from turnpath_hil.verdict import RunSummary, finite_or_null
 
 __all__ = [
+    "INTERRUPTED",
     "SCENARIO_SUFFIXES",
     "Result",
     "Task",
     "collect",
     "exit_code",
     "failed_checks",
+    "interrupted",
     "json_line",
     "junit_xml",
     "parse_shard",
@@ -87,6 +89,28 @@ class Result:
         if self.summary is None:
             return "ERROR"
         return "pass" if self.summary.passed else "FAIL"
+
+    @property
+    def outcome(self) -> str:
+        """The run's outcome; ``error`` for a run that could not be carried out, ``interrupted`` for
+        one a signal kept from running (:func:`interrupted`)."""
+        if self.summary is not None:
+            return self.summary.outcome
+        return "interrupted" if self.error_type == INTERRUPTED else "error"
+
+
+#: ``Result.error_type`` of a run that a stop signal kept from starting (or from reporting back).
+INTERRUPTED = "Interrupted"
+
+
+def interrupted(task: Task) -> Result:
+    """The result of a run the sweep never got: stopped by a signal before it started or before its
+    result came back. An error testcase, so an interrupted sweep never reads as a passed one.
+
+    >>> interrupted(Task("a.yaml", "/a.yaml")).outcome
+    'interrupted'
+    """
+    return Result(task, error="stopped by a signal before its result came back", error_type=INTERRUPTED)
 
 
 # ---- which runs -----------------------------------------------------------------------------------
@@ -212,7 +236,7 @@ def table(results: Sequence[Result], wall_time_s: float | None = None) -> str:
     for r in results:
         name = r.task.file + (f" #{r.task.repeat}" if r.task.repeats > 1 else "")
         if r.summary is None:
-            rows.append((name, str(r.task.seed), r.status, "error", "-", "-", f"{r.wall_time_s:.2f}"))
+            rows.append((name, str(r.task.seed), r.status, r.outcome, "-", "-", f"{r.wall_time_s:.2f}"))
             continue
         ok, total = _checks(r.summary)
         rows.append(

@@ -15,6 +15,7 @@ import threading
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -260,15 +261,22 @@ def test_an_outside_controller_follows_the_announced_runs(suite: Path, fresh: bo
 
 
 @contextlib.contextmanager
-def dask_cluster(workers: int = 2) -> Iterator[str]:
+def dask_cluster(workers: int = 2, unreachable: int = 0) -> Iterator[Any]:
     """``dask scheduler`` and ``workers`` x ``dask worker`` (one thread, no nanny) on 127.0.0.1;
-    yields the scheduler's address once every worker has joined; stops each by PID."""
+    yields the scheduler's address once every worker has joined; stops each by PID.
+
+    With ``unreachable`` > 0, that many more workers advertise a contact address on 127.0.0.1 that
+    nobody listens on (``--contact-address``, a closed port; they listen elsewhere): they take
+    and finish runs, but their results cannot be fetched. Yields ``(address, the first such
+    worker's advertised address)`` then."""
     distributed = pytest.importorskip("distributed")
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     procs: list[subprocess.Popen[bytes]] = []
     quiet = {"stdin": subprocess.DEVNULL, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
     dask = [sys.executable, "-m", "dask"]
+    worker = [*dask, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard"]
+    nowhere = [f"tcp://127.0.0.1:{free_port()}" for _ in range(unreachable)]
     try:
         procs.append(
             subprocess.Popen(
@@ -278,32 +286,19 @@ def dask_cluster(workers: int = 2) -> Iterator[str]:
             )
         )
         for _ in range(workers):
-            procs.append(
-                subprocess.Popen(
-                    [
-                        *dask,
-                        "worker",
-                        address,
-                        "--host",
-                        "127.0.0.1",
-                        "--nthreads",
-                        "1",
-                        "--no-nanny",
-                        "--no-dashboard",
-                    ],
-                    cwd=REPO,
-                    **quiet,
-                )
-            )
+            procs.append(subprocess.Popen([*worker, "--host", "127.0.0.1"], cwd=REPO, **quiet))
+        for contact in nowhere:
+            listen = ["--listen-address", f"tcp://127.0.0.1:{free_port()}", "--contact-address", contact]
+            procs.append(subprocess.Popen([*worker, *listen], cwd=REPO, **quiet))
         with distributed.Client(address, timeout="60s", set_as_default=False) as client:
-            client.wait_for_workers(workers, timeout=120)
-        yield address
+            client.wait_for_workers(workers + unreachable, timeout=120)
+        yield (address, nowhere[0]) if nowhere else address
     finally:
         for p in reversed(procs):
             p.terminate()
         for p in procs:
             try:
-                p.wait(15)
+                p.wait(5)  # an unreachable worker keeps trying to say goodbye: killed after 5 s
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()

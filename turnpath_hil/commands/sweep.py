@@ -13,6 +13,13 @@ Where the runs go:
   run after run;
 * ``--dask ADDRESS``: the same runs as tasks on a Dask cluster (the optional ``dask`` extra).
 
+SIGINT and SIGTERM (:func:`~turnpath_hil.nodes.common.install_stop_signals`, as for ``run``) end
+the sweep: runs under way end as ``interrupted`` (process runs through their stop event, the
+worker processes of ``--in-process`` are terminated, a serial ``simulate()`` is broken off), runs
+not started or not reported back are listed as ``interrupted`` error testcases, and the table,
+JSON lines and JUnit file are written as usual. The main thread never blocks on a run: it waits
+on futures with short timeouts, Dask's included (:func:`_watch`).
+
 Exit codes: 0 every run passed, 1 one did not (or a file could not be run), 2 bad flags, 130 a signal.
 """
 
@@ -30,18 +37,21 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from turnpath_hil.argtypes import non_negative_int, output_problem, port_number, positive_int
+from turnpath_hil.argtypes import non_negative_int, output_problem, port_number, positive_float, positive_int
 from turnpath_hil.errors import TurnpathError
+from turnpath_hil.nodes.common import install_stop_signals
+from turnpath_hil.run_config import RunConfig
 from turnpath_hil.sweep import (
     Mode,
     Result,
     Task,
     collect,
     exit_code,
+    interrupted,
     json_line,
     junit_xml,
     progress_line,
@@ -51,9 +61,22 @@ from turnpath_hil.sweep import (
 )
 from turnpath_hil.text import printable
 
-__all__ = ["WarmWorkers", "add_parser", "run_sweep", "run_task"]
+__all__ = ["RESULT_MARGIN_S", "WarmWorkers", "add_parser", "default_result_timeout", "run_sweep", "run_task"]
 
 PROG = "turnpath-hil sweep"
+
+#: [s] added to a run's own limits (start timeout + wall timeout) for a Dask run's result deadline.
+RESULT_MARGIN_S = 30.0
+#: [s] between two questions to the Dask scheduler about where the runs are.
+PROBE_S = 1.0
+
+
+def default_result_timeout() -> float:
+    """[s] a Dask run's result may take from the moment the scheduler hands it to a worker: the
+    longest a run can take by its own limits (:class:`RunConfig`'s start timeout and wall
+    timeout, 330 s), plus :data:`RESULT_MARGIN_S`."""
+    d = RunConfig()
+    return d.start_timeout_s + d.wall_timeout_s + RESULT_MARGIN_S
 
 
 # ---- one run (module level: a worker process or a Dask worker imports and calls it) ----------------
@@ -135,10 +158,15 @@ class WarmWorkers:
                 self._stacks.remove(stack)
 
     def close(self) -> None:
+        """Stop every stack's processes, the stacks side by side (each within 2 s, so all are)."""
         with self._lock:
             stacks, self._stacks = self._stacks, []
-        for stack in stacks:
-            stack.close()
+        if len(stacks) <= 1:
+            for stack in stacks:
+                stack.close()
+            return
+        with cf.ThreadPoolExecutor(max_workers=len(stacks), thread_name_prefix="sweep-close") as pool:
+            list(pool.map(lambda stack: stack.close(), stacks))
 
 
 def _import_pybullet_quietly() -> None:
@@ -160,10 +188,34 @@ def _import_pybullet_quietly() -> None:
 
 
 def _worker_init() -> None:
-    """A pool worker: Ctrl-C is the parent's to handle (it cancels what has not started), and
-    the imports are paid here, once per worker, not per run."""
+    """A pool worker: Ctrl-C is the parent's to handle (it cancels what has not started and
+    terminates the workers), and the imports are paid here, once per worker, not per run."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _import_pybullet_quietly()
+
+
+class _Stopped(BaseException):
+    """A stop signal broke off work in the main thread (:func:`_stop_breaks_off`)."""
+
+
+@contextlib.contextmanager
+def _stop_breaks_off(stop: threading.Event) -> Iterator[None]:
+    """For work in the main thread that never looks at the stop event (a serial ``--in-process``
+    run: ``simulate()`` is a pure loop): a stop signal raises :class:`_Stopped` there, at its next
+    Python instruction. The stop event is set as ever (by its reader thread); this adds only the
+    break-off, for the length of the block."""
+
+    def handler(_signum: int, _frame: Any) -> None:
+        raise _Stopped
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if stop.is_set():  # came before the handlers
+            raise _Stopped
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 # ---- where the runs go ------------------------------------------------------------------------------
@@ -181,7 +233,17 @@ def _serial(
             # Before run's own "waiting for external controller ...: connect to E, prefix 'P'" line.
             line = f"sweep: run {k}/{len(todo)}: {printable(task.file)} [seed {task.seed}]"
             print(line, file=sys.stderr, flush=True)
-        done(warm(task) if warm is not None else run_task(task, stop))
+        if warm is not None:
+            done(warm(task))
+        elif task.mode == "in-process":
+            try:
+                with _stop_breaks_off(stop):
+                    result = run_task(task)
+            except _Stopped:
+                return  # listed as interrupted
+            done(result)
+        else:
+            done(run_task(task, stop))
 
 
 def _warm_threads(
@@ -204,7 +266,21 @@ def _processes(todo: Sequence[Task], jobs: int, stop: threading.Event, done: Don
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["turnpath_hil.inprocess", "turnpath_hil.commands.sweep"])
     with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
-        _drain({pool.submit(run_task, t): t for t in todo}, stop, done)
+        _drain({pool.submit(run_task, t): t for t in todo}, stop, done, lambda: _terminate_workers(pool))
+
+
+def _terminate_workers(pool: cf.ProcessPoolExecutor) -> None:
+    """SIGTERM to every worker process of ``pool``: a ``simulate()`` under way cannot be asked to
+    stop, and the pool would wait for it. ``terminate_workers`` from Python 3.14 on; before it,
+    the pool's own table of its processes."""
+    terminate = getattr(pool, "terminate_workers", None)
+    if terminate is not None:
+        terminate()
+        return
+    procs = getattr(pool, "_processes", None) or {}
+    for proc in list(procs.values()):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            proc.terminate()
 
 
 def _lost(task: Task, exc: BaseException) -> Result:
@@ -214,39 +290,171 @@ def _lost(task: Task, exc: BaseException) -> Result:
     )
 
 
-def _drain(futures: dict[cf.Future[Result], Task], stop: threading.Event, done: Done) -> None:
+def _drain(
+    futures: dict[cf.Future[Result], Task],
+    stop: threading.Event,
+    done: Done,
+    on_stop: Callable[[], None] | None = None,
+) -> None:
+    """Hand each finished future's result to ``done`` until none is left. After a stop signal:
+    cancel what has not started (threads of process runs end as ``interrupted`` by themselves),
+    or, given ``on_stop``, call it instead (a process pool whose workers it terminates fails
+    every future left: a future cancelled meanwhile made Python 3.11's pool hang); and report no
+    worker failure then (the stop made it)."""
     pending = set(futures)
+    stopped = False
     while pending:
-        finished, pending = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+        finished, pending = cf.wait(pending, timeout=0.1, return_when=cf.FIRST_COMPLETED)
         for fut in finished:
             if fut.cancelled():
                 continue
             try:
                 done(fut.result())
             except Exception as exc:  # the worker, not the run: the run's own errors are Results
-                done(_lost(futures[fut], exc))
-        if stop.is_set():
-            for fut in pending:
-                fut.cancel()  # what has not started never will; what runs ends as interrupted
+                if not stopped:
+                    done(_lost(futures[fut], exc))
+        if stop.is_set() and not stopped:
+            stopped = True
+            if on_stop is not None:
+                on_stop()
+            else:
+                for fut in pending:
+                    fut.cancel()  # what has not started never will; what runs ends as interrupted
 
 
-def _dask(todo: Sequence[Task], address: str, stop: threading.Event, done: Done) -> None:
-    """Each task a Dask task on the cluster at ``address``; results as they come."""
-    from distributed import Client, as_completed
-
-    with Client(address, timeout="10s", set_as_default=False) as client:
+def _dask(
+    todo: Sequence[Task], address: str, stop: threading.Event, done: Done, result_timeout_s: float
+) -> None:
+    """Each task a Dask task on the cluster at ``address``; results as they come (:func:`_watch`)."""
+    client = _connect(address, stop)
+    if client is None:  # a signal while connecting
+        return
+    with client:
         futures = client.map(run_task, list(todo), pure=False)
-        task_of = {f.key: t for f, t in zip(futures, todo, strict=True)}
+        _watch(client, dict(zip(futures, todo, strict=True)), stop, done, result_timeout_s)
+
+
+def _connect(address: str, stop: threading.Event) -> Any:
+    """``distributed.Client(address)``, made on a helper thread so that a signal during the
+    connection (up to its 10 s timeout) ends the wait at once: None then, and the thread closes
+    the client it may still get. The connection's own error is raised here."""
+    from distributed import Client
+
+    got: dict[str, Any] = {}
+    lock = threading.Lock()
+    ready = threading.Event()
+
+    def connect() -> None:
         try:
-            for fut in as_completed(futures, loop=client.loop):
-                if stop.is_set():
-                    return
+            client = Client(address, timeout="10s", set_as_default=False)
+        except Exception as exc:  # OSError, TimeoutError, a refused handshake: the caller's to say
+            with lock:
+                got["error"] = exc
+                ready.set()
+            return
+        with lock:
+            abandoned = got.get("abandoned", False)
+            got["client"] = client
+            ready.set()
+        if abandoned:
+            client.close()
+
+    threading.Thread(target=connect, name="sweep-dask-connect", daemon=True).start()
+    while not ready.wait(0.1):
+        with lock:
+            if stop.is_set() and not ready.is_set():
+                got["abandoned"] = True
+                return None
+    if "error" in got:
+        raise got["error"]
+    return got["client"]
+
+
+def _watch(client: Any, pending: dict[Any, Task], stop: threading.Event, done: Done, limit_s: float) -> None:
+    """Report each Dask run as its result arrives, never blocking the main thread on one.
+
+    ``Future.result()`` waits in the main thread for as long as the result takes, and sees no
+    signal meanwhile; and a worker that advertises an address nobody can reach (a container or NAT
+    mistake) computes its runs, but their results can never be fetched: the scheduler reports them
+    finished and every fetch is retried for ever. So each finished run's fetch is a coroutine on
+    the client's event loop (``asyncio.run_coroutine_threadsafe``) that the main thread only looks
+    at, every 0.1 s, between looks at the stop event. A run whose result has not come ``limit_s``
+    (``--result-timeout``) after it was first seen assigned to a worker (the scheduler is asked
+    every :data:`PROBE_S`) or finished is given up: an error testcase naming the worker that
+    runs it or holds its result. The sweep goes on with the others.
+    """
+    import asyncio
+
+    loop = client.loop.asyncio_loop
+    fetches: dict[Any, cf.Future[Any]] = {}  # a finished run's result on its way
+    started: dict[str, float] = {}  # key -> when first seen on a worker (or finished)
+    where: dict[str, str] = {}  # key -> the worker the scheduler names for it
+    probe: cf.Future[dict[str, str]] | None = None
+    next_probe = 0.0
+    while pending and not stop.is_set():
+        now = time.monotonic()
+        if probe is None and now >= next_probe:
+            probe = asyncio.run_coroutine_threadsafe(_whereabouts(client, [f.key for f in pending]), loop)
+        if probe is not None and probe.done():
+            with contextlib.suppress(Exception):  # a scheduler that does not answer: asked again later
+                where.update(probe.result())
+            for key in where:
+                started.setdefault(key, now)
+            probe, next_probe = None, now + PROBE_S
+        for fut, task in list(pending.items()):
+            if fut.done():
+                started.setdefault(fut.key, now)
+                if fut not in fetches:
+                    gather = client.gather(fut, asynchronous=True)
+                    fetches[fut] = asyncio.run_coroutine_threadsafe(gather, loop)
+            fetch = fetches.get(fut)
+            if fetch is not None and fetch.done():
+                del pending[fut]
                 try:
-                    done(fut.result())
+                    done(fetch.result())
                 except Exception as exc:  # e.g. KilledWorker: the run never finished anywhere
-                    done(_lost(task_of[fut.key], exc))
-        finally:
-            client.cancel([f for f in futures if not f.done()])
+                    done(_lost(task, exc))
+            elif fut.key in started and now - started[fut.key] > limit_s:
+                del pending[fut]
+                if fetch is not None:
+                    fetch.cancel()
+                done(_overdue(task, limit_s, fut.done(), where.get(fut.key)))
+        stop.wait(0.1)
+    if probe is not None:
+        probe.cancel()
+    for fetch in fetches.values():
+        fetch.cancel()
+
+
+async def _whereabouts(client: Any, keys: list[str]) -> dict[str, str]:
+    """For each of ``keys`` that the scheduler knows a worker for: the worker holding its result,
+    else the one it is assigned to."""
+    wanted = set(keys)
+    out: dict[str, str] = {}
+    for worker, assigned in (await client.scheduler.processing(workers=None)).items():
+        for key in assigned:
+            if key in wanted:
+                out[key] = str(worker)
+    for key, holders in (await client.scheduler.who_has(keys=keys)).items():
+        if holders:
+            out[key] = ", ".join(map(str, holders))
+    return out
+
+
+def _overdue(task: Task, limit_s: float, finished: bool, worker: str | None) -> Result:
+    """A Dask run given up at its result deadline: an error testcase naming the worker."""
+    if finished:
+        what = f"finished on worker {worker or '(none named)'}, but its result could not be fetched"
+    elif worker is not None:
+        what = f"not finished on worker {worker}"
+    else:
+        what = "not finished, and the scheduler names no worker for it"
+    return Result(
+        task,
+        error=printable(f"{what} within the result timeout of {limit_s:g} s (--result-timeout)"),
+        error_type="ResultTimeout",
+        wall_time_s=limit_s,
+    )
 
 
 # ---- the command ------------------------------------------------------------------------------------
@@ -327,6 +535,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--dask", type=dask_address, metavar="ADDRESS", help="send the runs to the Dask scheduler at ADDRESS"
     )
+    p.add_argument(
+        "--result-timeout",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="with --dask: give a run up as an error when its result has not come S seconds after a worker"
+        f" took it (default {default_result_timeout():g}: a run's start and wall timeouts plus"
+        f" {RESULT_MARGIN_S:g})",
+    )
     p.set_defaults(handler=run_sweep)
     return p
 
@@ -346,6 +563,8 @@ def _check_flags(args: argparse.Namespace) -> str | None:
             return f"--controller external: one run at a time, got --jobs {args.jobs}"
     if args.fresh and args.in_process:
         return "--fresh: for process runs, not --in-process"
+    if args.result_timeout is not None and not args.dask:
+        return "--result-timeout: for --dask runs only"
     problem = output_problem(args.junit) if args.junit is not None else None
     if problem:
         return f"--junit {args.junit}: {problem}"
@@ -369,7 +588,6 @@ def run_sweep(args: argparse.Namespace) -> int:
             import distributed  # noqa: F401
         except ImportError:
             return _fail("--dask: needs the dask extra (pip install 'turnpath-hil[dask]')")
-    stop = threading.Event()
     results: dict[Task, Result] = {}
     show = sys.stderr.isatty() and args.controller == "internal"
     t0 = time.monotonic()
@@ -381,34 +599,37 @@ def run_sweep(args: argparse.Namespace) -> int:
             sys.stderr.write("\r" + progress_line(len(results), len(todo), bad, time.monotonic() - t0))
             sys.stderr.flush()
 
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    # Process runs here go to warm workers unless --fresh (Dask runs are fresh on their workers).
-    warm = WarmWorkers(stop, args.controller) if not (args.in_process or args.fresh or args.dask) else None
-    try:
-        if args.dask:
-            _dask(todo, args.dask, stop, done)
-        elif args.jobs == 1 or len(todo) == 1:
-            _serial(todo, stop, done, args.controller == "external", warm)
-        elif args.in_process:
-            _processes(todo, args.jobs, stop, done)
-        elif warm is not None:
-            _warm_threads(todo, args.jobs, warm, stop, done)
-        else:
-            _threads(todo, args.jobs, stop, done)
-    except Exception as exc:
-        if not args.dask:
-            raise
-        # the scheduler cannot be reached, refuses the client, or the cluster went away
-        return _fail(f"--dask {args.dask}: {type(exc).__name__}: {exc}")
-    finally:
-        if warm is not None:
-            warm.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    with install_stop_signals() as stop:  # SIGINT/SIGTERM: the report of what there is, exit 130
+        # Process runs here go to warm workers unless --fresh (Dask runs are fresh on their workers).
+        local = not (args.in_process or args.fresh or args.dask)
+        warm = WarmWorkers(stop, args.controller) if local else None
+        try:
+            if args.dask:
+                limit = args.result_timeout if args.result_timeout is not None else default_result_timeout()
+                _dask(todo, args.dask, stop, done, limit)
+            elif args.jobs == 1 or len(todo) == 1:
+                _serial(todo, stop, done, args.controller == "external", warm)
+            elif args.in_process:
+                _processes(todo, args.jobs, stop, done)
+            elif warm is not None:
+                _warm_threads(todo, args.jobs, warm, stop, done)
+            else:
+                _threads(todo, args.jobs, stop, done)
+        except Exception as exc:
+            if not args.dask:
+                raise
+            # the scheduler cannot be reached, refuses the client, or the cluster went away
+            return _fail(f"--dask {args.dask}: {type(exc).__name__}: {exc}")
+        finally:
+            if warm is not None:
+                warm.close()
+        stopped = stop.is_set()
+
     wall = time.monotonic() - t0
     if show:
         sys.stderr.write("\r" + " " * 78 + "\r")
-    ordered = [results[t] for t in todo if t in results]
+    # After a signal, the runs that never reported back are listed as interrupted.
+    ordered = [results[t] if t in results else interrupted(t) for t in todo if t in results or stopped]
     if args.json:
         for r in ordered:
             print(json.dumps(json_line(r), allow_nan=False))
@@ -422,6 +643,6 @@ def run_sweep(args: argparse.Namespace) -> int:
         except OSError as exc:
             print(f"{PROG}: --junit {printable(str(args.junit))}: {exc}", file=sys.stderr)
             return 1
-    if stop.is_set() or any(r.summary is not None and r.summary.outcome == "interrupted" for r in ordered):
+    if stopped or any(r.outcome == "interrupted" for r in ordered):
         return 130
     return exit_code(ordered)
