@@ -376,12 +376,12 @@ def _watch(client: Any, pending: dict[Any, Task], stop: threading.Event, done: D
     ``Future.result()`` waits in the main thread for as long as the result takes, and sees no
     signal meanwhile; and a worker that advertises an address nobody can reach (a container or NAT
     mistake) computes its runs, but their results can never be fetched: the scheduler reports them
-    finished and every fetch is retried for ever. So each finished run's fetch is a coroutine on
-    the client's event loop (``asyncio.run_coroutine_threadsafe``) that the main thread only looks
-    at, every 0.1 s, between looks at the stop event. A run whose result has not come ``limit_s``
-    (``--result-timeout``) after it was first seen assigned to a worker (the scheduler is asked
-    every :data:`PROBE_S`) or finished is given up: an error testcase naming the worker that
-    runs it or holds its result. The sweep goes on with the others.
+    finished and every fetch is retried for ever. So each finished run's fetch (:func:`_fetch`)
+    is a coroutine on the client's event loop (``asyncio.run_coroutine_threadsafe``) that the main
+    thread only looks at, every 0.1 s, between looks at the stop event. A run whose result has
+    not come ``limit_s`` (``--result-timeout``) after it was first seen assigned to a worker (the
+    scheduler is asked every :data:`PROBE_S`) or finished is given up: an error testcase naming
+    the worker that runs it or holds its result. The sweep goes on with the others.
     """
     import asyncio
 
@@ -402,18 +402,26 @@ def _watch(client: Any, pending: dict[Any, Task], stop: threading.Event, done: D
                 started.setdefault(key, now)
             probe, next_probe = None, now + PROBE_S
         for fut, task in list(pending.items()):
+            if fut.done() and fut.status != "finished":  # it raised, or the cluster lost it
+                del pending[fut]
+                done(_lost(task, _failure(fut)))
+                continue
             if fut.done():
                 started.setdefault(fut.key, now)
                 if fut not in fetches:
-                    gather = client.gather(fut, asynchronous=True)
-                    fetches[fut] = asyncio.run_coroutine_threadsafe(gather, loop)
+                    fetches[fut] = asyncio.run_coroutine_threadsafe(_fetch(client, fut.key), loop)
             fetch = fetches.get(fut)
             if fetch is not None and fetch.done():
-                del pending[fut]
                 try:
-                    done(fetch.result())
-                except Exception as exc:  # e.g. KilledWorker: the run never finished anywhere
+                    result = fetch.result()
+                except _NotFetched:
+                    del fetches[fut]  # asked again on the next look, until its deadline
+                except Exception as exc:
+                    del pending[fut]
                     done(_lost(task, exc))
+                else:
+                    del pending[fut]
+                    done(result)
             elif fut.key in started and now - started[fut.key] > limit_s:
                 del pending[fut]
                 if fetch is not None:
@@ -424,6 +432,30 @@ def _watch(client: Any, pending: dict[Any, Task], stop: threading.Event, done: D
         probe.cancel()
     for fetch in fetches.values():
         fetch.cancel()
+
+
+class _NotFetched(Exception):
+    """The scheduler could not get a finished run's result from the worker holding it."""
+
+
+async def _fetch(client: Any, key: str) -> Any:
+    """A finished run's result, through the scheduler's ``gather`` for this key alone.
+
+    Not ``Client.gather``: it batches the keys asked for at about the same time (and those
+    queued behind its five concurrent requests) into one request, so one result that cannot be
+    fetched held back the others with it, and it retries a failed one for ever."""
+    response = await client.scheduler.gather(keys=[key])
+    if response.get("status") != "OK" or key not in response.get("data", {}):
+        raise _NotFetched(key)
+    return response["data"][key]
+
+
+def _failure(fut: Any) -> BaseException:
+    """Why a Dask future that did not finish ended (its exception; KilledWorker for a lost run)."""
+    try:
+        return fut.exception(timeout=1.0) or RuntimeError(f"dask task {fut.status}")
+    except BaseException as exc:  # cancelled, or no answer in time
+        return exc
 
 
 async def _whereabouts(client: Any, keys: list[str]) -> dict[str, str]:
