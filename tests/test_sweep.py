@@ -16,11 +16,13 @@ from hypothesis import strategies as st
 
 from turnpath_hil.cli import main
 from turnpath_hil.sweep import (
+    INTERRUPTED,
     Result,
     Task,
     collect,
     exit_code,
     failed_checks,
+    interrupted,
     json_line,
     junit_xml,
     parse_shard,
@@ -312,6 +314,7 @@ def test_progress_line() -> None:
             "argument --dask: expected a scheduler address like tcp://HOST:8786, got 'nonsense'",
         ),
         (["--dask", "tcp://h:0"], "argument --dask: must be a TCP port in 1..65535, got '0'"),
+        (["--result-timeout", "0"], "argument --result-timeout: must be a positive finite number, got '0'"),
     ],
 )
 def test_bad_flags_are_one_line_and_exit_2(argv: list[str], message: str, capsys) -> None:
@@ -337,6 +340,7 @@ def test_bad_flags_are_one_line_and_exit_2(argv: list[str], message: str, capsys
             ["--junit", "/nonexistent-dir/j.xml"],
             "--junit /nonexistent-dir/j.xml: its folder /nonexistent-dir does not exist",
         ),
+        (["--result-timeout", "5"], "--result-timeout: for --dask runs only"),
     ],
 )
 def test_bad_combinations_exit_2_before_running(argv: list[str], message: str, capsys) -> None:
@@ -357,3 +361,21 @@ def test_process_runs_pass_the_seed_to_the_simulator() -> None:
     fig9a = Path(__file__).resolve().parent.parent / "scenarios" / "paper" / "fig9a.yaml"
     argv = sim_argv(RunConfig(seed=3), fig9a, ["tcp/127.0.0.1:0"], Keys("p"))
     assert argv[argv.index("--seed") + 1] == "3"
+
+
+def test_a_run_a_signal_kept_from_reporting_is_an_interrupted_error_testcase() -> None:
+    cut = interrupted(Task("suite/a.yaml", "/r/suite/a.yaml", seed=3))
+    assert (cut.status, cut.outcome, cut.passed, exit_code([cut])) == ("ERROR", "interrupted", False, 1)
+    assert table([cut]).splitlines()[1].split() == [
+        "suite/a.yaml",
+        "3",
+        "ERROR",
+        "interrupted",
+        "-",
+        "-",
+        "0.00",
+    ]
+    error = ET.fromstring(junit_xml([cut])).find("testsuite/testcase/error")
+    assert error is not None and error.get("type") == INTERRUPTED == "Interrupted"
+    assert error.get("message") == "stopped by a signal before its result came back"
+    assert json_line(cut)["error_type"] == "Interrupted"
