@@ -152,7 +152,11 @@ def test_batched_direction_bounds_equal_one_at_a_time():
         np.testing.assert_array_equal(h1, bounds[k])
 
 
-@pytest.mark.parametrize(("n", "seed"), [(60, 7), (200, 8), (400, 9)], ids=lambda v: str(v))
+@pytest.mark.parametrize(
+    ("n", "seed"),
+    [(60, 7), (200, 8), pytest.param(400, 9, marks=pytest.mark.soak)],  # 400: 9 s of CPU, soak only
+    ids=lambda v: str(v),
+)
 def test_cold_search_plans_the_exhaustive_length_on_fields_of_several_sizes(n, seed):
     """The cold search (look-ahead batches of free arcs and legs, visibility bound) against the
     exhaustive candidate set on fresh worlds of the bench's density (2.5 obstacles per m²)."""
