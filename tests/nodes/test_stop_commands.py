@@ -160,7 +160,9 @@ def passed(case: ET.Element) -> bool:
     return case.find("error") is None and case.find("failure") is None
 
 
-def check_interrupted_sweep(c: Command, code: int, took: float, junit: Path, names: list[str]) -> None:
+def check_interrupted_sweep(
+    c: Command, code: int, took: float, junit: Path, names: list[str], processes: bool = True
+) -> None:
     """Exit 130; one testcase per run, every one passed (finished before the signal) or
     interrupted, some of each; the table on stdout; nothing the sweep started still alive."""
     print(f"sweep stopped {took:.2f} s after the signal")
@@ -174,7 +176,7 @@ def check_interrupted_sweep(c: Command, code: int, took: float, junit: Path, nam
     table = c.stdout.read_text()
     assert f"{len(names)} runs: {len(done)} passed, " in table, table
     assert " interrupted " in table, table
-    assert c.seen, "the sweep started no process"
+    assert bool(c.seen) == processes, c.seen  # a serial --in-process sweep starts none
     left = [pid for pid in c.seen if alive(pid)]
     assert not left, f"processes the sweep started are still running: {left}"
 
@@ -184,23 +186,25 @@ def check_interrupted_sweep(c: Command, code: int, took: float, junit: Path, nam
 
 @pytest.mark.parametrize(
     ("mode", "signum"),
-    [pytest.param(["--in-process"], signal.SIGINT, id="in-process-jobs2-sigint"),
-     pytest.param([], signal.SIGTERM, id="warm-jobs2-sigterm")],
-)  # fmt: skip
+    [
+        pytest.param(["--in-process", "--jobs", "2"], signal.SIGINT, id="in-process-jobs2-sigint"),
+        pytest.param(["--in-process"], signal.SIGTERM, id="in-process-serial-sigterm"),
+        pytest.param(["--jobs", "2"], signal.SIGTERM, id="warm-jobs2-sigterm"),
+    ],
+)
 def test_sweep_stops_on_a_signal_and_reports_every_run(
     mode: list[str], signum: int, tmp_path: Path, command: list[Command]
 ) -> None:
-    """``--jobs 2``: worker processes that run ``simulate()`` (terminated), or two warm stacks
-    (their runs end as ``interrupted``, their processes are stopped)."""
+    """``--in-process --jobs 2``: worker processes that run ``simulate()`` (terminated);
+    ``--in-process`` alone: ``simulate()`` in the sweep's main thread (broken off); ``--jobs 2``:
+    two warm stacks (their runs end as ``interrupted``, their processes are stopped)."""
     junit = tmp_path / "sweep.xml"
-    files = PAPER if mode else PAPER[:6]
-    c = Command(
-        "sweep", *map(str, files), "--jobs", "2", *mode, "--junit", str(junit), stdout=tmp_path / "out"
-    )
+    files = PAPER if "--in-process" in mode else PAPER[:6]
+    c = Command("sweep", *map(str, files), *mode, "--junit", str(junit), stdout=tmp_path / "out")
     command.append(c)
     c.wait_for(r"\] [1-9]\d*/\d+ ", 240)
     code, took = c.signal(signum)
-    check_interrupted_sweep(c, code, took, junit, [f.name for f in files])
+    check_interrupted_sweep(c, code, took, junit, [f.name for f in files], processes="--jobs" in mode)
 
 
 def test_a_dask_sweep_gives_up_an_unreachable_worker_and_stops_on_sigint(

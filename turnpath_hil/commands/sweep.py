@@ -240,6 +240,7 @@ def _serial(
                 with _stop_breaks_off(stop):
                     result = run_task(task)
             except _Stopped:
+                stop.wait(2.0)  # set by the signal reader's thread, which may run after the break-off
                 return  # listed as interrupted
             done(result)
         else:
