@@ -15,17 +15,20 @@ from __future__ import annotations
 
 __all__ = [
     "CLEARANCE_TOL_M",
+    "CONSTRAINED_MESSAGE_BYTES",
     "DEFAULT_MESSAGE_BYTES",
     "MAX_ABS_COORDINATE_M",
     "MAX_ABS_FLOAT",
     "MAX_FILE_BYTES",
     "MAX_INT",
     "MAX_ITEMS",
+    "MAX_NAME_CHARS",
     "MAX_OBSTACLES",
     "MAX_POLYGON_VERTICES",
     "MAX_STR",
     "MAX_VERTICES",
     "PATH_MESSAGE_BYTES",
+    "PATH_PART_BYTES",
     "SCAN_MESSAGE_BYTES",
     "WORLD_MESSAGE_BYTES",
 ]
@@ -33,8 +36,12 @@ __all__ = [
 # ---- the bus: any message, any field ----------------------------------------------------------
 
 #: Any float on the wire beyond this magnitude is rejected (a typo or an attack, never a robot).
+#: Times that need more (the clock's Unix ``wall``) say so in their field's range.
 MAX_ABS_FLOAT = 1.0e9
-#: Any integer field on the wire: 0 .. 2**53 unless the field says otherwise.
+#: Any integer field on the wire: 0 .. 2**53 unless the field says otherwise. 2**53 is the largest
+#: integer a double holds exactly, so a client that parses every JSON number as a double (C's
+#: ``strtod``, JavaScript) reads every integer of the protocol exactly: seq numbers are
+#: microsecond times (1.8e15 in 2027), ticks, counts.
 MAX_INT = 2**53
 #: Characters in any string field (scenario and world names, reasons).
 MAX_STR = 4096
@@ -49,6 +56,15 @@ DEFAULT_MESSAGE_BYTES = 64 * 1024
 SCAN_MESSAGE_BYTES = 256 * 1024
 #: ``PathMessage``.
 PATH_MESSAGE_BYTES = 1024 * 1024
+#: Every message a controller must read or send (RobotDescription, Odometry, PathPart,
+#: WheelCommand, TwistCommand, ControllerStatus, RunEnd): 3 KiB, so that with Zenoh's framing it
+#: fits zenoh-pico's default 4096-byte reassembly buffer (``Z_FRAG_MAX_SIZE``) with room to spare.
+CONSTRAINED_MESSAGE_BYTES = 3 * 1024
+#: What the planner packs into one ``PathPart`` at most: below zenoh-pico's default 2048-byte
+#: unicast batch (``Z_BATCH_UNICAST_SIZE``) with its framing, so a part needs no fragmentation.
+PATH_PART_BYTES = 1800
+#: Characters of a robot's name (its key namespace) and of a key prefix, so every key stays short.
+MAX_NAME_CHARS = 64
 #: ``WorldMessage``, the simulator's world service answer: about 60,000 four-point obstacles.
 WORLD_MESSAGE_BYTES = 4 * 1024 * 1024
 

@@ -34,6 +34,7 @@ from turnpath_hil.limits import (
     MAX_ABS_COORDINATE_M,
     MAX_ABS_FLOAT,
     MAX_FILE_BYTES,
+    MAX_NAME_CHARS,
     MAX_OBSTACLES,
     MAX_POLYGON_VERTICES,
     MAX_STR,
@@ -517,6 +518,8 @@ def _robot(
         raw_name = robot.get("name")
         if not isinstance(raw_name, str) or not re.fullmatch(r"[A-Za-z0-9_\-]+", raw_name):
             raise r.fail(f"{path}.name", f"must be letters, digits, '_' or '-', got {_show(raw_name)}")
+        if len(raw_name) > MAX_NAME_CHARS:
+            raise r.fail(f"{path}.name", f"is longer than {MAX_NAME_CHARS} characters, got {len(raw_name)}")
         name = raw_name
     if "start" not in robot:
         raise r.fail(f"{path}.start", "is required")

@@ -12,6 +12,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from turnpath_hil.limits import MAX_NAME_CHARS
+
 __all__ = ["DEFAULT_PREFIX", "DEFAULT_ROBOT", "Keys"]
 
 DEFAULT_PREFIX = "turnpath"
@@ -34,6 +36,8 @@ class Keys:
         for name, value in (("prefix", self.prefix), ("robot", self.robot)):
             if not _CHUNK.match(value):
                 raise ValueError(f"{name} must be letters, digits, '_', '-' separated by '/', got {value!r}")
+            if len(value) > MAX_NAME_CHARS:
+                raise ValueError(f"{name} must be at most {MAX_NAME_CHARS} characters, got {len(value)}")
 
     def _r(self, leaf: str) -> str:
         return f"{self.prefix}/{self.robot}/{leaf}"
@@ -81,6 +85,11 @@ class Keys:
         return self._r("srv/robot")
 
     @property
+    def robot_urdf_service(self) -> str:
+        """The robot's URDF text (RobotUrdf), served by the simulator on request."""
+        return self._r("srv/robot/urdf")
+
+    @property
     def clock(self) -> str:
         return f"{self.prefix}/sim/clock"
 
@@ -100,6 +109,19 @@ class Keys:
     @property
     def path(self) -> str:
         return self._r("path")
+
+    def path_part(self, part: int) -> str:
+        """Where part ``part`` of the path is published (PathPart).
+
+        >>> Keys("t1", "r2").path_part(3)
+        't1/r2/path/part/3'
+        """
+        return self._r(f"path/part/{part}")
+
+    @property
+    def path_parts(self) -> str:
+        """Every part of the path: subscribe to it, or query it for the latest path's parts."""
+        return self._r("path/part/*")
 
     @property
     def plan_service(self) -> str:

@@ -11,7 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar, Literal
 
-from turnpath_hil.limits import PATH_MESSAGE_BYTES, SCAN_MESSAGE_BYTES, WORLD_MESSAGE_BYTES
+from turnpath_hil.limits import (
+    CONSTRAINED_MESSAGE_BYTES,
+    MAX_ITEMS,
+    MAX_NAME_CHARS,
+    PATH_MESSAGE_BYTES,
+    SCAN_MESSAGE_BYTES,
+    WORLD_MESSAGE_BYTES,
+)
 
 __all__ = [
     "ArcSegmentMsg",
@@ -26,6 +33,7 @@ __all__ = [
     "LoadRequest",
     "Odometry",
     "PathMessage",
+    "PathPart",
     "PlanRequest",
     "PlannerStatus",
     "PolygonMsg",
@@ -33,6 +41,7 @@ __all__ = [
     "ResetRequest",
     "RobotDescription",
     "RobotGoal",
+    "RobotUrdf",
     "RunEnd",
     "RunInfo",
     "ServiceReply",
@@ -46,6 +55,8 @@ __all__ = [
 ]
 
 _SPEED = {"range": (-1.0e3, 1.0e3)}  # any wheel speed [rad/s] or body rate beyond this is garbage
+_NAME = {"max_len": MAX_NAME_CHARS}  # a robot's name: its key namespace
+_REASON = {"max_len": 256}  # a path's no-path reason (one of four tags in our planner)
 
 
 # ---- commands: controller -> simulator -------------------------------------------------------
@@ -156,10 +167,11 @@ class SimStatus:
 @dataclass(frozen=True)
 class RobotDescription:
     """Reply of ``P/N/srv/robot``: the robot as the simulator drives it, so a controller needs
-    neither our docs nor our URDF. ``urdf`` is the robot's URDF text as loaded."""
+    neither our docs nor our URDF. Small enough for any client (the URDF text is
+    :class:`RobotUrdf`, on its own key)."""
 
-    MAX_BYTES: ClassVar[int] = 1024 * 1024
-    name: str  # the robot's namespace N
+    MAX_BYTES: ClassVar[int] = CONSTRAINED_MESSAGE_BYTES
+    name: str = field(metadata=_NAME)  # the robot's namespace N
     wheel_radius_m: float  # [m] r of the seed paper
     wheel_separation_m: float  # [m] 2a: distance between the wheels' contact points
     max_wheel_speed_rad_s: float  # [rad/s] wheel speed limit; commands beyond it are saturated
@@ -167,6 +179,14 @@ class RobotDescription:
     max_wheel_torque_nm: float  # [N m] motor torque limit
     footprint_radius_m: float  # [m] smallest base_link-centred circle holding the robot
     control_hz: int  # control ticks per sim second (lockstep: one command per tick)
+
+
+@dataclass(frozen=True)
+class RobotUrdf:
+    """Reply of ``P/N/srv/robot/urdf``: the robot's URDF text as the simulator loaded it."""
+
+    MAX_BYTES: ClassVar[int] = 1024 * 1024
+    name: str = field(metadata=_NAME)  # the robot's namespace N
     urdf: str = field(metadata={"max_len": 512 * 1024})
 
 
@@ -252,7 +272,9 @@ class PathMessage:
     seq: int  # increases with every plan the planner publishes
     goal_seq: int  # the GoalRequest.seq it answers
     status: Literal["ok", "no_path"]
-    reason: str  # "" when ok; goal_enclosed | gap_too_narrow | start_blocked | goal_blocked
+    reason: str = field(
+        metadata=_REASON
+    )  # "" when ok; goal_enclosed | gap_too_narrow | start_blocked | goal_blocked
     start: tuple[float, float]  # [m]
     goal: tuple[float, float]  # [m]
     safety_radius: float  # [m]
@@ -261,6 +283,53 @@ class PathMessage:
     planning_ms: float  # [ms]
     turning_points: tuple[tuple[float, float], ...]  # [m]
     segments: tuple[LineSegmentMsg | ArcSegmentMsg, ...]
+
+
+_INDEX = {"range": (0, MAX_ITEMS)}
+_COUNT = {"range": (1, MAX_ITEMS)}
+
+
+@dataclass(frozen=True)
+class PathPart:
+    """One part of a path, on ``P/N/path/part/<part>``: the path's scalar fields in every part, and
+    a run of its segments and turning points. :mod:`turnpath_hil.bus.paging` splits a
+    :class:`PathMessage` into parts and assembles them again (docs/protocol.md, "Path parts")."""
+
+    MAX_BYTES: ClassVar[int] = CONSTRAINED_MESSAGE_BYTES
+    seq: int  # the path's seq, as in PathMessage
+    goal_seq: int
+    status: Literal["ok", "no_path"]
+    reason: str = field(metadata=_REASON)
+    start: tuple[float, float]  # [m]
+    goal: tuple[float, float]  # [m]
+    safety_radius: float  # [m]
+    length: float  # [m]
+    min_clearance: float  # [m]
+    planning_ms: float  # [ms]
+    part: int = field(metadata=_INDEX)  # this part's index, 0 .. parts - 1
+    parts: int = field(metadata=_COUNT)  # how many parts the path has
+    segment_count: int = field(metadata=_INDEX)  # segments of the whole path
+    first_segment: int = field(metadata=_INDEX)  # index in the path of this part's first segment
+    segments: tuple[LineSegmentMsg | ArcSegmentMsg, ...]
+    turning_point_count: int = field(metadata=_INDEX)  # turning points of the whole path
+    first_turning_point: int = field(metadata=_INDEX)
+    turning_points: tuple[tuple[float, float], ...]  # [m]
+
+    def validate(self) -> str:
+        """The index rules every part keeps ("" when it does)."""
+        if self.part >= self.parts:
+            return f"part {self.part} of {self.parts} parts"
+        if self.first_segment + len(self.segments) > self.segment_count:
+            return (
+                f"segments {self.first_segment}+{len(self.segments)}"
+                f" beyond segment_count {self.segment_count}"
+            )
+        if self.first_turning_point + len(self.turning_points) > self.turning_point_count:
+            return (
+                f"turning points {self.first_turning_point}+{len(self.turning_points)}"
+                f" beyond turning_point_count {self.turning_point_count}"
+            )
+        return ""
 
 
 @dataclass(frozen=True)
@@ -274,6 +343,7 @@ class PlannerStatus:
 
 @dataclass(frozen=True)
 class ControllerStatus:
+    MAX_BYTES: ClassVar[int] = CONSTRAINED_MESSAGE_BYTES
     tick: int
     mode: Literal["idle", "align", "line", "arc", "done", "no_path"]
     segment_index: int = field(metadata={"range": (-1, 2**31)})
@@ -314,8 +384,13 @@ class RunEnd:
     """Published by ``run`` on ``P/run/end`` when every verdict is in (or the run ended early),
     before the parts are stopped."""
 
-    outcome: str  # "" when every robot got a verdict; else failed | interrupted | timeout
-    reason: str
+    MAX_BYTES: ClassVar[int] = CONSTRAINED_MESSAGE_BYTES
+    #: Characters of ``reason`` at most (the launcher cuts a longer one: the summary has it whole).
+    REASON_CHARS: ClassVar[int] = 1024
+    outcome: str = field(
+        metadata={"max_len": 64}
+    )  # "" when every robot got a verdict; else failed | interrupted | timeout
+    reason: str = field(metadata={"max_len": 1024})
     lost: tuple[str, ...]  # parts that went away during the drive
     missed_deadlines: int
 

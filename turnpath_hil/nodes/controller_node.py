@@ -4,12 +4,17 @@ A thin shell around :func:`turnpath_hil.control.control_step`. Every odometry sa
 with a wheel command carrying the same tick, which is what the simulator's lockstep mode waits for;
 before a path arrives the answer is "stand still". The answer is computed in the pose subscriber's
 callback (no hand-over to another thread on the lockstep round trip), a new path is taken in the
-path subscriber's callback; one lock keeps the two in order.
+path part subscriber's callback once its last part is in; one lock keeps the two in order.
+
+The controller reads only what a small client can (docs/protocol.md, "Embedded clients"): the
+robot's description without its URDF, odometry, and the path in parts (``P/N/path/part/*``,
+joined by :class:`~turnpath_hil.bus.paging.PathAssembler`), never the whole path message.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import sys
@@ -36,12 +41,14 @@ from turnpath_hil.bus.messages import (
     GroundTruth,
     Odometry,
     PathMessage,
+    PathPart,
     RobotDescription,
     RunEnd,
     WheelCommand,
 )
+from turnpath_hil.bus.paging import PathAssembler
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
-from turnpath_hil.errors import Interrupted, NodeError, TurnpathError
+from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
 from turnpath_hil.nodes.common import (
     LatestSlot,
     ServiceError,
@@ -77,7 +84,9 @@ class ControllerNode:
         pose_cls: type[Odometry | GroundTruth] = Odometry if pose_source == "odom" else GroundTruth
         pose_key = keys.odom if pose_source == "odom" else keys.ground_truth
         decode_pose = self.rejects.decoder(pose_cls, pose_key)
-        decode_path = self.rejects.decoder(PathMessage, keys.path)
+        self._decode_part = self.rejects.decoder(PathPart, keys.path_parts)
+        self._assembler = PathAssembler()
+        self._assembly_lock = threading.Lock()  # parts come from the subscriber and from queries
         self._lock = threading.Lock()  # one tick or one path change at a time
         self._closed = False
         self._new_run = False  # a run ended: the next path gets a fresh state
@@ -96,9 +105,8 @@ class ControllerNode:
                     if not self._closed:
                         self.tick(pose)
 
-        def on_path(sample: zenoh.Sample) -> None:
-            self._path.offer(decode_path(sample.payload.to_bytes()))
-            self.take_path_now()
+        def on_part(sample: zenoh.Sample) -> None:
+            self.offer_part(sample.payload.to_bytes())
 
         decode_end = self.rejects.decoder(RunEnd, keys.run_end)
 
@@ -114,21 +122,39 @@ class ControllerNode:
         self._status = declare_publisher(session, keys.controller_status, droppable=True)
         self._subs = [
             session.declare_subscriber(pose_key, on_pose),
-            session.declare_subscriber(keys.path, on_path),
+            session.declare_subscriber(keys.path_parts, on_part),
             session.declare_subscriber(keys.run_end, on_run_end),
         ]
         # Last: whoever sees the token can publish poses and paths at once.
         self._token = session.liveliness().declare_token(keys.alive_controller)
 
-    def fetch_latched_path(self, timeout_s: float = 0.5) -> None:
-        """Ask the planner for its current path (it answers queries on the path key)."""
-        for reply in self.session.get(self.keys.path, timeout=timeout_s):
-            if reply.ok is not None:
-                msg = self.rejects.decoder(PathMessage, self.keys.path)(reply.ok.payload.to_bytes())
-                if msg is not None:
-                    self._path.put(msg)
-                    self.take_path_now()
+    def offer_part(self, payload: bytes) -> None:
+        """One path part (from the subscriber or a query's reply); a completed path is taken at once."""
+        part = self._decode_part(payload)
+        if part is None:
+            return
+        with self._assembly_lock:
+            try:
+                done = self._assembler.offer(part)
+            except MessageError as exc:
+                self.rejects.add(self.keys.path_parts, exc.reason, exc.detail)
                 return
+        if done is not None:
+            self._path.put(done)
+            self.take_path_now()
+
+    def fetch_latched_path(self, timeout_s: float = 0.5) -> None:
+        """Ask the planner for its current path's parts (it answers queries on the part keys, one
+        reply per part); also how a part lost on the way is fetched again."""
+        for reply in self.session.get(self.keys.path_parts, timeout=timeout_s):
+            if reply.ok is not None:
+                self.offer_part(reply.ok.payload.to_bytes())
+
+    @property
+    def assembling_seq(self) -> int:
+        """The seq of a path whose parts are coming in (-1: none)."""
+        with self._assembly_lock:
+            return self._assembler.assembling_seq
 
     def _take_path(self) -> bool:
         """Follow a newer path if one arrived; True when it did."""
@@ -182,7 +208,10 @@ class ControllerNode:
             path_seq=self.path_seq,
             counters=self.rejects.status_counters(),
         )
-        self._status(encode(status))
+        raw = encode(status)
+        if len(raw) > ControllerStatus.MAX_BYTES:  # many kinds of rejection: their total only
+            raw = encode(dataclasses.replace(status, counters={"rejected": self.rejects.total}))
+        self._status(raw)
 
     def take_path_now(self) -> None:
         """Follow a newer path at once and say so in a status (so a launcher that holds the clock
@@ -192,9 +221,15 @@ class ControllerNode:
                 self._publish_status(self.state.mode, self.state.segment_index, 0.0, 0.0, math.nan)
 
     def spin(self, stop: threading.Event) -> None:
-        """Wait until ``stop``: the subscribers' callbacks answer every pose and take every path."""
+        """Wait until ``stop``: the subscribers' callbacks answer every pose and take every path.
+        A path still incomplete half a second after its first parts came is asked for again."""
+        incomplete = -1
         while not stop.wait(0.5):
-            pass
+            seq = self.assembling_seq
+            if seq >= 0 and seq == incomplete:
+                log.info("path seq %d still incomplete: asking for its parts", seq)
+                self.fetch_latched_path()
+            incomplete = seq
 
     def close(self) -> None:
         with self._lock:

@@ -1,9 +1,11 @@
 """The planner service process (``turnpath-hil planner [SCENARIO]``).
 
 Gets the world from the simulator's world service (or a scenario file), listens for goals and
-the robot's odometry, publishes turning-point paths on the robot's path key, answers plan queries,
-and answers queries on the path key itself with the latest path (so a controller that starts late
-gets it without waiting for a replan). Polls the world service and replans when the world changed.
+the robot's odometry, publishes turning-point paths on the robot's path key (whole) and on its
+path part keys (in parts of at most 1800 bytes, for small clients: :mod:`turnpath_hil.bus.paging`),
+answers plan queries, and answers queries on the path key and the part keys with the latest path
+(so a controller that starts late gets it without waiting for a replan). Polls the world service
+and replans when the world changed.
 
 Plans run on one worker thread (:class:`PlanWorker`), so the owning loop keeps answering path
 queries and publishing :class:`PlannerStatus` (state ``planning``) while a long plan runs. The
@@ -44,11 +46,13 @@ from turnpath_hil.bus.messages import (
     GoalRequest,
     Odometry,
     PathMessage,
+    PathPart,
     PlannerStatus,
     PlanRequest,
     RunEnd,
     WorldMessage,
 )
+from turnpath_hil.bus.paging import path_parts
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
 from turnpath_hil.nodes.common import (
     LatestSlot,
@@ -216,11 +220,15 @@ class PlannerNode:
         self._queryables: list[Any] = [
             session.declare_queryable(keys.plan_service, self._enqueue),
             session.declare_queryable(keys.path, self._enqueue),
+            session.declare_queryable(keys.path_parts, self._enqueue),
         ]
         self._publish_path = declare_publisher(session, keys.path)
+        # One publisher per part index, declared on first use (a path of k parts uses 0 .. k-1).
+        self._publish_part: list[Callable[[bytes], None]] = []
         self._publish_status = declare_publisher(session, keys.planner_status, droppable=True)
         self._token = session.liveliness().declare_token(keys.alive_planner)
         self.latest: PathMessage | None = None
+        self.latest_parts: tuple[PathPart, ...] = ()
         self.goal: GoalRequest | None = None
         # Path numbers grow across planner restarts too (they start at the start time in µs), so a
         # controller that follows the highest seq takes a restarted planner's paths.
@@ -313,6 +321,8 @@ class PlannerNode:
                     safety_radius=R,
                 )
                 self.latest = msg
+                self.latest_parts = path_parts(msg)
+                self._publish_parts()
                 self._publish_path(encode(msg))
                 log.info(
                     "published path seq %d: %s %s %.3f m in %.2f ms",
@@ -323,6 +333,15 @@ class PlannerNode:
                     msg.planning_ms,
                 )
         self.publish_status()
+
+    def _publish_parts(self) -> None:
+        """The latest path's parts, in order, each on its own key (before the whole path)."""
+        for part in self.latest_parts:
+            while len(self._publish_part) <= part.part:
+                self._publish_part.append(
+                    declare_publisher(self.session, self.keys.path_part(len(self._publish_part)))
+                )
+            self._publish_part[part.part](encode(part))
 
     def _status_state(self) -> Literal["waiting_world", "ready", "planning"]:
         if self.world is None:
@@ -347,6 +366,13 @@ class PlannerNode:
         if key == self.keys.path:
             if self.latest is not None:
                 query.reply(self.keys.path, encode(self.latest))
+            return False
+        asked = zenoh.KeyExpr(key)
+        if asked.intersects(zenoh.KeyExpr(self.keys.path_parts)):
+            for part in self.latest_parts:  # one reply per part, each on its own key
+                part_key = self.keys.path_part(part.part)
+                if asked.intersects(zenoh.KeyExpr(part_key)):
+                    query.reply(part_key, encode(part))
             return False
         if self.world is None:
             query.reply_err(b"no world yet")
@@ -399,6 +425,7 @@ class PlannerNode:
         A plan still running for the old goal is dropped."""
         self.goal = None
         self.latest = None
+        self.latest_parts = ()
         self._goal_in_flight = False
         self._generation += 1
         self.worker.latest_generation = self._generation

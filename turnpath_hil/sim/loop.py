@@ -48,6 +48,7 @@ from turnpath_hil.bus.messages import (
     Odometry,
     ResetRequest,
     RobotDescription,
+    RobotUrdf,
     ServiceReply,
     SimStatus,
     StepRequest,
@@ -632,7 +633,7 @@ class SimLoop:
         if not spec.per_robot:
             return self.keys.sim_service(name)
         rk = self.robots[robot].keys
-        return rk.teleport if name == "teleport" else rk.robot_service
+        return {"teleport": rk.teleport, "robot": rk.robot_service, "urdf": rk.robot_urdf_service}[name]
 
     def _reply(self, call: ServiceCall, *, ok: bool, error: str = "") -> None:
         e = self.engine
@@ -669,6 +670,11 @@ class SimLoop:
 
     def _srv_robot(self, call: ServiceCall, _request: None) -> None:
         self._out.reply(call, self.robot_description(call.robot))
+
+    def _srv_urdf(self, call: ServiceCall, _request: None) -> None:
+        m = self.engine.model(call.robot)
+        urdf = Path(m.urdf_path).read_text(encoding="utf-8", errors="replace")
+        self._out.reply(call, RobotUrdf(name=self.robots[call.robot].keys.robot, urdf=urdf))
 
     def _srv_world(self, call: ServiceCall, _request: None) -> None:
         self._out.reply(call, self.world())
@@ -785,7 +791,6 @@ class SimLoop:
                 max_wheel_torque_nm=m.max_wheel_torque_nm,
                 footprint_radius_m=m.footprint_radius_m,
                 control_hz=self.config.control_hz,
-                urdf=Path(m.urdf_path).read_text(encoding="utf-8", errors="replace"),
             )
         return cached
 
@@ -818,6 +823,7 @@ SERVICE_TABLE: Mapping[str, _Service] = MappingProxyType(
         "world": _Service(None, SimLoop._srv_world),
         "teleport": _Service(TeleportRequest, SimLoop._srv_teleport, per_robot=True),
         "robot": _Service(None, SimLoop._srv_robot, per_robot=True),
+        "urdf": _Service(None, SimLoop._srv_urdf, per_robot=True),
     }
 )
 #: Services under ``<prefix>/sim/srv/<name>`` or, for :data:`ROBOT_SERVICES`, ``<prefix>/<robot>/srv/<name>``.
