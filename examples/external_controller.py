@@ -2,11 +2,13 @@
 """A small pure-pursuit controller that takes the controller's role on the turnpath-hil bus.
 
 Uses only the standard library and ``zenoh`` (no turnpath_hil import): everything it knows about
-the bus comes from docs/protocol.md. It follows the planner's path (the line/arc segments sampled
-into a polyline) with pure pursuit, turns on the spot when the path is behind it, slows down to stop
-on the goal, and answers every odometry sample with one ``cmd/wheels`` carrying the same tick, which
-is what the simulator's lockstep mode waits for; in realtime mode the simulator applies whichever
-command is newest, so the same code works there too.
+the bus comes from docs/protocol.md. It follows the planner's path (its parts on
+``P/N/path/part/*`` joined, the line/arc segments sampled into a polyline) with pure pursuit,
+turns on the spot when the path is behind it, slows down to stop on the goal, and answers every
+odometry sample with one ``cmd/wheels`` carrying the same tick, which is what the simulator's
+lockstep mode waits for; in realtime mode the simulator applies whichever command is newest, so
+the same code works there too. Every message it reads or sends fits 3 KiB (docs/protocol.md,
+"Embedded clients").
 
     turnpath-hil run scenarios/paper/fig9a.yaml --controller external
     # it prints: waiting for external controller of 'robot': connect to ENDPOINT, prefix 'P' ...
@@ -33,8 +35,10 @@ import itertools
 import json
 import logging
 import math
+import queue
 import signal
 import threading
+import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -149,17 +153,65 @@ def sample_path(msg: dict, step_m: float = 0.005) -> Polyline | None:
     return Polyline(int(msg["seq"]), points, s, segment, kinds)
 
 
-def parse_path(payload: bytes) -> dict | None:
-    """Enough of a PathMessage to follow it: version 1, an int ``seq``, ``status`` and ``segments``."""
+#: Fields every part of one path repeats (docs/protocol.md, "Path parts").
+PART_HEADER = ("goal_seq", "status", "reason", "start", "goal", "parts", "segment_count")
+
+
+def parse_part(payload: bytes) -> dict | None:
+    """Enough of a PathPart to assemble it: version 1, int ``seq``/``part``/``parts``/``first_segment``/
+    ``segment_count`` with ``0 <= part < parts``, ``status`` and a ``segments`` list."""
     try:
         msg = json.loads(payload, parse_constant=lambda c: float("nan"))
     except (ValueError, UnicodeDecodeError):
         return None
-    if not isinstance(msg, dict) or msg.get("v") != SCHEMA_VERSION or type(msg.get("seq")) is not int:
+    if not isinstance(msg, dict) or msg.get("v") != SCHEMA_VERSION:
         return None
-    if msg.get("status") not in ("ok", "no_path") or not isinstance(msg.get("segments"), list):
+    counts = ("seq", "part", "parts", "first_segment", "segment_count")
+    if not all(type(msg.get(k)) is int and 0 <= msg[k] <= 2**53 for k in counts):
+        return None
+    if msg["part"] >= msg["parts"] or msg.get("status") not in ("ok", "no_path"):
+        return None
+    if not isinstance(msg.get("segments"), list) or not all(k in msg for k in PART_HEADER):
         return None
     return msg
+
+
+class PathParts:
+    """Joins path parts into a path, by the rule of docs/protocol.md, "Path parts": parts of a seq
+    at or below the one held are old; a higher seq starts a new assembly (dropping the older
+    one); the path is complete when parts ``0 .. parts-1`` are in and their segment runs tile
+    ``0 .. segment_count-1``."""
+
+    def __init__(self) -> None:
+        self.held_seq = -1
+        self.seq = -1  # being assembled; -1: none
+        self.parts: dict[int, dict] = {}
+
+    def offer(self, part: dict) -> dict | None:
+        """The whole path (``seq``, ``status``, ``segments``) when ``part`` completes it, else None;
+        ValueError for a part that does not fit the others."""
+        seq = part["seq"]
+        if seq <= self.held_seq or seq < self.seq:
+            return None
+        if seq > self.seq:
+            self.seq, self.parts = seq, {}
+        first = next(iter(self.parts.values()), part)
+        if any(part[k] != first[k] for k in PART_HEADER):
+            raise ValueError(f"path seq {seq}: part {part['part']} disagrees with the others")
+        self.parts.setdefault(part["part"], part)
+        if len(self.parts) < part["parts"]:
+            return None
+        ordered = [self.parts[k] for k in range(part["parts"])]
+        self.seq, self.parts = -1, {}
+        segments: list = []
+        for p in ordered:
+            if p["first_segment"] != len(segments):
+                raise ValueError(f"path seq {seq}: part {p['part']} leaves a gap or overlaps")
+            segments.extend(p["segments"])
+        if len(segments) != first["segment_count"]:
+            raise ValueError(f"path seq {seq}: {len(segments)} segments, not {first['segment_count']}")
+        self.held_seq = seq
+        return {"seq": seq, "status": first["status"], "segments": segments}
 
 
 # ---- the controller (pure: state in, command and state out) ---------------------------------
@@ -426,16 +478,27 @@ def main() -> int:
     pose_key, fields = (
         (f"{ns}/odom", ODOM_FIELDS) if args.pose_source == "odom" else (f"{ns}/ground_truth", TRUTH_FIELDS)
     )
-    poses, paths = Slot(), Slot()
+    poses: Slot = Slot()
+    parts: queue.Queue[dict] = queue.Queue()  # every part counts: a queue, not a latest-value slot
     rejected: dict[str, int] = {}
 
-    def offer(slot: Slot, key: str, msg: dict | None) -> None:  # callbacks only hand data over
+    def count(key: str) -> None:
+        rejected[key] = rejected.get(key, 0) + 1
+        if rejected[key] == 1:
+            log.warning("rejected a message on %s (logged once)", key)
+
+    def offer_pose(msg: dict | None) -> None:  # callbacks only hand data over
         if msg is None:
-            rejected[key] = rejected.get(key, 0) + 1
-            if rejected[key] == 1:
-                log.warning("rejected a message on %s (logged once)", key)
+            count(pose_key)
         else:
-            slot.put(msg)
+            poses.put(msg)
+
+    def offer_part(payload: bytes) -> None:
+        msg = parse_part(payload)
+        if msg is None:
+            count(f"{ns}/path/part/*")
+        else:
+            parts.put(msg)
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(session_config(args.listen, args.connect))
@@ -456,11 +519,9 @@ def main() -> int:
             log.info("robot %s: %s", robot["name"], params)
         subscribers = [  # held for the session's life
             session.declare_subscriber(
-                pose_key, lambda s: offer(poses, pose_key, parse_message(s.payload.to_bytes(), fields))
+                pose_key, lambda s: offer_pose(parse_message(s.payload.to_bytes(), fields))
             ),
-            session.declare_subscriber(
-                f"{ns}/path", lambda s: offer(paths, f"{ns}/path", parse_path(s.payload.to_bytes()))
-            ),
+            session.declare_subscriber(f"{ns}/path/part/*", lambda s: offer_part(s.payload.to_bytes())),
         ]
         cmd = session.declare_publisher(
             f"{ns}/cmd/wheels",
@@ -471,10 +532,16 @@ def main() -> int:
             f"{ns}/controller/status", congestion_control=zenoh.CongestionControl.DROP
         )
         token = None if args.no_token else session.liveliness().declare_token(f"{ns}/alive/controller")
-        for reply in session.get(f"{ns}/path", timeout=0.5):  # the planner's latest path, if it has one
-            if reply.ok is not None:
-                offer(paths, f"{ns}/path", parse_path(reply.ok.payload.to_bytes()))
-                break
+
+        def ask_parts() -> None:
+            """The planner's latest path, one reply per part (also how a lost part is fetched again)."""
+            for reply in session.get(f"{ns}/path/part/*", timeout=0.5):
+                if reply.ok is not None:
+                    offer_part(reply.ok.payload.to_bytes())
+
+        ask_parts()
+        assembler = PathParts()
+        incomplete_since: float | None = None
 
         tracker = Tracker()
         path_seq, path_status, last_t, ticks = -1, "none", None, 0
@@ -492,7 +559,20 @@ def main() -> int:
 
         while not stop.is_set():
             pose = poses.take(0.02)
-            new = paths.take(0.0)
+            new = None
+            while not parts.empty():
+                try:
+                    new = assembler.offer(parts.get_nowait()) or new
+                except ValueError as exc:
+                    count(f"{ns}/path/part/*")
+                    log.warning("%s", exc)
+            if assembler.seq < 0:
+                incomplete_since = None
+            elif incomplete_since is None:
+                incomplete_since = time.monotonic()
+            elif time.monotonic() - incomplete_since > 1.0:  # a part was lost: ask for them all
+                incomplete_since = None
+                ask_parts()
             if new is not None and new["seq"] > path_seq:  # a controller follows the highest seq
                 try:
                     tracker.follow(sample_path(new) if new["status"] == "ok" else None)

@@ -5,8 +5,9 @@ Uses only the standard library and ``zenoh`` (no turnpath_hil import): everythin
 the bus comes from docs/protocol.md. It asks the simulator's world service for the world (when a
 simulator serves one; ``examples/fake_robot.py`` does not), plans from the robot's latest odometry
 pose to each GoalRequest with one line segment, publishes the PathMessage on the robot's path key
-(``goal_seq`` echoed, ``seq`` increasing), answers queries on the path key with the latest path and
-declares the planner's liveliness token. It never looks at obstacles except to report the line's
+(``goal_seq`` echoed, ``seq`` increasing) and its parts on ``P/N/path/part/<k>`` (what
+controllers read; :func:`path_parts` splits any path), answers queries on both with the latest
+path and declares the planner's liveliness token. It never looks at obstacles except to report the line's
 true clearance (and warn when that is below the safety radius): a stand-in to show the protocol,
 not a planner to trust.
 
@@ -165,6 +166,50 @@ def line_clearance(world: dict, a: tuple[float, float], b: tuple[float, float]) 
     return max(best, 0.0)
 
 
+# ---- path parts (docs/protocol.md, "Path parts") ------------------------------------------------
+
+PART_BYTES = 1800  # what one part may hold at most
+
+
+def _dumps(value: object) -> str:
+    return json.dumps(value, separators=(",", ":"), allow_nan=False)
+
+
+def path_parts(path: dict, budget: int = PART_BYTES) -> list[str]:
+    """A PathMessage (a dict without ``v``) as its PathPart payloads: the scalar fields in every
+    part, then as many segments, then turning points, as fit ``budget`` bytes."""
+    head = {k: v for k, v in path.items() if k not in ("segments", "turning_points")}
+    segments, points = path["segments"], path["turning_points"]
+    items = [("segments", s) for s in segments] + [("turning_points", t) for t in points]
+    runs: list[dict] = []
+    i = 0
+    while True:
+        run = {
+            **head,
+            "part": len(runs),
+            "parts": 0,
+            "segment_count": len(segments),
+            "first_segment": min(i, len(segments)),
+            "segments": [],
+            "turning_point_count": len(points),
+            "first_turning_point": max(0, i - len(segments)),
+            "turning_points": [],
+        }
+        used = len(_dumps({"v": SCHEMA_VERSION, **run})) + 8  # 8: room for the digits of "parts"
+        while i < len(items):
+            field, item = items[i]
+            cost = len(_dumps(item)) + (1 if run[field] else 0)
+            if used + cost > budget:
+                break
+            run[field].append(item)
+            used += cost
+            i += 1
+        runs.append(run)
+        if i >= len(items):
+            break
+    return [_dumps({"v": SCHEMA_VERSION, **run, "parts": len(runs)}) for run in runs]
+
+
 # ---- the process -------------------------------------------------------------------------------
 
 
@@ -247,6 +292,7 @@ def main() -> int:
             session.declare_subscriber(keys["goal"], on_goal),
             session.declare_subscriber(keys["odom"], on_odom),
             session.declare_queryable(keys["path"], lambda q: enqueue("query", q)),
+            session.declare_queryable(f"{ns}/path/part/*", lambda q: enqueue("query", q)),
         ]
         publish_path = session.declare_publisher(
             keys["path"],
@@ -261,6 +307,8 @@ def main() -> int:
         world = fetch_world(session, args.prefix, args.world_timeout)
 
         latest: str | None = None
+        latest_parts: list[str] = []
+        part_publishers: list[zenoh.Publisher] = []
         seq = plans = 0
         last_ms = 0.0
         next_status = 0.0
@@ -289,8 +337,14 @@ def main() -> int:
             except queue.Empty:
                 continue
             if kind == "query":
-                if latest is not None:
-                    item.reply(keys["path"], latest)
+                asked = zenoh.KeyExpr(str(item.key_expr))
+                if asked.intersects(zenoh.KeyExpr(keys["path"])):
+                    if latest is not None:
+                        item.reply(keys["path"], latest)
+                else:  # the parts: one reply per part, each on its own key
+                    for k, part in enumerate(latest_parts):
+                        if asked.intersects(zenoh.KeyExpr(f"{ns}/path/part/{k}")):
+                            item.reply(f"{ns}/path/part/{k}", part)
                 item.drop()  # the query ends here (no reply before the first plan)
                 continue
             if world is None:  # the simulator may have come up after us; a fake robot serves no world
@@ -313,24 +367,32 @@ def main() -> int:
             seq += 1
             plans += 1
             last_ms = (time.perf_counter() - began) * 1e3
-            latest = json.dumps(
-                {
-                    "v": SCHEMA_VERSION,
-                    "seq": seq,
-                    "goal_seq": item.get("seq", 0),
-                    "status": "ok",
-                    "reason": "",
-                    "start": list(start),
-                    "goal": list(goal),
-                    "safety_radius": R,
-                    "length": math.dist(start, goal),
-                    "min_clearance": clearance,
-                    "planning_ms": last_ms,
-                    "turning_points": [],
-                    "segments": [{"kind": "line", "start": list(start), "end": list(goal)}],
-                },
-                allow_nan=False,
-            )
+            path = {
+                "seq": seq,
+                "goal_seq": item.get("seq", 0),
+                "status": "ok",
+                "reason": "",
+                "start": list(start),
+                "goal": list(goal),
+                "safety_radius": R,
+                "length": math.dist(start, goal),
+                "min_clearance": clearance,
+                "planning_ms": last_ms,
+                "turning_points": [],
+                "segments": [{"kind": "line", "start": list(start), "end": list(goal)}],
+            }
+            latest = _dumps({"v": SCHEMA_VERSION, **path})
+            latest_parts = path_parts(path)
+            while len(part_publishers) < len(latest_parts):
+                part_publishers.append(
+                    session.declare_publisher(
+                        f"{ns}/path/part/{len(part_publishers)}",
+                        congestion_control=zenoh.CongestionControl.BLOCK,
+                        reliability=zenoh.Reliability.RELIABLE,
+                    )
+                )
+            for publisher, part in zip(part_publishers, latest_parts, strict=False):
+                publisher.put(part)  # the parts first: a controller reads them, run waits on the whole
             publish_path.put(latest)
             put_status()
             log.info("path seq %d: straight line %s -> %s, %.3f m", seq, start, goal, math.dist(start, goal))

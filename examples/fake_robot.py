@@ -128,8 +128,7 @@ def main() -> int:
                 "max_wheel_torque_nm": 1.5,
                 "footprint_radius_m": args.footprint_radius,
                 "control_hz": round(args.control_hz),
-                "urdf": "",  # no URDF behind this stand-in
-            }
+            }  # (no URDF behind this stand-in: it serves no P/N/srv/robot/urdf)
         )
         robot_service = session.declare_queryable(
             f"{ns}/srv/robot", lambda query: query.reply(f"{ns}/srv/robot", description)

@@ -31,6 +31,7 @@ import zenoh
 
 from tests.conftest import REPO, SCENARIOS, free_port
 from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session
+from turnpath_hil.bus.codec import to_wire
 from turnpath_hil.bus.messages import (
     Clock,
     ContactEvent,
@@ -42,6 +43,7 @@ from turnpath_hil.bus.messages import (
     LoadRequest,
     Odometry,
     PathMessage,
+    PathPart,
     PlannerStatus,
     PlanRequest,
     PoseMsg,
@@ -56,6 +58,7 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
     WorldMessage,
 )
+from turnpath_hil.bus.paging import assemble, path_parts
 from turnpath_hil.errors import MessageError
 from turnpath_hil.nodes.common import declare_publisher, wait_for_liveliness
 
@@ -259,7 +262,6 @@ def robot_description(name: str = "robot") -> RobotDescription:
         max_wheel_torque_nm=m.max_wheel_torque_nm,
         footprint_radius_m=m.footprint_radius_m,
         control_hz=50,
-        urdf=m.urdf_path.read_text(),
     )
 
 
@@ -327,6 +329,7 @@ def test_planner_accepts_odometry_goal_plan_request_and_path_query(tmp_path: Pat
     with hub(tmp_path) as h:
         k = h.keys
         paths, statuses = h.inbox(k.path, PathMessage), h.inbox(k.planner_status, PlannerStatus)
+        part_box = h.inbox(k.path_parts, PathPart)
         _planner(h, str(FIG9A))
         put_odom, put_goal = h.publisher(k.odom), h.publisher(k.goal)
 
@@ -347,6 +350,18 @@ def test_planner_accepts_odometry_goal_plan_request_and_path_query(tmp_path: Pat
         kind, raw = query(h.session, k.path)
         assert kind == "ok", raw
         assert decode(PathMessage, raw) == path
+
+        # The same path in parts: published on the part keys, and answered part by part on a query.
+        part_box.wait_for(lambda p: p.seq == path.seq)
+        published = [p for p in part_box.snapshot() if p.seq == path.seq]
+        assert assemble(published) == path and published == list(path_parts(path))
+        replies = [
+            (str(r.ok.key_expr), decode(PathPart, r.ok.payload.to_bytes()))
+            for r in h.session.get(k.path_parts, timeout=5.0)
+            if r.ok is not None
+        ]
+        assert [part for _, part in replies] == list(path_parts(path))
+        assert [key for key, _ in replies] == [k.path_part(i) for i in range(len(replies))]
 
         # PlanRequest on the plan service: a PathMessage reply.
         kind, raw = query(h.session, k.plan_service, encode(PlanRequest((0.5, 0.5), (1.5, 2.5))))
@@ -444,9 +459,7 @@ def test_planner_takes_the_world_from_the_world_service_and_counts_a_bad_one(tmp
             path = paths.wait_for(lambda p: p.goal_seq == 3)
             assert path.status == "ok" and path.length == pytest.approx(math.dist((0.5, 0.5), (2.5, 2.5)))
             status = statuses.wait_for(lambda s: s.world == "served-by-test")
-            assert rejected(status.counters, k.sim_service("world"), "not_json") >= 1, (
-                status.counters
-            )
+            assert rejected(status.counters, k.sim_service("world"), "not_json") >= 1, status.counters
             h.assert_running("planner")
         finally:
             queryable.undeclare()
@@ -461,6 +474,19 @@ def _line_path(seq: int, start: tuple[float, float], end: tuple[float, float]) -
     )
 
 
+def _path_putter(h: Hub) -> Callable[[PathMessage], None]:
+    """Publish a path as the planner does for controllers: its parts, each on its own key."""
+    publishers: list[Callable[[bytes], None]] = []
+
+    def put(msg: PathMessage) -> None:
+        for part in path_parts(msg):
+            while len(publishers) <= part.part:
+                publishers.append(h.publisher(h.keys.path_part(len(publishers))))
+            publishers[part.part](encode(part))
+
+    return put
+
+
 def _odom(tick: int, x: float = 0.5, y: float = 0.5, yaw: float = 0.0) -> Odometry:
     return Odometry(tick, tick * 0.02, x, y, yaw, 0.0, 0.0, 0.0, 0.0)
 
@@ -471,13 +497,13 @@ def test_controller_answers_each_odometry_tick_and_follows_a_path(tmp_path: Path
         cmds, statuses = h.inbox(k.cmd_wheels, WheelCommand), h.inbox(k.controller_status, ControllerStatus)
         h.start("controller")
         h.wait_alive(k.alive_controller, "controller")
-        put_odom, put_path = h.publisher(k.odom), h.publisher(k.path)
+        put_odom, put_path = h.publisher(k.odom), _path_putter(h)
 
         put_odom(encode(_odom(0)))
         idle = cmds.wait_for(lambda c: c.tick == 0)
         assert (idle.left_rad_s, idle.right_rad_s) == (0.0, 0.0)  # no path: stand still
 
-        put_path(encode(_line_path(1, (0.5, 0.5), (2.5, 0.5))))  # straight ahead, along +x
+        put_path(_line_path(1, (0.5, 0.5), (2.5, 0.5)))  # straight ahead, along +x
         for tick in range(1, 40):
             put_odom(encode(_odom(tick)))
             cmds.wait_for(lambda c, t=tick: c.tick == t)
@@ -498,27 +524,11 @@ def test_controller_ignores_every_documented_error_case_and_keeps_working(tmp_pa
         statuses = h.inbox(k.controller_status, ControllerStatus)
         h.start("controller")
         h.wait_alive(k.alive_controller, "controller")
-        put_odom, put_path = h.publisher(k.odom), h.publisher(k.path)
-        path = {
-            "seq": 9,
-            "goal_seq": 1,
-            "status": "ok",
-            "reason": "",
-            "start": [0.5, 0.5],
-            "goal": [2.5, 0.5],
-            "safety_radius": 0.22,
-            "length": 2.0,
-            "min_clearance": 0.5,
-            "planning_ms": 0.1,
-            "turning_points": [],
-            "segments": [{"kind": "line", "start": [0.5, 0.5], "end": [2.5, 0.5]}],
-        }
-        path_cases = [(c, p, r) for c, p, r in error_cases(path, "length", "segments") if c != "oversize"]
-        path_cases.append(
-            ("oversize", json.dumps({"v": 1, **path, "pad": "x" * (1024 * 1024)}).encode(), "too_large")
-        )
+        put_odom, put_part = h.publisher(k.odom), h.publisher(k.path_part(0))
+        (part,) = path_parts(_line_path(9, (0.5, 0.5), (2.5, 0.5)))
+        path_cases = error_cases(to_wire(part), "length", "segments")
         for _, payload, _ in path_cases:
-            put_path(payload)
+            put_part(payload)
         for _, payload, _ in ODOM_CASES:
             put_odom(payload)  # tick 3 in every one: none may be answered
         for tick in range(10, 20):  # like the lockstep simulator: the next tick after the answer
@@ -536,13 +546,13 @@ def test_controller_follows_the_highest_path_seq(tmp_path: Path) -> None:
         cmds, statuses = h.inbox(k.cmd_wheels, WheelCommand), h.inbox(k.controller_status, ControllerStatus)
         h.start("controller")
         h.wait_alive(k.alive_controller, "controller")
-        put_odom, put_path = h.publisher(k.odom), h.publisher(k.path)
-        put_path(encode(_line_path(5, (0.5, 0.5), (2.5, 0.5))))
+        put_odom, put_path = h.publisher(k.odom), _path_putter(h)
+        put_path(_line_path(5, (0.5, 0.5), (2.5, 0.5)))
         for tick in range(0, 10):
             put_odom(encode(_odom(tick)))
             cmds.wait_for(lambda c, t=tick: c.tick == t)
         assert statuses.wait_for(lambda s: s.tick >= 5).path_seq == 5
-        put_path(encode(_line_path(3, (0.5, 0.5), (0.5, 2.5))))  # an older plan, arriving late
+        put_path(_line_path(3, (0.5, 0.5), (0.5, 2.5)))  # an older plan, arriving late
         for tick in range(10, 20):
             put_odom(encode(_odom(tick)))
             cmds.wait_for(lambda c, t=tick: c.tick == t)

@@ -31,6 +31,7 @@ from hypothesis import strategies as st
 from tests.conftest import examples
 from turnpath_hil.bus import RejectCounter, decode, encode, messages
 from turnpath_hil.bus.codec import DEFAULT_MAX_BYTES, MAX_ABS_FLOAT, MAX_INT
+from turnpath_hil.bus.paging import path_parts
 from turnpath_hil.errors import MessageError
 
 #: The reasons docs/protocol.md promises; nothing else may come out of a rejection.
@@ -124,6 +125,8 @@ def values_of(tp: Any, meta: Any = None) -> st.SearchStrategy[Any]:
 
 
 def instances(cls: type) -> st.SearchStrategy[Any]:
+    if cls is messages.PathPart:  # a part comes from a path (its index rules hold): any part of one
+        return instances(messages.PathMessage).flatmap(lambda m: st.sampled_from(path_parts(m)))
     hints = _hints(cls)
     return st.builds(cls, **{f.name: values_of(hints[f.name], f.metadata) for f in _fields(cls)})
 
@@ -416,7 +419,7 @@ def test_overlong_strings_inside_the_size_limit_are_too_large(msg: Any) -> None:
 
 def test_deeply_nested_json_is_not_json() -> None:
     for cls in MESSAGE_TYPES:
-        n = limit_of(messages.WheelCommand) // 2 - 1
+        n = limit_of(cls) // 2 - 1  # as deep as the type's size limit lets it be
         assert check(cls, b"[" * n + b"]" * n) in {"not_json", "bad_type"}
 
 

@@ -196,7 +196,6 @@ def test_the_endpoint_is_printed_only_once_a_plain_client_open_succeeds() -> Non
     assert robot.wheel_separation_m == model.wheel_separation_m
     assert robot.max_wheel_speed_rad_s == model.max_wheel_speed_rad_s
     assert robot.control_hz == 50
-    assert "<robot" in robot.urdf
 
 
 # ---- runs repeat bit for bit ----------------------------------------------------------------------

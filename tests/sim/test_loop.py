@@ -26,6 +26,7 @@ from turnpath_hil.bus.messages import (
     PoseMsg,
     ResetRequest,
     RobotDescription,
+    RobotUrdf,
     ServiceReply,
     SimStatus,
     StepRequest,
@@ -89,7 +90,18 @@ def test_tick_limit_is_the_smaller_of_max_ticks_and_duration() -> None:
 
 
 def test_services_are_a_table_in_declaration_order() -> None:
-    assert SERVICES == ("reset", "pause", "resume", "step", "load", "status", "world", "teleport", "robot")
+    assert SERVICES == (
+        "reset",
+        "pause",
+        "resume",
+        "step",
+        "load",
+        "status",
+        "world",
+        "teleport",
+        "robot",
+        "urdf",
+    )
 
 
 # -- lockstep ---------------------------------------------------------------------------------------
@@ -366,7 +378,7 @@ def test_load_runs_the_new_scenario_bit_for_bit_as_a_fresh_simulator(box: Scenar
 # -- the answering services and the counters ------------------------------------------------------
 def test_robot_and_world_services_answer_what_the_engine_runs(box: Scenario) -> None:
     bus = MemoryBus()
-    robot, world = bus.call("robot"), bus.call("world")
+    robot, urdf, world = bus.call("robot"), bus.call("urdf"), bus.call("world")
     with sim_loop(bus, box, start_paused=True, max_wheel_accel_rad_s2=60.0, control_hz=40) as loop:
         loop.run_once()
         model = loop.engine.model(0)
@@ -381,7 +393,10 @@ def test_robot_and_world_services_answer_what_the_engine_runs(box: Scenario) -> 
         max_wheel_torque_nm=model.max_wheel_torque_nm,
         footprint_radius_m=model.footprint_radius_m,
         control_hz=40,
-        urdf=Path(model.urdf_path).read_text(encoding="utf-8"),
+    )
+    # The URDF text is a service of its own (the description fits a small client's buffer).
+    assert bus.answer(urdf).message == RobotUrdf(
+        name="r1", urdf=Path(model.urdf_path).read_text(encoding="utf-8")
     )
     assert bus.answer(world).message == world_message(box)
 
