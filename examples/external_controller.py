@@ -389,21 +389,63 @@ def params_from_urdf(path: str, base: Params) -> Params:
     )
 
 
-def fetch_robot(session: zenoh.Session, ns: str, stop: threading.Event) -> dict | None:
+def fetch_robot(session: zenoh.Session, ns: str, stop: threading.Event, guard: SizeGuard) -> dict | None:
     """The RobotDescription from ``<ns>/srv/robot``, asked until the simulator answers (or stop)."""
     fields = {"name", "wheel_radius_m", "wheel_separation_m", "max_wheel_speed_rad_s"}
     while not stop.is_set():
         for reply in session.get(f"{ns}/srv/robot", timeout=1.0):
-            if reply.ok is None:
+            raw = guard.received(f"{ns}/srv/robot", reply.ok) if reply.ok is not None else None
+            if raw is None:
                 continue
             try:
-                msg = json.loads(reply.ok.payload.to_bytes())
+                msg = json.loads(raw)
             except ValueError:
                 continue
             if isinstance(msg, dict) and msg.get("v") == SCHEMA_VERSION and fields <= set(msg):
                 return msg
         stop.wait(0.1)
     return None
+
+
+class SizeGuard:
+    """Measures every message in and out (payload plus attachment, by key). With a ``limit`` it
+    refuses, as a client with a ``limit``-byte reassembly buffer would lose it, any message over
+    it: counted and never used (``--max-message-bytes``: zenoh-pico's default build holds 4096)."""
+
+    def __init__(self, limit: int | None) -> None:
+        self.limit = limit
+        self.largest: dict[str, int] = {}
+        self.refused: dict[str, int] = {}
+        self._lock = threading.Lock()  # callbacks run on Zenoh's threads
+
+    def _count(self, key: str, size: int) -> bool:
+        with self._lock:
+            self.largest[key] = max(size, self.largest.get(key, 0))
+            if self.limit is not None and size > self.limit:
+                self.refused[key] = self.refused.get(key, 0) + 1
+                return False
+            return True
+
+    def received(self, key: str, sample: zenoh.Sample) -> bytes | None:
+        """The payload of ``sample`` received on ``key``, or None when it is refused."""
+        raw = sample.payload.to_bytes()
+        extra = sample.attachment.to_bytes() if sample.attachment is not None else b""
+        if not self._count(key, len(raw) + len(extra)):
+            log.error(
+                "refused a message of %d bytes on %s (limit %s)", len(raw) + len(extra), key, self.limit
+            )
+            return None
+        return raw
+
+    def sent(self, key: str, payload: str) -> str:
+        """``payload`` about to go out on ``key`` (counted; a refused one is still sent)."""
+        if not self._count(key, len(payload.encode())):
+            log.error("sent a message of %d bytes on %s (limit %s)", len(payload.encode()), key, self.limit)
+        return payload
+
+    def report(self) -> dict:
+        with self._lock:
+            return {"limit": self.limit, "largest": dict(self.largest), "refused": dict(self.refused)}
 
 
 # ---- the process -------------------------------------------------------------------------------
@@ -450,6 +492,19 @@ def main() -> int:
     ap.add_argument("--no-status", action="store_true", help="publish no ControllerStatus")
     ap.add_argument("--no-token", action="store_true", help="never declare the liveliness token")
     ap.add_argument("--connect-delay", type=float, default=0.0, metavar="S", help="wait before connecting")
+    ap.add_argument(
+        "--max-message-bytes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="refuse (count, never use) any message over N bytes, payload plus attachment, as a client"
+        " with an N-byte buffer would; exit 3 if any was refused",
+    )
+    ap.add_argument(
+        "--report",
+        action="store_true",
+        help="at exit print the largest message per key and the refusals (JSON)",
+    )
     ap.add_argument("--log-level", default="WARNING")
     args = ap.parse_args()
     logging.basicConfig(
@@ -478,6 +533,8 @@ def main() -> int:
     pose_key, fields = (
         (f"{ns}/odom", ODOM_FIELDS) if args.pose_source == "odom" else (f"{ns}/ground_truth", TRUTH_FIELDS)
     )
+    guard = SizeGuard(args.max_message_bytes)
+    parts_key = f"{ns}/path/part/*"
     poses: Slot = Slot()
     parts: queue.Queue[dict] = queue.Queue()  # every part counts: a queue, not a latest-value slot
     rejected: dict[str, int] = {}
@@ -493,18 +550,23 @@ def main() -> int:
         else:
             poses.put(msg)
 
-    def offer_part(payload: bytes) -> None:
-        msg = parse_part(payload)
+    def offer_part(sample: zenoh.Sample) -> None:
+        raw = guard.received(parts_key, sample)
+        msg = parse_part(raw) if raw is not None else None
         if msg is None:
-            count(f"{ns}/path/part/*")
+            count(parts_key)
         else:
             parts.put(msg)
+
+    def on_pose(sample: zenoh.Sample) -> None:
+        raw = guard.received(pose_key, sample)
+        offer_pose(parse_message(raw, fields) if raw is not None else None)
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(session_config(args.listen, args.connect))
     try:
         if ask_robot:
-            robot = fetch_robot(session, ns, stop)
+            robot = fetch_robot(session, ns, stop, guard)
             if robot is None:
                 return 0
             params = Params(
@@ -518,10 +580,8 @@ def main() -> int:
             args.control_hz = float(robot["control_hz"])
             log.info("robot %s: %s", robot["name"], params)
         subscribers = [  # held for the session's life
-            session.declare_subscriber(
-                pose_key, lambda s: offer_pose(parse_message(s.payload.to_bytes(), fields))
-            ),
-            session.declare_subscriber(f"{ns}/path/part/*", lambda s: offer_part(s.payload.to_bytes())),
+            session.declare_subscriber(pose_key, on_pose),
+            session.declare_subscriber(parts_key, offer_part),
         ]
         cmd = session.declare_publisher(
             f"{ns}/cmd/wheels",
@@ -535,9 +595,9 @@ def main() -> int:
 
         def ask_parts() -> None:
             """The planner's latest path, one reply per part (also how a lost part is fetched again)."""
-            for reply in session.get(f"{ns}/path/part/*", timeout=0.5):
+            for reply in session.get(parts_key, timeout=0.5):
                 if reply.ok is not None:
-                    offer_part(reply.ok.payload.to_bytes())
+                    offer_part(reply.ok)
 
         ask_parts()
         assembler = PathParts()
@@ -551,11 +611,10 @@ def main() -> int:
                 return
             if path_status == "no_path":
                 status["mode"] = "no_path"
-            status_pub.put(
-                json.dumps(
-                    {"v": SCHEMA_VERSION, "tick": tick, **status, "path_seq": path_seq}, allow_nan=False
-                )
+            payload = json.dumps(
+                {"v": SCHEMA_VERSION, "tick": tick, **status, "path_seq": path_seq}, allow_nan=False
             )
+            status_pub.put(guard.sent(f"{ns}/controller/status", payload))
 
         while not stop.is_set():
             pose = poses.take(0.02)
@@ -593,11 +652,10 @@ def main() -> int:
                 v = w = 0.0
                 status["mode"] = "done" if args.claim_done else "line"
             left, right = wheel_speeds(v, w, params)
-            cmd.put(
-                json.dumps(
-                    {"v": SCHEMA_VERSION, "tick": pose["tick"], "left_rad_s": left, "right_rad_s": right}
-                )
+            payload = json.dumps(
+                {"v": SCHEMA_VERSION, "tick": pose["tick"], "left_rad_s": left, "right_rad_s": right}
             )
+            cmd.put(guard.sent(f"{ns}/cmd/wheels", payload))
             ticks += 1
             if ticks % 5 == 0 or status["mode"] == "done":
                 publish_status(pose["tick"], status)
@@ -607,7 +665,9 @@ def main() -> int:
             sub.undeclare()
     finally:
         session.close()
-    return 0
+    if args.report:
+        print(json.dumps(guard.report()), flush=True)
+    return 3 if guard.refused else 0
 
 
 if __name__ == "__main__":
