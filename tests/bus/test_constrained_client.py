@@ -153,3 +153,5 @@ def test_a_4_kib_client_drives_every_shipped_scenario_and_a_long_slalom(tmp_path
     for report in reports:
         assert report["refused"] == {}, report
         assert max(report["largest"].values()) <= CONSTRAINED_MESSAGE_BYTES, report
+        leaves = sorted(key.split("/", 2)[2] for key in report["largest"])  # P/N/<leaf>
+        assert leaves == ["cmd/wheels", "controller/status", "odom", "path/part/*", "srv/robot"], report
