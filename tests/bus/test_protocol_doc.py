@@ -63,6 +63,9 @@ def test_every_documented_key_exists_in_code() -> None:
         k.run_info,
         k.run_end,
         k.alive_recorder,
+        k.robot_urdf_service,
+        k.path_parts,
+        k.path_part(0).removesuffix("0") + "K",  # written P/N/path/part/K for part K
     } | {k.sim_service(s) for s in ("reset", "pause", "resume", "step", "load", "status", "world")}
-    documented = set(re.findall(r"`(P/[A-Za-z/_]+)`", DOC))
+    documented = set(re.findall(r"`(P/[A-Za-z/_*]+)`", DOC))
     assert in_code == documented

@@ -180,3 +180,19 @@ def _truth_at(collector: Collector, tick: int) -> GroundTruth:
         assert isinstance(sample, GroundTruth)
         if sample.tick >= tick:
             return sample
+
+
+def test_an_external_controller_for_a_robot_the_scenario_lacks_is_an_error() -> None:
+    """``--external-controller NAME`` must name one of the scenario's robots (docs/protocol.md,
+    "Outside controllers for several robots"): a typo would otherwise leave every robot to ours."""
+    done = subprocess.run(
+        [sys.executable, "-m", "turnpath_hil.cli", "run", str(TWO_ROBOTS), "--external-controller", "r3"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == (
+        f"turnpath-hil run: --external-controller r3: not a robot of {TWO_ROBOTS} (its robots: r1, r2)\n"
+    )

@@ -53,7 +53,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--gui", action="store_true", help="open the PyBullet window")
     for role, what in (
         ("sim", "the simulator role to outside code (another simulator, a real robot)"),
-        ("controller", "the controller role to outside code"),
+        ("controller", "every robot's controller to outside code (one outside controller per robot)"),
         ("planner", "the planner role to outside code"),
     ):
         p.add_argument(
@@ -64,7 +64,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         action="append",
         default=[],
         metavar="ROBOT",
-        help="leave this robot's controller to outside code (repeatable; several-robot scenarios)",
+        help="leave only this robot's controller to outside code, ours drive the others (repeatable; "
+        "ROBOT is a name from the scenario's robots:, or --robot for a one-robot scenario)",
     )
     p.add_argument(
         "--speed",
@@ -208,6 +209,15 @@ def _run(args: argparse.Namespace, cfg: RunConfig, ahead: SimStart | None) -> in
         sc = load_scenario(args.scenario)
     except (TurnpathError, ValueError) as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
+        return 2
+    names = [r.name for r in sc.robots] if len(sc.robots) > 1 else [cfg.robot]
+    unknown = [n for n in cfg.external_controllers if n not in names]
+    if unknown:
+        print(
+            f"turnpath-hil run: --external-controller {printable(unknown[0])}: not a robot of"
+            f" {printable(str(args.scenario))} (its robots: {', '.join(names)})",
+            file=sys.stderr,
+        )
         return 2
     try:
         with install_stop_signals() as stop:  # SIGINT/SIGTERM end the run; its summary still prints
