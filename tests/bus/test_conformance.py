@@ -559,6 +559,53 @@ def test_controller_follows_the_highest_path_seq(tmp_path: Path) -> None:
         assert statuses.wait_for(lambda s: s.tick >= 15).path_seq == 5
 
 
+def test_controller_takes_a_long_path_in_parts_fetches_a_lost_part_and_echoes_a_2_53_seq(
+    tmp_path: Path,
+) -> None:
+    """docs/protocol.md, "Path parts": a path held once its last part is in; a part lost on the way
+    is asked for on ``P/N/path/part/*`` (served here by the test); ``path_seq`` echoes a seq of 2^53."""
+    with hub(tmp_path) as h:
+        k = h.keys
+        seq = 2**53
+        long_path = PathMessage(
+            seq,
+            1,
+            "ok",
+            "",
+            (0.5, 0.5),
+            (2.5, 0.5),
+            0.22,
+            2.0,
+            0.5,
+            0.1,
+            (),
+            tuple(LineSegmentMsg((0.5 + 0.01 * i, 0.5), (0.51 + 0.01 * i, 0.5)) for i in range(200)),
+        )
+        parts = path_parts(long_path)
+        assert len(parts) >= 3
+        asked = threading.Event()
+
+        def on_query(q: zenoh.Query) -> None:
+            for part in parts:
+                q.reply(k.path_part(part.part), encode(part))
+            q.drop()
+            asked.set()
+
+        statuses = h.inbox(k.controller_status, ControllerStatus)
+        h.start("controller")
+        h.wait_alive(k.alive_controller, "controller")  # it asked for the parts before its token
+        queryable = h.session.declare_queryable(k.path_parts, on_query)
+        try:
+            for part in parts[:-1]:  # the last part is lost on the way
+                h.publisher(k.path_part(part.part))(encode(part))
+            assert asked.wait(WAIT_S), "the controller never asked for the parts again"
+            status = statuses.wait_for(lambda s: s.path_seq == seq)
+            assert status.tick == 0 and status.path_seq == 2**53
+            h.assert_running("controller")
+        finally:
+            queryable.undeclare()
+
+
 # ---- simulator (turnpath-hil sim) -----------------------------------------------------------------
 
 
