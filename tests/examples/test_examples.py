@@ -446,30 +446,30 @@ def test_external_planner_passes_the_planner_conformance_checks(tmp_path: Path) 
 @pytest.mark.slow
 def test_external_controller_passes_the_controller_conformance_checks(tmp_path: Path) -> None:
     """One command per odometry tick, for that tick; follows the highest path seq; bad input ignored."""
-    from tests.bus.test_conformance import ODOM_CASES, _line_path, _odom, hub
+    from tests.bus.test_conformance import ODOM_CASES, _line_path, _odom, _path_putter, hub
 
     with hub(tmp_path) as h:
         k = h.keys
         cmds, statuses = h.inbox(k.cmd_wheels, WheelCommand), h.inbox(k.controller_status, ControllerStatus)
         h.spawn("external_controller", _example_argv(h, "external_controller.py"))
         h.wait_alive(k.alive_controller, "external_controller")
-        put_odom, put_path = h.publisher(k.odom), h.publisher(k.path)
+        put_odom, put_path = h.publisher(k.odom), _path_putter(h)  # in parts, as the planner sends it
 
         def tick(t: int) -> WheelCommand:
             put_odom(encode(_odom(t)))
             return cmds.wait_for(lambda c: c.tick == t)
 
         assert (tick(0).left_rad_s, tick(1).right_rad_s) == (0.0, 0.0)  # no path: stand still
-        put_path(encode(_line_path(5, (0.5, 0.5), (2.5, 0.5))))
+        put_path(_line_path(5, (0.5, 0.5), (2.5, 0.5)))
         for t in range(2, 12):
             cmd = tick(t)
         assert cmd.left_rad_s > 0.5 and cmd.right_rad_s == pytest.approx(cmd.left_rad_s, rel=0.05)
         assert statuses.wait_for(lambda s: s.tick >= 9).path_seq == 5
 
-        put_path(encode(_line_path(3, (0.5, 0.5), (0.5, 2.5))))  # an older plan arriving late: ignored
+        put_path(_line_path(3, (0.5, 0.5), (0.5, 2.5)))  # an older plan arriving late: ignored
         for _, payload, _ in ODOM_CASES:
             put_odom(payload)  # tick 3 in every one: none may be answered
-        put_path(b'{"v": 2, "seq": 99, "status": "ok", "segments": []}')
+        h.publisher(k.path_part(0))(b'{"v": 2, "seq": 99, "status": "ok", "segments": []}')
         for t in range(12, 22):
             cmd = tick(t)
         assert cmd.left_rad_s > 0.5 and cmd.right_rad_s == pytest.approx(cmd.left_rad_s, rel=0.05)
@@ -479,7 +479,7 @@ def test_external_controller_passes_the_controller_conformance_checks(tmp_path: 
         refused = PathMessage(
             6, 2, "no_path", "goal_enclosed", (0.5, 0.5), (2.5, 0.5), 0.22, 0.0, 0.0, 0.1, (), ()
         )
-        put_path(encode(refused))
+        put_path(refused)
         for t in range(22, 32):
             cmd = tick(t)
         assert (cmd.left_rad_s, cmd.right_rad_s) == (0.0, 0.0)
