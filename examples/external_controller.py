@@ -20,7 +20,9 @@ flags say otherwise. Flags to see how ``run`` judges a controller that misbehave
 comes from ground truth, whatever the controller says): ``--stop-after TICK`` stops driving at
 that tick, ``--claim-done`` then says "done" anyway, ``--no-status`` publishes no ControllerStatus
 at all, ``--no-token`` never declares the liveliness token, ``--connect-delay S`` waits before
-connecting.
+connecting. ``--max-message-bytes 4096 --report`` makes it a constrained client: it refuses any
+message over 4096 bytes (zenoh-pico's default reassembly buffer), prints the largest message per
+key at exit and exits 3 if it refused one (tests/bus/test_constrained_client.py).
 
 Pure pursuit (Coulter 1992): steer on the circle through the robot, tangent to its heading, that
 meets the path one lookahead distance ``L`` ahead: curvature ``κ = 2 y / L²`` with ``y`` the lateral

@@ -394,6 +394,30 @@ class RunEnd:
     lost: tuple[str, ...]  # parts that went away during the drive
     missed_deadlines: int
 
+    @classmethod
+    def fitting(cls, outcome: str, reason: str, lost: tuple[str, ...], missed_deadlines: int) -> RunEnd:
+        """A RunEnd within its limits: ``reason`` cut to :attr:`REASON_CHARS` (ending ``...``), and
+        ``lost`` to as many names as fit :attr:`MAX_BYTES` with the last one saying how many more.
+
+        >>> RunEnd.fitting("failed", "x" * 2000, (), 0).reason[-4:]
+        'x...'
+        >>> from turnpath_hil.bus.codec import encode
+        >>> end = RunEnd.fitting("failed", "y" * 2000, tuple(f"controller-{i:060d}" for i in range(60)), 0)
+        >>> len(encode(end)) <= RunEnd.MAX_BYTES, end.lost[-1]
+        (True, '... and 35 more')
+        """
+        if len(reason) > cls.REASON_CHARS:
+            reason = reason[: cls.REASON_CHARS - 3] + "..."
+        size = len(reason) + 120  # the fields' names and the numbers (at most 2^53)
+        kept: list[str] = []
+        for i, name in enumerate(lost):
+            if size + len(name) + 3 > cls.MAX_BYTES - 40:  # 40: room for "... and N more"
+                kept.append(f"... and {len(lost) - i} more")
+                break
+            kept.append(name)
+            size += len(name) + 3
+        return cls(outcome, reason, tuple(kept), missed_deadlines)
+
 
 # ---- services ------------------------------------------------------------------------------------
 

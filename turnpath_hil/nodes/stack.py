@@ -219,8 +219,7 @@ class Stack:
         """Publish ``run/end`` (the recorder finishes its file on it) and wait for the recorder."""
         if self.session is None:
             return
-        clipped = reason if len(reason) <= RunEnd.REASON_CHARS else reason[: RunEnd.REASON_CHARS - 3] + "..."
-        ending = RunEnd(outcome, clipped, tuple(self.lost), missed_deadlines)
+        ending = RunEnd.fitting(outcome, reason, tuple(self.lost), missed_deadlines)
         try:
             declare_publisher(self.session, self.base.run_end)(encode(ending))
         except Exception as exc:  # the session is going down with a signal: the summary still prints
