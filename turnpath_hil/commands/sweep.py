@@ -322,7 +322,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--controller",
         choices=("internal", "external"),
         default="internal",
-        help="external: leave each run's controller to outside code (announced on stderr; one run at a time)",
+        help="external: leave every robot's controller of each run to outside code, as run --controller"
+        " external (announced on stderr; one run at a time)",
     )
     p.add_argument(
         "--dask", type=dask_address, metavar="ADDRESS", help="send the runs to the Dask scheduler at ADDRESS"
