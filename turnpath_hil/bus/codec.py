@@ -2,8 +2,11 @@
 
 Every payload is a JSON object ``{"v": SCHEMA_VERSION, <fields>}``. Decoding is strict: the payload
 must be UTF-8 JSON no larger than the type's limit, with exactly the declared fields, each of the
-declared type; numbers must be finite and within range (NaN, Infinity and 1e308 are rejected), and
-an unknown schema version is rejected. Failures raise :class:`~turnpath_hil.errors.MessageError`
+declared type, and an unknown schema version is rejected. The number rule (docs/protocol.md,
+"Numbers"): an ``int`` field takes an integer literal only (``1.0`` and ``1e3`` are not), 0 to
+2**53 unless its ``range`` says; a ``float`` field takes any JSON number, integer literals
+included (``0``, ``3``), finite and within ±1e9 unless its ``range`` says (NaN, Infinity and 1e308
+are rejected). Failures raise :class:`~turnpath_hil.errors.MessageError`
 whose ``reason`` is a short stable tag (``too_large``, ``not_json``, ``bad_version``,
 ``missing_field``, ``unknown_field``, ``bad_type``, ``not_finite``, ``out_of_range``,
 ``bad_value``) used by :class:`RejectCounter`.
