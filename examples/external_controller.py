@@ -2,11 +2,13 @@
 """A small pure-pursuit controller that takes the controller's role on the turnpath-hil bus.
 
 Uses only the standard library and ``zenoh`` (no turnpath_hil import): everything it knows about
-the bus comes from docs/protocol.md. It follows the planner's path (the line/arc segments sampled
-into a polyline) with pure pursuit, turns on the spot when the path is behind it, slows down to stop
-on the goal, and answers every odometry sample with one ``cmd/wheels`` carrying the same tick, which
-is what the simulator's lockstep mode waits for; in realtime mode the simulator applies whichever
-command is newest, so the same code works there too.
+the bus comes from docs/protocol.md. It follows the planner's path (its parts on
+``P/N/path/part/*`` joined, the line/arc segments sampled into a polyline) with pure pursuit,
+turns on the spot when the path is behind it, slows down to stop on the goal, and answers every
+odometry sample with one ``cmd/wheels`` carrying the same tick, which is what the simulator's
+lockstep mode waits for; in realtime mode the simulator applies whichever command is newest, so
+the same code works there too. Every message it reads or sends fits 3 KiB (docs/protocol.md,
+"Embedded clients").
 
     turnpath-hil run scenarios/paper/fig9a.yaml --controller external
     # it prints: waiting for external controller of 'robot': connect to ENDPOINT, prefix 'P' ...
@@ -18,7 +20,9 @@ flags say otherwise. Flags to see how ``run`` judges a controller that misbehave
 comes from ground truth, whatever the controller says): ``--stop-after TICK`` stops driving at
 that tick, ``--claim-done`` then says "done" anyway, ``--no-status`` publishes no ControllerStatus
 at all, ``--no-token`` never declares the liveliness token, ``--connect-delay S`` waits before
-connecting.
+connecting. ``--max-message-bytes 4096 --report`` makes it a constrained client: it refuses any
+message over 4096 bytes (zenoh-pico's default reassembly buffer), prints the largest message per
+key at exit and exits 3 if it refused one (tests/bus/test_constrained_client.py).
 
 Pure pursuit (Coulter 1992): steer on the circle through the robot, tangent to its heading, that
 meets the path one lookahead distance ``L`` ahead: curvature ``κ = 2 y / L²`` with ``y`` the lateral
@@ -33,8 +37,10 @@ import itertools
 import json
 import logging
 import math
+import queue
 import signal
 import threading
+import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -149,17 +155,65 @@ def sample_path(msg: dict, step_m: float = 0.005) -> Polyline | None:
     return Polyline(int(msg["seq"]), points, s, segment, kinds)
 
 
-def parse_path(payload: bytes) -> dict | None:
-    """Enough of a PathMessage to follow it: version 1, an int ``seq``, ``status`` and ``segments``."""
+#: Fields every part of one path repeats (docs/protocol.md, "Path parts").
+PART_HEADER = ("goal_seq", "status", "reason", "start", "goal", "parts", "segment_count")
+
+
+def parse_part(payload: bytes) -> dict | None:
+    """Enough of a PathPart to assemble it: version 1, int ``seq``/``part``/``parts``/``first_segment``/
+    ``segment_count`` with ``0 <= part < parts``, ``status`` and a ``segments`` list."""
     try:
         msg = json.loads(payload, parse_constant=lambda c: float("nan"))
     except (ValueError, UnicodeDecodeError):
         return None
-    if not isinstance(msg, dict) or msg.get("v") != SCHEMA_VERSION or type(msg.get("seq")) is not int:
+    if not isinstance(msg, dict) or msg.get("v") != SCHEMA_VERSION:
         return None
-    if msg.get("status") not in ("ok", "no_path") or not isinstance(msg.get("segments"), list):
+    counts = ("seq", "part", "parts", "first_segment", "segment_count")
+    if not all(type(msg.get(k)) is int and 0 <= msg[k] <= 2**53 for k in counts):
+        return None
+    if msg["part"] >= msg["parts"] or msg.get("status") not in ("ok", "no_path"):
+        return None
+    if not isinstance(msg.get("segments"), list) or not all(k in msg for k in PART_HEADER):
         return None
     return msg
+
+
+class PathParts:
+    """Joins path parts into a path, by the rule of docs/protocol.md, "Path parts": parts of a seq
+    at or below the one held are old; a higher seq starts a new assembly (dropping the older
+    one); the path is complete when parts ``0 .. parts-1`` are in and their segment runs tile
+    ``0 .. segment_count-1``."""
+
+    def __init__(self) -> None:
+        self.held_seq = -1
+        self.seq = -1  # being assembled; -1: none
+        self.parts: dict[int, dict] = {}
+
+    def offer(self, part: dict) -> dict | None:
+        """The whole path (``seq``, ``status``, ``segments``) when ``part`` completes it, else None;
+        ValueError for a part that does not fit the others."""
+        seq = part["seq"]
+        if seq <= self.held_seq or seq < self.seq:
+            return None
+        if seq > self.seq:
+            self.seq, self.parts = seq, {}
+        first = next(iter(self.parts.values()), part)
+        if any(part[k] != first[k] for k in PART_HEADER):
+            raise ValueError(f"path seq {seq}: part {part['part']} disagrees with the others")
+        self.parts.setdefault(part["part"], part)
+        if len(self.parts) < part["parts"]:
+            return None
+        ordered = [self.parts[k] for k in range(part["parts"])]
+        self.seq, self.parts = -1, {}
+        segments: list = []
+        for p in ordered:
+            if p["first_segment"] != len(segments):
+                raise ValueError(f"path seq {seq}: part {p['part']} leaves a gap or overlaps")
+            segments.extend(p["segments"])
+        if len(segments) != first["segment_count"]:
+            raise ValueError(f"path seq {seq}: {len(segments)} segments, not {first['segment_count']}")
+        self.held_seq = seq
+        return {"seq": seq, "status": first["status"], "segments": segments}
 
 
 # ---- the controller (pure: state in, command and state out) ---------------------------------
@@ -337,21 +391,63 @@ def params_from_urdf(path: str, base: Params) -> Params:
     )
 
 
-def fetch_robot(session: zenoh.Session, ns: str, stop: threading.Event) -> dict | None:
+def fetch_robot(session: zenoh.Session, ns: str, stop: threading.Event, guard: SizeGuard) -> dict | None:
     """The RobotDescription from ``<ns>/srv/robot``, asked until the simulator answers (or stop)."""
     fields = {"name", "wheel_radius_m", "wheel_separation_m", "max_wheel_speed_rad_s"}
     while not stop.is_set():
         for reply in session.get(f"{ns}/srv/robot", timeout=1.0):
-            if reply.ok is None:
+            raw = guard.received(f"{ns}/srv/robot", reply.ok) if reply.ok is not None else None
+            if raw is None:
                 continue
             try:
-                msg = json.loads(reply.ok.payload.to_bytes())
+                msg = json.loads(raw)
             except ValueError:
                 continue
             if isinstance(msg, dict) and msg.get("v") == SCHEMA_VERSION and fields <= set(msg):
                 return msg
         stop.wait(0.1)
     return None
+
+
+class SizeGuard:
+    """Measures every message in and out (payload plus attachment, by key). With a ``limit`` it
+    refuses, as a client with a ``limit``-byte reassembly buffer would lose it, any message over
+    it: counted and never used (``--max-message-bytes``: zenoh-pico's default build holds 4096)."""
+
+    def __init__(self, limit: int | None) -> None:
+        self.limit = limit
+        self.largest: dict[str, int] = {}
+        self.refused: dict[str, int] = {}
+        self._lock = threading.Lock()  # callbacks run on Zenoh's threads
+
+    def _count(self, key: str, size: int) -> bool:
+        with self._lock:
+            self.largest[key] = max(size, self.largest.get(key, 0))
+            if self.limit is not None and size > self.limit:
+                self.refused[key] = self.refused.get(key, 0) + 1
+                return False
+            return True
+
+    def received(self, key: str, sample: zenoh.Sample) -> bytes | None:
+        """The payload of ``sample`` received on ``key``, or None when it is refused."""
+        raw = sample.payload.to_bytes()
+        extra = sample.attachment.to_bytes() if sample.attachment is not None else b""
+        if not self._count(key, len(raw) + len(extra)):
+            log.error(
+                "refused a message of %d bytes on %s (limit %s)", len(raw) + len(extra), key, self.limit
+            )
+            return None
+        return raw
+
+    def sent(self, key: str, payload: str) -> str:
+        """``payload`` about to go out on ``key`` (counted; a refused one is still sent)."""
+        if not self._count(key, len(payload.encode())):
+            log.error("sent a message of %d bytes on %s (limit %s)", len(payload.encode()), key, self.limit)
+        return payload
+
+    def report(self) -> dict:
+        with self._lock:
+            return {"limit": self.limit, "largest": dict(self.largest), "refused": dict(self.refused)}
 
 
 # ---- the process -------------------------------------------------------------------------------
@@ -398,6 +494,19 @@ def main() -> int:
     ap.add_argument("--no-status", action="store_true", help="publish no ControllerStatus")
     ap.add_argument("--no-token", action="store_true", help="never declare the liveliness token")
     ap.add_argument("--connect-delay", type=float, default=0.0, metavar="S", help="wait before connecting")
+    ap.add_argument(
+        "--max-message-bytes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="refuse (count, never use) any message over N bytes, payload plus attachment, as a client"
+        " with an N-byte buffer would; exit 3 if any was refused",
+    )
+    ap.add_argument(
+        "--report",
+        action="store_true",
+        help="at exit print the largest message per key and the refusals (JSON)",
+    )
     ap.add_argument("--log-level", default="WARNING")
     args = ap.parse_args()
     logging.basicConfig(
@@ -426,22 +535,40 @@ def main() -> int:
     pose_key, fields = (
         (f"{ns}/odom", ODOM_FIELDS) if args.pose_source == "odom" else (f"{ns}/ground_truth", TRUTH_FIELDS)
     )
-    poses, paths = Slot(), Slot()
+    guard = SizeGuard(args.max_message_bytes)
+    parts_key = f"{ns}/path/part/*"
+    poses: Slot = Slot()
+    parts: queue.Queue[dict] = queue.Queue()  # every part counts: a queue, not a latest-value slot
     rejected: dict[str, int] = {}
 
-    def offer(slot: Slot, key: str, msg: dict | None) -> None:  # callbacks only hand data over
+    def count(key: str) -> None:
+        rejected[key] = rejected.get(key, 0) + 1
+        if rejected[key] == 1:
+            log.warning("rejected a message on %s (logged once)", key)
+
+    def offer_pose(msg: dict | None) -> None:  # callbacks only hand data over
         if msg is None:
-            rejected[key] = rejected.get(key, 0) + 1
-            if rejected[key] == 1:
-                log.warning("rejected a message on %s (logged once)", key)
+            count(pose_key)
         else:
-            slot.put(msg)
+            poses.put(msg)
+
+    def offer_part(sample: zenoh.Sample) -> None:
+        raw = guard.received(parts_key, sample)
+        msg = parse_part(raw) if raw is not None else None
+        if msg is None:
+            count(parts_key)
+        else:
+            parts.put(msg)
+
+    def on_pose(sample: zenoh.Sample) -> None:
+        raw = guard.received(pose_key, sample)
+        offer_pose(parse_message(raw, fields) if raw is not None else None)
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(session_config(args.listen, args.connect))
     try:
         if ask_robot:
-            robot = fetch_robot(session, ns, stop)
+            robot = fetch_robot(session, ns, stop, guard)
             if robot is None:
                 return 0
             params = Params(
@@ -455,12 +582,8 @@ def main() -> int:
             args.control_hz = float(robot["control_hz"])
             log.info("robot %s: %s", robot["name"], params)
         subscribers = [  # held for the session's life
-            session.declare_subscriber(
-                pose_key, lambda s: offer(poses, pose_key, parse_message(s.payload.to_bytes(), fields))
-            ),
-            session.declare_subscriber(
-                f"{ns}/path", lambda s: offer(paths, f"{ns}/path", parse_path(s.payload.to_bytes()))
-            ),
+            session.declare_subscriber(pose_key, on_pose),
+            session.declare_subscriber(parts_key, offer_part),
         ]
         cmd = session.declare_publisher(
             f"{ns}/cmd/wheels",
@@ -471,10 +594,16 @@ def main() -> int:
             f"{ns}/controller/status", congestion_control=zenoh.CongestionControl.DROP
         )
         token = None if args.no_token else session.liveliness().declare_token(f"{ns}/alive/controller")
-        for reply in session.get(f"{ns}/path", timeout=0.5):  # the planner's latest path, if it has one
-            if reply.ok is not None:
-                offer(paths, f"{ns}/path", parse_path(reply.ok.payload.to_bytes()))
-                break
+
+        def ask_parts() -> None:
+            """The planner's latest path, one reply per part (also how a lost part is fetched again)."""
+            for reply in session.get(parts_key, timeout=0.5):
+                if reply.ok is not None:
+                    offer_part(reply.ok)
+
+        ask_parts()
+        assembler = PathParts()
+        incomplete_since: float | None = None
 
         tracker = Tracker()
         path_seq, path_status, last_t, ticks = -1, "none", None, 0
@@ -484,15 +613,27 @@ def main() -> int:
                 return
             if path_status == "no_path":
                 status["mode"] = "no_path"
-            status_pub.put(
-                json.dumps(
-                    {"v": SCHEMA_VERSION, "tick": tick, **status, "path_seq": path_seq}, allow_nan=False
-                )
+            payload = json.dumps(
+                {"v": SCHEMA_VERSION, "tick": tick, **status, "path_seq": path_seq}, allow_nan=False
             )
+            status_pub.put(guard.sent(f"{ns}/controller/status", payload))
 
         while not stop.is_set():
             pose = poses.take(0.02)
-            new = paths.take(0.0)
+            new = None
+            while not parts.empty():
+                try:
+                    new = assembler.offer(parts.get_nowait()) or new
+                except ValueError as exc:
+                    count(f"{ns}/path/part/*")
+                    log.warning("%s", exc)
+            if assembler.seq < 0:
+                incomplete_since = None
+            elif incomplete_since is None:
+                incomplete_since = time.monotonic()
+            elif time.monotonic() - incomplete_since > 1.0:  # a part was lost: ask for them all
+                incomplete_since = None
+                ask_parts()
             if new is not None and new["seq"] > path_seq:  # a controller follows the highest seq
                 try:
                     tracker.follow(sample_path(new) if new["status"] == "ok" else None)
@@ -513,11 +654,10 @@ def main() -> int:
                 v = w = 0.0
                 status["mode"] = "done" if args.claim_done else "line"
             left, right = wheel_speeds(v, w, params)
-            cmd.put(
-                json.dumps(
-                    {"v": SCHEMA_VERSION, "tick": pose["tick"], "left_rad_s": left, "right_rad_s": right}
-                )
+            payload = json.dumps(
+                {"v": SCHEMA_VERSION, "tick": pose["tick"], "left_rad_s": left, "right_rad_s": right}
             )
+            cmd.put(guard.sent(f"{ns}/cmd/wheels", payload))
             ticks += 1
             if ticks % 5 == 0 or status["mode"] == "done":
                 publish_status(pose["tick"], status)
@@ -527,7 +667,9 @@ def main() -> int:
             sub.undeclare()
     finally:
         session.close()
-    return 0
+    if args.report:
+        print(json.dumps(guard.report()), flush=True)
+    return 3 if guard.refused else 0
 
 
 if __name__ == "__main__":
