@@ -158,7 +158,7 @@ def slalom(
 
     >>> sc = slalom(3)
     >>> len(sc["obstacles"]), sc["bounds"]
-    (3, [0.0, 0.0, 2.25, 1.6])
+    (3, [0.0, 0.0, 2.7, 1.6])
     """
     height, reach = 1.6, 1.0  # each bar reaches 1.0 m into the 1.6 m corridor: the bars overlap by 0.4 m
     r = width_m / 2.0

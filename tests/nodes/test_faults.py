@@ -401,7 +401,10 @@ def test_a_hung_controller_that_resumes_reaches_the_goal_as_accurately(tmp_path:
         hung, event = _hang_the_controller(run)
         os.kill(hung.pid, signal.SIGCONT)
         done = run.wait_done(after=event.tick)
-        run.wait_for(lambda r: done.tick in r.odom, "odometry at the goal")
+        # odometry and ground truth come on two keys, in either order
+        run.wait_for(
+            lambda r: done.tick in r.odom and done.tick in r.truth_msgs, "odometry and truth at the goal"
+        )
         o, g = run.rec.odom[done.tick], run.rec.truth_msgs[done.tick]
         error_mm, drift_mm = run.distance_to_goal(done.tick) * 1000, math.dist((o.x, o.y), (g.x, g.y)) * 1000
         print(f"resumed controller: done at tick {done.tick}, {error_mm:.1f} mm from the goal, "

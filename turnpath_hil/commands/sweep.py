@@ -266,8 +266,23 @@ def _processes(todo: Sequence[Task], jobs: int, stop: threading.Event, done: Don
     pybullet imported once per worker), each taking run after run."""
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["turnpath_hil.inprocess", "turnpath_hil.commands.sweep"])
-    with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
-        _drain({pool.submit(run_task, t): t for t in todo}, stop, done, lambda: _terminate_workers(pool))
+    try:
+        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
+            _drain({pool.submit(run_task, t): t for t in todo}, stop, done, lambda: _terminate_workers(pool))
+    finally:
+        _stop_forkserver()
+
+
+def _stop_forkserver() -> None:
+    """End the forkserver process and wait for it. Left alone it ends only once it sees this
+    process gone, so for a moment the sweep would leave a process behind; multiprocessing has no
+    public call for this, and its private ``_stop`` (3.8 and later) closes the server's pipe and
+    reaps it."""
+    from multiprocessing import forkserver
+
+    server = getattr(forkserver, "_forkserver", None)
+    with contextlib.suppress(AttributeError, OSError, ChildProcessError):
+        server._stop()  # type: ignore[union-attr]
 
 
 def _terminate_workers(pool: cf.ProcessPoolExecutor) -> None:
