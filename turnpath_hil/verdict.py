@@ -1,16 +1,24 @@
-"""The verdict of a closed-loop run, from the simulator's ground truth alone (pure: no network).
+"""The verdict of a closed-loop run, from the judged pose alone (pure: no network).
 
-Nothing a part under test says decides the outcome: the controller's ``done`` is reported, never
-trusted. A robot has
+The judged pose is the robot's ground truth, or its odometry when nothing publishes ground truth
+(a real robot without motion capture): ``judged_from`` in the summary says which. Nothing a part
+under test says decides the outcome: the controller's ``done`` is reported, never trusted. A
+robot has
 
 * **reached** its goal at the first tick at which its ground-truth position has been within the
   goal tolerance *and* it has been at rest (``|v| < 1 cm/s`` and ``|ω| < 0.05 rad/s``) for every
   sample of the last ``REST_HOLD_S`` = 0.2 s of sim time;
 * **stopped_short** when it has been at rest, away from the goal, for ``STALL_S`` = 5 s of sim
   time (after the drive started; a robot that never moved stops short too);
-* collided (**collision**) at the tick of its first contact;
+* collided (**collision**) at the tick of its first contact: a contact message, or the judged
+  pose's footprint (a circle of the robot's footprint radius) within ``CONTACT_TOLERANCE_M`` of
+  an obstacle or wall of the world (:class:`Footprint`), whichever comes first;
 * **timeout** when the drive's sim time passes the time limit (:func:`time_limit`);
 * **no_path** when the planner answered its goal with a typed refusal (the drive never starts).
+
+Every path that arrives is measured too (:mod:`turnpath_hil.path_check`): the planner under test
+fails the run with a path that does not start at the robot, end at the goal, hang together or keep
+the clearance R.
 
 Every sample is judged on the samples up to it only, so the tick at which the verdict falls, and
 so every metric measured up to it, is a function of the ground-truth stream: the same stream
@@ -37,10 +45,19 @@ import shapely
 from numpy.typing import NDArray
 
 from turnpath_hil.geometry.clearance import ClearanceField
+from turnpath_hil.path_check import (
+    PATH_START_TOLERANCE_M,
+    PATH_TOLERANCE_M,
+    PathFacts,
+    clearance_field,
+    path_facts,
+)
+from turnpath_hil.planner.path import Segment
 from turnpath_hil.text import printable
 from turnpath_hil.world import CircleObstacle, World
 
 __all__ = [
+    "CONTACT_TOLERANCE_M",
     "DEFAULT_GOAL_TOLERANCE_M",
     "REST_HOLD_S",
     "REST_SPEED_M_S",
@@ -48,6 +65,8 @@ __all__ = [
     "STALL_S",
     "Check",
     "Expect",
+    "Footprint",
+    "JudgedFrom",
     "Metrics",
     "RobotJudge",
     "RobotRecord",
@@ -59,6 +78,8 @@ __all__ = [
     "feed",
     "finite_or_null",
     "measure",
+    "odometry_as_pose",
+    "path_checks",
     "summarise",
     "summary_json",
     "summary_text",
@@ -70,10 +91,15 @@ REST_SPEED_M_S = 0.01  # |v| below this ...
 REST_TURN_RAD_S = 0.05  # ... and |ω| below this ...
 REST_HOLD_S = 0.2  # ... for this long of sim time: at rest
 STALL_S = 5.0  # at rest away from the goal this long: stopped short
+#: A footprint this near an obstacle or wall [m] is in contact: a kinematic simulator's robot
+#: that stops touching an obstacle sits at clearance 0 up to float rounding, and PyBullet's
+#: contacts begin within its collision margin of the same order.
+CONTACT_TOLERANCE_M = 1e-3
 #: The time limit without ``max_time``: TIME_BASE_S + TIME_FACTOR x planned length / cruise speed.
 TIME_BASE_S = 20.0
 TIME_FACTOR = 3.0
 
+JudgedFrom = Literal["ground_truth", "odometry"]
 Outcome = Literal["reached", "stopped_short", "collision", "timeout", "no_path", "failed", "interrupted"]
 
 
@@ -86,6 +112,8 @@ class Expect:
     max_time_s: float | None = None  # [s] sim time of the drive; None: from the plan (time_limit)
     min_clearance_m: float | None = None  # [m] robot centre to the raw obstacles and walls
     max_cross_track_m: float | None = None  # [m] ground truth to the planned path
+    path_g1: bool | None = None  # True: every path must be G1 (tangent continuous at its joints)
+    max_path_curvature_per_m: float | None = None  # [1/m] the largest curvature a path may have
 
 
 def time_limit(planned_length_m: float, cruise_speed_m_s: float) -> float:
@@ -113,6 +141,45 @@ def drive_limit(
     if expect.max_time_s is not None:
         return expect.max_time_s
     return time_limit(planned_length_m, min(speed_m_s, 0.9 * top_speed_m_s))
+
+
+class Footprint:
+    """The robot's footprint (a circle of ``radius_m`` about the judged position) against the
+    world's raw obstacles and walls: which one it touches, if any.
+
+    >>> from turnpath_hil.world import Bounds, PolygonObstacle
+    >>> box = PolygonObstacle(((1.0, 1.0), (2.0, 1.0), (2.0, 2.0), (1.0, 2.0)))
+    >>> fp = Footprint(World(Bounds(0, 0, 4, 4), (box,)), 0.1)
+    >>> fp.touching([(0.9, 1.5), (0.85, 1.5), (3.95, 3.0)])
+    ['obstacle:0', None, 'wall']
+    """
+
+    def __init__(self, world: World, radius_m: float) -> None:
+        self.world = world
+        self.radius_m = radius_m
+        self.field = clearance_field(world)
+
+    def touching(self, xy: NDArray[np.float64] | Sequence[tuple[float, float]]) -> list[str | None]:
+        """For each position, what the footprint touches (``obstacle:<index>``, ``wall``) or None."""
+        pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if not len(pts):
+            return []
+        near = self.field.point_clearance(pts) <= self.radius_m + CONTACT_TOLERANCE_M
+        return [self._which(p) if hit else None for p, hit in zip(pts, near, strict=True)]
+
+    def _which(self, p: NDArray[np.float64]) -> str:
+        """The nearest of the walls and obstacles to ``p`` (named as a ContactEvent's ``other``)."""
+        b = self.world.bounds
+        best, name = min(p[0] - b.xmin, b.xmax - p[0], p[1] - b.ymin, b.ymax - p[1]), "wall"
+        point = shapely.Point(p)
+        for i, o in enumerate(self.world.obstacles):
+            if isinstance(o, CircleObstacle):
+                d = max(math.hypot(p[0] - o.center[0], p[1] - o.center[1]) - o.radius, 0.0)
+            else:
+                d = float(shapely.Polygon(o.points).distance(point))
+            if d < best:
+                best, name = d, f"obstacle:{i}"
+        return name
 
 
 @dataclass
@@ -181,14 +248,6 @@ class Metrics:
     goal_error_m: float = math.nan
 
 
-def _clearance_field(world: World) -> ClearanceField:
-    polys = tuple(shapely.Polygon(o.points) for o in world.obstacles if not isinstance(o, CircleObstacle))
-    circles = [o for o in world.obstacles if isinstance(o, CircleObstacle)]
-    centers = np.array([c.center for c in circles], dtype=float).reshape(-1, 2)
-    radii = np.array([c.radius for c in circles], dtype=float)
-    return ClearanceField(world.bounds, polys, centers, radii)
-
-
 def measure(
     world: World,
     xy: NDArray[np.float64] | Sequence[tuple[float, float]],
@@ -208,7 +267,7 @@ def measure(
     if len(pts) == 0:
         return Metrics()
     driven = float(np.sum(np.hypot(*np.diff(pts, axis=0).T))) if len(pts) > 1 else 0.0
-    clearance = float(np.min(_clearance_field(world).point_clearance(pts)))
+    clearance = float(np.min(clearance_field(world).point_clearance(pts)))
     cross = math.nan
     if path_points is not None and len(path_points) > 1:
         # Distance to the nearest of the path's short segments, found through an STRtree: the
@@ -246,8 +305,12 @@ def checks_for(
     drive_s: float,
     limit_s: float,
     contacts: int,
+    paths: Sequence[PathFacts] = (),
+    safety_radius_m: float = math.nan,
 ) -> list[Check]:
-    """Every expectation of ``expect`` checked against one robot's outcome and metrics.
+    """Every expectation of ``expect`` checked against one robot's outcome and metrics, and every
+    path it was sent (``paths``, measured by :func:`turnpath_hil.path_check.path_facts`) against
+    the rules of a valid path (each check holds the worst of them).
 
     >>> cs = checks_for(Expect(), "r", "reached", Metrics(1.0, 0.3, 0.01, 0.004), 9.0, 30.0, 0)
     >>> [(c.check, c.passed) for c in cs]
@@ -290,23 +353,100 @@ def checks_for(
                 )
             )
     out.append(Check("contacts", 0, contacts, contacts == 0, robot))
+    if paths:
+        out += path_checks(expect, robot, paths, safety_radius_m)
     return out
 
 
-def feed(judge: RobotJudge, samples: Sequence[Any], contacts: Sequence[Any]) -> int:
-    """Feed ``samples`` (ground truth: ``tick, t, x, y, vx, vy, w_rad_s``) in order, a contact
-    (``tick, other``) with a tick at or before a sample's deciding *collision* first. Returns how
-    many samples were fed (it stops at the verdict)."""
+def path_checks(
+    expect: Expect, robot: str, paths: Sequence[PathFacts], safety_radius_m: float
+) -> list[Check]:
+    """``path_start``, ``path_goal``, ``path_connected``, ``path_clearance`` over every path of a
+    robot (the worst value of each), then ``path_g1`` and ``max_path_curvature_per_m`` where
+    ``expect`` asks for them.
+
+    >>> f = PathFacts(0.0, 0.0, 0.0, 0.25, 1.2, 0.0)
+    >>> [c.check for c in path_checks(Expect(path_g1=True), "r", [f], 0.22) if not c.passed]
+    ['path_g1']
+    """
+    start = max(f.start_error_m for f in paths)
+    goal = max(f.goal_error_m for f in paths)
+    gap = max(f.max_gap_m for f in paths)
+    clearance = min(f.min_clearance_m for f in paths)
+    floor = safety_radius_m - PATH_TOLERANCE_M
+    out = [
+        Check("path_start", PATH_START_TOLERANCE_M, start, _le(start, PATH_START_TOLERANCE_M), robot),
+        Check("path_goal", PATH_TOLERANCE_M, goal, _le(goal, PATH_TOLERANCE_M), robot),
+        Check("path_connected", PATH_TOLERANCE_M, gap, _le(gap, PATH_TOLERANCE_M), robot),
+        Check("path_clearance", floor, clearance, math.isfinite(clearance) and clearance >= floor, robot),
+    ]
+    if expect.path_g1 is not None:
+        g1 = all(f.g1 for f in paths)
+        out.append(
+            Check("path_g1", str(expect.path_g1).lower(), str(g1).lower(), g1 or not expect.path_g1, robot)
+        )
+    if expect.max_path_curvature_per_m is not None:
+        k = max(f.max_curvature_per_m for f in paths)
+        out.append(
+            Check(
+                "max_path_curvature_per_m",
+                expect.max_path_curvature_per_m,
+                k,
+                _le(k, expect.max_path_curvature_per_m),
+                robot,
+            )
+        )
+    return out
+
+
+def feed(
+    judge: RobotJudge, samples: Sequence[Any], contacts: Sequence[Any], footprint: Footprint | None = None
+) -> int:
+    """Feed ``samples`` (judged poses: ``tick, t, x, y, vx, vy, w_rad_s``) in order. A contact
+    (``tick, other``) with a tick at or before a sample's decides *collision* first, then the
+    sample's own footprint touching the world (``footprint``; None: contact messages only).
+    Returns how many samples were fed (it stops at the verdict)."""
+    if judge.outcome is not None or not samples:
+        return 0
+    touching = footprint.touching([(g.x, g.y) for g in samples]) if footprint is not None else None
     fed = 0
-    for g in samples:
+    for i, g in enumerate(samples):
         if judge.outcome is not None:
             break
         hit = next((c for c in contacts if c.tick <= g.tick), None)
         if hit is not None:
             judge.decide("collision", hit.other, hit.tick)
+        elif touching is not None and touching[i] is not None:
+            judge.decide("collision", str(touching[i]), g.tick)
         judge.feed(g.tick, g.t, g.x, g.y, g.vx, g.vy, g.w_rad_s)
         fed += 1
     return fed
+
+
+def odometry_as_pose(odom: Any) -> Any:
+    """An Odometry sample as the judge takes a pose (``vx``, ``vy`` from its speed and heading)."""
+    return _Pose(
+        odom.tick,
+        odom.t,
+        odom.x,
+        odom.y,
+        odom.yaw,
+        odom.v_m_s * math.cos(odom.yaw),
+        odom.v_m_s * math.sin(odom.yaw),
+        odom.w_rad_s,
+    )
+
+
+@dataclass(frozen=True)
+class _Pose:
+    tick: int
+    t: float  # [s]
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad]
+    vx: float  # [m/s]
+    vy: float  # [m/s]
+    w_rad_s: float
 
 
 @dataclass
@@ -315,8 +455,9 @@ class RobotRecord:
 
     robot: str
     goal: tuple[float, float]
-    truth: Sequence[Any] = ()  # ground-truth samples (tick, t, x, y, vx, vy, w_rad_s) in tick order
+    truth: Sequence[Any] = ()  # judged samples (tick, t, x, y, vx, vy, w_rad_s) in tick order
     truth_raw: Sequence[bytes] = ()  # the same samples as received (the run's fingerprint)
+    judged_from: JudgedFrom = "ground_truth"  # what ``truth`` is
     contacts: Sequence[Any] = ()  # (tick, other)
     watchdogs: Sequence[Any] = ()  # (tick, ...)
     planned_length_m: float = 0.0
@@ -324,6 +465,8 @@ class RobotRecord:
     controller_done: bool = False
     limit_s: float = math.nan
     judge: RobotJudge | None = None
+    #: every path that arrived for the goal: its segments and the robot's position then [m]
+    paths: Sequence[tuple[Sequence[Segment], tuple[float, float]]] = ()
 
 
 @dataclass(frozen=True)
@@ -359,6 +502,11 @@ class RobotSummary:
     contacts: int
     watchdog_events: int
     ticks: int  # the tick the verdict fell on
+    judged_from: str = "ground_truth"  # ground_truth | odometry: the pose the verdict was judged on
+    paths_checked: int = 0  # paths that arrived for the goal (each one measured)
+    path_min_clearance_m: float = math.nan  # [m] the least clearance of those paths
+    path_g1: bool | None = None  # every path G1 (None: no path)
+    max_path_curvature_per_m: float = math.nan  # [1/m] over those paths (0: lines only)
 
 
 @dataclass
@@ -393,10 +541,19 @@ class RunSummary:
     prefix: str
     lost: list[str]  # parts that went away during the drive (e.g. "planner")
     robots: list[RobotSummary]
+    judged_from: str = "ground_truth"  # odometry when any robot was judged from odometry
+    path_g1: bool | None = None  # every robot's every path G1 (None: no path)
+    max_path_curvature_per_m: float = math.nan  # [1/m] the largest over every robot's paths
 
 
 def _robot_summary(
-    world: World, expect: Expect, rec: RobotRecord, facts: RunFacts, digest: Any
+    world: World,
+    expect: Expect,
+    rec: RobotRecord,
+    run: RunFacts,
+    digest: Any,
+    safety_radius_m: float,
+    field: ClearanceField | None,
 ) -> tuple[RobotSummary, list[Check]]:
     judge, truth = rec.judge, list(rec.truth)
     last_tick = truth[-1].tick if truth else 0
@@ -407,12 +564,15 @@ def _robot_summary(
     if judge is not None and judge.outcome is not None:
         outcome, reason = str(judge.outcome), judge.reason
     else:
-        outcome, reason = facts.outcome or "failed", facts.reason
+        outcome, reason = run.outcome or "failed", run.reason
     xy = np.array([(g.x, g.y) for g in truth], dtype=float).reshape(-1, 2)
     metrics = measure(world, xy, rec.goal, rec.planned_points) if truth else Metrics()
     t0 = judge.t0 if judge is not None and judge.t0 is not None else (truth[0].t if truth else 0.0)
     drive_s = truth[-1].t - t0 if truth else 0.0
-    checks = checks_for(expect, rec.robot, outcome, metrics, drive_s, rec.limit_s, n_contacts)
+    facts = [path_facts(world, segs, xy0, rec.goal, field) for segs, xy0 in rec.paths] if rec.paths else []
+    checks = checks_for(
+        expect, rec.robot, outcome, metrics, drive_s, rec.limit_s, n_contacts, facts, safety_radius_m
+    )
     summary = RobotSummary(
         robot=rec.robot,
         reached=outcome == "reached",
@@ -429,6 +589,11 @@ def _robot_summary(
         contacts=n_contacts,
         watchdog_events=n_watchdog,
         ticks=last_tick,
+        judged_from=rec.judged_from,
+        paths_checked=len(facts),
+        path_min_clearance_m=min((f.min_clearance_m for f in facts), default=math.nan),
+        path_g1=all(f.g1 for f in facts) if facts else None,
+        max_path_curvature_per_m=max((f.max_curvature_per_m for f in facts), default=math.nan),
     )
     return summary, checks
 
@@ -446,8 +611,9 @@ def summarise(
     digest = hashlib.sha256()
     per_robot: list[RobotSummary] = []
     checks: list[Check] = []
+    field = clearance_field(world) if any(rec.paths for rec in records) else None
     for rec in records:
-        s, c = _robot_summary(world, expect, rec, facts, digest)
+        s, c = _robot_summary(world, expect, rec, facts, digest, safety_radius_m, field)
         per_robot.append(s)
         checks.extend(c)
     if facts.outcome:  # the whole run ended early
@@ -486,6 +652,13 @@ def summarise(
         prefix=facts.prefix,
         lost=list(facts.lost),
         robots=per_robot,
+        judged_from="odometry" if any(s.judged_from == "odometry" for s in per_robot) else "ground_truth",
+        path_g1=None
+        if all(s.path_g1 is None for s in per_robot)
+        else all(s.path_g1 is not False for s in per_robot),
+        max_path_curvature_per_m=max(
+            (s.max_path_curvature_per_m for s in per_robot if s.paths_checked), default=math.nan
+        ),
     )
 
 
@@ -523,6 +696,8 @@ def summary_text(s: RunSummary) -> str:
         f" max cross-track {s.max_cross_track_m:.4f} m",
         f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
     ]
+    if s.judged_from != "ground_truth":
+        lines.append(f"  judged from {s.judged_from} (no ground truth)")
     for c in s.checks:
         if not c["passed"]:
             who = f"{printable(c['robot'])}: " if c["robot"] else ""
