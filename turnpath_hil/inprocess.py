@@ -41,13 +41,16 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
 )
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
+from turnpath_hil.path_check import clearance_field
 from turnpath_hil.planner import PlannedPath, plan, prepare
 from turnpath_hil.planner.path import NoPath
 from turnpath_hil.robot_model import RobotModel
+from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.loop import TOPIC_ENCODERS, Topic, publish_tick
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
 from turnpath_hil.verdict import (
+    Footprint,
     RobotJudge,
     RobotRecord,
     RunFacts,
@@ -221,10 +224,12 @@ def simulate(
         )
     planned = [planned_path(m) or NoPath(m.reason, "", m.planning_ms) for m in paths]
     judges, records, steps = [], [], []
+    field = clearance_field(scenario.world)
     for i, (name, goal, path, model) in enumerate(zip(names, goals, paths, models, strict=True)):
         top = model.max_speed_m_s
         limit = drive_limit(scenario.expect, timeout_s, path.length, speed_m_s, top)
-        judge = RobotJudge(goal, scenario.expect.goal_tolerance_m, limit_s=limit)  # type: ignore[arg-type]  # not None
+        footprint = Footprint(scenario.world, model.footprint_radius_m, field)
+        judge = RobotJudge(goal, scenario.expect.goal_tolerance_m, limit_s=limit, footprint=footprint)  # type: ignore[arg-type]  # not None
         if path.status == "no_path":
             judge.decide("no_path", path.reason, 0)
         judges.append(judge)
@@ -246,7 +251,12 @@ def simulate(
         steps.append(_OurController(model, speed_m_s, CONTROL_HZ, path) if controller is None else controller)
     tape = None
     if record is not None:
-        info = run_info(scenario, [(r.robot, r.goal, r.limit_s) for r in records])
+        info = run_info(
+            scenario,
+            [(r.robot, r.goal, r.limit_s) for r in records],
+            tick_deadline_s=RunConfig.tick_deadline_s,  # nothing waits in-process: run's default
+            seed=seed,
+        )
         tape = _Tape(Path(record), wire, names, paths, info)
     drive_wall = time.monotonic()
     try:
@@ -263,8 +273,11 @@ def simulate(
     finally:
         if tape is not None:
             tape.close()
-    for rec, step in zip(records, steps, strict=True):
+    for rec, step, path, start in zip(records, steps, paths, starts, strict=True):
         rec.controller_done = bool(getattr(step, "done", False))
+        if path.status == "ok":  # planned before the first tick: from where the drive began
+            first = (rec.truth[0].x, rec.truth[0].y) if rec.truth else (start.x, start.y)
+            rec.paths = [(segments_of(path), first)]
     end = time.monotonic()
     return summarise(
         scenario.name,

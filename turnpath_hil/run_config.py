@@ -26,6 +26,7 @@ class RunConfig:
     start_timeout_s: float = 30.0  # [wall s] for every part to come up
     path_grace_s: float = 1.0  # [wall s] for a controller that publishes no status to take its path
     tick_deadline_s: float = 2.0  # [wall s] lockstep wait for a tick's command (the sim's --tick-deadline)
+    on_miss: Literal["hold", "zero"] = "hold"  # a missed tick holds the last command, or zeroes it
     port: int | None = None  # hub port on 127.0.0.1; None: the OS picks one as it binds
     prefix: str | None = None  # key prefix; None: a fresh one for this run
     robot: str = DEFAULT_ROBOT  # robot namespace of a one-robot scenario
@@ -57,6 +58,8 @@ class RunConfig:
             raise ValueError(f"RunConfig.port must be in 1..65535, got {self.port!r}")
         if self.goal is not None and not all(math.isfinite(v) for v in self.goal):
             raise ValueError(f"RunConfig.goal must be finite, got {self.goal!r}")
+        if self.on_miss not in ("hold", "zero"):
+            raise ValueError(f"RunConfig.on_miss must be hold or zero, got {self.on_miss!r}")
         for name in ("sim", "planner", "controller"):
             if getattr(self, name) not in ("internal", "external"):
                 raise ValueError(

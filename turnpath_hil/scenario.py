@@ -65,7 +65,15 @@ TOP_KEYS = (
     "goal",
     "expect",
 )
-EXPECT_KEYS = ("outcome", "goal_tolerance", "max_time", "min_clearance", "max_cross_track")
+EXPECT_KEYS = (
+    "outcome",
+    "goal_tolerance",
+    "max_time",
+    "min_clearance",
+    "max_cross_track",
+    "path_g1",
+    "max_path_curvature_per_m",
+)
 OBSTACLE_KEYS = ("polygon", "circle", "height", "name")
 ROBOT_KEYS = ("start", "urdf", "wheel_joints", "max_wheel_speed")
 ROBOTS_KEYS = ("name", "start", "goal", "urdf", "wheel_joints", "max_wheel_speed")
@@ -490,12 +498,17 @@ def _expect(r: _Reader, raw: Any) -> Expect:
     max_time = positive("max_time", length=False)
     if max_time is not None and max_time > 1.0e7:
         raise r.fail("expect.max_time", f"must be at most 1e7 s, got {_show(block['max_time'])}")
+    g1 = block.get("path_g1")
+    if g1 is not None and not isinstance(g1, bool):
+        raise r.fail("expect.path_g1", f"must be true or false, got {_show(g1)}")
     return Expect(
         outcome=outcome,
         goal_tolerance_m=DEFAULT_GOAL_TOLERANCE_M if tolerance is None else tolerance,
         max_time_s=max_time,
         min_clearance_m=positive("min_clearance", length=True),
         max_cross_track_m=positive("max_cross_track", length=True),
+        path_g1=g1,
+        max_path_curvature_per_m=positive("max_path_curvature_per_m", length=False),  # 1/m, any units
     )
 
 

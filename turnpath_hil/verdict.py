@@ -59,6 +59,7 @@ from turnpath_hil.world import CircleObstacle, World
 __all__ = [
     "CONTACT_TOLERANCE_M",
     "DEFAULT_GOAL_TOLERANCE_M",
+    "ODOMETRY_AFTER_S",
     "REST_HOLD_S",
     "REST_SPEED_M_S",
     "REST_TURN_RAD_S",
@@ -77,6 +78,7 @@ __all__ = [
     "drive_limit",
     "feed",
     "finite_or_null",
+    "judged_source",
     "measure",
     "odometry_as_pose",
     "path_checks",
@@ -154,10 +156,10 @@ class Footprint:
     ['obstacle:0', None, 'wall']
     """
 
-    def __init__(self, world: World, radius_m: float) -> None:
+    def __init__(self, world: World, radius_m: float, field: ClearanceField | None = None) -> None:
         self.world = world
         self.radius_m = radius_m
-        self.field = clearance_field(world)
+        self.field = field if field is not None else clearance_field(world)  # shared between robots
 
     def touching(self, xy: NDArray[np.float64] | Sequence[tuple[float, float]]) -> list[str | None]:
         """For each position, what the footprint touches (``obstacle:<index>``, ``wall``) or None."""
@@ -190,6 +192,7 @@ class RobotJudge:
     tolerance_m: float
     limit_s: float  # [s] of sim time from t0
     t0: float | None = None  # [s] sim time the drive started; None: that of the first sample
+    footprint: Footprint | None = None  # contact from geometry too (see :func:`feed`)
     outcome: Outcome | None = None
     reason: str = ""
     tick: int = -1  # the tick the verdict fell on (-1 while undecided)
@@ -399,16 +402,15 @@ def path_checks(
     return out
 
 
-def feed(
-    judge: RobotJudge, samples: Sequence[Any], contacts: Sequence[Any], footprint: Footprint | None = None
-) -> int:
+def feed(judge: RobotJudge, samples: Sequence[Any], contacts: Sequence[Any]) -> int:
     """Feed ``samples`` (judged poses: ``tick, t, x, y, vx, vy, w_rad_s``) in order. A contact
     (``tick, other``) with a tick at or before a sample's decides *collision* first, then the
-    sample's own footprint touching the world (``footprint``; None: contact messages only).
+    sample's own footprint touching the world (``judge.footprint``; None: contact messages only).
     Returns how many samples were fed (it stops at the verdict)."""
     if judge.outcome is not None or not samples:
         return 0
-    touching = footprint.touching([(g.x, g.y) for g in samples]) if footprint is not None else None
+    fp = judge.footprint
+    touching = fp.touching([(g.x, g.y) for g in samples]) if fp is not None else None
     fed = 0
     for i, g in enumerate(samples):
         if judge.outcome is not None:
@@ -421,6 +423,27 @@ def feed(
         judge.feed(g.tick, g.t, g.x, g.y, g.vx, g.vy, g.w_rad_s)
         fed += 1
     return fed
+
+
+#: Sim time [s] of odometry, with no ground truth at all, after which a robot is judged from its
+#: odometry. Both come each tick from one publisher, ground truth right after odometry, so a
+#: simulator that publishes ground truth has done so long before.
+ODOMETRY_AFTER_S = 0.1
+
+
+def judged_source(truth_samples: int, odom_times: Sequence[float]) -> JudgedFrom | None:
+    """What a robot is judged from: ``ground_truth`` once any has arrived, ``odometry`` once its
+    odometry (sample times ``odom_times``, in order) spans :data:`ODOMETRY_AFTER_S` of sim time
+    without any ground truth, None while it cannot tell yet.
+
+    >>> judged_source(1, []), judged_source(0, [0.0, 0.02]), judged_source(0, [0.0, 0.06, 0.1])
+    ('ground_truth', None, 'odometry')
+    """
+    if truth_samples > 0:
+        return "ground_truth"
+    if len(odom_times) >= 2 and odom_times[-1] - odom_times[0] >= ODOMETRY_AFTER_S - 1e-9:
+        return "odometry"
+    return None
 
 
 def odometry_as_pose(odom: Any) -> Any:

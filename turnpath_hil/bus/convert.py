@@ -7,7 +7,7 @@ launcher read paths and worlds through this module, and start faster without the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.messages import (
@@ -183,10 +183,21 @@ def planned_path(msg: PathMessage | None) -> PlannedPath | None:
     )
 
 
-def run_info(scenario: Scenario, robots: Sequence[tuple[str, tuple[float, float], float]]) -> RunInfo:
+def run_info(
+    scenario: Scenario,
+    robots: Sequence[tuple[str, tuple[float, float], float]],
+    *,
+    mode: Literal["lockstep", "realtime"] = "lockstep",
+    tick_deadline_s: float,
+    on_miss: Literal["hold", "zero"] = "hold",
+    seed: int = 0,
+) -> RunInfo:
     """What ``run`` (and ``simulate(record=...)``) announce before the clock starts: the scenario's
-    ``expect:`` and each robot's ``(name, goal, time limit)``."""
+    ``expect:``, each robot's ``(name, goal, time limit)`` and footprint, and what the simulator
+    is to do (mode, tick deadline, miss policy, seed)."""
     e = scenario.expect
+    specs = {r.name: r.model for r in scenario.robots}
+    first = scenario.robots[0].model if scenario.robots else scenario.robot
     return RunInfo(
         scenario=scenario.name,
         source=str(scenario.source),
@@ -195,5 +206,14 @@ def run_info(scenario: Scenario, robots: Sequence[tuple[str, tuple[float, float]
         max_time_s=e.max_time_s,
         min_clearance_m=e.min_clearance_m,
         max_cross_track_m=e.max_cross_track_m,
-        robots=tuple(RobotGoal(name, goal, limit) for name, goal, limit in robots),
+        path_g1=e.path_g1,
+        max_path_curvature_per_m=e.max_path_curvature_per_m,
+        robots=tuple(
+            RobotGoal(name, goal, limit, specs.get(name, first).footprint_radius_m)
+            for name, goal, limit in robots
+        ),
+        mode=mode,
+        tick_deadline_s=tick_deadline_s,
+        on_miss=on_miss,
+        seed=seed,
     )

@@ -292,6 +292,7 @@ class RobotGoal:
     robot: str  # namespace N
     goal: tuple[float, float]  # [m]
     time_limit_s: float  # [s] of sim time the drive may take
+    footprint_radius_m: float  # [m] the footprint judged against the world for contact
 
 
 @dataclass(frozen=True)
@@ -306,7 +307,14 @@ class RunInfo:
     max_time_s: float | None  # [s] as the file says (None: from the plan, see RobotGoal)
     min_clearance_m: float | None  # [m]
     max_cross_track_m: float | None  # [m]
+    path_g1: bool | None  # every path must be G1 (None: not checked)
+    max_path_curvature_per_m: float | None  # [1/m] (None: not checked)
     robots: tuple[RobotGoal, ...]
+    # What the simulator is to do (ours is told on its command line; an outside one reads it here):
+    mode: Literal["lockstep", "realtime"]
+    tick_deadline_s: float  # [wall s] lockstep wait for each tick's command
+    on_miss: Literal["hold", "zero"]  # a missed tick holds the last command, or zeroes it
+    seed: int  # the encoder-noise seed of the run
 
 
 @dataclass(frozen=True)

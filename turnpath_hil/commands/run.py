@@ -105,6 +105,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         f" (default {d['tick_deadline_s']:g})",
     )
     p.add_argument(
+        "--on-miss",
+        choices=("hold", "zero"),
+        default=d["on_miss"],
+        help="lockstep: a robot whose command missed its tick keeps its last command, or stops"
+        f" (default {d['on_miss']})",
+    )
+    p.add_argument(
         "--port", type=port_number, default=None, help="hub port on 127.0.0.1 (default: the OS picks one)"
     )
     p.add_argument("--prefix", default=None, help="key prefix (default: a fresh turnpath-<8 hex> per run)")
@@ -151,6 +158,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         start_timeout_s=args.start_timeout,
         path_grace_s=args.path_grace,
         tick_deadline_s=args.tick_deadline,
+        on_miss=args.on_miss,
         port=args.port,
         prefix=args.prefix,
         robot=args.robot,

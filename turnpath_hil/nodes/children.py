@@ -222,7 +222,7 @@ def sim_argv(cfg: RunConfig, scenario: Path, listen: list[str], keys: Keys) -> l
         argv += ["--listen", endpoint]
     argv += ["--prefix", keys.prefix, "--robot", keys.robot]
     argv += ["--mode", "realtime" if cfg.realtime else "lockstep", "--start-paused"]
-    argv += ["--tick-deadline", repr(cfg.tick_deadline_s), "--seed", str(cfg.seed)]
+    argv += ["--tick-deadline", repr(cfg.tick_deadline_s), "--seed", str(cfg.seed), "--on-miss", cfg.on_miss]
     return [*argv, "--gui"] if cfg.gui else argv
 
 

@@ -11,7 +11,14 @@ from typing import Any
 import zenoh
 
 from turnpath_hil.bus import Keys, RejectCounter
-from turnpath_hil.bus.messages import ContactEvent, ControllerStatus, GroundTruth, PathMessage, WatchdogEvent
+from turnpath_hil.bus.messages import (
+    ContactEvent,
+    ControllerStatus,
+    GroundTruth,
+    Odometry,
+    PathMessage,
+    WatchdogEvent,
+)
 
 __all__ = ["Monitor", "Tokens"]
 
@@ -25,15 +32,21 @@ class Monitor:
         self.rejects = RejectCounter("launcher")
         self.truth: list[GroundTruth] = []
         self.truth_raw: list[bytes] = []
+        self.odom: list[Odometry] = []  # judged instead of ground truth when there is none
+        self.odom_raw: list[bytes] = []
         self.contacts: list[ContactEvent] = []
         self.watchdogs: list[WatchdogEvent] = []
         self.status: ControllerStatus | None = None
         self.statuses_done: set[int] = set()  # path seqs the controller said "done" on
         self.path: PathMessage | None = None
+        #: every path for the goal, as it arrived, with the robot's latest position then (None:
+        #: before any pose: the robot is at its start)
+        self.paths: list[tuple[PathMessage, tuple[float, float] | None]] = []
         self.other_goal_paths: dict[int, int] = {}  # goal_seq -> paths seen for that other goal
         self.goal_seq: int | None = None  # the goal whose path counts (None: before the first)
         self.changed = changed
         decode_truth = self.rejects.decoder(GroundTruth, keys.ground_truth)
+        decode_odom = self.rejects.decoder(Odometry, keys.odom)
 
         def on_truth(sample: zenoh.Sample) -> None:
             raw = sample.payload.to_bytes()
@@ -44,13 +57,25 @@ class Monitor:
                     self.truth_raw.append(raw)
                 changed.set()
 
+        def on_odom(sample: zenoh.Sample) -> None:
+            raw = sample.payload.to_bytes()
+            msg = decode_odom(raw)
+            if msg is not None:
+                with self.lock:
+                    self.odom.append(msg)
+                    self.odom_raw.append(raw)
+                changed.set()
+
         decoders: dict[str, tuple[type, Callable[[Any], None]]] = {
             keys.contacts: (ContactEvent, self.contacts.append),
             keys.watchdog: (WatchdogEvent, self.watchdogs.append),
             keys.controller_status: (ControllerStatus, self._on_status),
             keys.path: (PathMessage, self._on_path),
         }
-        self.subs = [session.declare_subscriber(keys.ground_truth, on_truth)]
+        self.subs = [
+            session.declare_subscriber(keys.ground_truth, on_truth),
+            session.declare_subscriber(keys.odom, on_odom),
+        ]
         self.subs += [
             session.declare_subscriber(key, self._handler(key, cls, sink))
             for key, (cls, sink) in decoders.items()
@@ -62,6 +87,7 @@ class Monitor:
         with self.lock:
             if self.goal_seq is not None:
                 del self.truth[:], self.truth_raw[:], self.contacts[:], self.watchdogs[:]
+                del self.odom[:], self.odom_raw[:], self.paths[:]
                 self.statuses_done.clear()
                 self.other_goal_paths.clear()
                 self.status = self.path = None
@@ -75,8 +101,12 @@ class Monitor:
     def _on_path(self, msg: PathMessage) -> None:
         if msg.goal_seq != (self.goal_seq or 1):  # for another goal: kept count of, for the reason
             self.other_goal_paths[msg.goal_seq] = self.other_goal_paths.get(msg.goal_seq, 0) + 1
-        elif self.path is None or msg.seq >= self.path.seq:
-            self.path = msg
+        else:
+            if all(p.seq != msg.seq for p, _ in self.paths):
+                pose = self.truth[-1] if self.truth else self.odom[-1] if self.odom else None
+                self.paths.append((msg, None if pose is None else (pose.x, pose.y)))
+            if self.path is None or msg.seq >= self.path.seq:
+                self.path = msg
 
     def ignored_paths(self) -> str:
         """What the run ignored as paths for another goal, for a reason ("" if none)."""

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import zenoh
 
 from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session
-from turnpath_hil.bus.convert import planned_path, run_info
+from turnpath_hil.bus.convert import planned_path, run_info, segments_of, world_payload
 from turnpath_hil.bus.messages import GoalRequest, RunEnd, SimStatus
 from turnpath_hil.bus.session import listening_endpoints
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
@@ -47,9 +47,23 @@ from turnpath_hil.nodes.children import (
 )
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
 from turnpath_hil.nodes.monitor import Monitor, Tokens
+from turnpath_hil.path_check import clearance_field
+from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import Scenario
-from turnpath_hil.verdict import RobotJudge, RobotRecord, RunFacts, RunSummary, drive_limit, feed, summarise
+from turnpath_hil.verdict import (
+    Footprint,
+    JudgedFrom,
+    RobotJudge,
+    RobotRecord,
+    RunFacts,
+    RunSummary,
+    drive_limit,
+    feed,
+    judged_source,
+    odometry_as_pose,
+    summarise,
+)
 
 __all__ = ["ScenarioRun", "Stack", "drive_scenario", "start_stack"]
 
@@ -154,6 +168,7 @@ class Stack:
             self.endpoint = (
                 listen if cfg.port else next(e for e in listening_endpoints(session) if e.startswith("tcp/"))
             )
+            self._serve_world(session)
             self._start_clients(self.endpoint)
         self.session = session
         self.announce()  # only now: a plain client session to the endpoint has just succeeded
@@ -180,6 +195,26 @@ class Stack:
                 + f" within the start timeout of {cfg.start_timeout_s:g} s",
             )
         return self
+
+    def _serve_world(self, session: zenoh.Session) -> None:
+        """With an outside simulator the launcher answers ``P/sim/srv/world`` from the scenario it
+        holds, so an outside planner needs no file either. The reply is encoded once per world;
+        answering in the callback is only a ``reply`` of ready bytes."""
+        key = self.base.sim_service("world")
+        cache: dict[int, bytes] = {}
+
+        def on_query(query: zenoh.Query) -> None:
+            sc = self.scenario
+            try:
+                payload = cache.get(id(sc)) or cache.setdefault(id(sc), world_payload(sc))
+                query.reply(key, payload)
+            except TurnpathError as exc:
+                query.reply_err(f"rejected:{key}:bad_value: {exc}")
+            finally:
+                query.drop()
+
+        queryable = session.declare_queryable(key, on_query)
+        self._exit.callback(queryable.undeclare)
 
     def _start_clients(self, endpoint: str) -> None:
         """The recorder, viewer, planners and our controllers, connecting to ``endpoint``."""
@@ -267,9 +302,12 @@ def start_stack(
 class _Robot:
     part: StackRobot
     goal: tuple[float, float]
+    start: tuple[float, float]  # [m] where the scenario puts it (its position before any pose)
     judge: RobotJudge | None = None
-    skip: int = 0  # ground-truth samples from before the drive (an outside simulator ticks early)
-    fed: int = 0  # ground-truth samples fed to the judge (from ``skip`` on)
+    skip: int = 0  # judged samples from before the drive (an outside simulator ticks early)
+    odom_skip: int = 0  # the same for odometry (``skip`` becomes it when odometry is judged)
+    fed: int = 0  # judged samples fed to the judge (from ``skip`` on)
+    source: JudgedFrom | None = None  # what is judged, once known (judged_source)
     counted: int = 0  # samples behind the verdict (for the metrics and the hash)
     limit_s: float = math.nan
 
@@ -292,13 +330,14 @@ class ScenarioRun:
             raise TurnpathError(f"{sc.source}: robots {names} are not the stack's")
         one_goal = stack.cfg.goal if stack.cfg.goal is not None else sc.goal
         goals = [r.goal for r in sc.robots] if several else [one_goal]
+        starts = [(r.start.x, r.start.y) for r in sc.robots] if several else [(sc.start.x, sc.start.y)]
         self.robots = []
-        for part, goal in zip(stack.robots, goals, strict=True):
+        for part, goal, start in zip(stack.robots, goals, starts, strict=True):
             if goal is None:
                 raise TurnpathError(
                     f"{sc.source}: goal: no goal for robot {part.keys.robot!r}; pass --goal X Y"
                 )
-            self.robots.append(_Robot(part, (float(goal[0]), float(goal[1]))))
+            self.robots.append(_Robot(part, (float(goal[0]), float(goal[1])), start))
         self.stack = stack
         self.scenario = sc
         self.goal_seq = goal_seq
@@ -361,17 +400,28 @@ class ScenarioRun:
             reason = f"no path within the wall timeout of {cfg.wall_timeout_s:g} s"
             raise RunEnded("timeout", f"{reason}: {ignored}" if ignored else reason)
         driving = []
+        field = clearance_field(sc.world)
         for r in robots:
             assert r.monitor is not None and r.monitor.path is not None
             path = r.monitor.path
-            limit = drive_limit(sc.expect, cfg.timeout_s, path.length, cfg.speed_m_s, _top_speed(sc, r))
+            model = _model(sc, r)
+            limit = drive_limit(sc.expect, cfg.timeout_s, path.length, cfg.speed_m_s, model.max_speed_m_s)
             r.limit_s = limit
-            r.judge = RobotJudge(r.goal, sc.expect.goal_tolerance_m, limit_s=limit)  # t0: the first sample
+            footprint = Footprint(sc.world, model.footprint_radius_m, field)
+            # t0: that of the first sample
+            r.judge = RobotJudge(r.goal, sc.expect.goal_tolerance_m, limit_s=limit, footprint=footprint)
             if path.status == "no_path":
                 r.judge.decide("no_path", path.reason, 0)
             else:
                 driving.append(r)
-        info = run_info(sc, [(r.keys.robot, r.goal, r.limit_s) for r in robots])
+        info = run_info(
+            sc,
+            [(r.keys.robot, r.goal, r.limit_s) for r in robots],
+            mode="realtime" if cfg.realtime else "lockstep",
+            tick_deadline_s=cfg.tick_deadline_s,
+            on_miss=cfg.on_miss,
+            seed=cfg.seed,
+        )
         declare_publisher(session, stack.base.run_info)(encode(info))
         if not driving:
             self.ended_wall = time.monotonic()
@@ -399,18 +449,24 @@ class ScenarioRun:
                 raise RunEnded(
                     "failed", f"the controller of {r.keys.robot!r} never reported holding path {seq}"
                 )
-        if cfg.sim == "internal":
-            try:
-                reply = call_service(session, stack.base.sim_service("resume"), timeout_s=5.0)
-            except ServiceError as exc:
-                raise RunEnded("failed", f"the simulator refused to resume: {exc}") from None
-            if reply is None:
-                raise RunEnded("failed", "the simulator did not answer the resume service")
+        try:
+            reply = call_service(session, stack.base.sim_service("resume"), timeout_s=5.0)
+        except ServiceError as exc:
+            raise RunEnded("failed", f"the simulator refused to resume: {exc}") from None
+        if reply is None and cfg.sim == "internal":
+            raise RunEnded("failed", "the simulator did not answer the resume service")
+        if reply is None:  # docs/protocol.md: an outside simulator that serves no resume runs already
+            log.info(
+                "the outside simulator serves no %s: judged from its next tick",
+                stack.base.sim_service("resume"),
+            )
         self.drive = (time.monotonic(), 0.0)
         for r in robots:  # judged from here: what an outside simulator published before is not the drive
             assert r.monitor is not None
             with r.monitor.lock:
-                r.skip = r.fed = r.counted = len(r.monitor.truth) if cfg.sim == "external" else 0
+                outside = cfg.sim == "external"
+                r.skip = r.fed = r.counted = len(r.monitor.truth) if outside else 0
+                r.odom_skip = len(r.monitor.odom) if outside else 0
         own_controllers = {f"controller{r.part.tag}" for r in robots}
         outside_tokens = {r.keys.alive_controller for r in robots if r.part.external}
         while True:
@@ -432,22 +488,35 @@ class ScenarioRun:
             if gone:
                 raise RunEnded("failed", f"the outside controller's liveliness token {gone[0]} went away")
             if time.monotonic() > wall_deadline:
-                raise RunEnded("timeout", f"no verdict within the wall timeout of {cfg.wall_timeout_s:g} s")
+                reason = f"no verdict within the wall timeout of {cfg.wall_timeout_s:g} s"
+                blind = [
+                    r.keys.robot for r in robots if r.source is None and r.judge and r.judge.outcome is None
+                ]
+                if blind:
+                    reason += f": neither ground truth nor odometry of {', '.join(map(repr, blind))} arrived"
+                raise RunEnded("timeout", reason)
             if cfg.progress:
                 _progress(robots[0])
             changed.wait(0.05)
         self.ended_wall = time.monotonic()
-        if cfg.sim == "internal":
-            self._finish_sim(session)
+        self._finish_sim(session)
 
     def _finish_sim(self, session: zenoh.Session) -> None:
-        """Stop the clock and read the simulator's counters (best effort: the verdict is already in)."""
+        """Stop the clock and read the simulator's counters, ours or an outside one's (best effort:
+        the verdict is already in; a simulator that serves no status leaves ``missed_deadlines`` 0)."""
         base = self.stack.base
         try:
             call_service(session, base.sim_service("pause"), timeout_s=2.0)
+        except ServiceError as exc:
+            log.warning("simulator pause at the end: %s", exc)
+        try:
             raw = call_service(session, base.sim_service("status"), timeout_s=2.0)
             if raw is not None:
                 self.missed_deadlines = int(decode(SimStatus, raw).counters.get("missed_deadlines", 0))
+            else:
+                log.warning(
+                    "the simulator serves no %s: missed_deadlines unknown, 0", base.sim_service("status")
+                )
         except (ServiceError, MessageError) as exc:
             log.warning("simulator status at the end: %s", exc)
 
@@ -483,10 +552,16 @@ def drive_scenario(stack: Stack, sc: Scenario, goal_seq: int = 1) -> RunSummary:
     return run.summary(time.monotonic() - t0)
 
 
-def _top_speed(sc: Scenario, r: _Robot) -> float:
+def _model(sc: Scenario, r: _Robot) -> RobotModel:
     spec = next((s for s in sc.robots if s.name == r.keys.robot), sc.robots[0] if sc.robots else None)
-    model = spec.model if spec is not None else sc.robot
-    return float(model.max_speed_m_s)
+    return spec.model if spec is not None else sc.robot
+
+
+def _judged(m: Monitor, r: _Robot) -> tuple[list, list[bytes]]:
+    """The samples judged for ``r`` (under ``m.lock``): ground truth, or its odometry as poses."""
+    if r.source == "odometry":
+        return [odometry_as_pose(o) for o in m.odom], m.odom_raw
+    return m.truth, m.truth_raw
 
 
 def _judge_new_samples(robots: list[_Robot]) -> None:
@@ -497,7 +572,18 @@ def _judge_new_samples(robots: list[_Robot]) -> None:
         if m is None or judge is None or judge.outcome is not None:
             continue
         with m.lock:
-            new = m.truth[r.fed : max(len(m.truth) - 1, r.fed)]
+            if r.source is None:
+                r.source = judged_source(
+                    len(m.truth) - r.skip, [o.t for o in m.odom[r.odom_skip : r.odom_skip + 64]]
+                )
+                if r.source is None:
+                    continue
+                if r.source == "odometry":
+                    r.skip = r.fed = r.counted = r.odom_skip
+            stream = m.odom if r.source == "odometry" else m.truth
+            new = stream[r.fed : max(len(stream) - 1, r.fed)]
+            if r.source == "odometry":
+                new = [odometry_as_pose(o) for o in new]
             contacts = list(m.contacts)
         r.fed += feed(judge, new, contacts)
         r.counted = r.fed
@@ -522,15 +608,23 @@ def _records(robots: list[_Robot]) -> list[RobotRecord]:
             out.append(RobotRecord(r.keys.robot, r.goal, limit_s=r.limit_s, judge=judge))
             continue
         with m.lock:
-            n = r.counted if judge is not None and judge.outcome is not None else len(m.truth)
+            samples, raw = _judged(m, r)
+            n = r.counted if judge is not None and judge.outcome is not None else len(samples)
             path = m.path
             planned = planned_path(path)
+            # a path before any pose: the robot where the drive began (the clock was held till then)
+            first = (samples[r.skip].x, samples[r.skip].y) if len(samples) > r.skip else r.start
+            arrived = [
+                (segments_of(p), xy if xy is not None else first) for p, xy in m.paths if p.status == "ok"
+            ]
             out.append(
                 RobotRecord(
                     robot=r.keys.robot,
                     goal=r.goal,
-                    truth=m.truth[r.skip : n],
-                    truth_raw=m.truth_raw[r.skip : n],
+                    truth=samples[r.skip : n],
+                    truth_raw=raw[r.skip : n],
+                    judged_from=r.source or "ground_truth",
+                    paths=arrived,
                     contacts=list(m.contacts),
                     watchdogs=list(m.watchdogs),
                     planned_length_m=path.length if path is not None else 0.0,

@@ -6,10 +6,13 @@ The launcher (:mod:`turnpath_hil.nodes.launcher`) watches the bus and hands what
 * the world and R from the world service's reply, what is expected and each robot's goal and time
   limit from ``RunInfo``, how the run ended (early or not, parts lost, missed deadlines) from
   ``RunEnd``;
-* per robot: ground-truth samples fed in tick order to a fresh :class:`~turnpath_hil.verdict.RobotJudge`
+* per robot: ground-truth samples (its odometry when the recording holds no ground truth of it)
+  fed in tick order to a fresh :class:`~turnpath_hil.verdict.RobotJudge`
   through :func:`~turnpath_hil.verdict.feed` (a contact at or before a sample's tick decides
-  *collision* first), truth cut at the verdict, the raw payload bytes of those samples for the
-  SHA-256; the path is the latest one answering goal ``seq`` 1; ``controller_done`` is a
+  *collision* first, then the footprint of ``RunInfo`` against the world), truth cut at the
+  verdict, the raw payload bytes of those samples for the SHA-256; the path is the latest one
+  answering goal ``seq`` 1, and every one of them is measured from the robot's position when it
+  was recorded; ``controller_done`` is a
   ControllerStatus in mode ``done`` for that path's ``seq``.
 
 So the outcome and every metric match ``run``'s own to the last digit; wall-clock fields
@@ -23,11 +26,12 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 from turnpath_hil.bus.codec import decode
-from turnpath_hil.bus.convert import planned_path, world_of
+from turnpath_hil.bus.convert import planned_path, segments_of, world_of
 from turnpath_hil.bus.messages import (
     ContactEvent,
     ControllerStatus,
     GroundTruth,
+    Odometry,
     PathMessage,
     RunEnd,
     RunInfo,
@@ -35,9 +39,21 @@ from turnpath_hil.bus.messages import (
     WorldMessage,
 )
 from turnpath_hil.errors import MessageError
+from turnpath_hil.path_check import clearance_field
+from turnpath_hil.planner.path import Segment
 from turnpath_hil.record.mcapfile import Recording, RecordingError
 from turnpath_hil.record.ros import kind_of
-from turnpath_hil.verdict import Expect, RobotJudge, RobotRecord, RunFacts, RunSummary, feed, summarise
+from turnpath_hil.verdict import (
+    Expect,
+    Footprint,
+    RobotJudge,
+    RobotRecord,
+    RunFacts,
+    RunSummary,
+    feed,
+    odometry_as_pose,
+    summarise,
+)
 
 __all__ = ["summary_of"]
 
@@ -50,8 +66,13 @@ class _Seen:
     truth_raw: list[bytes] = field(default_factory=list)
     contacts: list[ContactEvent] = field(default_factory=list)
     watchdogs: list[WatchdogEvent] = field(default_factory=list)
+    odom: list[Odometry] = field(default_factory=list)
+    odom_raw: list[bytes] = field(default_factory=list)
     done: set[int] = field(default_factory=set)
     path: PathMessage | None = None
+    #: every path for goal seq 1, with the robot's latest recorded position then
+    paths: list[tuple[tuple[Segment, ...], tuple[float, float] | None]] = field(default_factory=list)
+    path_seqs: set[int] = field(default_factory=set)
 
 
 _M = TypeVar("_M")
@@ -91,6 +112,11 @@ def summary_of(rec: Recording) -> RunSummary:
             if isinstance(g, GroundTruth):
                 s.truth.append(g)
                 s.truth_raw.append(m.payload)
+        elif leaf == "odom":
+            o = _decode(Odometry, m.payload)
+            if isinstance(o, Odometry):
+                s.odom.append(o)
+                s.odom_raw.append(m.payload)
         elif leaf == "contacts":
             c = _decode(ContactEvent, m.payload)
             if isinstance(c, ContactEvent):
@@ -105,8 +131,13 @@ def summary_of(rec: Recording) -> RunSummary:
                 s.done.add(st.path_seq)
         elif leaf == "path":
             p = _decode(PathMessage, m.payload)
-            if isinstance(p, PathMessage) and p.goal_seq == 1 and (s.path is None or p.seq >= s.path.seq):
-                s.path = p
+            if isinstance(p, PathMessage) and p.goal_seq == 1:
+                if p.status == "ok" and p.seq not in s.path_seqs:
+                    s.path_seqs.add(p.seq)
+                    pose = s.truth[-1] if s.truth else s.odom[-1] if s.odom else None
+                    s.paths.append((segments_of(p), None if pose is None else (pose.x, pose.y)))
+                if s.path is None or p.seq >= s.path.seq:
+                    s.path = p
     if world is None:
         raise RecordingError(f"{rec.path}: no world in the recording (the world service's reply is missing)")
     if info is None:
@@ -120,12 +151,22 @@ def summary_of(rec: Recording) -> RunSummary:
         max_time_s=info.max_time_s,
         min_clearance_m=info.min_clearance_m,
         max_cross_track_m=info.max_cross_track_m,
+        path_g1=info.path_g1,
+        max_path_curvature_per_m=info.max_path_curvature_per_m,
     )
     records = []
+    the_world = world_of(world)
+    walls = clearance_field(the_world)
+    start = (world.start.x, world.start.y)  # before any pose (several robots: the first one's)
     ended_early = end is None or bool(end.outcome)
     for goal in info.robots:
         s = seen.get(goal.robot, _Seen())
-        judge = RobotJudge(goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s)
+        footprint = Footprint(the_world, goal.footprint_radius_m, walls)
+        judge = RobotJudge(goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s, footprint=footprint)
+        from_odometry = not s.truth and bool(s.odom)
+        if from_odometry:
+            s.truth, s.truth_raw = [odometry_as_pose(o) for o in s.odom], s.odom_raw
+        first = (s.truth[0].x, s.truth[0].y) if s.truth else start
         if s.path is not None and s.path.status == "no_path":
             judge.decide("no_path", s.path.reason, 0)
         # run feeds a sample once the next one is in (its tick is complete); a run that ended
@@ -147,6 +188,9 @@ def summary_of(rec: Recording) -> RunSummary:
                 controller_done=s.path is not None and s.path.seq in s.done,
                 limit_s=goal.time_limit_s,
                 judge=judge,
+                judged_from="odometry" if from_odometry else "ground_truth",
+                # a path before any pose: the robot where the drive began (paused until then)
+                paths=[(segs, xy if xy is not None else first) for segs, xy in s.paths],
             )
         )
     if end is not None:
@@ -166,4 +210,4 @@ def summary_of(rec: Recording) -> RunSummary:
             endpoint=rec.endpoint,
             prefix=rec.prefix,
         )
-    return summarise(info.scenario, world_of(world), expect, world.safety_radius, records, facts)
+    return summarise(info.scenario, the_world, expect, world.safety_radius, records, facts)
