@@ -299,6 +299,134 @@ def test_fake_robot_stands_in_for_the_simulator(tmp_path: Path) -> None:
     assert summary["planned_length_m"] > 2.0  # the turning-point path around obstacle 1, not a straight line
 
 
+# ---- examples/minimal_simulator.py and minimal_planner.py: the documented minimal parts -------
+
+DETOUR = """\
+name: box-detour
+units: m
+bounds: [0, 0, 3, 3]
+obstacles:
+  - polygon: [[1.2, 1.2], [1.8, 1.2], [1.8, 1.8], [1.2, 1.8]]
+robot:
+  start: [0.5, 0.5, 0.7854]   # facing the goal, across the box
+safety_radius: 0.22
+goal: [2.5, 2.5]
+"""
+DETOUR_START = ("0.5", "0.5", "0.7854")
+PATH_CHECKS = ["path_start", "path_goal", "path_connected", "path_clearance"]
+
+
+def _checks(summary: dict[str, Any]) -> dict[str, bool]:
+    return {c["check"]: c["passed"] for c in summary["checks"]}
+
+
+@pytest.mark.slow
+def test_minimal_simulator_and_planner_take_their_roles(tmp_path: Path) -> None:
+    """Both minimal parts at once, with the product's controller: the simulator ticks only after
+    the launcher's resume (tick 0 comes after RunInfo, which follows the path), the polyline passes every
+    path check, and the verdict is judged from the simulator's ground truth."""
+    scenario = tmp_path / "detour.yaml"
+    scenario.write_text(DETOUR)
+    with (
+        launch(scenario, "--sim", "external", "--planner", "external", logs=tmp_path) as run,
+        open_session(BusConfig(connect=(run.endpoint,))) as session,
+    ):
+        k = run.keys
+        order: list[str] = []
+        lock = threading.Lock()
+
+        def seen(what: str) -> Any:
+            def on_sample(sample: Any) -> None:
+                with lock:
+                    if what != "odom" or "odom" not in order:
+                        order.append(what)
+
+            return on_sample
+
+        subs = [
+            session.declare_subscriber(key, seen(name))
+            for key, name in ((k.path, "path"), (k.run_info, "info"), (k.odom, "odom"))
+        ]
+        tap = Tap(session, {k.path: PathMessage, k.odom: Odometry})
+        try:
+            run.start_example("minimal_simulator.py", "--start", *DETOUR_START)
+            run.start_example("minimal_planner.py")
+            summary = run.result()
+        finally:
+            tap.close()
+            for sub in subs:
+                sub.undeclare()
+    assert_reached(summary, run.explain(), cross_track_m=0.06)  # our controller rounds the corners
+    assert summary["passed"] is True and summary["judged_from"] == "ground_truth"
+    assert [c for c in _checks(summary) if c.startswith("path_")] == PATH_CHECKS
+    with tap.lock:
+        path, first_odom = tap.got[k.path][0], tap.got[k.odom][0]
+    assert {seg.KIND for seg in path.segments} == {"line"} and len(path.segments) >= 2  # round the box
+    assert summary["path_g1"] is False and summary["max_path_curvature_per_m"] == 0.0  # valid, not G1
+    # RunInfo goes out once the path is in, before the resume: the first tick came after it
+    assert first_odom.tick == 0 and order.index("odom") > order.index("info")
+
+
+@pytest.mark.slow
+def test_a_path_through_an_obstacle_fails_and_the_pose_collides_without_contacts(tmp_path: Path) -> None:
+    """The minimal planner's ``--straight`` line crosses the box; the minimal simulator, without
+    ground truth, reports no contacts: the run judges its odometry, sees the footprint reach the box
+    (``collision``, ``obstacle:0``) and fails ``path_clearance``."""
+    scenario = tmp_path / "detour.yaml"
+    scenario.write_text(DETOUR)
+    with launch(scenario, "--sim", "external", "--planner", "external", logs=tmp_path) as run:
+        run.start_example("minimal_simulator.py", "--start", *DETOUR_START, "--no-ground-truth")
+        run.start_example("minimal_planner.py", "--straight")
+        summary = run.result()
+    assert summary["returncode"] == 1, run.explain()
+    assert (summary["outcome"], summary["reason"], summary["contacts"]) == ("collision", "obstacle:0", 0)
+    assert summary["judged_from"] == "odometry" == summary["robots"][0]["judged_from"]
+    checks = _checks(summary)
+    assert (
+        not checks["path_clearance"]
+        and checks["path_start"]
+        and checks["path_goal"]
+        and checks["path_connected"]
+    )
+    footprint = 0.113  # urdf/diffbot.urdf, the scenario's robot
+    assert footprint - 0.006 < summary["min_clearance_m"] <= footprint + 0.001  # one tick moves 5 mm at most
+
+
+@pytest.mark.slow
+def test_an_outside_simulator_is_told_the_deadline_and_asked_its_misses(tmp_path: Path) -> None:
+    """Neither ground truth nor clock, and a controller that holds its token but never answers:
+    the simulator takes the tick deadline from RunInfo (0.01 s, not its own 0.5 s), the sim-time
+    limit ends the run from odometry, and ``missed_deadlines`` is the simulator's own count."""
+    with (
+        launch(
+            FIG9A,
+            "--sim",
+            "external",
+            "--controller",
+            "external",
+            "--tick-deadline",
+            "0.01",
+            "--path-grace",
+            "0.2",
+            "--timeout",
+            "2",
+            logs=tmp_path,
+        ) as run,  # fmt: skip
+        open_session(BusConfig(connect=(run.endpoint,))) as session,
+    ):
+        token = session.liveliness().declare_token(run.keys.alive_controller)
+        try:
+            run.start_example(
+                "minimal_simulator.py", "--start", *FIG9A_START, "--no-ground-truth", "--no-clock"
+            )
+            summary = run.result()
+        finally:
+            token.undeclare()
+    assert summary["outcome"] == "timeout" and summary["judged_from"] == "odometry", run.explain()
+    assert summary["sim_time_s"] == pytest.approx(2.02)  # the first tick past the 2 s limit
+    assert summary["missed_deadlines"] >= summary["ticks"] > 100  # every tick missed, counted there
+
+
 # ---- the examples' own promises, without any process --------------------------------------------
 
 
@@ -311,7 +439,9 @@ def _load_example(name: str) -> types.ModuleType:
     return module
 
 
-@pytest.mark.parametrize("name", ["external_controller", "external_planner", "fake_robot"])
+@pytest.mark.parametrize(
+    "name", ["external_controller", "external_planner", "fake_robot", "minimal_planner", "minimal_simulator"]
+)
 def test_example_imports_only_zenoh_and_the_standard_library(name: str) -> None:
     tree = ast.parse((EXAMPLES / f"{name}.py").read_text())
     imported = {
@@ -330,7 +460,13 @@ def test_example_imports_only_zenoh_and_the_standard_library(name: str) -> None:
 
 def test_docs_link_every_example() -> None:
     doc = (REPO / "docs" / "protocol.md").read_text()
-    for name in ("external_controller", "external_planner", "fake_robot"):
+    for name in (
+        "external_controller",
+        "external_planner",
+        "fake_robot",
+        "minimal_planner",
+        "minimal_simulator",
+    ):
         assert f"(../examples/{name}.py)" in doc
 
 
