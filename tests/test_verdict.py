@@ -4,18 +4,29 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
+from turnpath_hil.bus.messages import Odometry
+from turnpath_hil.path_check import path_facts
+from turnpath_hil.planner.path import ArcSegment, LineSegment
 from turnpath_hil.verdict import (
+    CONTACT_TOLERANCE_M,
     REST_HOLD_S,
     STALL_S,
     Expect,
+    Footprint,
     Metrics,
     RobotJudge,
+    RobotRecord,
     checks_for,
+    feed,
+    judged_source,
     measure,
+    odometry_as_pose,
+    summarise,
     time_limit,
 )
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
@@ -138,3 +149,111 @@ def test_expected_no_path_passes_only_when_the_robot_did_not_move() -> None:
     assert not all(c.passed for c in moved)
     reached = checks_for(expect, "r", "reached", Metrics(2.0, 0.3, 0.01, 0.0), 9.0, 20.0, 0)
     assert not all(c.passed for c in reached)
+
+
+# ---- contact from geometry, odometry as the judged pose, path checks ----------------------------
+
+BOX = PolygonObstacle(((1.0, 1.0), (2.0, 1.0), (2.0, 2.0), (1.0, 2.0)))
+BOX_WORLD = World(Bounds(0, 0, 4, 4), (BOX, CircleObstacle((3.0, 3.0), 0.2)))
+FOOTPRINT_M = 0.113
+
+
+@dataclass(frozen=True)
+class Pose:
+    tick: int
+    t: float
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+    w_rad_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Contact:
+    tick: int
+    other: str
+
+
+def test_a_footprint_that_touches_an_obstacle_collides_without_any_contact_message() -> None:
+    """A robot without bumpers drives at the box and stops with its footprint exactly touching it
+    (clearance equal to its footprint radius): collision at the first tick it touched."""
+    fp = Footprint(BOX_WORLD, FOOTPRINT_M)
+    stop_x = 1.0 - FOOTPRINT_M  # the footprint's rim on the box's left side
+    xs = [0.5 + 0.005 * k for k in range(500)]
+    track = [Pose(k, k * DT, min(x, stop_x), 1.5, 0.25 if x < stop_x else 0.0) for k, x in enumerate(xs)]
+    judge = RobotJudge(goal=(3.5, 1.5), tolerance_m=0.05, limit_s=60.0, footprint=fp)
+    feed(judge, track, [])
+    first = next(p.tick for p in track if p.x >= stop_x - CONTACT_TOLERANCE_M)
+    assert (judge.outcome, judge.reason, judge.tick) == ("collision", "obstacle:0", first)
+    blind = RobotJudge(goal=(3.5, 1.5), tolerance_m=0.05, limit_s=60.0)  # contact messages only
+    feed(blind, track, [])
+    assert blind.outcome == "stopped_short"
+
+
+def test_a_contact_message_still_decides_first_and_walls_and_circles_count() -> None:
+    fp = Footprint(BOX_WORLD, FOOTPRINT_M)
+    assert fp.touching([(0.1, 0.5), (3.0, 2.75), (0.5, 0.5), (1.5, 0.8)]) == [
+        "wall",
+        "obstacle:1",
+        None,
+        None,  # 0.2 m below the box: free
+    ]
+    track = [Pose(k, k * DT, 0.5, 0.5) for k in range(20)]
+    judge = RobotJudge(goal=(3.5, 0.5), tolerance_m=0.05, limit_s=60.0, footprint=fp)
+    feed(judge, track, [Contact(4, "robot:r2")])
+    assert (judge.outcome, judge.reason, judge.tick) == ("collision", "robot:r2", 4)
+
+
+def test_odometry_is_judged_only_when_no_ground_truth_comes() -> None:
+    assert judged_source(0, [k * DT for k in range(5)]) is None  # 0.08 s: it may still come
+    assert judged_source(0, [k * DT for k in range(6)]) == "odometry"
+    assert judged_source(1, []) == "ground_truth"
+    odom = Odometry(3, 0.06, 1.0, 2.0, math.pi / 2, 0.2, 0.1, 5.0, 6.0)
+    pose = odometry_as_pose(odom)
+    assert (pose.tick, pose.t, pose.x, pose.y, pose.w_rad_s) == (3, 0.06, 1.0, 2.0, 0.1)
+    assert (pose.vx, pose.vy) == pytest.approx((0.0, 0.2))
+
+
+def test_path_facts_measure_each_rule_of_a_valid_path() -> None:
+    start, goal = (0.5, 0.5), (3.5, 0.5)
+    corner = (0.5, 0.5), (0.5, 3.5), (3.5, 3.5)  # up the left wall, then along the top one
+    through = (LineSegment((0.5, 1.5), (3.5, 1.5)),)
+    f = path_facts(BOX_WORLD, through, (0.5, 1.5), (3.5, 1.5))
+    assert f.min_clearance_m == 0.0 and f.start_error_m == 0.0 and f.goal_error_m == 0.0
+    gap = (LineSegment(start, (2.0, 0.5)), LineSegment((2.0, 0.52), goal))
+    g = path_facts(BOX_WORLD, gap, (0.6, 0.5), goal)
+    assert g.max_gap_m == pytest.approx(0.02) and g.start_error_m == pytest.approx(0.1)
+    assert g.min_clearance_m == pytest.approx(0.48)  # the box's bottom at y = 1
+    poly = tuple(LineSegment(a, b) for a, b in itertools.pairwise(corner))
+    p = path_facts(BOX_WORLD, poly, start, corner[-1])
+    assert not p.g1 and p.max_heading_jump_rad == pytest.approx(math.pi / 2)
+    assert p.max_curvature_per_m == 0.0 and p.min_clearance_m == pytest.approx(0.3)  # above the circle
+    # a quarter arc of radius 0.3 round the circle (3, 3, r 0.2): clearance 0.1, curvature 1/0.3
+    arc = ArcSegment((3.0, 3.0), 0.3, -math.pi / 2, math.pi / 2)
+    lead_in = LineSegment((2.0, 2.7), arc.start_point)
+    a = path_facts(BOX_WORLD, (lead_in, arc), (2.0, 2.7), arc.end_point)
+    assert a.g1 and a.max_curvature_per_m == pytest.approx(1 / 0.3)
+    assert a.min_clearance_m == pytest.approx(0.1, abs=1e-4) and a.min_clearance_m <= 0.1
+
+
+def test_every_arriving_path_is_checked_and_the_worst_one_counts() -> None:
+    good = (LineSegment((0.5, 0.5), (3.5, 0.5)),)
+    bad = (LineSegment((0.5, 0.5), (0.5, 1.5)), LineSegment((0.5, 1.5), (3.5, 1.5)))  # through the box
+    track = [Pose(k, k * DT, 3.5, 0.5) for k in range(20)]
+    rec = RobotRecord(
+        "robot",
+        (3.5, 0.5),
+        truth=track,
+        truth_raw=[b"x"] * 20,
+        limit_s=60.0,
+        paths=[(good, (0.5, 0.5)), (bad, (0.5, 0.5))],
+    )
+    judge = RobotJudge(goal=(3.5, 0.5), tolerance_m=0.05, limit_s=60.0)
+    feed(judge, track, [])
+    rec.judge = judge
+    s = summarise("s", BOX_WORLD, Expect(path_g1=True), 0.22, [rec])
+    failed = sorted(c["check"] for c in s.checks if not c["passed"])
+    assert failed == ["path_clearance", "path_g1", "path_goal"]  # bad ends at (3.5, 1.5)
+    assert (s.robots[0].paths_checked, s.path_g1, s.max_path_curvature_per_m) == (2, False, 0.0)
+    assert s.judged_from == "ground_truth" and not s.passed

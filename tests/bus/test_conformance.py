@@ -444,9 +444,7 @@ def test_planner_takes_the_world_from_the_world_service_and_counts_a_bad_one(tmp
             path = paths.wait_for(lambda p: p.goal_seq == 3)
             assert path.status == "ok" and path.length == pytest.approx(math.dist((0.5, 0.5), (2.5, 2.5)))
             status = statuses.wait_for(lambda s: s.world == "served-by-test")
-            assert rejected(status.counters, k.sim_service("world"), "not_json") >= 1, (
-                status.counters
-            )
+            assert rejected(status.counters, k.sim_service("world"), "not_json") >= 1, status.counters
             h.assert_running("planner")
         finally:
             queryable.undeclare()

@@ -34,14 +34,29 @@ from turnpath_hil.bus.codec import DEFAULT_MAX_BYTES, MAX_ABS_FLOAT, MAX_INT
 from turnpath_hil.errors import MessageError
 
 #: The reasons docs/protocol.md promises; nothing else may come out of a rejection.
-REASONS = frozenset({"too_large", "not_json", "bad_version", "missing_field", "unknown_field", "bad_type",
-                     "not_finite", "out_of_range", "bad_value"})
+REASONS = frozenset(
+    {
+        "too_large",
+        "not_json",
+        "bad_version",
+        "missing_field",
+        "unknown_field",
+        "bad_type",
+        "not_finite",
+        "out_of_range",
+        "bad_value",
+    }
+)
 MESSAGE_TYPES = [getattr(messages, name) for name in messages.__all__]
 IDS = [cls.__name__ for cls in MESSAGE_TYPES]
 
 #: Each property with each message type: 10 examples in the default suite, 30 under soak.
-FUZZ = settings(derandomize=True, deadline=None, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = settings(
+    derandomize=True,
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 #: Tally of every input the properties fed to ``decode``: "accepted" or the rejection reason.
 TALLY: Counter[str] = Counter()
@@ -66,8 +81,11 @@ def check(cls: type, payload: bytes) -> str | None:
 def _print_tally() -> Iterator[None]:
     yield
     rejected = sum(n for reason, n in TALLY.items() if reason != "accepted")
-    print(f"\nfuzz tally: {sum(TALLY.values())} inputs, {rejected} rejected, "
-          f"by reason {dict(sorted(TALLY.items()))}", file=sys.stderr)
+    print(
+        f"\nfuzz tally: {sum(TALLY.values())} inputs, {rejected} rejected, "
+        f"by reason {dict(sorted(TALLY.items()))}",
+        file=sys.stderr,
+    )
 
 
 # ---- strategies built from the message types themselves ----------------------------------------
@@ -235,7 +253,10 @@ def test_random_bytes_are_rejected_or_round_trip(cls: type, payload: bytes) -> N
 def json_values(*, finite: bool) -> st.SearchStrategy[Any]:
     """Arbitrary JSON values; with ``finite=False`` floats may be ±inf (encoded as ``Infinity``)."""
     return st.recursive(
-        st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=not finite)
+        st.none()
+        | st.booleans()
+        | st.integers()
+        | st.floats(allow_nan=False, allow_infinity=not finite)
         | st.text(max_size=8),
         lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
         max_leaves=12,
@@ -402,11 +423,15 @@ def test_oversize_payloads_are_too_large_before_parsing(cls: type, data: st.Data
     assert check(cls, payload + b" " * (limit - len(payload))) is None  # exactly at the limit: fine
 
 
-@pytest.mark.parametrize("msg", [
-    messages.SimStatus("lockstep", False, 1, 0.02, "s", {}),
-    messages.LoadRequest("scenarios/paper/fig9a.yaml"),
-    messages.WatchdogEvent(1, 0.02, 0.26, "no valid command"),
-], ids=lambda m: type(m).__name__)
+@pytest.mark.parametrize(
+    "msg",
+    [
+        messages.SimStatus("lockstep", False, 1, 0.02, "s", {}),
+        messages.LoadRequest("scenarios/paper/fig9a.yaml"),
+        messages.WatchdogEvent(1, 0.02, 0.26, "no valid command"),
+    ],
+    ids=lambda m: type(m).__name__,
+)
 def test_overlong_strings_inside_the_size_limit_are_too_large(msg: Any) -> None:
     cls = type(msg)
     doc = wire(msg)
@@ -426,13 +451,17 @@ HOSTILE = st.one_of(
     st.binary(max_size=64),
     st.builds(lambda m: encode(m)[: len(encode(m)) // 2], instances(messages.WheelCommand)),
     st.builds(encode, instances(messages.WheelCommand)),
-    st.sampled_from([b'{"v":1,"tick":1,"left_rad_s":NaN,"right_rad_s":0}',
-                     b'{"v":2,"tick":1,"left_rad_s":0,"right_rad_s":0}',
-                     b'{"v":1,"tick":1,"left_rad_s":1e308,"right_rad_s":0}',
-                     b'{"v":1,"tick":1.0,"left_rad_s":0,"right_rad_s":0}',
-                     b'{"v":1,"tick":1,"left_rad_s":0}',
-                     b'{"v":1,"tick":1,"left_rad_s":0,"right_rad_s":0,"x":1}',
-                     b" " * (DEFAULT_MAX_BYTES + 1)]),
+    st.sampled_from(
+        [
+            b'{"v":1,"tick":1,"left_rad_s":NaN,"right_rad_s":0}',
+            b'{"v":2,"tick":1,"left_rad_s":0,"right_rad_s":0}',
+            b'{"v":1,"tick":1,"left_rad_s":1e308,"right_rad_s":0}',
+            b'{"v":1,"tick":1.0,"left_rad_s":0,"right_rad_s":0}',
+            b'{"v":1,"tick":1,"left_rad_s":0}',
+            b'{"v":1,"tick":1,"left_rad_s":0,"right_rad_s":0,"x":1}',
+            b" " * (DEFAULT_MAX_BYTES + 1),
+        ]
+    ),
 )
 
 
@@ -468,12 +497,17 @@ def test_reject_counter_logs_once_per_kind(caplog: pytest.LogCaptureFixture) -> 
 # Inputs beyond what the property strategies generate, found by them once and fixed in the codec.
 
 KNOWN_ESCAPES = [
-    pytest.param(b'{"v":1,"tick":1,"left_rad_s":1' + b"0" * 400 + b',"right_rad_s":0}',
-                 id="int-beyond-float-range-in-a-float-field"),
-    pytest.param(b'{"v":1,"tick":1' + b"0" * 4400 + b',"left_rad_s":1,"right_rad_s":0}',
-                 id="integer-literal-over-4300-digits"),
-    pytest.param('{"v":1,"tick":1,"left_rad_s":"\ud800","right_rad_s":0}',
-                 id="str-payload-with-a-lone-surrogate"),
+    pytest.param(
+        b'{"v":1,"tick":1,"left_rad_s":1' + b"0" * 400 + b',"right_rad_s":0}',
+        id="int-beyond-float-range-in-a-float-field",
+    ),
+    pytest.param(
+        b'{"v":1,"tick":1' + b"0" * 4400 + b',"left_rad_s":1,"right_rad_s":0}',
+        id="integer-literal-over-4300-digits",
+    ),
+    pytest.param(
+        '{"v":1,"tick":1,"left_rad_s":"\ud800","right_rad_s":0}', id="str-payload-with-a-lone-surrogate"
+    ),
 ]
 
 

@@ -76,8 +76,13 @@ class Part:
         self.name = name
         self.log = log_dir / f"{name}.log"
         with open(self.log, "wb") as out:
-            self.proc = subprocess.Popen([sys.executable, "-m", "turnpath_hil.cli", *argv], cwd=REPO,
-                                         stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "turnpath_hil.cli", *argv],
+                cwd=REPO,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=out,
+            )
 
     @property
     def pid(self) -> int:
@@ -157,9 +162,24 @@ class Loop:
 
     # -- processes --------------------------------------------------------------------------
     def start_sim(self, mode: str = "lockstep") -> Part:
-        self.parts["sim"] = Part("sim", ["sim", str(SCENARIO), "--listen", self.endpoint, *self.bus,
-                                         "--start-paused", "--lidar-rate", "0", "--mode", mode,
-                                         "--tick-deadline", str(self.tick_deadline_s)], self.tmp)
+        self.parts["sim"] = Part(
+            "sim",
+            [
+                "sim",
+                str(SCENARIO),
+                "--listen",
+                self.endpoint,
+                *self.bus,
+                "--start-paused",
+                "--lidar-rate",
+                "0",
+                "--mode",
+                mode,
+                "--tick-deadline",
+                str(self.tick_deadline_s),
+            ],
+            self.tmp,
+        )
         return self.parts["sim"]
 
     def start_planner(self) -> Part:
@@ -190,6 +210,7 @@ class Loop:
                 with rec.cond:
                     store(msg, raw)
                     rec.cond.notify_all()
+
             return on_sample
 
         def truth(m: GroundTruth, raw: bytes) -> None:
@@ -206,8 +227,9 @@ class Loop:
             k.path: (PathMessage, lambda m, _r: rec.paths.append(m)),
             k.planner_status: (PlannerStatus, lambda m, _r: rec.planner.append(m)),
         }
-        self._entities = [s.declare_subscriber(key, sink(cls, store))
-                          for key, (cls, store) in subscriptions.items()]
+        self._entities = [
+            s.declare_subscriber(key, sink(cls, store)) for key, (cls, store) in subscriptions.items()
+        ]
         return s
 
     def wait_alive(self, key: str) -> None:
@@ -326,24 +348,35 @@ def _check_watchdog_stop(run: Loop, controller: Part, t_fault_wall: float) -> Wa
     # tick at which the silence reaches 0.25 s is 13 ticks (0.26 s) after the last command.
     assert CMD_TIMEOUT_S <= event.idle_s < CMD_TIMEOUT_S + 1.0 / CONTROL_HZ, event
     # the simulator keeps running; the wheels settle at zero and the robot stays put
-    run.wait_for(lambda r: r.last_tick() >= event.tick + 40 and event.tick + 40 in r.odom,
-                 "40 more ticks after the watchdog")
+    run.wait_for(
+        lambda r: r.last_tick() >= event.tick + 40 and event.tick + 40 in r.odom,
+        "40 more ticks after the watchdog",
+    )
     assert run.parts["sim"].alive()
     settled = [run.rec.odom[k] for k in range(event.tick + 15, event.tick + 40)]
     assert max(max(abs(o.left_rad_s), abs(o.right_rad_s)) for o in settled) < 0.05, settled[:3]
     a, b = run.rec.truth_msgs[event.tick + 15], run.rec.truth_msgs[event.tick + 40]
     assert math.dist((a.x, a.y), (b.x, b.y)) < 1e-3
     odom, truth = run.rec.odom, run.rec.truth_msgs
-    drift = [math.dist((odom[k].x, odom[k].y), (truth[k].x, truth[k].y))
-             for k in (last_cmd, event.tick, event.tick + 40)]
-    print(f"\nodometry drift from ground truth at last command / watchdog / +40 ticks: "
-          f"{', '.join(f'{d * 1000:.1f} mm' for d in drift)}")
-    still = next(k for k in range(event.tick, event.tick + 41)
-                 if max(abs(run.rec.odom[k].left_rad_s), abs(run.rec.odom[k].right_rad_s)) < 0.05)
+    drift = [
+        math.dist((odom[k].x, odom[k].y), (truth[k].x, truth[k].y))
+        for k in (last_cmd, event.tick, event.tick + 40)
+    ]
+    print(
+        f"\nodometry drift from ground truth at last command / watchdog / +40 ticks: "
+        f"{', '.join(f'{d * 1000:.1f} mm' for d in drift)}"
+    )
+    still = next(
+        k
+        for k in range(event.tick, event.tick + 41)
+        if max(abs(run.rec.odom[k].left_rad_s), abs(run.rec.odom[k].right_rad_s)) < 0.05
+    )
     print(f"wheels below 0.05 rad/s {still - event.tick} ticks after the watchdog's zero command")
-    print(f"{controller.name}: last command tick {last_cmd}, watchdog at tick {event.tick} "
-          f"(idle {event.idle_s:.3f} s sim), detected {t_event_wall - t_fault_wall:.2f} s wall "
-          "after the fault")
+    print(
+        f"{controller.name}: last command tick {last_cmd}, watchdog at tick {event.tick} "
+        f"(idle {event.idle_s:.3f} s sim), detected {t_event_wall - t_fault_wall:.2f} s wall "
+        "after the fault"
+    )
     return event
 
 
@@ -364,8 +397,10 @@ def test_controller_killed_mid_run_stops_the_robot_and_a_new_one_takes_over(tmp_
         done = run.wait_done(after=event.tick)
         assert run.distance_to_goal(done.tick) <= 0.03
         assert second.alive() and run.parts["sim"].alive()
-        print(f"{second.name} took over and reached the goal at tick {done.tick}, "
-              f"{run.distance_to_goal(done.tick) * 1000:.1f} mm from it")
+        print(
+            f"{second.name} took over and reached the goal at tick {done.tick}, "
+            f"{run.distance_to_goal(done.tick) * 1000:.1f} mm from it"
+        )
 
 
 def _hang_the_controller(run: Loop) -> tuple[Part, WatchdogEvent]:
@@ -392,8 +427,10 @@ def test_controller_hung_is_stopped_by_the_watchdog_and_a_new_one_takes_over(tmp
         done = run.wait_done(after=event.tick)
         assert run.distance_to_goal(done.tick) <= 0.03
         assert len(run.rec.watchdogs) == 1 and second.alive()
-        print(f"{second.name} took over and reached the goal at tick {done.tick}, "
-              f"{run.distance_to_goal(done.tick) * 1000:.1f} mm from it")
+        print(
+            f"{second.name} took over and reached the goal at tick {done.tick}, "
+            f"{run.distance_to_goal(done.tick) * 1000:.1f} mm from it"
+        )
 
 
 def test_a_hung_controller_that_resumes_reaches_the_goal_as_accurately(tmp_path: Path) -> None:
@@ -404,8 +441,10 @@ def test_a_hung_controller_that_resumes_reaches_the_goal_as_accurately(tmp_path:
         run.wait_for(lambda r: done.tick in r.odom, "odometry at the goal")
         o, g = run.rec.odom[done.tick], run.rec.truth_msgs[done.tick]
         error_mm, drift_mm = run.distance_to_goal(done.tick) * 1000, math.dist((o.x, o.y), (g.x, g.y)) * 1000
-        print(f"resumed controller: done at tick {done.tick}, {error_mm:.1f} mm from the goal, "
-              f"odometry {drift_mm:.1f} mm off the ground truth")
+        print(
+            f"resumed controller: done at tick {done.tick}, {error_mm:.1f} mm from the goal, "
+            f"odometry {drift_mm:.1f} mm off the ground truth"
+        )
         assert len(run.rec.watchdogs) == 1
         assert run.distance_to_goal(done.tick) <= 0.03
 
@@ -423,9 +462,12 @@ def test_malformed_commands_leave_the_last_valid_command_in_force(tmp_path: Path
         put = s.declare_publisher(run.keys.cmd_wheels, congestion_control=block).put
         run.resume()
         # (no stale/future ticks here: in realtime mode a well-formed command counts whatever its tick)
-        bad = [*malformed_payloads("data"), b'{"v":1,"tick":0,"left_rad_s":NaN,"right_rad_s":0}',
-               b'{"v":1,"tick":0,"left_rad_s":5000.0,"right_rad_s":0}',
-               b'{"v":1,"tick":-1,"left_rad_s":1,"right_rad_s":0}']
+        bad = [
+            *malformed_payloads("data"),
+            b'{"v":1,"tick":0,"left_rad_s":NaN,"right_rad_s":0}',
+            b'{"v":1,"tick":0,"left_rad_s":5000.0,"right_rad_s":0}',
+            b'{"v":1,"tick":-1,"left_rad_s":1,"right_rad_s":0}',
+        ]
         valid_ticks, last = 10, 10 + 13 + 16  # ten valid, then rejected ones to 15 ticks past the watchdog
         for tick in range(last):
             run.wait_for(lambda r, tick=tick: tick in r.odom, f"odometry of tick {tick}")
@@ -445,9 +487,11 @@ def test_malformed_commands_leave_the_last_valid_command_in_force(tmp_path: Path
         counters = run.status().counters
         assert counters["commands"] == valid_ticks
         assert _counted(counters, run.keys.cmd_wheels) >= (event.tick - valid_ticks) * len(bad)
-        print(f"\nlast valid command tick {valid_ticks - 1}; wheels held at 5 rad/s to tick {event.tick} "
-              f"while {_counted(counters, run.keys.cmd_wheels)} rejected commands arrived; watchdog at "
-              f"{event.idle_s:.2f} s")
+        print(
+            f"\nlast valid command tick {valid_ticks - 1}; wheels held at 5 rad/s to tick {event.tick} "
+            f"while {_counted(counters, run.keys.cmd_wheels)} rejected commands arrived; watchdog at "
+            f"{event.idle_s:.2f} s"
+        )
 
 
 # ---- planner and simulator faults --------------------------------------------------------------
@@ -479,8 +523,10 @@ def test_planner_killed_the_controller_holds_its_path_and_a_new_planner_answers(
         done = run.wait_done(after=killed_at)
         assert run.distance_to_goal(done.tick) <= 0.03
         assert run.rec.watchdogs == []
-        print(f"\nplanner killed at tick {killed_at}; the controller kept driving; goal reached at tick "
-              f"{done.tick}, {run.distance_to_goal(done.tick) * 1000:.1f} mm from it")
+        print(
+            f"\nplanner killed at tick {killed_at}; the controller kept driving; goal reached at tick "
+            f"{done.tick}, {run.distance_to_goal(done.tick) * 1000:.1f} mm from it"
+        )
 
 
 def test_after_a_planner_restart_a_new_goal_is_followed(tmp_path: Path) -> None:
@@ -492,21 +538,28 @@ def test_after_a_planner_restart_a_new_goal_is_followed(tmp_path: Path) -> None:
         while not any(p.goal_seq == 2 for p in run.rec.paths) and time.monotonic() < deadline:
             run.session.put(run.keys.goal, encode(GoalRequest(*new_goal, seq=2)))
             wait_until(run.rec.cond, lambda: any(p.goal_seq == 2 for p in run.rec.paths), 1.0)
+
         # the robot may have reached the old goal by now (lockstep runs fast): fine, it must go on.
         # The new planner may answer goal 2 more than once (its first world arriving replans it):
         # the controller follows the highest seq, so "done" on any path of goal 2 counts.
         def goal2(r: Record) -> set[int]:
             return {p.seq for p in r.paths if p.goal_seq == 2}
 
-        run.wait_for(lambda r: bool(r.contacts) or any(st.mode == "done" and st.path_seq in goal2(r)
-                                                       for st in r.statuses), "the new goal")
+        run.wait_for(
+            lambda r: (
+                bool(r.contacts) or any(st.mode == "done" and st.path_seq in goal2(r) for st in r.statuses)
+            ),
+            "the new goal",
+        )
         assert not run.rec.contacts
         done = next(st for st in run.rec.statuses if st.mode == "done" and st.path_seq in goal2(run.rec))
         run.distance_to_goal(done.tick)  # waits for that tick's pose
         g = run.rec.truth_msgs[done.tick]
         assert math.dist((g.x, g.y), new_goal) <= 0.03, (g.x, g.y)
-        print(f"\nafter the planner restart the new goal was reached at tick {done.tick}, "
-              f"{math.dist((g.x, g.y), new_goal) * 1000:.1f} mm from it")
+        print(
+            f"\nafter the planner restart the new goal was reached at tick {done.tick}, "
+            f"{math.dist((g.x, g.y), new_goal) * 1000:.1f} mm from it"
+        )
 
 
 def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_path: Path) -> None:
@@ -537,6 +590,7 @@ def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_
         # The new simulator has the robot back at the start, 0.5 m or more from where the old one
         # left it; the controller may already be driving its old path for a few ticks (a few cm).
         assert math.dist(path.start, (run.scenario.start.x, run.scenario.start.y)) < 0.25, path.start
+
         def arrived(r: Record) -> bool:
             return bool(r.contacts) or any(st.mode == "done" for st in r.statuses[seen_statuses:])
 
@@ -547,8 +601,10 @@ def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_
         assert planner.alive() and controller.alive()  # never restarted
         assert [p.name for p in run.parts.values() if p.alive()] == ["sim", "planner", "controller1"]
         error_mm = run.distance_to_goal(done.tick) * 1000
-        print(f"\nsimulator restarted: planner and controller back on its bus {t_back - t_kill:.2f} s wall "
-              f"after the kill; goal reached at tick {done.tick}, {error_mm:.1f} mm from it")
+        print(
+            f"\nsimulator restarted: planner and controller back on its bus {t_back - t_kill:.2f} s wall "
+            f"after the kill; goal reached at tick {done.tick}, {error_mm:.1f} mm from it"
+        )
 
 
 def _terminate(part: Part) -> tuple[float, int]:
@@ -615,8 +671,10 @@ def test_start_stop_cycles_leave_no_process_and_no_hang(tmp_path: Path) -> None:
         finally:
             run.close()
         assert [p.name for p in run.parts.values() if p.alive()] == []
-    print(f"\n{START_STOP_CYCLES} start/stop cycles: longest exit after SIGTERM {worst:.2f} s wall, "
-          f"exit codes {codes}")
+    print(
+        f"\n{START_STOP_CYCLES} start/stop cycles: longest exit after SIGTERM {worst:.2f} s wall, "
+        f"exit codes {codes}"
+    )
 
 
 # ---- hostile input and determinism -------------------------------------------------------------
@@ -625,7 +683,14 @@ def test_start_stop_cycles_leave_no_process_and_no_hang(tmp_path: Path) -> None:
 def malformed_payloads(key_kind: str) -> list[bytes]:
     """A cycle of inputs every decoder must reject; commands also carry stale and future ticks."""
     garbage = [
-        b"", b"not json", b"\xff\xfe\x00", b"{", b"[]", b"null", b'{"v":1', b"[" * 5000,
+        b"",
+        b"not json",
+        b"\xff\xfe\x00",
+        b"{",
+        b"[]",
+        b"null",
+        b'{"v":1',
+        b"[" * 5000,
         b'{"v":2,"tick":5,"left_rad_s":0,"right_rad_s":0}',
         b'{"tick":5,"x":1}',
         b'{"v":1,"tick":NaN,"x":Infinity}',
@@ -635,10 +700,12 @@ def malformed_payloads(key_kind: str) -> list[bytes]:
         b'{"v":1,"v":1}',
     ]
     if key_kind == "cmd":  # well-formed, but not for the tick being run: rejected as stale/future
-        garbage += [b'{"v":1,"tick":1,"left_rad_s":9.0,"right_rad_s":-9.0}',
-                    b'{"v":1,"tick":1099511627776,"left_rad_s":9.0,"right_rad_s":-9.0}',
-                    b'{"v":1,"tick":1,"v_m_s":0.3,"w_rad_s":2.0}',
-                    b'{"v":1,"tick":1099511627776,"v_m_s":0.3,"w_rad_s":2.0}']
+        garbage += [
+            b'{"v":1,"tick":1,"left_rad_s":9.0,"right_rad_s":-9.0}',
+            b'{"v":1,"tick":1099511627776,"left_rad_s":9.0,"right_rad_s":-9.0}',
+            b'{"v":1,"tick":1,"v_m_s":0.3,"w_rad_s":2.0}',
+            b'{"v":1,"tick":1099511627776,"v_m_s":0.3,"w_rad_s":2.0}',
+        ]
     return garbage
 
 
@@ -678,14 +745,28 @@ class FloodResult:
 
 
 FLOOD_ROUNDS = 3  # the first round is checked for effects; all three for memory growth
-REASONS = {"too_large", "not_json", "bad_version", "missing_field", "unknown_field", "bad_type", "not_finite",
-           "out_of_range", "bad_value", "stale_tick", "future_tick"}
+REASONS = {
+    "too_large",
+    "not_json",
+    "bad_version",
+    "missing_field",
+    "unknown_field",
+    "bad_type",
+    "not_finite",
+    "out_of_range",
+    "bad_value",
+    "stale_tick",
+    "future_tick",
+}
 
 
 def _counted(counters: dict[str, int], key: str) -> int:
     """Rejections counted for ``key``: tags ``rejected:<key>:<reason>`` (or ``<key>:<reason>``)."""
-    return sum(n for tag, n in counters.items()
-               if tag.removeprefix("rejected:").rsplit(":", 1)[0] == key and tag.rsplit(":", 1)[1] in REASONS)
+    return sum(
+        n
+        for tag, n in counters.items()
+        if tag.removeprefix("rejected:").rsplit(":", 1)[0] == key and tag.rsplit(":", 1)[1] in REASONS
+    )
 
 
 @pytest.fixture(scope="module")
@@ -707,8 +788,10 @@ def flood(tmp_path_factory: pytest.TempPathFactory) -> FloodResult:
         marks = [("before", rss())]
         assert run.session is not None
         block, reliable = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
-        publishers = {key: run.session.declare_publisher(key, congestion_control=block, reliability=reliable)
-                      for key in targets}
+        publishers = {
+            key: run.session.declare_publisher(key, congestion_control=block, reliability=reliable)
+            for key in targets
+        }
         first_tick = run.rec.last_tick()
         ticks = (first_tick, first_tick)
         for round_ in range(FLOOD_ROUNDS):
@@ -743,11 +826,22 @@ def flood(tmp_path_factory: pytest.TempPathFactory) -> FloodResult:
         run.send_goal(seq=2)  # a replan makes the planner publish its status (and counters) again
         wait_until(run.rec.cond, lambda: any(planner_counted(p) for p in run.rec.planner), 30.0)
         planner_counters = run.rec.planner[-1].counters
-        result = FloodResult(clean_hash, clean_ticks, run.rec.trajectory_hash(done.tick), done.tick, ticks,
-                             sim_counters, planner_counters, k, marks)
-    print(f"\nflood: {FLOOD_ROUNDS} x {len(targets) * FLOOD_PER_KEY} messages on {len(targets)} keys; "
-          f"round 1 during ticks {ticks[0]}..{ticks[1]} of {result.done_tick}; "
-          f"RSS MB {[(m, {n: round(v, 1) for n, v in r.items()}) for m, r in marks]}")
+        result = FloodResult(
+            clean_hash,
+            clean_ticks,
+            run.rec.trajectory_hash(done.tick),
+            done.tick,
+            ticks,
+            sim_counters,
+            planner_counters,
+            k,
+            marks,
+        )
+    print(
+        f"\nflood: {FLOOD_ROUNDS} x {len(targets) * FLOOD_PER_KEY} messages on {len(targets)} keys; "
+        f"round 1 during ticks {ticks[0]}..{ticks[1]} of {result.done_tick}; "
+        f"RSS MB {[(m, {n: round(v, 1) for n, v in r.items()}) for m, r in marks]}"
+    )
     return result
 
 
@@ -787,11 +881,15 @@ def test_a_flood_leaks_no_memory(flood: FloodResult) -> None:
 
 
 @pytest.mark.soak
-@pytest.mark.xfail(strict=True, reason=(
-    "the first 10,000 per key raise RSS once by ~40-50 MB (simulator) and ~20-40 MB (planner, "
-    "controller): a high-water mark, not a leak (later rounds: < 5 MB). It comes with the 5 KB "
-    "payloads: a bare zenoh-python subscriber grows ~45 MB on 50,000 x 5 KB and 2.5 MB on 50,000 "
-    "small ones, decoded or not (docs/reliability.md)"))
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "the first 10,000 per key raise RSS once by ~40-50 MB (simulator) and ~20-40 MB (planner, "
+        "controller): a high-water mark, not a leak (later rounds: < 5 MB). It comes with the 5 KB "
+        "payloads: a bare zenoh-python subscriber grows ~45 MB on 50,000 x 5 KB and 2.5 MB on 50,000 "
+        "small ones, decoded or not (docs/reliability.md)"
+    ),
+)
 def test_the_first_flood_grows_memory_by_less_than_10_mb(flood: FloodResult) -> None:
     growth = flood.growth_mb("before", "round1")
     assert all(g < 10.0 for g in growth.values()), growth

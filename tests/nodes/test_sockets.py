@@ -32,9 +32,19 @@ from turnpath_hil.scenario import load_scenario
 
 SCOUTING_PORT = 7446
 TCP_LISTEN = "0A"
-TCP_STATES = {"01": "ESTABLISHED", "02": "SYN_SENT", "03": "SYN_RECV", "04": "FIN_WAIT1", "05": "FIN_WAIT2",
-              "06": "TIME_WAIT", "07": "CLOSE", "08": "CLOSE_WAIT", "09": "LAST_ACK", "0A": "LISTEN",
-              "0B": "CLOSING"}
+TCP_STATES = {
+    "01": "ESTABLISHED",
+    "02": "SYN_SENT",
+    "03": "SYN_RECV",
+    "04": "FIN_WAIT1",
+    "05": "FIN_WAIT2",
+    "06": "TIME_WAIT",
+    "07": "CLOSE",
+    "08": "CLOSE_WAIT",
+    "09": "LAST_ACK",
+    "0A": "LISTEN",
+    "0B": "CLOSING",
+}
 
 
 @dataclass(frozen=True)
@@ -66,7 +76,7 @@ def _address(hex_addr: str) -> tuple[str, int]:
     """
     addr, port = hex_addr.split(":")
     raw = bytes.fromhex(addr)
-    words = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+    words = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
     return str(ipaddress.ip_address(words)), int(port, 16)
 
 
@@ -80,7 +90,7 @@ def socket_inodes(pid: int) -> set[int]:
         except OSError:  # closed between listing and reading
             continue
         if target.startswith("socket:["):
-            found.add(int(target[len("socket:["):-1]))
+            found.add(int(target[len("socket:[") : -1]))
     return found
 
 
@@ -200,18 +210,35 @@ def test_udp_sockets_are_seen() -> None:
         assert any(s.proto == "udp" and s.local == ("127.0.0.1", port) for s in sockets_of(os.getpid()))
 
 
-@pytest.mark.parametrize(("sock", "problem"), [
-    (SocketInfo(1, "tcp", ("0.0.0.0", 7447), ("0.0.0.0", 0), "LISTEN"), "listening beyond 127.0.0.1"),
-    (SocketInfo(1, "tcp6", ("::", 7447), ("::", 0), "LISTEN"), "listening beyond 127.0.0.1"),
-    (SocketInfo(1, "tcp6", ("::1", 7447), ("::", 0), "LISTEN"), "listening beyond 127.0.0.1"),
-    (SocketInfo(1, "tcp", ("192.168.1.5", 7447), ("0.0.0.0", 0), "LISTEN"), "listening beyond 127.0.0.1"),
-    (SocketInfo(1, "udp", ("0.0.0.0", 7446), ("0.0.0.0", 0), "CLOSE"), "UDP on the Zenoh scouting port"),
-    (SocketInfo(1, "udp", ("127.0.0.1", 7446), ("0.0.0.0", 0), "CLOSE"), "UDP on the Zenoh scouting port"),
-    (SocketInfo(1, "udp6", ("::", 40000), ("::", 0), "CLOSE"), "UDP bound beyond loopback"),
-    (SocketInfo(1, "tcp", ("10.0.0.2", 50000), ("10.0.0.3", 7447), "ESTABLISHED"),
-     "TCP connection beyond loopback"),
-], ids=["tcp-any", "tcp6-any", "tcp6-loopback", "tcp-lan", "udp-scouting-any", "udp-scouting-lo", "udp6-any",
-        "tcp-remote"])
+@pytest.mark.parametrize(
+    ("sock", "problem"),
+    [
+        (SocketInfo(1, "tcp", ("0.0.0.0", 7447), ("0.0.0.0", 0), "LISTEN"), "listening beyond 127.0.0.1"),
+        (SocketInfo(1, "tcp6", ("::", 7447), ("::", 0), "LISTEN"), "listening beyond 127.0.0.1"),
+        (SocketInfo(1, "tcp6", ("::1", 7447), ("::", 0), "LISTEN"), "listening beyond 127.0.0.1"),
+        (SocketInfo(1, "tcp", ("192.168.1.5", 7447), ("0.0.0.0", 0), "LISTEN"), "listening beyond 127.0.0.1"),
+        (SocketInfo(1, "udp", ("0.0.0.0", 7446), ("0.0.0.0", 0), "CLOSE"), "UDP on the Zenoh scouting port"),
+        (
+            SocketInfo(1, "udp", ("127.0.0.1", 7446), ("0.0.0.0", 0), "CLOSE"),
+            "UDP on the Zenoh scouting port",
+        ),
+        (SocketInfo(1, "udp6", ("::", 40000), ("::", 0), "CLOSE"), "UDP bound beyond loopback"),
+        (
+            SocketInfo(1, "tcp", ("10.0.0.2", 50000), ("10.0.0.3", 7447), "ESTABLISHED"),
+            "TCP connection beyond loopback",
+        ),
+    ],
+    ids=[
+        "tcp-any",
+        "tcp6-any",
+        "tcp6-loopback",
+        "tcp-lan",
+        "udp-scouting-any",
+        "udp-scouting-lo",
+        "udp6-any",
+        "tcp-remote",
+    ],
+)
 def test_the_rules_flag_each_exposure(sock: SocketInfo, problem: str) -> None:
     assert [p for p in violations([sock]) if p.startswith(problem)], violations([sock])
 
@@ -229,10 +256,30 @@ def test_no_process_of_a_run_exposes_anything_beyond_loopback(sim: str) -> None:
     endpoint = f"tcp/127.0.0.1:{port}"
     keys = Keys(prefix)
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "turnpath_hil.cli", "run", str(scenario), "--sim", sim, "--json",
-         "--quiet", "--port", str(port), "--prefix", prefix, "--speed", "0.05", "--wall-timeout", "120",
-         "--realtime"],  # a drive of ~45 s: the checks below surely happen mid-drive
-        cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [
+            sys.executable,
+            "-m",
+            "turnpath_hil.cli",
+            "run",
+            str(scenario),
+            "--sim",
+            sim,
+            "--json",
+            "--quiet",
+            "--port",
+            str(port),
+            "--prefix",
+            prefix,
+            "--speed",
+            "0.05",
+            "--wall-timeout",
+            "120",
+            "--realtime",
+        ],  # a drive of ~45 s: the checks below surely happen mid-drive
+        cwd=REPO,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     robot: subprocess.Popen[bytes] | None = None
     try:
@@ -246,9 +293,22 @@ def test_no_process_of_a_run_exposes_anything_beyond_loopback(sim: str) -> None:
             assert wait_for_liveliness(session, keys.alive_planner, 60.0), "planner never came up"
             if sim == "external":
                 robot = subprocess.Popen(
-                    [sys.executable, str(REPO / "examples" / "fake_robot.py"), "--connect", endpoint,
-                     "--prefix", prefix, "--start", str(start.x), str(start.y), str(start.yaw)],
-                    cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                    [
+                        sys.executable,
+                        str(REPO / "examples" / "fake_robot.py"),
+                        "--connect",
+                        endpoint,
+                        "--prefix",
+                        prefix,
+                        "--start",
+                        str(start.x),
+                        str(start.y),
+                        str(start.yaw),
+                    ],
+                    cwd=REPO,
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
                 )
             for key in (keys.alive_sim, keys.alive_controller):
                 assert wait_for_liveliness(session, key, 60.0), f"{key} never came up"

@@ -156,7 +156,11 @@ def test_a_refused_file_stops_the_simulator_started_ahead_and_leaves_nothing(tmp
     private.mkdir()
     done = subprocess.run(
         [sys.executable, "-m", "turnpath_hil.cli", "run", str(bad), "--log-dir", str(logs)],
-        cwd=REPO, env={**os.environ, "TMPDIR": str(private)}, capture_output=True, text=True, timeout=60,
+        cwd=REPO,
+        env={**os.environ, "TMPDIR": str(private)},
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert done.returncode == 2, done.stderr
     assert done.stderr.startswith("turnpath-hil run: bad.yaml: ") and len(done.stderr.splitlines()) == 1

@@ -64,13 +64,19 @@ def pki(tmp_path_factory: pytest.TempPathFactory) -> Path:
     names = "sim planner controller operator intruder"
     env = {**os.environ, "TURNPATH_CERT_NAMES": names, "TURNPATH_CERT_DAYS": "2"}
     for name in ("certs", "rogue"):
-        subprocess.run(["sh", str(SECURITY / "make-certs.sh"), str(root / name)], check=True, env=env,
-                       capture_output=True, timeout=60)
+        subprocess.run(
+            ["sh", str(SECURITY / "make-certs.sh"), str(root / name)],
+            check=True,
+            env=env,
+            capture_output=True,
+            timeout=60,
+        )
     return root
 
 
-def config(pki: Path, role: str, port: int, *, certs: str = "certs", key_of: str | None = None,
-           **overrides: str) -> zenoh.Config:
+def config(
+    pki: Path, role: str, port: int, *, certs: str = "certs", key_of: str | None = None, **overrides: str
+) -> zenoh.Config:
     """The shipped ``<role>.json5`` on loopback ``port``, with ``certs`` as its certificate directory.
 
     ``key_of`` swaps in another role's key pair (e.g. the intruder's); ``overrides`` are
@@ -108,8 +114,9 @@ class Hub:
         self.received: list[tuple[str, bytes]] = []
         self.cond = threading.Condition()
         self.sub = s.declare_subscriber("turnpath/**", self._on_sample)
-        self.queryable = s.declare_queryable("turnpath/sim/srv/status",
-                                             lambda q: q.reply("turnpath/sim/srv/status", b'{"v":1}'))
+        self.queryable = s.declare_queryable(
+            "turnpath/sim/srv/status", lambda q: q.reply("turnpath/sim/srv/status", b'{"v":1}')
+        )
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         with self.cond:
@@ -161,16 +168,25 @@ def _refused(conf: zenoh.Config, hub: Hub, key: str = "turnpath/robot/cmd/wheels
 
 
 def test_without_a_client_certificate_nothing_gets_through(pki: Path, port: int, hub: Hub) -> None:
-    conf = config(pki, "controller", port, transport__link__tls__enable_mtls="false",
-                  transport__link__tls__connect_private_key="null",
-                  transport__link__tls__connect_certificate="null")
+    conf = config(
+        pki,
+        "controller",
+        port,
+        transport__link__tls__enable_mtls="false",
+        transport__link__tls__connect_private_key="null",
+        transport__link__tls__connect_certificate="null",
+    )
     _refused(conf, hub)
 
 
 def test_with_a_certificate_from_another_ca_nothing_gets_through(pki: Path, port: int, hub: Hub) -> None:
-    conf = config(pki, "controller", port,
-                  transport__link__tls__connect_private_key=f'"{pki / "rogue" / "controller.key"}"',
-                  transport__link__tls__connect_certificate=f'"{pki / "rogue" / "controller.pem"}"')
+    conf = config(
+        pki,
+        "controller",
+        port,
+        transport__link__tls__connect_private_key=f'"{pki / "rogue" / "controller.key"}"',
+        transport__link__tls__connect_certificate=f'"{pki / "rogue" / "controller.pem"}"',
+    )
     _refused(conf, hub)
 
 
@@ -207,11 +223,20 @@ def _denied_then_marker(s: zenoh.Session, hub: Hub, denied: str, marker: str) ->
     assert not hub.got(denied, b"denied?"), f"{denied} got through the access control"
 
 
-@pytest.mark.parametrize("denied", ["turnpath/robot2/cmd/wheels", "turnpath/robot/goal",
-                                    "turnpath/robot/path", "turnpath/robot/odom", "turnpath/sim/clock",
-                                    "other/robot/cmd/wheels"])
-def test_the_controller_may_publish_only_commands_for_its_robot(pki: Path, port: int, hub: Hub,
-                                                                 denied: str) -> None:
+@pytest.mark.parametrize(
+    "denied",
+    [
+        "turnpath/robot2/cmd/wheels",
+        "turnpath/robot/goal",
+        "turnpath/robot/path",
+        "turnpath/robot/odom",
+        "turnpath/sim/clock",
+        "other/robot/cmd/wheels",
+    ],
+)
+def test_the_controller_may_publish_only_commands_for_its_robot(
+    pki: Path, port: int, hub: Hub, denied: str
+) -> None:
     with session(config(pki, "controller", port)) as controller:
         _denied_then_marker(controller, hub, denied, "turnpath/robot/cmd/wheels")
 
@@ -221,8 +246,9 @@ def test_the_planner_may_not_command_the_wheels(pki: Path, port: int, hub: Hub) 
         _denied_then_marker(planner, hub, "turnpath/robot/cmd/wheels", "turnpath/robot/path")
 
 
-def test_a_certificate_of_the_right_ca_but_an_unknown_name_can_do_nothing(pki: Path, port: int,
-                                                                          hub: Hub) -> None:
+def test_a_certificate_of_the_right_ca_but_an_unknown_name_can_do_nothing(
+    pki: Path, port: int, hub: Hub
+) -> None:
     with session(config(pki, "controller", port, key_of="intruder")) as intruder:
         intruder.put("turnpath/robot/cmd/wheels", b"intruder")
         replies = list(intruder.get("turnpath/sim/srv/status", timeout=ABSENCE_WAIT_S))
@@ -232,10 +258,14 @@ def test_a_certificate_of_the_right_ca_but_an_unknown_name_can_do_nothing(pki: P
 
 def test_odometry_reaches_the_controller_but_not_an_intruder(pki: Path, port: int, hub: Hub) -> None:
     got = {"controller": threading.Event(), "intruder": threading.Event()}
-    with session(config(pki, "controller", port)) as controller, \
-            session(config(pki, "controller", port, key_of="intruder")) as intruder:
-        subs = [controller.declare_subscriber("turnpath/robot/odom", lambda _s: got["controller"].set()),
-                intruder.declare_subscriber("turnpath/robot/odom", lambda _s: got["intruder"].set())]
+    with (
+        session(config(pki, "controller", port)) as controller,
+        session(config(pki, "controller", port, key_of="intruder")) as intruder,
+    ):
+        subs = [
+            controller.declare_subscriber("turnpath/robot/odom", lambda _s: got["controller"].set()),
+            intruder.declare_subscriber("turnpath/robot/odom", lambda _s: got["intruder"].set()),
+        ]
         for _ in range(100):  # until the controller's subscription has reached the hub
             hub.session.put("turnpath/robot/odom", b'{"v":1}')
             if got["controller"].wait(0.1):
@@ -259,8 +289,9 @@ def _config_file(pki: Path, role: str, port: int) -> Path:
 
 
 @pytest.mark.slow
-def test_the_loop_reaches_the_goal_over_mtls_with_access_control(pki: Path, port: int,
-                                                                  tmp_path: Path) -> None:
+def test_the_loop_reaches_the_goal_over_mtls_with_access_control(
+    pki: Path, port: int, tmp_path: Path
+) -> None:
     """Simulator, planner and controller as processes, each on its shipped config; the test is
     the operator. The policy lets every part do its job: the robot reaches the goal."""
     from turnpath_hil.bus import decode, encode
@@ -281,9 +312,19 @@ def test_the_loop_reaches_the_goal_over_mtls_with_access_control(pki: Path, port
         for role, args in argv.items():
             with open(tmp_path / f"{role}.log", "wb") as out:
                 procs[role] = subprocess.Popen(
-                    [sys.executable, "-m", "turnpath_hil.cli", *args,
-                     "--zenoh-config", str(_config_file(pki, role, port))],
-                    cwd=REPO, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+                    [
+                        sys.executable,
+                        "-m",
+                        "turnpath_hil.cli",
+                        *args,
+                        "--zenoh-config",
+                        str(_config_file(pki, role, port)),
+                    ],
+                    cwd=REPO,
+                    stdin=subprocess.DEVNULL,
+                    stdout=out,
+                    stderr=out,
+                )
         cond = threading.Condition()
         seen: dict[str, list[object]] = {"path": [], "status": []}
 
@@ -292,13 +333,17 @@ def test_the_loop_reaches_the_goal_over_mtls_with_access_control(pki: Path, port
                 with cond:
                     seen[kind].append(decode(cls, sample.payload.to_bytes()))
                     cond.notify_all()
+
             return on_sample
 
         operator_conf = config(pki, "operator", port, connect__timeout_ms="60000")
         with session(operator_conf) as operator:
-            subs = [operator.declare_subscriber("turnpath/robot/path", keep("path", PathMessage)),
-                    operator.declare_subscriber("turnpath/robot/controller/status",
-                                                keep("status", ControllerStatus))]
+            subs = [
+                operator.declare_subscriber("turnpath/robot/path", keep("path", PathMessage)),
+                operator.declare_subscriber(
+                    "turnpath/robot/controller/status", keep("status", ControllerStatus)
+                ),
+            ]
             for key in ("turnpath/alive/sim", "turnpath/alive/planner", "turnpath/robot/alive/controller"):
                 assert wait_for_liveliness(operator, key, 60.0), f"{key} never came up\n{_logs(tmp_path)}"
             for _ in range(60):  # resent until the planner answers
@@ -325,5 +370,6 @@ def test_the_loop_reaches_the_goal_over_mtls_with_access_control(pki: Path, port
 
 
 def _logs(tmp_path: Path) -> str:
-    return "\n".join(f"--- {log.name}\n{log.read_text(errors='replace')[-1500:]}"
-                     for log in tmp_path.glob("*.log"))
+    return "\n".join(
+        f"--- {log.name}\n{log.read_text(errors='replace')[-1500:]}" for log in tmp_path.glob("*.log")
+    )

@@ -6,8 +6,13 @@ import pytest
 
 from tests.conftest import SCENARIOS
 from tests.planner._check import g1_defect, sampled_clearance
+from turnpath_hil.bus import decode, encode
+from turnpath_hil.bus.convert import path_message, segments_of
+from turnpath_hil.bus.messages import PathMessage
+from turnpath_hil.path_check import path_facts
 from turnpath_hil.planner import NoPath, PlannedPath, plan, plan_reference
 from turnpath_hil.scenario import load_scenario
+from turnpath_hil.verdict import Expect, path_checks
 
 #: Expected outcome per file: "ok" or the no-path reason.
 EXPECTED = {
@@ -50,6 +55,13 @@ def test_scenario_plans_as_expected(name):
         assert isinstance(res, PlannedPath), res
         assert sampled_clearance(sc.world, res) >= sc.safety_radius - 1e-6
         assert max(g1_defect(res)) < 1e-6
+        # What run checks of a path under test, on the path as it crosses the wire: every check
+        # holds, and the curvature and G1 that a scenario may demand hold too.
+        wire = path_message(res, seq=1, goal_seq=1, start=start, goal=sc.goal, safety_radius=sc.safety_radius)
+        facts = path_facts(sc.world, segments_of(decode(PathMessage, encode(wire))), start, sc.goal)
+        strict = Expect(path_g1=True, max_path_curvature_per_m=1 / sc.safety_radius + 1e-9)
+        failed = [c for c in path_checks(strict, "robot", [facts], sc.safety_radius) if not c.passed]
+        assert failed == [], failed
         # The closed loop drives at 0.25 m/s and must finish within 60 s of sim time.
         assert res.length < 0.25 * 60
     if len(sc.world.obstacles) <= REFERENCE_MAX_OBSTACLES:
