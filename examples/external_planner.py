@@ -2,8 +2,8 @@
 """A naive planner that takes the planner's role on the turnpath-hil bus: a straight line to the goal.
 
 Uses only the standard library and ``zenoh`` (no turnpath_hil import): everything it knows about
-the bus comes from docs/protocol.md. It asks the simulator's world service for the world (when a
-simulator serves one; ``examples/fake_robot.py`` does not), plans from the robot's latest odometry
+the bus comes from docs/protocol.md. It asks the world service for the world (the simulator's;
+under ``run --sim external`` the launcher's), plans from the robot's latest odometry
 pose to each GoalRequest with one line segment, publishes the PathMessage on the robot's path key
 (``goal_seq`` echoed, ``seq`` increasing), answers queries on the path key with the latest path and
 declares the planner's liveliness token. It never looks at obstacles except to report the line's
@@ -293,7 +293,7 @@ def main() -> int:
                     item.reply(keys["path"], latest)
                 item.drop()  # the query ends here (no reply before the first plan)
                 continue
-            if world is None:  # the simulator may have come up after us; a fake robot serves no world
+            if world is None:  # the simulator may have come up after us, or serve no world
                 world = fetch_world(session, args.prefix, args.world_timeout)
             began = time.perf_counter()
             if latest_odom is not None:

@@ -83,6 +83,10 @@ class World:
         self.bounds = msg["bounds"]
         self.R = float(msg["safety_radius"])
         self.start = (float(msg["start"]["x"]), float(msg["start"]["y"]))
+        robots = msg.get("robots", [])  # every robot's start; with one robot, that one whatever its name
+        self.starts = {r["name"]: (float(r["start"]["x"]), float(r["start"]["y"])) for r in robots}
+        if len(robots) == 1:
+            self.start = self.starts[robots[0]["name"]]
         self.circles = [
             (tuple(o["center"]), float(o["radius"])) for o in msg["obstacles"] if o["kind"] == "circle"
         ]
@@ -261,7 +265,8 @@ def main() -> int:
                     item.reply(f"{P}/{robot}/path", latest[robot])
                 item.drop()  # answered from this thread: end the query now
                 continue
-            start = poses.get(robot, world.start)  # no odometry yet (paused): the world's start
+            # no odometry yet (paused until the path is out): the robot's start in the world
+            start = poses.get(robot) or world.starts.get(robot, world.start)
             seq += 1
             latest[robot] = json.dumps(path_message(world, seq, goal_seq, start, item, args.straight))
             if robot not in publishers:

@@ -245,8 +245,8 @@ def open_line_clearance() -> float:
 def test_external_planner_answers_the_goal_with_a_straight_line(sim: str, tmp_path: Path) -> None:
     """The straight-line example replaces the product's planner; the product's controller follows it.
 
-    With the PyBullet simulator it takes the world from the world service (its path reports the
-    line's true clearance); with the fake robot there is no world service and it plans from odometry.
+    It takes the world from the world service (its path reports the line's true clearance): the
+    PyBullet simulator's, or with the fake robot (``--sim external``) the launcher's.
     """
     scenario = tmp_path / "open.yaml"
     scenario.write_text(OPEN)
@@ -276,13 +276,9 @@ def test_external_planner_answers_the_goal_with_a_straight_line(sim: str, tmp_pa
     assert path.length == pytest.approx(math.dist(path.start, OPEN_GOAL))
     assert summary["planned_length_m"] == pytest.approx(path.length)
     assert [p.seq for p in paths] == sorted({p.seq for p in paths})  # seq increases
-    if sim == "pybullet":
-        assert path.min_clearance == pytest.approx(
-            open_line_clearance(), abs=0.01
-        )  # it used the world service
-        assert statuses and statuses[-1].world == "open-straight"
-    else:
-        assert path.min_clearance == 0.0  # documented: no world, nothing checked
+    # it used the world service: the simulator's, or with the fake robot the launcher's own
+    assert path.min_clearance == pytest.approx(open_line_clearance(), abs=0.01)
+    assert statuses and statuses[-1].world == "open-straight"
 
 
 # ---- examples/fake_robot.py: the simulator role -------------------------------------------------

@@ -18,6 +18,7 @@ from turnpath_hil.bus.messages import (
     PolygonMsg,
     PoseMsg,
     RobotGoal,
+    RobotStart,
     RunInfo,
     WorldMessage,
 )
@@ -47,7 +48,7 @@ _FLOAT_BYTES = 24
 
 def world_message(scenario: Scenario) -> WorldMessage:
     """The world service's answer for ``scenario``: bounds, obstacles, R, start and goal (with
-    several robots, the first robot's start and goal)."""
+    several robots, the first robot's start and goal), and every robot's name, start and goal."""
     b = scenario.world.bounds
     obstacles: list[PolygonMsg | CircleMsg] = []
     for obs in scenario.world.obstacles:
@@ -56,6 +57,9 @@ def world_message(scenario: Scenario) -> WorldMessage:
         else:
             obstacles.append(PolygonMsg(obs.points, obs.height))
     s = scenario.start
+    robots = tuple(
+        RobotStart(r.name, PoseMsg(r.start.x, r.start.y, r.start.yaw), r.goal) for r in scenario.robots
+    )
     return WorldMessage(
         scenario.name,
         (b.xmin, b.ymin, b.xmax, b.ymax),
@@ -63,6 +67,7 @@ def world_message(scenario: Scenario) -> WorldMessage:
         scenario.safety_radius,
         PoseMsg(s.x, s.y, s.yaw),
         scenario.goal,
+        robots,
     )
 
 
@@ -87,6 +92,7 @@ def check_world_message(scenario: Scenario) -> None:
         )
     f = _FLOAT_BYTES
     bound = 200 + 12 * MAX_STR + 6 * f  # version, name (escaped), bounds, R, start, goal
+    bound += len(scenario.robots) * (60 + 12 * MAX_STR + 5 * f)  # each robot's name, start, goal
     for obs in obstacles:
         bound += 50 + 3 * f if isinstance(obs, CircleObstacle) else 45 + f + len(obs.points) * (3 + 2 * f)
     if bound > WorldMessage.MAX_BYTES:

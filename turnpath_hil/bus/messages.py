@@ -196,8 +196,18 @@ class PoseMsg:
 
 
 @dataclass(frozen=True)
+class RobotStart:
+    """One robot of a world: its namespace N, where it starts and its goal."""
+
+    name: str
+    start: PoseMsg
+    goal: tuple[float, float] | None  # [m]
+
+
+@dataclass(frozen=True)
 class WorldMessage:
-    """Everything a planner needs, so it needs no file: bounds, obstacles, R, start and goal."""
+    """Everything a planner needs, so it needs no file: bounds, obstacles, R, start and goal (the
+    first robot's), and every robot's namespace, start and goal."""
 
     MAX_BYTES: ClassVar[int] = WORLD_MESSAGE_BYTES
     name: str
@@ -206,6 +216,7 @@ class WorldMessage:
     safety_radius: float  # [m]
     start: PoseMsg
     goal: tuple[float, float] | None  # [m]
+    robots: tuple[RobotStart, ...] = ()  # every robot of the scenario (may be left out)
 
 
 # ---- planning ------------------------------------------------------------------------------------

@@ -261,11 +261,16 @@ class PlannerNode:
         self._publish_status_if_changed()
 
     def _robot_xy(self) -> Point:
+        """The robot's latest odometry position, else its start in the world (its own entry in
+        ``robots``, the only one there, or the world's ``start``)."""
         odom = self._odom.peek()
         if odom is not None:
             return (odom.x, odom.y)
         assert self.world is not None
-        return (self.world.start.x, self.world.start.y)
+        robots = self.world.robots
+        mine = next((r for r in robots if r.name == self.keys.robot), robots[0] if len(robots) == 1 else None)
+        start = mine.start if mine is not None else self.world.start
+        return (start.x, start.y)
 
     def replan(self) -> None:
         """Plan the current goal from the robot's pose (on the worker); supersedes any older plan."""
