@@ -110,7 +110,7 @@ def test_in_process_sweep_reports_and_exits_1(suite: Path, tmp_path: Path) -> No
     # the passing part alone exits 0; the table names every run
     ok = sweep(str(suite / "paper"), str(suite / "nopath"), "--in-process")
     assert ok.returncode == 0, ok.stdout + ok.stderr
-    assert re.search(r"fig9a\.yaml\s+0\s+pass\s+reached\s+4/4", ok.stdout), ok.stdout
+    assert re.search(r"fig9a\.yaml\s+0\s+pass\s+reached\s+8/8", ok.stdout), ok.stdout
     assert re.search(r"enclosed_goal\.yaml\s+0\s+pass\s+no_path\s+3/3", ok.stdout), ok.stdout
     assert "2 runs: 2 passed, 0 failed, 0 errors in " in ok.stdout
 
