@@ -32,7 +32,9 @@ class Monitor:
         self.rejects = RejectCounter("launcher")
         self.truth: list[GroundTruth] = []
         self.truth_raw: list[bytes] = []
-        self.odom: list[Odometry] = []  # judged instead of ground truth when there is none
+        self.odom: list[
+            Odometry
+        ] = []  # judged instead of ground truth when there is none (kept until some comes)
         self.odom_raw: list[bytes] = []
         self.contacts: list[ContactEvent] = []
         self.watchdogs: list[WatchdogEvent] = []
@@ -58,6 +60,8 @@ class Monitor:
                 changed.set()
 
         def on_odom(sample: zenoh.Sample) -> None:
+            if self.truth:  # ground truth is judged: its odometry is not needed (nor decoded)
+                return
             raw = sample.payload.to_bytes()
             msg = decode_odom(raw)
             if msg is not None:
