@@ -7,7 +7,7 @@ launcher read paths and worlds through this module, and start faster without the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.messages import (
@@ -18,6 +18,7 @@ from turnpath_hil.bus.messages import (
     PolygonMsg,
     PoseMsg,
     RobotGoal,
+    RobotStart,
     RunInfo,
     WorldMessage,
 )
@@ -47,7 +48,7 @@ _FLOAT_BYTES = 24
 
 def world_message(scenario: Scenario) -> WorldMessage:
     """The world service's answer for ``scenario``: bounds, obstacles, R, start and goal (with
-    several robots, the first robot's start and goal)."""
+    several robots, the first robot's start and goal), and every robot's name, start and goal."""
     b = scenario.world.bounds
     obstacles: list[PolygonMsg | CircleMsg] = []
     for obs in scenario.world.obstacles:
@@ -56,6 +57,9 @@ def world_message(scenario: Scenario) -> WorldMessage:
         else:
             obstacles.append(PolygonMsg(obs.points, obs.height))
     s = scenario.start
+    robots = tuple(
+        RobotStart(r.name, PoseMsg(r.start.x, r.start.y, r.start.yaw), r.goal) for r in scenario.robots
+    )
     return WorldMessage(
         scenario.name,
         (b.xmin, b.ymin, b.xmax, b.ymax),
@@ -63,6 +67,7 @@ def world_message(scenario: Scenario) -> WorldMessage:
         scenario.safety_radius,
         PoseMsg(s.x, s.y, s.yaw),
         scenario.goal,
+        robots,
     )
 
 
@@ -87,6 +92,7 @@ def check_world_message(scenario: Scenario) -> None:
         )
     f = _FLOAT_BYTES
     bound = 200 + 12 * MAX_STR + 6 * f  # version, name (escaped), bounds, R, start, goal
+    bound += len(scenario.robots) * (60 + 12 * MAX_STR + 5 * f)  # each robot's name, start, goal
     for obs in obstacles:
         bound += 50 + 3 * f if isinstance(obs, CircleObstacle) else 45 + f + len(obs.points) * (3 + 2 * f)
     if bound > WorldMessage.MAX_BYTES:
@@ -183,10 +189,21 @@ def planned_path(msg: PathMessage | None) -> PlannedPath | None:
     )
 
 
-def run_info(scenario: Scenario, robots: Sequence[tuple[str, tuple[float, float], float]]) -> RunInfo:
+def run_info(
+    scenario: Scenario,
+    robots: Sequence[tuple[str, tuple[float, float], float]],
+    *,
+    mode: Literal["lockstep", "realtime"] = "lockstep",
+    tick_deadline_s: float,
+    on_miss: Literal["hold", "zero"] = "hold",
+    seed: int = 0,
+) -> RunInfo:
     """What ``run`` (and ``simulate(record=...)``) announce before the clock starts: the scenario's
-    ``expect:`` and each robot's ``(name, goal, time limit)``."""
+    ``expect:``, each robot's ``(name, goal, time limit)`` and footprint, and what the simulator
+    is to do (mode, tick deadline, miss policy, seed)."""
     e = scenario.expect
+    specs = {r.name: r.model for r in scenario.robots}
+    first = scenario.robots[0].model if scenario.robots else scenario.robot
     return RunInfo(
         scenario=scenario.name,
         source=str(scenario.source),
@@ -195,5 +212,14 @@ def run_info(scenario: Scenario, robots: Sequence[tuple[str, tuple[float, float]
         max_time_s=e.max_time_s,
         min_clearance_m=e.min_clearance_m,
         max_cross_track_m=e.max_cross_track_m,
-        robots=tuple(RobotGoal(name, goal, limit) for name, goal, limit in robots),
+        path_g1=e.path_g1,
+        max_path_curvature_per_m=e.max_path_curvature_per_m,
+        robots=tuple(
+            RobotGoal(name, goal, limit, specs.get(name, first).footprint_radius_m)
+            for name, goal, limit in robots
+        ),
+        mode=mode,
+        tick_deadline_s=tick_deadline_s,
+        on_miss=on_miss,
+        seed=seed,
     )

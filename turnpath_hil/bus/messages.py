@@ -216,8 +216,18 @@ class PoseMsg:
 
 
 @dataclass(frozen=True)
+class RobotStart:
+    """One robot of a world: its namespace N, where it starts and its goal."""
+
+    name: str
+    start: PoseMsg
+    goal: tuple[float, float] | None  # [m]
+
+
+@dataclass(frozen=True)
 class WorldMessage:
-    """Everything a planner needs, so it needs no file: bounds, obstacles, R, start and goal."""
+    """Everything a planner needs, so it needs no file: bounds, obstacles, R, start and goal (the
+    first robot's), and every robot's namespace, start and goal."""
 
     MAX_BYTES: ClassVar[int] = WORLD_MESSAGE_BYTES
     name: str
@@ -226,6 +236,7 @@ class WorldMessage:
     safety_radius: float  # [m]
     start: PoseMsg
     goal: tuple[float, float] | None  # [m]
+    robots: tuple[RobotStart, ...] = ()  # every robot of the scenario (may be left out)
 
 
 # ---- planning ------------------------------------------------------------------------------------
@@ -362,6 +373,7 @@ class RobotGoal:
     robot: str  # namespace N
     goal: tuple[float, float]  # [m]
     time_limit_s: float  # [s] of sim time the drive may take
+    footprint_radius_m: float  # [m] the footprint judged against the world for contact
 
 
 @dataclass(frozen=True)
@@ -376,7 +388,14 @@ class RunInfo:
     max_time_s: float | None  # [s] as the file says (None: from the plan, see RobotGoal)
     min_clearance_m: float | None  # [m]
     max_cross_track_m: float | None  # [m]
+    path_g1: bool | None  # every path must be G1 (None: not checked)
+    max_path_curvature_per_m: float | None  # [1/m] (None: not checked)
     robots: tuple[RobotGoal, ...]
+    # What the simulator is to do (ours is told on its command line; an outside one reads it here):
+    mode: Literal["lockstep", "realtime"]
+    tick_deadline_s: float  # [wall s] lockstep wait for each tick's command
+    on_miss: Literal["hold", "zero"]  # a missed tick holds the last command, or zeroes it
+    seed: int  # the encoder-noise seed of the run
 
 
 @dataclass(frozen=True)
