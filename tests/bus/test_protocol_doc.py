@@ -63,6 +63,7 @@ def test_every_documented_key_exists_in_code() -> None:
         k.run_info,
         k.run_end,
         k.alive_recorder,
+        k.alive_viewer,
     } | {k.sim_service(s) for s in ("reset", "pause", "resume", "step", "load", "status", "world")}
     documented = set(re.findall(r"`(P/[A-Za-z/_]+)`", DOC))
     assert in_code == documented

@@ -126,6 +126,10 @@ class Keys:
     def alive_recorder(self) -> str:
         return f"{self.prefix}/alive/recorder"
 
+    @property
+    def alive_viewer(self) -> str:
+        return f"{self.prefix}/alive/viewer"
+
     # controller
     @property
     def controller_status(self) -> str:

@@ -163,6 +163,8 @@ class Stack:
         expected = {base.alive_sim: "simulator", base.alive_planner: "planner"}
         if cfg.record is not None:
             expected[base.alive_recorder] = "recorder"
+        if cfg.view_port is not None:
+            expected[base.alive_viewer] = "viewer"
         for r in self.robots:
             expected[r.keys.alive_controller] = f"controller of {r.keys.robot!r}"
         tokens = self.tokens = Tokens(session, list(expected), self.changed)
@@ -179,6 +181,8 @@ class Stack:
                 )
                 + f" within the start timeout of {cfg.start_timeout_s:g} s",
             )
+        if cfg.view_port is not None:  # the live view's page, on a line of its own
+            print(f"http://127.0.0.1:{cfg.view_port}/", file=sys.stderr, flush=True)
         return self
 
     def _start_clients(self, endpoint: str) -> None:
@@ -190,7 +194,8 @@ class Stack:
         if cfg.record is not None:  # before the clock starts: the launcher waits for its token
             children.start("recorder", [*base_argv, "record", str(cfg.record), *bus_argv])
         if cfg.view_port is not None:
-            children.start("viewer", [*base_argv, "view", "--port", str(cfg.view_port), *bus_argv])
+            view = ["view", "--port", str(cfg.view_port), "--until-run-end"]
+            children.start("viewer", [*base_argv, *view, *bus_argv])
         for r in self.robots:
             if cfg.planner == "internal":
                 children.start(f"planner{r.tag}", child_argv("planner", cfg, sc, endpoint, r.keys))
@@ -216,7 +221,8 @@ class Stack:
             ready(self.endpoint, self.prefix)
 
     def end(self, outcome: str, reason: str, missed_deadlines: int = 0) -> None:
-        """Publish ``run/end`` (the recorder finishes its file on it) and wait for the recorder."""
+        """Publish ``run/end`` (the recorder finishes its file on it, the viewer hands it to its
+        clients) and wait for both to exit."""
         if self.session is None:
             return
         ending = RunEnd(outcome, reason, tuple(self.lost), missed_deadlines)
@@ -224,12 +230,14 @@ class Stack:
             declare_publisher(self.session, self.base.run_end)(encode(ending))
         except Exception as exc:  # the session is going down with a signal: the summary still prints
             log.debug("run/end: %s", exc)
-        recorder = self.children.procs.get("recorder") if self.children is not None else None
-        if recorder is not None:  # it finishes the file on RunEnd and exits by itself
+        for name in ("recorder", "viewer"):  # each finishes on RunEnd (file; every client served)
+            child = self.children.procs.get(name) if self.children is not None else None
+            if child is None:
+                continue
             try:
-                wait_exit(recorder, RECORDER_FINISH_S)
+                wait_exit(child, RECORDER_FINISH_S)
             except subprocess.TimeoutExpired:
-                log.warning("the recorder did not finish within %.0f s; stopping it", RECORDER_FINISH_S)
+                log.warning("the %s did not finish within %.0f s; stopping it", name, RECORDER_FINISH_S)
 
     def close(self) -> None:
         """Stop watching, close the session, stop every child (within 2 s)."""
