@@ -31,6 +31,7 @@ __all__ = [
     "port_number",
     "positive_float",
     "positive_int",
+    "recording_problem",
 ]
 
 
@@ -118,6 +119,21 @@ def output_problem(target: Path, *, directory: bool = False) -> str | None:
             return "is not writable"
     except OSError as exc:
         return exc.strerror or str(exc)
+    return None
+
+
+def recording_problem(target: Path) -> str | None:
+    """:func:`output_problem` for a ``--record`` target: ``*.mcap`` is a file; any other path a new
+    rosbag2 directory (it must not exist yet, as for ``ros2 bag record -o``)."""
+    if target.suffix == ".mcap":
+        return output_problem(target)
+    if target.exists():
+        return "already exists (a recording without the .mcap suffix is a new rosbag2 directory)"
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        return f"its folder {parent} does not exist"
+    if not os.access(parent, os.W_OK):
+        return "is not writable"
     return None
 
 

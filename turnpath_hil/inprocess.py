@@ -126,14 +126,15 @@ class _Tape:
     def __init__(
         self, path: Path, wire: Any, names: list[str], paths: list[PathMessage], info: RunInfo
     ) -> None:
-        from turnpath_hil.record.mcapfile import RecordingWriter
+        from turnpath_hil.record.mcapfile import RecordingWriter, open_target
         from turnpath_hil.record.pipeline import Pipeline
 
         self.keys = [Keys(DEFAULT_PREFIX, n) for n in names]
         base = self.keys[0]
-        self._out = open(path, "wb")  # noqa: SIM115  (closed in close(), on every path of simulate)
+        self._target = open_target(path)  # closed in close(), on every path of simulate
+        self._out, name, bag = self._target.__enter__()
         self._writer = RecordingWriter(
-            self._out, name=path.name, prefix=DEFAULT_PREFIX, endpoint="in-process"
+            self._out, name=name, prefix=DEFAULT_PREFIX, endpoint="in-process", bag_dir=bag
         )
         self.pipe = Pipeline(self._writer, DEFAULT_PREFIX, base.sim_service("world"), encode(wire))
         for k, p in zip(self.keys, paths, strict=True):
@@ -160,7 +161,7 @@ class _Tape:
             self.pipe.finish()
             self._writer.close({})
         finally:
-            self._out.close()
+            self._target.__exit__(None, None, None)
 
 
 def _wheels(value: Any) -> tuple[float, float]:

@@ -272,3 +272,80 @@ def test_simulate_records_what_report_judges_again(tmp_path: Path) -> None:
     assert rep.returncode == 0, rep.stderr
     assert without_wall(json.loads(rep.stdout)) == without_wall(json.loads(json.dumps(summary)))
     assert reader_messages(tmp_path / "sim.mcap", "/robot/odom")  # the ROS channels are there too
+
+
+def header_stamps(path: Path) -> dict[str, list[int]]:
+    """Each ROS channel's header stamps [ns] in file order (channels with a header)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out: dict[str, list[int]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None
+        cdr = [ch.topic for ch in summary.channels.values() if ch.message_encoding == "cdr"]
+        for _s, channel, _m, ros in reader.iter_decoded_messages(topics=cdr, log_time_order=False):
+            if hasattr(ros, "header"):
+                stamp = ros.header.stamp.sec * 10**9 + ros.header.stamp.nanosec
+                out.setdefault(channel.topic, []).append(stamp)
+    return out
+
+
+def test_header_stamps_never_go_back_on_any_channel(fig9a_recording: tuple[dict, Path]) -> None:
+    stamps = header_stamps(fig9a_recording[1])
+    assert "/robot/trajectory" in stamps and "/robot/ground_truth" in stamps
+    for topic, seq in stamps.items():
+        assert seq == sorted(seq), topic
+
+
+TWO_ROBOTS = SCENARIOS / "families" / "two_robots.yaml"
+
+
+def test_a_recording_without_the_mcap_suffix_is_a_rosbag2_directory(tmp_path: Path) -> None:
+    """`run --record BAG` of two robots: rosbags' Reader opens BAG as written and decodes every
+    message; report and replay take the directory; /world draws both robots' starts and goals."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
+
+    bag = tmp_path / "bag"
+    out = tmp_path / "run.json"
+    run = cli("run", str(TWO_ROBOTS), "--json", "--record", str(bag), "--quiet",
+              log=tmp_path / "run.log", stdout=out)  # fmt: skip
+    try:
+        assert run.wait(240) in (0, 1), (tmp_path / "run.log").read_text()
+    finally:
+        stop_all([run])
+    summary = json.loads(out.read_text())
+    assert sorted(p.name for p in bag.iterdir()) == ["bag_0.mcap", "metadata.yaml"]
+    with Reader(bag) as reader:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        assert topics["/r1/odom"] == "nav_msgs/msg/Odometry" and topics["/world"] == (
+            "visualization_msgs/msg/MarkerArray"
+        )
+        assert reader.message_count == sum(c.msgcount for c in reader.connections) > 0
+        assert reader.ros_distro == "jazzy"
+    with AnyReader([bag]) as reader:
+        n, worlds = 0, []
+        for conn, _t, data in reader.messages():
+            msg = reader.deserialize(data, conn.msgtype)
+            n += 1
+            if conn.topic == "/world":
+                worlds.append(msg)
+        assert n == reader.message_count
+    starts = {m.text for m in worlds[-1].markers if m.ns == "start"}
+    goals = {m.text for m in worlds[-1].markers if m.ns == "goal"}
+    assert starts == goals == {"r1", "r2"}
+    for topic, seq in header_stamps(bag / "bag_0.mcap").items():
+        assert seq == sorted(seq), topic
+    rep = report(bag)
+    assert rep.returncode == 0, rep.stderr
+    assert without_wall(json.loads(rep.stdout)) == without_wall(summary)
+    replay = subprocess.run(
+        [sys.executable, "-m", "turnpath_hil.cli", "replay", str(bag), "--fast", "--listen",
+         f"tcp/127.0.0.1:{free_port()}", "--keys", "run/*"],
+        capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert replay.returncode == 0, replay.stderr
+    again = cli("run", str(TWO_ROBOTS), "--record", str(bag), log=tmp_path / "again.log")
+    assert again.wait(60) == 2 and "already exists" in (tmp_path / "again.log").read_text()

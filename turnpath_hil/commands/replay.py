@@ -40,7 +40,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="put a recording's bus traffic back on the bus",
         description=__doc__.splitlines()[0],
     )
-    p.add_argument("file", type=Path, metavar="FILE.mcap")
+    p.add_argument("file", type=Path, metavar="PATH", help="a recording: PATH.mcap or a rosbag2 directory")
     p.add_argument("--rate", type=positive_float, default=1.0, help="times real time (default 1)")
     p.add_argument("--fast", action="store_true", help="no pacing: every message as fast as it can")
     p.add_argument("--keys", action="append", default=None, metavar="PATTERN", help="replay only these keys")

@@ -22,7 +22,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="recompute a run's summary from its MCAP recording",
         description=__doc__.splitlines()[0],
     )
-    p.add_argument("file", type=Path, metavar="FILE.mcap")
+    p.add_argument("file", type=Path, metavar="PATH", help="a recording: PATH.mcap or a rosbag2 directory")
     p.add_argument("--json", action="store_true", help="print one JSON object, as run --json does")
     p.set_defaults(handler=run_report)
     return p

@@ -14,7 +14,14 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from turnpath_hil.argtypes import finite_float, non_negative_int, output_problem, port_number, positive_float
+from turnpath_hil.argtypes import (
+    finite_float,
+    non_negative_int,
+    output_problem,
+    port_number,
+    positive_float,
+    recording_problem,
+)
 from turnpath_hil.cli import log_level
 from turnpath_hil.errors import TurnpathError
 from turnpath_hil.nodes.children import SimStart
@@ -120,8 +127,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--record",
         type=Path,
         default=None,
-        metavar="FILE.mcap",
-        help="record the run: every bus message plus ROS 2 topics, sim-time stamped (docs/recording.md)",
+        metavar="PATH",
+        help="record the run: every bus message plus ROS 2 topics, sim-time stamped, into PATH.mcap or"
+        " (any other PATH) a new rosbag2 directory as ros2 bag record -s mcap -o PATH (docs/recording.md)",
     )
     p.add_argument(
         "--view",
@@ -180,10 +188,15 @@ def run_run(args: argparse.Namespace) -> int:
     outputs = (
         ("--png", args.png, False),
         ("--log-dir", args.log_dir, True),
-        ("--record", args.record, False),
+        ("--record", args.record, None),
     )
     for flag, target, directory in outputs:
-        problem = output_problem(target, directory=directory) if target is not None else None
+        if target is None:
+            continue
+        if directory is None:
+            problem = recording_problem(target)
+        else:
+            problem = output_problem(target, directory=directory)
         if problem:
             print(f"turnpath-hil run: {flag} {printable(str(target))}: {problem}", file=sys.stderr)
             return 2

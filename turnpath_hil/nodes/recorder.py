@@ -1,4 +1,7 @@
-"""``turnpath-hil record FILE.mcap``: every bus message of a running network into one MCAP file.
+"""``turnpath-hil record PATH``: every bus message of a running network into one MCAP file.
+
+``PATH.mcap`` is the file; any other ``PATH`` is a new rosbag2 directory (``metadata.yaml`` and
+``PATH/<name>_0.mcap``), as ``ros2 bag record -s mcap -o PATH`` writes it.
 
 Joins the bus as a client (``--connect``, default ``tcp/127.0.0.1:7447``), subscribes to
 ``P/**``, asks the simulator's world service for the world, and only then declares its
@@ -20,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
-from turnpath_hil.argtypes import output_problem
+from turnpath_hil.argtypes import recording_problem
 from turnpath_hil.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import ServiceError, call_service, install_stop_signals
@@ -76,7 +79,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="record every bus message of a running network into an MCAP file",
         description=__doc__.splitlines()[0],
     )
-    p.add_argument("file", type=Path, metavar="FILE.mcap")
+    p.add_argument(
+        "file", type=Path, metavar="PATH", help="PATH.mcap, or any other PATH: a new rosbag2 directory"
+    )
     add_bus_arguments(p, listen_by_default=False, robot=False)
     p.set_defaults(handler=run_record)
     return p
@@ -85,7 +90,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def run_record(args: argparse.Namespace) -> int:
     """0 when the file was finished (RunEnd or a signal), 1 when the bus failed, 2 for bad input."""
     try:
-        from turnpath_hil.record.mcapfile import RecordingWriter
+        from turnpath_hil.record.mcapfile import RecordingWriter, open_target
     except ModuleNotFoundError as exc:
         print(f"turnpath-hil record: needs {exc.name}: pip install 'turnpath-hil[record]'", file=sys.stderr)
         return 2
@@ -94,7 +99,7 @@ def run_record(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"turnpath-hil record: --prefix: {exc}", file=sys.stderr)
         return 2
-    problem = output_problem(args.file)
+    problem = recording_problem(args.file)
     if problem:
         print(f"turnpath-hil record: {printable(str(args.file))}: {problem}", file=sys.stderr)
         return 2
@@ -103,8 +108,8 @@ def run_record(args: argparse.Namespace) -> int:
     endpoint = ",".join(cfg.connect or cfg.listen)
     log.info("recording %s/** from %s into %s", keys.prefix, endpoint or cfg.config_file, args.file)
     try:
-        with open(args.file, "wb") as out, open_session(cfg, stop=stop) as session:
-            writer = RecordingWriter(out, name=args.file.name, prefix=keys.prefix, endpoint=endpoint)
+        with open_target(args.file) as (out, name, bag), open_session(cfg, stop=stop) as session:
+            writer = RecordingWriter(out, name=name, prefix=keys.prefix, endpoint=endpoint, bag_dir=bag)
             try:
                 reason = _record(session, keys, stop, writer)
             finally:

@@ -1,5 +1,8 @@
 """A recording on disk: one MCAP file in rosbag2's MCAP layout, plus the raw bus traffic.
 
+The file stands alone (``run.mcap``) or sits in a rosbag2 directory with its ``metadata.yaml``
+(any other path: :func:`recording_file`), which ``ros2 bag`` and rosbags' ``Reader`` open.
+
 Written with the ``mcap`` library (profile ``ros2``). Two kinds of channels:
 
 * **raw**: every bus message, byte for byte, on a channel whose topic is its Zenoh key
@@ -17,6 +20,8 @@ Log times are sim time in nanoseconds (the recorder's :class:`SimStamper`).
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -33,13 +38,43 @@ __all__ = [
     "RecordingError",
     "RecordingWriter",
     "SimStamper",
+    "open_target",
     "read_recording",
+    "recording_file",
 ]
 
 FORMAT_VERSION = "1"
 METADATA_NAME = "turnpath_hil"
 RAW_ENCODING = "json"
 _SIM_TIME_LEAVES = ("sim/clock", "ground_truth", "odom")
+
+
+BAG_METADATA = "metadata.yaml"
+
+
+def recording_file(path: Path) -> tuple[Path, Path | None]:
+    """Where a recording at ``path`` keeps its MCAP file, and its rosbag2 directory (or None).
+
+    ``*.mcap`` is the file itself; any other path is a directory laid out as ``ros2 bag record -s
+    mcap -o PATH`` makes it: ``PATH/metadata.yaml`` and ``PATH/<name>_0.mcap``.
+
+    >>> recording_file(Path("run.mcap")), recording_file(Path("out/bag"))
+    ((PosixPath('run.mcap'), None), (PosixPath('out/bag/bag_0.mcap'), PosixPath('out/bag')))
+    """
+    if path.suffix == ".mcap":
+        return path, None
+    return path / f"{path.name}_0.mcap", path
+
+
+@contextmanager
+def open_target(path: Path) -> Iterator[tuple[IO[bytes], str, Path | None]]:
+    """The MCAP file of a new recording at ``path`` (a rosbag2 directory is created, and must not
+    exist): ``(file, its name, the directory or None)`` for :class:`RecordingWriter`."""
+    file, bag = recording_file(path)
+    if bag is not None:
+        bag.mkdir()
+    with open(file, "wb") as out:
+        yield out, file.name, bag
 
 
 def _qos(latched: bool) -> str:
@@ -87,13 +122,16 @@ class SimStamper:
 class RecordingWriter:
     """Writes one recording; :meth:`close` finishes the file (summary, index, metadata)."""
 
-    def __init__(self, out: IO[bytes], *, name: str, prefix: str, endpoint: str) -> None:
+    def __init__(
+        self, out: IO[bytes], *, name: str, prefix: str, endpoint: str, bag_dir: Path | None = None
+    ) -> None:
         from importlib.metadata import version
 
         from mcap.writer import CompressionType, Writer
 
         self._out = out
         self._name = name
+        self._bag_dir = bag_dir  # also write its metadata.yaml (rosbag2's directory layout)
         self._w = Writer(out, compression=CompressionType.ZSTD)
         self._w.start(
             profile="ros2", library=f"turnpath-hil {version('turnpath-hil')}; mcap {version('mcap')}"
@@ -147,7 +185,8 @@ class RecordingWriter:
         self._add(ch, log_ns, cdr.serialize(msg.schema, msg.message))
 
     def close(self, facts: dict[str, str] | None = None) -> None:
-        """Metadata (rosbag2's and ours), then the summary section and the footer."""
+        """Metadata (rosbag2's and ours), then the summary section and the footer; in a rosbag2
+        directory, its ``metadata.yaml`` too."""
         start = self._first_ns or 0
         duration = max(self._last_ns - start, 0)
         ros_count = sum(n for _, n in self._ros_topics.values())
@@ -189,6 +228,9 @@ class RecordingWriter:
         self._w.add_metadata(METADATA_NAME, {**ours, **(facts or {})})
         self._w.finish()
         self._out.flush()
+        if self._bag_dir is not None:
+            text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)
+            (self._bag_dir / BAG_METADATA).write_text(text, encoding="utf-8")
 
 
 def _hash(kind: str) -> str:
@@ -216,11 +258,35 @@ class Recording:
     metadata: dict[str, dict[str, str]]
 
 
+def _bag_file(path: Path) -> Path:
+    """The MCAP file of the rosbag2 directory ``path`` (its metadata.yaml's only file)."""
+    meta = path / BAG_METADATA
+    try:
+        info = yaml.safe_load(meta.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        files = info["relative_file_paths"]
+        storage = info["storage_identifier"]
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: a directory without {BAG_METADATA} (not a rosbag2 bag)") from None
+    except OSError as exc:
+        raise RecordingError(f"{meta}: cannot read: {exc.strerror or exc}") from None
+    except (yaml.YAMLError, KeyError, TypeError) as exc:
+        raise RecordingError(f"{meta}: not rosbag2 metadata ({type(exc).__name__}: {exc})") from None
+    if storage != "mcap" or not isinstance(files, list) or len(files) != 1:
+        raise RecordingError(
+            f"{meta}: storage_identifier {storage!r} with {files!r}: this build reads one MCAP file"
+        )
+    return path / Path(str(files[0])).name
+
+
 def read_recording(path: Path) -> Recording:
-    """Read a whole recording, checking it is complete and ours; else :class:`RecordingError`
-    with one line naming the file."""
+    """Read a whole recording (an MCAP file, or a rosbag2 directory holding one), checking it is
+    complete and ours; else :class:`RecordingError` with one line naming the file."""
     from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
+
+    given = path
+    if path.is_dir():
+        path = _bag_file(path)
 
     channels: dict[int, Any] = {}
     schemas: dict[int, str] = {}
@@ -281,4 +347,4 @@ def read_recording(path: Path) -> Recording:
     ros_topics = {
         ch.topic: schemas.get(ch.schema_id, "") for ch in channels.values() if ch.message_encoding == "cdr"
     }
-    return Recording(path, ours["prefix"], ours.get("endpoint", ""), tuple(raw), ros_topics, metadata)
+    return Recording(given, ours["prefix"], ours.get("endpoint", ""), tuple(raw), ros_topics, metadata)

@@ -188,10 +188,15 @@ def _triangles(points: tuple[tuple[float, float], ...], z: float) -> list[dict[s
     return out
 
 
-def world_markers(world: WorldMessage, t: float = 0.0) -> dict[str, Any]:
+def world_markers(
+    world: WorldMessage,
+    t: float = 0.0,
+    robots: list[tuple[str, tuple[float, float, float], tuple[float, float]]] | None = None,
+) -> dict[str, Any]:
     """The world as a MarkerArray in ``map``: walls, obstacles (filled prisms' tops and outlines),
     danger circles of radius R (§4.2: every convex corner; r + R around circle obstacles), the
-    inner wall line at R, and the world's start and goal."""
+    inner wall line at R, and the start and goal: the world's, or with ``robots`` (name, start
+    x/y/yaw, goal) each robot's (marker ids in that order, ``text`` the robot's name)."""
     from turnpath_hil.bus.convert import world_of
     from turnpath_hil.geometry.obstacles import danger_circles, raw_polygons
     from turnpath_hil.world import CircleObstacle
@@ -240,14 +245,23 @@ def world_markers(world: WorldMessage, t: float = 0.0) -> dict[str, Any]:
             _marker("danger_circles", 0, _LINE_LIST, "map", t, points=ring,
                     scale={"x": 0.005, "y": 0.0, "z": 0.0}, color=danger)
         )  # fmt: skip
-    s = world.start
-    markers.append(
-        _marker("start", 0, _ARROW, "map", t, pose=_pose(s.x, s.y, s.yaw),
-                scale={"x": 0.2, "y": 0.03, "z": 0.03}, color=_color(0.1, 0.4, 1.0))
-    )  # fmt: skip
-    if world.goal is not None:
-        markers.append(_goal_marker("goal", 0, world.goal, t))
+    if robots is None:
+        s = world.start
+        robots = [("", (s.x, s.y, s.yaw), world.goal)] if world.goal is not None else []
+        if world.goal is None:
+            markers.append(_start_marker(0, (s.x, s.y, s.yaw), t, ""))
+    for i, (name, start, goal) in enumerate(robots):
+        markers.append(_start_marker(i, start, t, name))
+        markers.append(_goal_marker("goal", i, goal, t) | ({"text": name} if name else {}))
     return {"markers": markers}
+
+
+def _start_marker(ident: int, start: tuple[float, float, float], t: float, name: str) -> dict[str, Any]:
+    m = _marker("start", ident, _ARROW, "map", t, pose=_pose(*start),
+                scale={"x": 0.2, "y": 0.03, "z": 0.03}, color=_color(0.1, 0.4, 1.0))  # fmt: skip
+    if name:
+        m["text"] = name
+    return m
 
 
 def _goal_marker(ns: str, ident: int, goal: tuple[float, float], t: float) -> dict[str, Any]:
@@ -294,6 +308,8 @@ def _zero_cov() -> list[float]:
 @dataclass
 class _RobotState:
     odom: Odometry | None = None
+    start: tuple[float, float, float] | None = None  # the first ground truth: x, y, yaw
+    last_t: float = 0.0  # [s] the latest ground truth's t
     kept: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, yaw
     next_trajectory_t: float | None = None
     contacts: int = 0
@@ -306,14 +322,31 @@ class Translator:
     def __init__(self, prefix: str) -> None:
         self.prefix = prefix
         self._robots: dict[str, _RobotState] = {}
+        self._world: WorldMessage | None = None
+        self._goals: dict[str, tuple[float, float]] = {}  # RunInfo's, when it names several robots
+        self._drawn = False  # /world redrawn with every robot's start and goal
 
     def _robot(self, name: str) -> _RobotState:
         return self._robots.setdefault(name, _RobotState())
 
     def world(self, payload: bytes) -> list[RosMessage]:
         """The world service's reply as ``/world``."""
-        msg = decode(WorldMessage, payload)
+        msg = self._world = decode(WorldMessage, payload)
+        self._drawn = False
         return [RosMessage("/world", MARKER_ARRAY, world_markers(msg), latched=True)]
+
+    def _every_robot(self, t: float) -> list[RosMessage]:
+        """``/world`` again with every robot's start and goal, once RunInfo named several robots
+        and each has its first ground truth (the world service knows the first robot's only)."""
+        if self._drawn or self._world is None or not self._goals:
+            return []
+        starts = {name: self._robots[name].start for name in self._goals if name in self._robots}
+        if any(starts.get(name) is None for name in self._goals):
+            return []
+        self._drawn = True
+        robots = [(ros_name(n), starts[n], g) for n, g in self._goals.items()]
+        body = world_markers(self._world, t, robots=robots)  # type: ignore[arg-type]
+        return [RosMessage("/world", MARKER_ARRAY, body, latched=True)]
 
     def translate(self, key: str, payload: bytes) -> list[RosMessage]:
         """The ROS messages one bus message stands for (none for a key without a ROS view, or a
@@ -336,8 +369,8 @@ class Translator:
         """The last trajectory of every robot (all poses kept), for the end of a recording."""
         out = []
         for name, st in self._robots.items():
-            if st.kept:
-                out.append(self._trajectory(name, st, st.kept[-1][0]))
+            if st.kept:  # stamped with the latest tick: never before the last one published
+                out.append(self._trajectory(name, st, max(st.last_t, st.kept[-1][0])))
         return out
 
     # -- one per key ----------------------------------------------------------------------------
@@ -360,6 +393,10 @@ class Translator:
 
     def _truth(self, robot: str, msg: GroundTruth) -> list[RosMessage]:
         st, n = self._robot(robot), ros_name(robot)
+        st.last_t = msg.t
+        first = st.start is None
+        if first:
+            st.start = (msg.x, msg.y, msg.yaw)
         c, s = math.cos(msg.yaw), math.sin(msg.yaw)
         body = {
             "header": _header(msg.t, "map"),
@@ -399,6 +436,8 @@ class Translator:
         if st.next_trajectory_t is None or msg.t >= st.next_trajectory_t:
             out.append(self._trajectory(robot, st, msg.t))
             st.next_trajectory_t = (math.floor(msg.t / TRAJECTORY_PERIOD_S) + 1) * TRAJECTORY_PERIOD_S
+        if first:
+            out += self._every_robot(msg.t)
         return out
 
     def _trajectory(self, robot: str, st: _RobotState, t: float) -> RosMessage:
@@ -438,7 +477,10 @@ class Translator:
 
     def _run_info(self, _robot: str, msg: RunInfo) -> list[RosMessage]:
         markers = [_goal_marker(ros_name(g.robot), i, g.goal, 0.0) for i, g in enumerate(msg.robots)]
-        return [RosMessage("/goals", MARKER_ARRAY, {"markers": markers}, latched=True)]
+        if len(msg.robots) > 1:
+            self._goals, self._drawn = {g.robot: g.goal for g in msg.robots}, False
+        out = [RosMessage("/goals", MARKER_ARRAY, {"markers": markers}, latched=True)]
+        return out + self._every_robot(0.0)
 
 
 _HANDLERS: dict[str, tuple[type, Any]] = {
