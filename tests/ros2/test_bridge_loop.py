@@ -192,6 +192,19 @@ def test_a_ros_style_node_drives_the_robot_through_the_bridge(tmp_path: Path) ->
             grid.at(1.5, 1.5) == 100 and grid.at(0.5, 0.5) == 0 and grid.at(0.01, 2.5) == 100
         )  # box, start, wall
         assert bridge_zid and all(bridge_zid in t for t in node.tokens if "turnpath_bridge" in t)
+        # And as the older releases' querying subscriber (Jazzy 0.2.0-0.2.1, Humble 0.1.0-0.1.1)
+        # asks a PublicationCache: `*/<key>` first, then `<zid>/<key>`, replies on any key.
+        for selector in (f"*/{data_key('/map', GRID)}", f"{bridge_zid}/{data_key('/map', GRID)}"):
+            replies = list(
+                node.session.get(selector, accept_replies=zenoh.ReplyKeyExpr.ANY,
+                                 target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
+                                 timeout=10.0)
+            )  # fmt: skip
+            oks = [r.ok for r in replies if r.ok is not None]
+            assert len(oks) == 1, selector
+            assert str(oks[0].key_expr) == data_key("/map", GRID)
+            assert oks[0].attachment is not None and len(oks[0].attachment.to_bytes()) == 8 + 8 + 1 + 16
+            assert decode_grid(oks[0].payload.to_bytes()).width == 100
     finally:
         for p in procs:
             p.terminate()

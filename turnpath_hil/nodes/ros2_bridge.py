@@ -9,6 +9,7 @@ attachment) or into the lockstep answer. Topics, timing and what was verified: `
 from __future__ import annotations
 
 import argparse
+import collections
 import logging
 import os
 import queue
@@ -75,6 +76,8 @@ class _RosPublisher:
         token = node.endpoint_token(ep.kind, ep.entity_id, ep.topic, ep.ros_type, ep.type_hash, ep.qos)
         self.gid = gid_of_token(token)
         self.seq = 0
+        self._cache_query: Any = None
+        self._latest: collections.deque[tuple[bytes, bytes]] = collections.deque(maxlen=ep.qos.depth)
         if ep.qos.durability == "transient_local":
             # As rmw_zenoh's TRANSIENT_LOCAL publisher: an advanced publisher with a cache of
             # `depth` samples that late joiners' advanced subscribers query, detectable, with
@@ -87,16 +90,33 @@ class _RosPublisher:
                 # ignore: zenoh's stub marks `heartbeat` required; at runtime it defaults to None (off)
                 sample_miss_detection=zenoh.ext.MissDetectionConfig(sporadic_heartbeat=0.5),  # type: ignore[call-arg]
             )
+            # And as the releases before the advanced publisher (Jazzy 0.2.0-0.2.1, Humble
+            # 0.1.0-0.1.1): a PublicationCache with the session's zid as queryable prefix, which
+            # their querying subscribers ask on `*/<key>` (then `<zid>/<key>`), accepting replies
+            # on any key; the reply carries the original key and attachment.
+            key = ep.key
+
+            def on_query(query: zenoh.Query) -> None:
+                with query:  # finalised on exit (a finaliser left to the GC can hang the session)
+                    for payload, attachment in list(self._latest):  # a copy: the owner may put meanwhile
+                        query.reply(key, payload, attachment=attachment)
+
+            self._cache_query = session.declare_queryable(f"{node.zid}/{ep.key}", on_query, complete=True)
         else:
             self._pub = session.declare_publisher(ep.key, reliability=zenoh.Reliability.RELIABLE)
         self.token = session.liveliness().declare_token(token)
 
     def put(self, payload: bytes) -> None:
         self.seq += 1
-        self._pub.put(payload, attachment=Attachment(self.seq, time.time_ns(), self.gid).encode())
+        attachment = Attachment(self.seq, time.time_ns(), self.gid).encode()
+        if self._cache_query is not None:
+            self._latest.append((payload, attachment))
+        self._pub.put(payload, attachment=attachment)
 
     def close(self) -> None:
         self.token.undeclare()
+        if self._cache_query is not None:
+            self._cache_query.undeclare()
         self._pub.undeclare()
 
 
