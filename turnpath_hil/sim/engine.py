@@ -299,6 +299,12 @@ class SimEngine:
             )
             self._slots.append(_Slot(robot, odometer, start))
         self.start_pose = starts[0]
+        if self.gui:
+            from turnpath_hil.sim import gui
+
+            b = world.bounds
+            gui.frame_world(self._cid, (b.xmin, b.ymin, b.xmax, b.ymax))
+            self._trails = [gui.Trail(self._cid) for _ in self._slots]
         # One lookup for every body a robot can touch: walls, obstacles and the other robots.
         self._labels: dict[int, Label | OtherRobot] = dict(self._world_bodies.labels)
         for index, slot in enumerate(self._slots):
@@ -411,7 +417,19 @@ class SimEngine:
             slot.wheels = wheels = slot.robot.wheels()
             slot.odometer.read(wheels.left_angle_rad, wheels.right_angle_rad, elapsed_s)
             slot.truth = None
+        if self.gui:
+            for i, trail in enumerate(self._trails):
+                truth = self.ground_truth(i)
+                trail.add(truth.x, truth.y)
         return tuple(begun)
+
+    def show_danger_circles(self, circles: Sequence[tuple[float, float, float]]) -> None:
+        """Draw (cx, cy, r) rings in the GUI (nothing without one): the danger circles of R, which
+        the engine cannot compute (R is the scenario's, not the world's)."""
+        if self.gui:
+            from turnpath_hil.sim import gui
+
+            gui.draw_circles(self._cid, circles)
 
     def _steps_watched(
         self,

@@ -416,7 +416,7 @@ class SimLoop:
         seeded by ``seed``: built the same way at start-up and by ``load``, so a loaded scenario
         runs bit for bit as in a simulator started on it."""
         config, specs = self.config, scenario.robots
-        return SimEngine(
+        engine = SimEngine(
             scenario.world,
             _starts(scenario),
             [r.model for r in specs] if specs else [scenario.robot],
@@ -429,6 +429,17 @@ class SimLoop:
             max_wheel_accel_rad_s2=config.max_wheel_accel_rad_s2,
             gui=config.gui,
         )
+        if config.gui:
+            from turnpath_hil.geometry.obstacles import danger_circles, raw_polygons
+            from turnpath_hil.world import CircleObstacle
+
+            w = scenario.world
+            circles = tuple(o for o in w.obstacles if isinstance(o, CircleObstacle))
+            dc = danger_circles(raw_polygons(w), circles, scenario.safety_radius)
+            engine.show_danger_circles(
+                [(c[0], c[1], r) for c, r in zip(dc.centers.tolist(), dc.radii.tolist(), strict=True)]
+            )
+        return engine
 
     def close(self) -> None:
         """Answer a pending ``step`` with an error and disconnect PyBullet (idempotent)."""
