@@ -66,6 +66,7 @@ def test_every_documented_key_exists_in_code() -> None:
         k.robot_urdf_service,
         k.path_parts,
         k.path_part(0).removesuffix("0") + "K",  # written P/N/path/part/K for part K
+        k.alive_viewer,
     } | {k.sim_service(s) for s in ("reset", "pause", "resume", "step", "load", "status", "world")}
     # `P/*/goal` (every robot's goal, as a planner subscribes) names the key `P/N/goal`
     documented = {re.sub(r"^P/\*/", "P/N/", key) for key in re.findall(r"`(P/[A-Za-z/_*]+)`", DOC)}
