@@ -23,7 +23,7 @@ from turnpath_hil.bus import BusConfig, Keys, open_session
 
 pytestmark = pytest.mark.slow
 XVFB = shutil.which("Xvfb")
-DANGER_RGB, TRAIL_RGB = (255, 115, 25), (0, 178, 64)  # turnpath_hil/sim/gui.py's colours
+DANGER_RGB, TRAIL_RGB, PLAN_RGB = (255, 115, 25), (0, 178, 64), (25, 77, 255)  # sim/gui.py's colours
 
 
 def xwd_pixels(data: bytes) -> tuple[int, int, list[tuple[int, int, int]]]:
@@ -46,7 +46,7 @@ def near(a: tuple[int, int, int], b: tuple[int, int, int], tol: int = 30) -> boo
 
 
 @pytest.mark.skipif(XVFB is None, reason="Debian's xvfb is not installed (apt-get install xvfb): no X server")
-def test_the_gui_frames_the_world_and_draws_danger_circles_and_the_trail(
+def test_the_gui_frames_the_world_and_draws_danger_circles_plan_and_trail(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     fb = tmp_path / "fb"
@@ -96,7 +96,8 @@ def test_the_gui_frames_the_world_and_draws_danger_circles_and_the_trail(
         xvfb.wait(10)
     danger = [i % width for i, c in enumerate(px) if near(c, DANGER_RGB)]
     trail = [c for c in px if near(c, TRAIL_RGB)]
-    assert len(danger) > 200 and len(trail) > 20, (len(danger), len(trail))
+    plan = [c for c in px if near(c, PLAN_RGB)]
+    assert len(danger) > 200 and len(trail) > 20 and len(plan) > 50, (len(danger), len(trail), len(plan))
     # framed: the danger circles, spread over the whole world, span most of the window's width
     assert max(danger) - min(danger) > 0.3 * width
     # no panels: the left third is not PyBullet's grey side panel

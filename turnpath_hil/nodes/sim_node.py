@@ -49,6 +49,7 @@ from turnpath_hil.sim.loop import (
     TOPIC_ENCODERS,
     CommandIn,
     Inbox,
+    PlanIn,
     ServiceCall,
     SimConfig,
     SimLoop,
@@ -121,6 +122,9 @@ class SimNode:
         def on_command(kind: Any, robot: int) -> Callable[[zenoh.Sample], None]:
             return lambda sample: put(CommandIn(kind, sample.payload.to_bytes(), robot))
 
+        def on_plan(robot: int) -> Callable[[zenoh.Sample], None]:
+            return lambda sample: put(PlanIn(sample.payload.to_bytes(), robot))
+
         # QoS as in docs/protocol.md: clock and scan may be dropped under congestion.
         self._sinks["clock"].append(publisher(self.loop.keys.clock, droppable=True))
         for robot in self.loop.robots:
@@ -132,6 +136,8 @@ class SimNode:
             self._sinks["watchdog"].append(publisher(rk.watchdog))
             self._declared.append(s.declare_subscriber(rk.cmd_wheels, on_command("wheels", i)))
             self._declared.append(s.declare_subscriber(rk.cmd_twist, on_command("twist", i)))
+            if self.loop.config.gui:  # the plan is drawn, never used
+                self._declared.append(s.declare_subscriber(rk.path, on_plan(i)))
             for name in ROBOT_SERVICES:
                 self._declared.append(s.declare_queryable(self.loop.service_key(name, i), on_query(name, i)))
         for name in SERVICES:

@@ -305,6 +305,7 @@ class SimEngine:
             b = world.bounds
             gui.frame_world(self._cid, (b.xmin, b.ymin, b.xmax, b.ymax))
             self._trails = [gui.Trail(self._cid) for _ in self._slots]
+            self._plans = [gui.Plan(self._cid) for _ in self._slots]
         # One lookup for every body a robot can touch: walls, obstacles and the other robots.
         self._labels: dict[int, Label | OtherRobot] = dict(self._world_bodies.labels)
         for index, slot in enumerate(self._slots):
@@ -422,6 +423,12 @@ class SimEngine:
                 truth = self.ground_truth(i)
                 trail.add(truth.x, truth.y)
         return tuple(begun)
+
+    def show_plan(self, robot: int, points: Sequence[tuple[float, float]]) -> None:
+        """Draw robot ``robot``'s planned path through ``points`` in the GUI in place of the one
+        drawn before (nothing without a GUI; an empty sequence clears it)."""
+        if self.gui:
+            self._plans[robot].show(points)
 
     def show_danger_circles(self, circles: Sequence[tuple[float, float, float]]) -> None:
         """Draw (cx, cy, r) rings in the GUI (nothing without one): the danger circles of R, which

@@ -1,5 +1,5 @@
 """What ``--gui`` shows beyond the bodies: the world framed, PyBullet's panels hidden, the danger
-circles and each robot's driven trail drawn as debug lines.
+circles, each robot's planned path and its driven trail drawn on the ground.
 
 Only called when the engine has a GUI client; nothing here touches the physics, so a run with
 ``--gui`` steps exactly as one without.
@@ -12,12 +12,13 @@ from collections.abc import Sequence
 
 import pybullet as p
 
-__all__ = ["Trail", "camera_distance_m", "draw_circles", "frame_world"]
+__all__ = ["Plan", "Trail", "camera_distance_m", "draw_circles", "frame_world"]
 
 CAMERA_FOV_DEG = 80.0  # what the debug visualizer's default window shows, measured under Xvfb
 FRAME_MARGIN = 1.15  # the world's larger side fills this fraction less of the view
 DANGER_RGB = (1.0, 0.45, 0.1)
 TRAIL_RGB = (0.0, 0.7, 0.25)
+PLAN_RGB = (0.1, 0.3, 1.0)
 TRAIL_STEP_M = 0.02  # a trail segment is drawn once the robot moved this far
 LINE_Z_M = 0.01  # lines float just above the ground plane
 CIRCLE_SEGMENTS = 36
@@ -77,3 +78,22 @@ class Trail:
                 [*self.last, LINE_Z_M], [x, y, LINE_Z_M], TRAIL_RGB, 3.0, physicsClientId=self.cid
             )
             self.last = (x, y)
+
+
+class Plan:
+    """A robot's planned path as dots on the ground, one call per plan; a new plan replaces the
+    one drawn before."""
+
+    def __init__(self, cid: int) -> None:
+        self.cid = cid
+        self.item: int | None = None
+
+    def show(self, points: Sequence[tuple[float, float]]) -> None:
+        if self.item is not None:
+            p.removeUserDebugItem(self.item, physicsClientId=self.cid)
+            self.item = None
+        if points:
+            pts = [[x, y, LINE_Z_M] for x, y in points]
+            self.item = p.addUserDebugPoints(
+                pts, [list(PLAN_RGB)] * len(pts), pointSize=4, physicsClientId=self.cid
+            )

@@ -37,7 +37,7 @@ from typing import Any, Final, Literal, Protocol
 import numpy as np
 
 from turnpath_hil.bus.codec import SCHEMA_VERSION, RejectCounter, decode, encode, flat_encoder
-from turnpath_hil.bus.convert import world_message
+from turnpath_hil.bus.convert import planned_path, world_message
 from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
     Clock,
@@ -46,6 +46,7 @@ from turnpath_hil.bus.messages import (
     LaserScan,
     LoadRequest,
     Odometry,
+    PathMessage,
     ResetRequest,
     RobotDescription,
     RobotUrdf,
@@ -241,6 +242,15 @@ class CommandIn:
 
 
 @dataclass(frozen=True)
+class PlanIn:
+    """A path as it came off the bus for robot ``robot``: only a ``--gui`` simulator subscribes, to
+    draw the plan; it never changes what the simulation does."""
+
+    payload: bytes
+    robot: int = 0
+
+
+@dataclass(frozen=True)
 class ServiceCall:
     """A service request: the service's name, its raw payload (``b""`` for none) and, for the
     per-robot services, the robot. ``token`` is whatever the shell needs to answer (its query);
@@ -260,7 +270,7 @@ class _Wake:
 
 
 WAKE: Final = _Wake()
-InboxItem = CommandIn | ServiceCall | _Wake
+InboxItem = CommandIn | ServiceCall | PlanIn | _Wake
 
 
 class InboxLike(Protocol):
@@ -292,7 +302,7 @@ class Inbox:
         self._limit = limit
         self.overflow = 0  # written by the callbacks' threads, read by the loop for status
 
-    def put(self, item: CommandIn | ServiceCall) -> None:
+    def put(self, item: CommandIn | ServiceCall | PlanIn) -> None:
         if self._queue.qsize() >= self._limit:
             self.overflow += 1
             return
@@ -569,7 +579,20 @@ class SimLoop:
             return None
         if isinstance(item, CommandIn):
             return self._command(item, lockstep_tick)
+        if isinstance(item, PlanIn):
+            self._show_plan(item)
         return None  # WAKE: the caller looks at its stop event
+
+    def _show_plan(self, item: PlanIn) -> None:
+        """Draw a robot's newest path in the GUI (points every 2 cm); a refusal clears it."""
+        try:
+            msg = decode(PathMessage, item.payload)
+        except MessageError as exc:
+            self.rejects.add(self.robots[item.robot].keys.path, exc.reason, exc.detail)
+            return
+        plan = planned_path(msg)
+        points = [] if plan is None else [(float(x), float(y)) for x, y in plan.sample(0.02)]
+        self.engine.show_plan(item.robot, points)
 
     def _command(self, item: CommandIn, lockstep_tick: int | None) -> int | None:
         index = item.robot
