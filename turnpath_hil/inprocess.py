@@ -193,7 +193,7 @@ def simulate(
     cruise speed and the time limit's speed; ``timeout_s`` overrides the time limit; ``record``
     writes the run as ``run --record`` would (an MCAP file ``turnpath-hil report`` judges again,
     needs the ``record`` extra); ``seed``
-    seeds the encoder noise as ``turnpath-hil sim --seed`` does.
+    seeds the scenario's disturbances (``disturbances:``) as ``turnpath-hil sim --seed`` does.
     """
     from turnpath_hil.sim.engine import SimEngine  # pybullet only when simulating
 
@@ -237,6 +237,7 @@ def simulate(
                 truth_raw=[],
                 contacts=[],
                 watchdogs=[],
+                disturbances=[],
                 planned_length_m=path.length,
                 planned_points=p.sample(0.005) if isinstance(p, PlannedPath) else None,
                 limit_s=limit,
@@ -258,6 +259,7 @@ def simulate(
                 physics_hz=PHYSICS_HZ,
                 control_hz=CONTROL_HZ,
                 rng=np.random.default_rng(seed),
+                disturbances=scenario.disturbances,
             ) as engine:
                 _drive(engine, names, planned, models, judges, records, steps, tape, paths)
     finally:
@@ -309,6 +311,8 @@ def _drive(
             truths[robot] = message
         elif topic == "contacts":
             touching[robot].append(message)
+        elif topic == "disturbance":
+            records[robot].disturbances.append(message)  # type: ignore[attr-defined]  # a list, as below
 
     publish: Callable[[Topic, int, Any], None] = collect
     if tape is not None:
@@ -320,6 +324,7 @@ def _drive(
     scan_every, wall_clock = (_Tape.SCAN_EVERY, time.time) if tape is not None else (0, None)
     ours = [step if isinstance(step, _OurController) else None for step in steps]
     while True:
+        odoms[:] = [None] * n  # a robot whose odometry is lost this tick gets none: it does not act
         touched = publish_tick(engine, names, publish, wall_clock, scan_every)
         undecided = False
         for i in range(n):
@@ -348,6 +353,8 @@ def _drive(
             return
         for i, name in enumerate(names):
             odo = odoms[i]
+            if odo is None:
+                continue  # as under run: a controller answers the odometry it gets
             our = ours[i]
             if our is not None:  # our controller: no wrappers (the same values as through them)
                 left, right = our.step(odo.x, odo.y, odo.yaw)
@@ -366,7 +373,7 @@ def _drive(
                     dt,
                 )
                 left, right = _wheels(steps[i](obs))
-            engine.apply_wheel_command(left, right, i)
+            engine.receive_wheel_command(left, right, i)
             if tape is not None and paths is not None:
                 tape.command(i, odo.tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
         engine.step_tick()

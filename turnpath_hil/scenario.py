@@ -27,6 +27,7 @@ import shapely
 import yaml
 from shapely.geometry import Polygon
 
+from turnpath_hil.disturbances import Disturbances, FloorPatch, Push
 from turnpath_hil.errors import RobotModelError, ScenarioError
 from turnpath_hil.kinematics import PlanarPose
 from turnpath_hil.limits import (
@@ -64,11 +65,29 @@ TOP_KEYS = (
     "safety_radius",
     "goal",
     "expect",
+    "disturbances",
 )
 EXPECT_KEYS = ("outcome", "goal_tolerance", "max_time", "min_clearance", "max_cross_track")
 OBSTACLE_KEYS = ("polygon", "circle", "height", "name")
 ROBOT_KEYS = ("start", "urdf", "wheel_joints", "max_wheel_speed")
 ROBOTS_KEYS = ("name", "start", "goal", "urdf", "wheel_joints", "max_wheel_speed")
+DISTURBANCE_KEYS = (
+    "command_delay_ticks",
+    "command_delay_jitter_ticks",
+    "command_loss",
+    "odometry_loss",
+    "encoder_noise_rad",
+    "wheel_slip",
+    "lidar_noise_m",
+    "pushes",
+    "floor",
+)
+PUSH_KEYS = ("robot", "at_s", "force_n", "duration_s")
+FLOOR_KEYS = ("polygon", "friction")
+#: Upper bounds of the disturbance values (beyond them a run means nothing).
+MAX_DELAY_TICKS = 1000
+MAX_PUSH_FORCE_N = 1000.0
+MAX_FRICTION = 10.0  # Bullet clamps a combined friction coefficient to 10
 #: The namespace of the one robot of a ``robot:`` scenario (the bus's default robot namespace).
 DEFAULT_ROBOT_NAME = "robot"
 
@@ -286,6 +305,7 @@ class Scenario:
     description: str = ""
     robots: tuple[RobotSpec, ...] = ()  # every robot; ``start``/``goal``/``urdf`` are the first one's
     expect: Expect = dataclasses.field(default_factory=Expect)  # what a run must show (``expect:``)
+    disturbances: Disturbances = dataclasses.field(default_factory=Disturbances)  # ``disturbances:``
 
     @property
     def robot(self) -> RobotModel:
@@ -456,6 +476,7 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
         )
 
     expect = _expect(r, top.get("expect", {}))
+    disturbances = _disturbances(r, top.get("disturbances"), [rb.name for rb in robots], bounds)
     first = robots[0]
     return Scenario(
         name=name,
@@ -468,7 +489,99 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
         description=description,
         robots=robots,
         expect=expect,
+        disturbances=disturbances,
     )
+
+
+def _disturbances(r: _Reader, raw: Any, names: list[str], bounds: Bounds) -> Disturbances:
+    """The ``disturbances:`` block: polygons in the file's units; every other value in the unit its
+    key names (ticks, seconds, newtons, radians, metres) or a plain fraction."""
+    if raw is None:
+        return Disturbances()
+    block = r.mapping(raw, "disturbances", DISTURBANCE_KEYS)
+
+    def ticks(key: str) -> int:
+        if key not in block:
+            return 0
+        value = block[key]
+        where = f"disturbances.{key}"
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise r.fail(where, f"must be a whole number of ticks, got {_show(value)}")
+        if not 0 <= value <= MAX_DELAY_TICKS:
+            raise r.fail(where, f"must be within 0..{MAX_DELAY_TICKS} ticks, got {_show(value)}")
+        return int(value)
+
+    def within(key: str, hi: float | None) -> float:
+        if key not in block:
+            return 0.0
+        where = f"disturbances.{key}"
+        value = r.number(block[key], where)
+        if value < 0 or (hi is not None and value > hi):
+            span = f"within 0..{hi:g}" if hi is not None else "non-negative"
+            raise r.fail(where, f"must be {span}, got {_show(block[key])}")
+        return value
+
+    pushes_raw = block.get("pushes", [])
+    if not isinstance(pushes_raw, list):
+        raise r.fail("disturbances.pushes", f"must be a list of pushes, got {_show(pushes_raw)}")
+    pushes = tuple(_push(r, item, f"disturbances.pushes[{i}]", names) for i, item in enumerate(pushes_raw))
+    floor_raw = block.get("floor", [])
+    if not isinstance(floor_raw, list):
+        raise r.fail("disturbances.floor", f"must be a list of floor patches, got {_show(floor_raw)}")
+    floor = tuple(_floor_patch(r, item, f"disturbances.floor[{i}]") for i, item in enumerate(floor_raw))
+    return Disturbances(
+        command_delay_ticks=ticks("command_delay_ticks"),
+        command_delay_jitter_ticks=ticks("command_delay_jitter_ticks"),
+        command_loss=within("command_loss", 1.0),
+        odometry_loss=within("odometry_loss", 1.0),
+        encoder_noise_rad=within("encoder_noise_rad", 1.0),
+        wheel_slip=within("wheel_slip", 1.0),
+        lidar_noise_m=within("lidar_noise_m", 10.0),
+        pushes=pushes,
+        floor=floor,
+    )
+
+
+def _push(r: _Reader, raw: Any, path: str, names: list[str]) -> Push:
+    item = r.mapping(raw, path, PUSH_KEYS)
+    for key in ("at_s", "force_n", "duration_s"):
+        if key not in item:
+            raise r.fail(f"{path}.{key}", "is required")
+    if "robot" in item:
+        robot = item["robot"]
+        if robot not in names:
+            hint = difflib.get_close_matches(str(robot), names, n=1)
+            more = f", did you mean {hint[0]!r}?" if hint else f" (robots: {', '.join(names)})"
+            raise r.fail(f"{path}.robot", f"names no robot of the scenario, got {_show(robot)}{more}")
+        index = names.index(robot)
+    elif len(names) == 1:
+        index = 0
+    else:
+        raise r.fail(f"{path}.robot", f"is required with several robots ({', '.join(names)})")
+    at_s = r.number(item["at_s"], f"{path}.at_s")
+    if not 0 <= at_s <= 1.0e7:
+        raise r.fail(f"{path}.at_s", f"must be within 0..1e7 s, got {_show(item['at_s'])}")
+    fx, fy = r.numbers(item["force_n"], f"{path}.force_n", 2, "fx, fy in N, world frame", lengths=0)
+    if math.hypot(fx, fy) > MAX_PUSH_FORCE_N:
+        limit = f"must be at most {MAX_PUSH_FORCE_N:g} N"
+        raise r.fail(f"{path}.force_n", f"{limit}, got {_show(item['force_n'])}")
+    duration_s = r.number(item["duration_s"], f"{path}.duration_s")
+    if not 0 < duration_s <= 1.0e7:
+        raise r.fail(f"{path}.duration_s", f"must be within (0, 1e7] s, got {_show(item['duration_s'])}")
+    return Push(robot=index, at_s=at_s, force_n=(fx, fy), duration_s=duration_s)
+
+
+def _floor_patch(r: _Reader, raw: Any, path: str) -> FloorPatch:
+    item = r.mapping(raw, path, FLOOR_KEYS)
+    for key in FLOOR_KEYS:
+        if key not in item:
+            raise r.fail(f"{path}.{key}", "is required")
+    polygon = _ring(r, item["polygon"], f"{path}.polygon")
+    friction = r.number(item["friction"], f"{path}.friction")
+    if not 0 < friction <= MAX_FRICTION:
+        span = f"must be within (0, {MAX_FRICTION:g}]"
+        raise r.fail(f"{path}.friction", f"{span}, got {_show(item['friction'])}")
+    return FloorPatch(polygon=polygon, friction=friction)
 
 
 def _expect(r: _Reader, raw: Any) -> Expect:
@@ -743,8 +856,11 @@ def _obstacle(r: _Reader, item: Any, path: str, bounds: Bounds) -> Obstacle:
             raise r.fail(f"{path}.circle[2]", f"radius must be positive, got {_show(obs['circle'][2])}")
         return CircleObstacle(center=(cx, cy), radius=radius, height=height)
 
-    raw = obs["polygon"]
-    where = f"{path}.polygon"
+    return PolygonObstacle(points=_ring(r, obs["polygon"], f"{path}.polygon"), height=height)
+
+
+def _ring(r: _Reader, raw: Any, where: str) -> tuple[tuple[float, float], ...]:
+    """A simple polygon of at least 3 points in the file's units, as an open ring in metres."""
     if not isinstance(raw, list):
         raise r.fail(where, f"must be a list of [x, y] points, got {_show(raw)}")
     points = [r.numbers(p, f"{where}[{i}]", 2, "x, y", lengths=2) for i, p in enumerate(raw)]
@@ -765,7 +881,7 @@ def _obstacle(r: _Reader, item: Any, path: str, bounds: Bounds) -> Obstacle:
         raise r.fail(where, "is self-intersecting (edges must not cross)")
     if poly.area <= 0:
         raise r.fail(where, "has zero area")
-    return PolygonObstacle(points=tuple((float(x), float(y)) for x, y in points), height=height)
+    return tuple((float(x), float(y)) for x, y in points)
 
 
 def world_clearance(world: World, x: float, y: float) -> float:

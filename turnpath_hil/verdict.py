@@ -29,13 +29,14 @@ import hashlib
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from turnpath_hil.disturbances import DISTURBANCE_COUNTS
 from turnpath_hil.geometry.clearance import ClearanceField
 from turnpath_hil.text import printable
 from turnpath_hil.world import CircleObstacle, World
@@ -319,6 +320,7 @@ class RobotRecord:
     truth_raw: Sequence[bytes] = ()  # the same samples as received (the run's fingerprint)
     contacts: Sequence[Any] = ()  # (tick, other)
     watchdogs: Sequence[Any] = ()  # (tick, ...)
+    disturbances: Sequence[Any] = ()  # DisturbanceEvents (tick, one count per DISTURBANCE_COUNTS name)
     planned_length_m: float = 0.0
     planned_points: NDArray[np.float64] | None = None  # the planned path sampled every 5 mm
     controller_done: bool = False
@@ -359,6 +361,8 @@ class RobotSummary:
     contacts: int
     watchdog_events: int
     ticks: int  # the tick the verdict fell on
+    # what the scenario's disturbances applied up to the verdict (DISTURBANCE_COUNTS, 0 without)
+    disturbances: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -393,6 +397,7 @@ class RunSummary:
     prefix: str
     lost: list[str]  # parts that went away during the drive (e.g. "planner")
     robots: list[RobotSummary]
+    disturbances: dict[str, int] = field(default_factory=dict)  # summed over the robots
 
 
 def _robot_summary(
@@ -429,8 +434,25 @@ def _robot_summary(
         contacts=n_contacts,
         watchdog_events=n_watchdog,
         ticks=last_tick,
+        disturbances=disturbance_counts(rec.disturbances, last_tick),
     )
     return summary, checks
+
+
+def disturbance_counts(events: Sequence[Any], last_tick: int) -> dict[str, int]:
+    """The counts of the DisturbanceEvents up to tick ``last_tick`` (the verdict's), summed.
+
+    >>> from types import SimpleNamespace as E
+    >>> counts = dict.fromkeys(DISTURBANCE_COUNTS, 0)
+    >>> disturbance_counts([E(tick=3, **{**counts, "commands_lost": 1})] * 2, 3)["commands_lost"]
+    2
+    """
+    out = dict.fromkeys(DISTURBANCE_COUNTS, 0)
+    for event in events:
+        if event.tick <= last_tick:
+            for name in DISTURBANCE_COUNTS:
+                out[name] += getattr(event, name)
+    return out
 
 
 def summarise(
@@ -486,6 +508,7 @@ def summarise(
         prefix=facts.prefix,
         lost=list(facts.lost),
         robots=per_robot,
+        disturbances={name: sum(s.disturbances[name] for s in per_robot) for name in DISTURBANCE_COUNTS},
     )
 
 

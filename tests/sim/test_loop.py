@@ -36,7 +36,6 @@ from turnpath_hil.bus.messages import (
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.lidar import LidarConfig
 from turnpath_hil.sim.loop import COUNTERS, SERVICES, CommandIn, SimConfig, SimLoop
-from turnpath_hil.sim.robot import EncoderModel
 
 SCENARIO = """\
 name: box
@@ -324,7 +323,8 @@ def test_load_runs_the_new_scenario_bit_for_bit_as_a_fresh_simulator(box: Scenar
     other = tmp_path / "other.yaml"
     other.write_text(SCENARIO.replace("name: box", "name: other").replace("1.0, 1.5, 0.0", "1.4, 0.45, 0.05"))
     noisy = {
-        "encoder": EncoderModel(noise_std_rad=0.002, slip_std=0.02),
+        "encoder_noise_rad": 0.002,
+        "wheel_slip": 0.02,
         "lidar": LidarConfig(beams=90),
         "tick_deadline_s": 0.01,
     }

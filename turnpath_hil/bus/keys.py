@@ -72,6 +72,10 @@ class Keys:
         return self._r("watchdog")
 
     @property
+    def disturbance(self) -> str:
+        return self._r("disturbance")
+
+    @property
     def teleport(self) -> str:
         return self._r("srv/teleport")
 

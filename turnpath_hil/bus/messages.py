@@ -19,6 +19,7 @@ __all__ = [
     "Clock",
     "ContactEvent",
     "ControllerStatus",
+    "DisturbanceEvent",
     "GoalRequest",
     "GroundTruth",
     "LaserScan",
@@ -141,6 +142,21 @@ class WatchdogEvent:
     t: float  # [s]
     idle_s: float  # [s] sim time since the last valid command
     reason: str
+
+
+@dataclass(frozen=True)
+class DisturbanceEvent:
+    """What the scenario's ``disturbances:`` did to the robot since the previous event, published
+    with tick k (counts since tick k-1's messages: commands that arrived at k-1, its physics steps,
+    tick k's odometry). Only ticks where something happened have one; a run's counts are the sums."""
+
+    tick: int
+    t: float  # [s]
+    commands_delayed: int  # commands that arrived and take effect at a later tick
+    commands_lost: int  # commands that arrived and are never applied
+    odometry_lost: int  # 1: this tick's odometry is not published
+    pushes: int  # pushes that began
+    floor_patch_ticks: int  # 1: a wheel stood on a floor patch during the tick
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,14 @@ from typing import Any
 import zenoh
 
 from turnpath_hil.bus import Keys, RejectCounter
-from turnpath_hil.bus.messages import ContactEvent, ControllerStatus, GroundTruth, PathMessage, WatchdogEvent
+from turnpath_hil.bus.messages import (
+    ContactEvent,
+    ControllerStatus,
+    DisturbanceEvent,
+    GroundTruth,
+    PathMessage,
+    WatchdogEvent,
+)
 
 __all__ = ["Monitor", "Tokens"]
 
@@ -27,6 +34,7 @@ class Monitor:
         self.truth_raw: list[bytes] = []
         self.contacts: list[ContactEvent] = []
         self.watchdogs: list[WatchdogEvent] = []
+        self.disturbances: list[DisturbanceEvent] = []
         self.status: ControllerStatus | None = None
         self.statuses_done: set[int] = set()  # path seqs the controller said "done" on
         self.path: PathMessage | None = None
@@ -47,6 +55,7 @@ class Monitor:
         decoders: dict[str, tuple[type, Callable[[Any], None]]] = {
             keys.contacts: (ContactEvent, self.contacts.append),
             keys.watchdog: (WatchdogEvent, self.watchdogs.append),
+            keys.disturbance: (DisturbanceEvent, self.disturbances.append),
             keys.controller_status: (ControllerStatus, self._on_status),
             keys.path: (PathMessage, self._on_path),
         }
@@ -62,6 +71,7 @@ class Monitor:
         with self.lock:
             if self.goal_seq is not None:
                 del self.truth[:], self.truth_raw[:], self.contacts[:], self.watchdogs[:]
+                del self.disturbances[:]
                 self.statuses_done.clear()
                 self.other_goal_paths.clear()
                 self.status = self.path = None

@@ -130,6 +130,7 @@ class SimNode:
             self._sinks["contacts"].append(publisher(rk.contacts))
             self._sinks["scan"].append(publisher(rk.scan, droppable=True, express=False))
             self._sinks["watchdog"].append(publisher(rk.watchdog))
+            self._sinks["disturbance"].append(publisher(rk.disturbance))
             self._declared.append(s.declare_subscriber(rk.cmd_wheels, on_command("wheels", i)))
             self._declared.append(s.declare_subscriber(rk.cmd_twist, on_command("twist", i)))
             for name in ROBOT_SERVICES:
@@ -267,16 +268,18 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--encoder-noise",
         type=non_negative_float,
-        default=0.0,
+        default=None,
         metavar="RAD",
-        help="std of white noise per wheel per tick on the encoder increments [rad] (default 0)",
+        help="std of white noise per wheel per tick on the encoder increments [rad]; overrides the "
+        "scenario's disturbances.encoder_noise_rad (default: the scenario's, 0 without)",
     )
     p.add_argument(
         "--wheel-slip",
         type=non_negative_float,
-        default=0.0,
+        default=None,
         metavar="FRAC",
-        help="std of the relative slip the encoders do not see (default 0)",
+        help="std of the relative slip the encoders do not see; overrides the scenario's "
+        "disturbances.wheel_slip (default: the scenario's, 0 without)",
     )
     p.add_argument(
         "--wheel-accel",
@@ -289,7 +292,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--seed",
         type=non_negative_int,
         default=d.seed,
-        help=f"seed of the encoder noise generator (default {d.seed})",
+        help=f"seed of every random draw of the scenario's disturbances (default {d.seed})",
     )
     p.add_argument(
         "--solver-iterations",
@@ -338,7 +341,9 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         cmd_timeout_s=args.cmd_timeout,
         rtf=args.rtf,
         lidar=lidar,
-        encoder=EncoderModel(args.encoder_ticks, args.encoder_noise, args.wheel_slip),
+        encoder=EncoderModel(args.encoder_ticks),
+        encoder_noise_rad=args.encoder_noise,
+        wheel_slip=args.wheel_slip,
         seed=args.seed,
         solver_iterations=args.solver_iterations,
         max_wheel_accel_rad_s2=args.wheel_accel,

@@ -533,6 +533,7 @@ def _records(robots: list[_Robot]) -> list[RobotRecord]:
                     truth_raw=m.truth_raw[r.skip : n],
                     contacts=list(m.contacts),
                     watchdogs=list(m.watchdogs),
+                    disturbances=list(m.disturbances),
                     planned_length_m=path.length if path is not None else 0.0,
                     planned_points=planned.sample(0.005) if planned is not None else None,
                     controller_done=path is not None and path.seq in m.statuses_done,

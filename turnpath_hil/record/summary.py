@@ -27,6 +27,7 @@ from turnpath_hil.bus.convert import planned_path, world_of
 from turnpath_hil.bus.messages import (
     ContactEvent,
     ControllerStatus,
+    DisturbanceEvent,
     GroundTruth,
     PathMessage,
     RunEnd,
@@ -50,6 +51,7 @@ class _Seen:
     truth_raw: list[bytes] = field(default_factory=list)
     contacts: list[ContactEvent] = field(default_factory=list)
     watchdogs: list[WatchdogEvent] = field(default_factory=list)
+    disturbances: list[DisturbanceEvent] = field(default_factory=list)
     done: set[int] = field(default_factory=set)
     path: PathMessage | None = None
 
@@ -99,6 +101,10 @@ def summary_of(rec: Recording) -> RunSummary:
             w = _decode(WatchdogEvent, m.payload)
             if isinstance(w, WatchdogEvent):
                 s.watchdogs.append(w)
+        elif leaf == "disturbance":
+            d = _decode(DisturbanceEvent, m.payload)
+            if isinstance(d, DisturbanceEvent):
+                s.disturbances.append(d)
         elif leaf == "controller/status":
             st = _decode(ControllerStatus, m.payload)
             if isinstance(st, ControllerStatus) and st.mode == "done":
@@ -142,6 +148,7 @@ def summary_of(rec: Recording) -> RunSummary:
                 truth_raw=s.truth_raw[:n],
                 contacts=s.contacts,
                 watchdogs=s.watchdogs,
+                disturbances=s.disturbances,
                 planned_length_m=s.path.length if s.path is not None else 0.0,
                 planned_points=planned.sample(PLANNED_STEP_M) if planned is not None else None,
                 controller_done=s.path is not None and s.path.seq in s.done,

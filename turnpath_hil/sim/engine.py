@@ -29,6 +29,7 @@ label.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -40,10 +41,13 @@ from types import TracebackType
 
 import numpy as np
 import pybullet as p
+import shapely
 
+from turnpath_hil.disturbances import Disturbances
 from turnpath_hil.errors import NodeError
 from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
 from turnpath_hil.robot_model import RobotModel, load_robot_model
+from turnpath_hil.sim.disturb import CommandChannel, OdometryGate, Tally, push_steps
 from turnpath_hil.sim.lidar import Lidar, LidarConfig, Scan
 from turnpath_hil.sim.robot import (
     DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
@@ -54,7 +58,7 @@ from turnpath_hil.sim.robot import (
     SimRobot,
     WheelState,
 )
-from turnpath_hil.sim.world import Label, WorldBodies, build_world, remove_world
+from turnpath_hil.sim.world import FLOOR_FRICTION, Label, WorldBodies, build_world, remove_world
 from turnpath_hil.world import World
 
 __all__ = ["Contact", "OdometryState", "OtherRobot", "SimEngine", "steps_for_tick"]
@@ -181,6 +185,36 @@ class _Slot:
         self.contacts: tuple[Contact, ...] = ()
 
 
+class _Disturbed:
+    """One robot's disturbance state: its command channel, odometry gate, lidar generator, pushes
+    (physics step intervals and forces), wheel frictions on the floor, and what was applied."""
+
+    __slots__ = ("channel", "friction", "gate", "lidar_rng", "pushes", "tally", "total", "withheld")
+
+    def __init__(self, d: Disturbances, streams: Sequence[np.random.Generator], robot: int, hz: int) -> None:
+        commands, odometry, lidar = streams
+        self.channel = (
+            CommandChannel(d.command_delay_ticks, d.command_delay_jitter_ticks, d.command_loss, commands)
+            if d.commands_disturbed
+            else None
+        )
+        self.gate = OdometryGate(d.odometry_loss, odometry)
+        self.lidar_rng = lidar
+        self.pushes = [
+            (*push_steps(push.at_s, push.duration_s, hz), push.force_n)
+            for push in d.pushes
+            if push.robot == robot
+        ]
+        self.friction: list[tuple[float, float]] = []  # per wheel: (URDF value, value now)
+        self.tally = Tally()  # since the last take_disturbances
+        self.total = Tally()
+        self.withheld = False  # this tick's odometry is not published
+
+    def count(self, name: str) -> None:
+        self.tally.add(name)
+        self.total.add(name)
+
+
 class SimEngine:
     """A world and its robots in their own PyBullet client; a context manager that disconnects it.
 
@@ -209,6 +243,7 @@ class SimEngine:
         encoder: EncoderModel | None = None,
         lidar: LidarConfig | None = None,
         rng: np.random.Generator | None = None,
+        disturbances: Disturbances | None = None,
         solver_iterations: int = DEFAULT_SOLVER_ITERATIONS,
         max_wheel_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
         wheel_armature_kg_m2: float = DEFAULT_WHEEL_ARMATURE_KG_M2,
@@ -235,7 +270,23 @@ class SimEngine:
         self._schedule = tuple(steps_for_tick(k, physics_hz, control_hz) for k in range(period))
         self._dt = 1.0 / physics_hz
         self.encoder = encoder or EncoderModel()
+        d = disturbances or Disturbances()
+        if d.encoder_noise_rad or d.wheel_slip:  # the scenario's encoder items, on the encoder model
+            self.encoder = dataclasses.replace(
+                self.encoder, noise_std_rad=d.encoder_noise_rad, slip_std=d.wheel_slip
+            )
         self._rng = rng if rng is not None else np.random.default_rng(0)
+        self.disturbances = disturbances or Disturbances()
+        self._dist: list[_Disturbed] | None = None
+        if self.disturbances.active:
+            # One stream per robot and kind, spawned in a fixed order (sim/disturb.py): spawning
+            # leaves the generator's own draws (the encoder model's) as they are.
+            streams = self._rng.spawn(3 * len(poses))
+            self._dist = [
+                _Disturbed(self.disturbances, streams[3 * i : 3 * i + 3], i, physics_hz)
+                for i in range(len(poses))
+            ]
+        self._floor = [shapely.Polygon(patch.polygon) for patch in self.disturbances.floor]
         self.gui = gui
         if (
             gui
@@ -299,6 +350,13 @@ class SimEngine:
             )
             self._slots.append(_Slot(robot, odometer, start))
         self.start_pose = starts[0]
+        if self._dist is not None and self.disturbances.floor:
+            for slot, dist in zip(self._slots, self._dist, strict=True):
+                body = slot.robot.body
+                dist.friction = []
+                for joint in slot.robot.wheel_joints:
+                    urdf_mu = p.getDynamicsInfo(body, joint, physicsClientId=self._cid)[1]
+                    dist.friction.append((urdf_mu, urdf_mu))
         # One lookup for every body a robot can touch: walls, obstacles and the other robots.
         self._labels: dict[int, Label | OtherRobot] = dict(self._world_bodies.labels)
         for index, slot in enumerate(self._slots):
@@ -373,6 +431,39 @@ class SimEngine:
             raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
         return self._slots[robot].robot.command(left_rad_s, right_rad_s)
 
+    def receive_wheel_command(self, left_rad_s: float, right_rad_s: float, robot: int = 0) -> str:
+        """A wheel command from the controller, through the scenario's command delay and loss:
+        ``now`` (held from now on, as :meth:`apply_wheel_command`), ``due`` (at this tick's physics
+        steps, after earlier delayed ones), ``delayed`` (at a later tick) or ``lost`` (never)."""
+        if not (math.isfinite(left_rad_s) and math.isfinite(right_rad_s)):
+            raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
+        channel = self._dist[robot].channel if self._dist is not None else None
+        if channel is None:
+            self._slots[robot].robot.command(left_rad_s, right_rad_s)
+            return "now"
+        fate = channel.arrive(self.tick, left_rad_s, right_rad_s)
+        if fate == "now":
+            self._slots[robot].robot.command(left_rad_s, right_rad_s)
+        elif fate == "lost":
+            self._dist[robot].count("commands_lost")  # type: ignore[index]  # not None: channel is set
+        elif fate == "delayed":
+            self._dist[robot].count("commands_delayed")  # type: ignore[index]
+        return fate
+
+    def odometry_withheld(self, robot: int = 0) -> bool:
+        """Whether this tick's odometry of robot ``robot`` is lost (``odometry_loss``): not published."""
+        return self._dist is not None and self._dist[robot].withheld
+
+    def take_disturbances(self, robot: int = 0) -> Tally | None:
+        """What the disturbances did to robot ``robot`` since the last call (None: nothing)."""
+        if self._dist is None or not self._dist[robot].tally.any():
+            return None
+        return self._dist[robot].tally.take()
+
+    def disturbance_totals(self, robot: int = 0) -> dict[str, int]:
+        """What the disturbances did to robot ``robot`` since the engine was made."""
+        return self._dist[robot].total.as_dict() if self._dist is not None else Tally().as_dict()
+
     def wheel_target(self, robot: int = 0) -> tuple[float, float]:
         """The (saturated) wheel speed targets [rad/s] robot ``robot`` currently holds."""
         return self._slots[robot].robot.target
@@ -383,6 +474,7 @@ class SimEngine:
         steps = self._schedule[self.tick % len(self._schedule)]
         tick_s = steps * self._dt
         step_simulation = p.stepSimulation
+        pushing = self._disturb_before(steps) if self._dist is not None else None
         # The motors' set-points before each physics step (they depend on nothing the physics does).
         ramps = []
         watched = []  # robots that can touch something this tick: a contact query after every step
@@ -394,13 +486,15 @@ class SimEngine:
                 watched.append((i, slot))
         begun: list[Contact] = []
         if watched:
-            begun = self._steps_watched(steps, ramps, watched)
+            begun = self._steps_watched(steps, ramps, watched, pushing)
         else:
             for k in range(steps):
                 for robot, plan in ramps:
                     setpoint = plan[k]
                     if setpoint is not None:
                         robot.send(setpoint)
+                if pushing is not None and pushing[k]:
+                    self._push(pushing[k])
                 step_simulation(physicsClientId=cid)
         self.physics_steps += steps
         self.tick += 1
@@ -411,13 +505,70 @@ class SimEngine:
             slot.wheels = wheels = slot.robot.wheels()
             slot.odometer.read(wheels.left_angle_rad, wheels.right_angle_rad, elapsed_s)
             slot.truth = None
+        if self._dist is not None:
+            for dist in self._dist:
+                dist.withheld = dist.gate.withheld(self.tick)
+                if dist.withheld:
+                    dist.count("odometry_lost")
         return tuple(begun)
+
+    def _disturb_before(self, steps: int) -> list[list[tuple[int, float, float]]] | None:
+        """Before a tick's physics: the delayed commands due now take effect, each wheel gets the
+        friction of the floor under it; returns the pushes of each physics step (None: none)."""
+        assert self._dist is not None
+        first = self.physics_steps
+        plan: list[list[tuple[int, float, float]]] | None = None
+        for slot, dist in zip(self._slots, self._dist, strict=True):
+            if dist.channel is not None:
+                due = dist.channel.due(self.tick)
+                if due is not None:
+                    slot.robot.command(*due)
+            if dist.friction:
+                self._floor_under(slot, dist)
+            for start, end, (fx, fy) in dist.pushes:
+                if start < first + steps and end > first:
+                    if plan is None:
+                        plan = [[] for _ in range(steps)]
+                    for k in range(max(start - first, 0), min(end - first, steps)):
+                        plan[k].append((slot.robot.body, fx, fy))
+                    if first <= start:
+                        dist.count("pushes")
+        return plan
+
+    def _push(self, forces: list[tuple[int, float, float]]) -> None:
+        """Apply each push's force at its robot's base (centre of mass) for the next physics step."""
+        cid = self._cid
+        for body, fx, fy in forces:
+            com = p.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
+            p.applyExternalForce(body, -1, (fx, fy, 0.0), com, p.WORLD_FRAME, physicsClientId=cid)
+
+    def _floor_under(self, slot: _Slot, dist: _Disturbed) -> None:
+        """Each wheel's friction: the patch's under its centre (the last listed wins), else the URDF's.
+        Bullet multiplies the two bodies' coefficients, so a wheel on a patch gets mu / floor's."""
+        cid, body = self._cid, slot.robot.body
+        states = p.getLinkStates(body, slot.robot.wheel_joints, physicsClientId=cid)
+        on_patch = False
+        for w, (state, (urdf_mu, now)) in enumerate(zip(states, dist.friction, strict=True)):
+            x, y = state[0][0], state[0][1]
+            mu = urdf_mu
+            for patch, poly in zip(reversed(self.disturbances.floor), reversed(self._floor), strict=True):
+                if shapely.contains_xy(poly, x, y):
+                    mu = patch.friction / FLOOR_FRICTION
+                    on_patch = True
+                    break
+            if mu != now:
+                joint = slot.robot.wheel_joints[w]
+                p.changeDynamics(body, joint, lateralFriction=mu, physicsClientId=cid)
+                dist.friction[w] = (urdf_mu, mu)
+        if on_patch:
+            dist.count("floor_patch_ticks")
 
     def _steps_watched(
         self,
         steps: int,
         ramps: list[tuple[SimRobot, list[tuple[float, float] | None]]],
         watched: list[tuple[int, _Slot]],
+        pushing: list[list[tuple[int, float, float]]] | None = None,
     ) -> list[Contact]:
         """The physics steps of a tick in which some robots can touch something: after every
         step one ``getContactPoints(bodyA=robot)`` per watched robot; sets their contact state."""
@@ -431,6 +582,8 @@ class SimEngine:
                 setpoint = plan[k]
                 if setpoint is not None:
                     robot.send(setpoint)
+            if pushing is not None and pushing[k]:
+                self._push(pushing[k])
             step_simulation(physicsClientId=cid)
             for i, slot in watched:
                 body = slot.robot.body
@@ -491,7 +644,15 @@ class SimEngine:
 
     def scan(self, robot: int = 0) -> Scan:
         """A lidar sweep from the robot's current true pose."""
-        return self._lidar.scan(self.ground_truth(robot).pose)
+        scan = self._lidar.scan(self.ground_truth(robot).pose)
+        sigma = self.disturbances.lidar_noise_m
+        if sigma and self._dist is not None:
+            # every beam draws (a fixed count per sweep); only returns are noisy, misses stay range_max
+            noise = self._dist[robot].lidar_rng.normal(0.0, sigma, len(scan.ranges))
+            noisy = np.clip(np.asarray(scan.ranges) + noise, scan.range_min_m, scan.range_max_m)
+            ranges = np.where(np.asarray(scan.hit), noisy, scan.range_max_m)
+            scan = dataclasses.replace(scan, ranges=tuple(ranges.tolist()))
+        return scan
 
     # -- placing ----------------------------------------------------------------------------
     def reset(self, pose: PlanarPose | None = None, robot: int = 0) -> None:
@@ -499,6 +660,11 @@ class SimEngine:
         commanded to zero, odometry restarted there, contact state cleared, tick and time back to zero."""
         self.tick = 0
         self.physics_steps = 0
+        for dist in self._dist or ():
+            if dist.channel is not None:
+                dist.channel.clear()
+            dist.tally.take()
+            dist.withheld = False
         for index, slot in enumerate(self._slots):
             target = _planar(pose) if (pose is not None and index == robot) else slot.start
             self._place(slot, target)

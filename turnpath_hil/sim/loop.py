@@ -21,6 +21,7 @@ imports no zenoh (a test checks it); see docs/simulator.md for the rules it impl
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -42,6 +43,7 @@ from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
     Clock,
     ContactEvent,
+    DisturbanceEvent,
     GroundTruth,
     LaserScan,
     LoadRequest,
@@ -57,6 +59,7 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
     WorldMessage,
 )
+from turnpath_hil.disturbances import Disturbances
 from turnpath_hil.errors import MessageError, ScenarioError, TurnpathError
 from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.scenario import Scenario, load_scenario
@@ -107,7 +110,7 @@ INBOX_LIMIT = 32768
 REALTIME_SLACK_S = 0.5
 
 #: Where an output goes: the per-robot keys of docs/protocol.md, and ``clock`` (robot 0, one key).
-Topic = Literal["odom", "ground_truth", "clock", "contacts", "scan", "watchdog"]
+Topic = Literal["odom", "ground_truth", "clock", "contacts", "scan", "watchdog", "disturbance"]
 
 
 def encode_scan(scan: LaserScan) -> bytes:
@@ -134,6 +137,7 @@ TOPIC_ENCODERS: Mapping[Topic, Callable[[Any], bytes]] = MappingProxyType(
         "scan": encode_scan,
         "contacts": encode,
         "watchdog": encode,
+        "disturbance": flat_encoder(DisturbanceEvent),
     }
 )
 
@@ -148,8 +152,10 @@ def publish_tick(
 ) -> list[int]:
     """Everything about the engine's current tick k, in the simulator's order: every robot's
     odometry first (the controllers start on it while the rest is still being published; measured
-    no slower than odometry last), then ground truth, the clock (``wall_clock()``), each robot's
-    contacts (one event per thing touched) and, every ``scan_every`` ticks (0: never), its lidar.
+    no slower than odometry last; none for a robot whose odometry this tick is lost), then ground
+    truth, each robot's DisturbanceEvent (when its disturbances did something), the clock
+    (``wall_clock()``), each robot's contacts (one event per thing touched) and, every
+    ``scan_every`` ticks (0: never), its lidar.
     ``wall_clock`` None: no clock message. The two droppable topics, clock and scan, are skipped
     while ``listened(topic, robot)`` says nothing subscribes (no rays cast: they change nothing
     else); odometry, ground truth and contacts always go out.
@@ -159,6 +165,8 @@ def publish_tick(
     tick, t = engine.tick, engine.sim_time_s
     robots = range(len(names))
     for i in robots:
+        if engine.odometry_withheld(i):
+            continue
         odo, wheels = engine.odometry(i), engine.wheels(i)
         msg_odo = Odometry(
             tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w,
@@ -170,6 +178,10 @@ def publish_tick(
         publish(
             "ground_truth", i, GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
         )
+    for i in robots:
+        tally = engine.take_disturbances(i)
+        if tally is not None:
+            publish("disturbance", i, DisturbanceEvent(tick, t, **tally.as_dict()))
     if wall_clock is not None and (listened is None or listened("clock", 0)):  # None: simulate, no recording
         publish("clock", 0, Clock(tick, t, wall_clock()))
     scan_now = scan_every and tick % scan_every == 0
@@ -209,7 +221,10 @@ class SimConfig:
     cmd_timeout_s: float = 0.25  # [sim s] watchdog
     rtf: float = 1.0  # realtime: sim seconds per wall second
     lidar: LidarConfig | None = field(default_factory=LidarConfig)  # None: no lidar
-    encoder: EncoderModel = field(default_factory=EncoderModel)
+    encoder: EncoderModel = field(default_factory=EncoderModel)  # quantisation only (ticks_per_rev)
+    #: Override the scenario's ``disturbances.encoder_noise_rad`` / ``wheel_slip`` (None: the scenario's).
+    encoder_noise_rad: float | None = None
+    wheel_slip: float | None = None
     seed: int = 0
     solver_iterations: int = DEFAULT_SOLVER_ITERATIONS
     max_wheel_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
@@ -217,6 +232,26 @@ class SimConfig:
     max_ticks: int | None = None
     duration_s: float | None = None  # [sim s]
     gui: bool = False
+
+    def __post_init__(self) -> None:
+        if self.encoder.noisy:
+            raise ValueError(
+                "encoder noise and slip come from the scenario's disturbances: block or from "
+                f"encoder_noise_rad / wheel_slip, not from encoder={self.encoder}"
+            )
+        for name in ("encoder_noise_rad", "wheel_slip"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be >= 0, got {value}")
+
+    def disturbances_of(self, scenario: Scenario) -> Disturbances:
+        """The scenario's disturbances with this config's overrides applied."""
+        d = scenario.disturbances
+        if self.encoder_noise_rad is not None:
+            d = dataclasses.replace(d, encoder_noise_rad=self.encoder_noise_rad)
+        if self.wheel_slip is not None:
+            d = dataclasses.replace(d, wheel_slip=self.wheel_slip)
+        return d
 
     @property
     def tick_limit(self) -> int | None:
@@ -425,6 +460,7 @@ class SimLoop:
             encoder=config.encoder,
             lidar=config.lidar or LidarConfig(),
             rng=np.random.default_rng(seed),
+            disturbances=config.disturbances_of(scenario),
             solver_iterations=config.solver_iterations,
             max_wheel_accel_rad_s2=config.max_wheel_accel_rad_s2,
             gui=config.gui,
@@ -507,8 +543,9 @@ class SimLoop:
         """Lockstep: handle the inbox until every robot's command for this tick arrived or the
         (one, shared) deadline passes; each robot still without one misses it."""
         tick = self.engine.tick
-        waiting = set(range(len(self.robots)))
-        while not self.stop.is_set():
+        # a robot whose odometry of this tick was lost has nothing to answer: not waited for
+        waiting = {i for i in range(len(self.robots)) if not self.engine.odometry_withheld(i)}
+        while waiting and not self.stop.is_set():
             left = deadline - self._clock()
             if left <= 0.0:
                 break
@@ -583,10 +620,11 @@ class SimLoop:
                 reason = "stale_tick" if tick < now else "future_tick"
                 self.rejects.add(key, reason, f"command for tick {tick} while at tick {now}")
                 return None
-        self.engine.apply_wheel_command(left, right, index)
+        fate = self.engine.receive_wheel_command(left, right, index)
         self._count("commands", index)
-        robot.armed = True
-        robot.last_cmd_tick = self.engine.tick
+        if fate != "lost":  # a lost command never reached the robot: it feeds no watchdog
+            robot.armed = True
+            robot.last_cmd_tick = self.engine.tick
         return index if lockstep_tick is not None else None
 
     def _watchdog(self) -> None:
