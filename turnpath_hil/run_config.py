@@ -40,7 +40,7 @@ class RunConfig:
     view_port: int | None = None  # serve the run live over the Foxglove WebSocket protocol on 127.0.0.1
     child_log_level: str = "WARNING"
     progress: bool = False  # a progress line on stderr
-    seed: int = 0  # the simulator's encoder-noise seed (turnpath-hil sim --seed)
+    seed: int = 0  # seed of the scenario's random disturbances (turnpath-hil sim --seed)
 
     def __post_init__(self) -> None:
         for name in ("speed_m_s", "wall_timeout_s", "start_timeout_s", "path_grace_s", "tick_deadline_s"):

@@ -55,7 +55,7 @@ class Task:
 
     file: str  # as the user named it or as found under a named directory
     path: str  # absolute, for a worker whose working directory differs (Dask)
-    seed: int = 0  # the encoder noise seed (simulate's seed, the simulator's --seed)
+    seed: int = 0  # seed of the scenario's random disturbances (simulate's seed, sim --seed)
     repeat: int = 1  # 1..K of --repeat K
     repeats: int = 1  # K
     mode: Mode = "process"

@@ -113,7 +113,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--seed",
         type=non_negative_int,
         default=d["seed"],
-        help="the simulator's encoder-noise seed (default 0)",
+        help="seed of the scenario's random disturbances (the simulator's --seed; default 0)",
     )
     p.add_argument("--log-dir", type=Path, default=None, help="write each child's log to DIR/<role>.log")
     p.add_argument(
