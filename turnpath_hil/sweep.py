@@ -30,6 +30,7 @@ from turnpath_hil.verdict import RunSummary, finite_or_null
 
 __all__ = [
     "SCENARIO_SUFFIXES",
+    "PassRate",
     "Result",
     "Task",
     "collect",
@@ -38,10 +39,13 @@ __all__ = [
     "json_line",
     "junit_xml",
     "parse_shard",
+    "pass_rate_table",
+    "pass_rates",
     "progress_line",
     "shard",
     "table",
     "tasks",
+    "wilson_interval",
 ]
 
 SCENARIO_SUFFIXES = (".yaml", ".yml")
@@ -168,6 +172,100 @@ def tasks(
     ]
 
 
+#: The two-sided 95 % quantile of the standard normal distribution (the Wilson interval's z).
+Z_95 = 1.959963984540054
+
+
+def wilson_interval(passed: int, runs: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a pass rate ``passed / runs`` (95 % by default): unlike
+    p ± z·sqrt(p(1-p)/n) it stays within [0, 1] and is not empty at 0 or n passes.
+
+    >>> [round(v, 4) for v in wilson_interval(5, 10)], [round(v, 4) for v in wilson_interval(10, 10)]
+    ([0.2366, 0.7634], [0.7225, 1.0])
+    """
+    if not 0 <= passed <= runs or runs < 1:
+        raise ValueError(f"need 0 <= passed <= runs and runs >= 1, got {passed} of {runs}")
+    p = passed / runs
+    z2 = z * z
+    centre = (p + z2 / (2 * runs)) / (1 + z2 / runs)
+    half = z / (1 + z2 / runs) * math.sqrt(p * (1 - p) / runs + z2 / (4 * runs * runs))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class PassRate:
+    """How often one scenario file met its ``expect:`` over the sweep's seeds and repeats (a run
+    that could not start counts as not met, as in the exit code)."""
+
+    file: str
+    runs: int
+    passed: int
+
+    @property
+    def rate(self) -> float:
+        return self.passed / self.runs
+
+    @property
+    def wilson95(self) -> tuple[float, float]:
+        return wilson_interval(self.passed, self.runs)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The ``pass_rate`` object of a ``--json`` line."""
+        low, high = self.wilson95
+        return {"runs": self.runs, "passed": self.passed, "rate": self.rate, "wilson95": [low, high]}
+
+
+def pass_rates(results: Sequence[Result]) -> list[PassRate]:
+    """One :class:`PassRate` per scenario file, in the order the files first appear.
+
+    >>> ok, bad = Result(Task("a.yaml", "/a.yaml")), Result(Task("a.yaml", "/a.yaml"), error="x")
+    >>> pass_rates([bad, bad])
+    [PassRate(file='a.yaml', runs=2, passed=0)]
+    """
+    runs: dict[str, list[bool]] = {}
+    for r in results:
+        runs.setdefault(r.task.file, []).append(r.passed)
+    return [PassRate(f, len(v), sum(v)) for f, v in runs.items()]
+
+
+def _pct(value: float) -> str:
+    return f"{100.0 * value:.1f} %"
+
+
+def pass_rate_table(rates: Sequence[PassRate]) -> str:
+    """The pass rate block of the table: per scenario, runs, passes, rate and its 95 % interval.
+
+    >>> print(pass_rate_table([PassRate("a.yaml", 10, 9)]))
+    scenario  runs  passed  pass rate  95 % interval (Wilson)
+    a.yaml      10       9     90.0 %  59.6 % .. 98.2 %
+    """
+    head = ("scenario", "runs", "passed", "pass rate", "95 % interval (Wilson)")
+    rows = [
+        (
+            printable(r.file),
+            str(r.runs),
+            str(r.passed),
+            _pct(r.rate),
+            f"{_pct(r.wilson95[0])} .. {_pct(r.wilson95[1])}",
+        )
+        for r in rates
+    ]
+    widths = [max(len(row[i]) for row in [head, *rows]) for i in range(len(head))]
+    lines = []
+    for row in [head, *rows]:
+        cells = [
+            c.ljust(w) if i in (0, 4) else c.rjust(w)
+            for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        ]
+        lines.append("  ".join(cells).rstrip())
+    return "\n".join(lines)
+
+
+def _several(rates: Sequence[PassRate]) -> bool:
+    """Whether any scenario ran more than once (seeds, repeats): then the pass rates are reported."""
+    return any(r.runs > 1 for r in rates)
+
+
 def exit_code(results: Sequence[Result]) -> int:
     """0 exactly when every run met its scenario's ``expect:`` (an error is not met), else 1."""
     return 0 if all(r.passed for r in results) else 1
@@ -245,19 +343,25 @@ def table(results: Sequence[Result], wall_time_s: float | None = None) -> str:
     if wall_time_s is not None:
         rate = 60.0 * n / wall_time_s if wall_time_s > 0 else math.nan
         totals += f" in {wall_time_s:.2f} s wall ({rate:.1f} runs/min)"
+    rates = pass_rates(results)
+    if _several(rates):
+        return "\n".join([*lines, totals, "", pass_rate_table(rates)])
     return "\n".join([*lines, totals])
 
 
-def json_line(result: Result) -> dict[str, Any]:
+def json_line(result: Result, rate: PassRate | None = None) -> dict[str, Any]:
     """One ``--json`` line: the :class:`RunSummary` of ``run --json`` plus ``file``, ``seed``,
     ``repeat`` and the task's ``wall_time_s`` (start-up included); a run that could not start has
-    ``error`` and ``error_type`` instead of the summary.
+    ``error`` and ``error_type`` instead of the summary. ``rate``: the file's pass rate over the
+    sweep, as ``pass_rate`` (every line of that file carries the same object).
 
     >>> json_line(Result(Task("a.yaml", "/a.yaml"), error="no file", error_type="E"))
     {'file': 'a.yaml', 'seed': 0, 'repeat': 1, 'passed': False, 'error': 'no file', 'error_type': 'E'}
     """
     t = result.task
     head: dict[str, Any] = {"file": t.file, "seed": t.seed, "repeat": t.repeat}
+    if rate is not None:
+        head["pass_rate"] = rate.as_dict()
     if result.summary is None:
         return {**head, "passed": False, "error": result.error, "error_type": result.error_type}
     body = finite_or_null(asdict(result.summary))
@@ -291,6 +395,19 @@ def junit_xml(results: Sequence[Result], wall_time_s: float = 0.0, name: str = "
     suite = ET.SubElement(
         root, "testsuite", {"name": name, **counts, "skipped": "0", "time": f"{wall_time_s:.3f}"}
     )
+    rates = pass_rates(results)
+    if _several(rates):  # <property name="<file>:pass_rate" value="0.9"/> and its runs and interval
+        props = ET.SubElement(suite, "properties")
+        for rate in rates:
+            low, high = rate.wilson95
+            for key, value in (
+                ("runs", str(rate.runs)),
+                ("passed", str(rate.passed)),
+                ("pass_rate", f"{rate.rate:.4f}"),
+                ("pass_rate_wilson95_low", f"{low:.4f}"),
+                ("pass_rate_wilson95_high", f"{high:.4f}"),
+            ):
+                ET.SubElement(props, "property", {"name": _clean(f"{rate.file}:{key}"), "value": value})
     for r in results:
         case = ET.SubElement(
             suite,

@@ -44,6 +44,7 @@ from turnpath_hil.sweep import (
     exit_code,
     json_line,
     junit_xml,
+    pass_rates,
     progress_line,
     shard,
     table,
@@ -252,12 +253,34 @@ def _dask(todo: Sequence[Task], address: str, stop: threading.Event, done: Done)
 # ---- the command ------------------------------------------------------------------------------------
 
 
+#: Most seeds one ``--seeds`` may name (a range expands to one run per seed and scenario).
+MAX_SEEDS = 100_000
+
+
 def seed_list(text: str) -> list[int]:
-    """``--seeds 0,1,2``: seeds as the simulator's ``--seed`` takes them (integers >= 0)."""
+    """``--seeds 0,1,2``, ``--seeds 0-99`` or both (``0-9,20``): seeds as the simulator's
+    ``--seed`` takes them (integers >= 0); a range ``A-B`` holds A to B, both included.
+
+    >>> seed_list("0-3,7")
+    [0, 1, 2, 3, 7]
+    """
     parts = [p.strip() for p in text.split(",")]
     if not parts or any(not p for p in parts):
         raise argparse.ArgumentTypeError(f"expected comma-separated integers (e.g. 0,1,2), got {text!r}")
-    seeds = [non_negative_int(p) for p in parts]
+    seeds: list[int] = []
+    for part in parts:
+        low, dash, high = part.partition("-")
+        if not dash or not low.strip():  # a plain seed ("-2" is a negative one: refused as such)
+            seeds.append(non_negative_int(part))
+            continue
+        a, b = non_negative_int(low.strip()), non_negative_int(high.strip())
+        if b < a:
+            raise argparse.ArgumentTypeError(f"range {part!r} ends before it begins (use A-B with A <= B)")
+        if len(seeds) + (b - a + 1) > MAX_SEEDS:
+            raise argparse.ArgumentTypeError(f"more than {MAX_SEEDS} seeds in {text!r}")
+        seeds.extend(range(a, b + 1))
+    if len(seeds) > MAX_SEEDS:
+        raise argparse.ArgumentTypeError(f"more than {MAX_SEEDS} seeds in {text!r}")
     twice = next((x for k, x in enumerate(seeds) if x in seeds[:k]), None)
     if twice is not None:
         raise argparse.ArgumentTypeError(f"seed {twice} is named twice in {text!r} (use --repeat)")
@@ -308,7 +331,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--repeat", type=positive_int, default=1, metavar="K", help="run each scenario and seed K times"
     )
     p.add_argument(
-        "--seeds", type=seed_list, default=[0], metavar="S1,S2,...", help="encoder noise seeds (default 0)"
+        "--seeds",
+        type=seed_list,
+        default=[0],
+        metavar="S1,S2,...",
+        help="seeds of the scenarios' random disturbances: a list, a range A-B or both (0-9,20; default 0);"
+        " with several runs of a scenario its pass rate and 95 %% Wilson interval are reported",
     )
     p.add_argument(
         "--in-process", action="store_true", help="simulate() in this machine's processes, no network"
@@ -410,8 +438,10 @@ def run_sweep(args: argparse.Namespace) -> int:
         sys.stderr.write("\r" + " " * 78 + "\r")
     ordered = [results[t] for t in todo if t in results]
     if args.json:
+        rates = {rate.file: rate for rate in pass_rates(ordered)}
+        several = any(rate.runs > 1 for rate in rates.values())
         for r in ordered:
-            print(json.dumps(json_line(r), allow_nan=False))
+            print(json.dumps(json_line(r, rates[r.task.file] if several else None), allow_nan=False))
     else:
         if args.shard is not None and not todo:
             print(f"shard {args.shard[0]}/{args.shard[1]} is empty", file=sys.stderr)
