@@ -50,6 +50,7 @@ def test_every_documented_key_exists_in_code() -> None:
         k.contacts,
         k.scan,
         k.watchdog,
+        k.disturbance,
         k.goal,
         k.path,
         k.planner_status,

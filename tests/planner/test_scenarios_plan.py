@@ -28,6 +28,8 @@ EXPECTED = {
     "families/random_50.yaml": "ok",
     "families/random_200.yaml": "ok",
     "families/two_robots.yaml": "ok",  # the first robot; tests/nodes/test_multi_robot.py drives both
+    "disturbed/fig9a_moderate.yaml": "ok",
+    "disturbed/fig9a_shove_wet_floor.yaml": "ok",
 }
 #: Scenes small enough for the (slow) reference in CI.
 REFERENCE_MAX_OBSTACLES = 12

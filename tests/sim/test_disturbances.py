@@ -360,3 +360,14 @@ def test_the_recording_carries_the_counts(tmp_path: Path) -> None:
     live = th.simulate(sc, seed=2, record=tmp_path / "run.mcap")
     again = summary_of(read_recording(tmp_path / "run.mcap"))
     assert again.disturbances == live.disturbances and again.truth_sha256 == live.truth_sha256
+
+
+DISTURBED = sorted((Path(__file__).parents[2] / "scenarios" / "disturbed").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", DISTURBED, ids=[p.stem for p in DISTURBED])
+def test_the_shipped_disturbed_scenarios_pass_and_are_disturbed(path: Path) -> None:
+    summary = th.simulate(path)
+    assert summary.passed, summary.checks
+    assert load_scenario(path).disturbances.active
+    assert any(summary.disturbances.values())

@@ -1,0 +1,51 @@
+name: disturbed-fig9a-shove-and-wet-floor
+description: 'Fig. 9a world: a 4 N shove along x at 6 s and a wet patch (friction 0.2) across the first leg'
+units: cm
+bounds: [0, 0, 500, 500]
+obstacles:
+- name: obstacle1
+  polygon:
+  - [115, 125]
+  - [185, 125]
+  - [185, 175]
+  - [115, 175]
+  height: 30
+- name: obstacle2
+  polygon:
+  - [40, 222]
+  - [93, 230]
+  - [86, 280]
+  - [46, 276]
+  height: 30
+- name: obstacle3
+  polygon:
+  - [305, 115]
+  - [325, 115]
+  - [325, 165]
+  - [375, 165]
+  - [375, 115]
+  - [395, 115]
+  - [395, 185]
+  - [305, 185]
+  height: 30
+- name: obstacle4
+  polygon:
+  - [250, 210]
+  - [290, 250]
+  - [250, 290]
+  - [210, 250]
+  height: 30
+- name: obstacle5
+  polygon:
+  - [285, 405]
+  - [365, 405]
+  - [365, 445]
+  - [285, 445]
+  height: 30
+robot:
+  start: [50, 50, 1.1071]
+safety_radius: 22
+goal: [150, 250]
+disturbances:
+  pushes: [{robot: robot, at_s: 6.0, force_n: [4.0, 0.0], duration_s: 0.2}]
+  floor: [{polygon: [[0, 80], [200, 80], [200, 130], [0, 130]], friction: 0.2}]
