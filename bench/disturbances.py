@@ -30,6 +30,7 @@ from turnpath_hil.inprocess import simulate
 from turnpath_hil.kinematics import PlanarPose
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import SimEngine
+from turnpath_hil.sweep import wilson_interval
 from turnpath_hil.world import Bounds, World
 
 REPO = Path(__file__).resolve().parent.parent
@@ -98,14 +99,14 @@ def cost(args: argparse.Namespace) -> None:
 LADDERS: dict[str, list[tuple[str, Disturbances]]] = {
     "command_delay_ticks": [(str(n), Disturbances(command_delay_ticks=n)) for n in (2, 4, 6, 8, 12, 16)],
     "command_delay_jitter_ticks": [
-        (str(n), Disturbances(command_delay_jitter_ticks=n)) for n in (1, 2, 4, 8, 12, 16)
+        (str(n), Disturbances(command_delay_jitter_ticks=n)) for n in (1, 4, 8, 16)
     ],
-    "command_loss": [(f"{v:g}", Disturbances(command_loss=v)) for v in (0.05, 0.2, 0.4, 0.6, 0.8, 0.9)],
-    "odometry_loss": [(f"{v:g}", Disturbances(odometry_loss=v)) for v in (0.02, 0.2, 0.4, 0.6, 0.8, 0.9)],
+    "command_loss": [(f"{v:g}", Disturbances(command_loss=v)) for v in (0.05, 0.2, 0.4, 0.6, 0.8)],
+    "odometry_loss": [(f"{v:g}", Disturbances(odometry_loss=v)) for v in (0.02, 0.2, 0.5, 0.8)],
     "encoder_noise_rad": [
-        (f"{v:g}", Disturbances(encoder_noise_rad=v)) for v in (0.002, 0.005, 0.01, 0.02, 0.05)
+        (f"{v:g}", Disturbances(encoder_noise_rad=v)) for v in (0.0005, 0.001, 0.002, 0.005)
     ],
-    "wheel_slip": [(f"{v:g}", Disturbances(wheel_slip=v)) for v in (0.02, 0.05, 0.1, 0.2, 0.4)],
+    "wheel_slip": [(f"{v:g}", Disturbances(wheel_slip=v)) for v in (0.005, 0.01, 0.02, 0.05)],
     "push force_n (+y, 0.2 s at 3 s)": [
         (f"{f:g}", Disturbances(pushes=(Push(0, 3.0, (0.0, f), 0.2),))) for f in (2.0, 4.0, 6.0, 8.0, 10.0)
     ],
@@ -133,14 +134,18 @@ def breaking(args: argparse.Namespace) -> None:
     scenarios = [load_scenario(p) for p in PAPER]
     print(f"# {machine_line()}")
     print(f"{len(scenarios)} paper scenarios, seeds {args.seeds} (one seed where nothing is random)")
-    print(f"{'item':<34} {'value':>7} {'passed':>8}  first failure")
-    ok, n, first = passes(scenarios, MODERATE, seeds)
-    print(f"{'moderate profile':<34} {'':>7} {f'{ok}/{n}':>8}  {first}", flush=True)
+    print("| item | value | passed | 95 % (Wilson) | first failure |\n|---|---|---|---|---|")
+
+    def row(item: str, label: str, d: Disturbances) -> bool:
+        ok, n, first = passes(scenarios, d, seeds)
+        low, high = wilson_interval(ok, n)
+        print(f"| {item} | {label} | {ok}/{n} | {100 * low:.0f}-{100 * high:.0f} % | {first} |", flush=True)
+        return ok == n
+
+    row("moderate profile", "", MODERATE)
     for item, ladder in LADDERS.items():
         for label, d in ladder:
-            ok, n, first = passes(scenarios, d, seeds)
-            print(f"{item:<34} {label:>7} {f'{ok}/{n}':>8}  {first}", flush=True)
-            if ok < n:
+            if not row(item, label, d):
                 break
 
 

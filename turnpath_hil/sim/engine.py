@@ -486,7 +486,10 @@ class SimEngine:
                 watched.append((i, slot))
         begun: list[Contact] = []
         if watched:
-            begun = self._steps_watched(steps, ramps, watched, pushing)
+            if pushing is None:
+                begun = self._steps_watched(steps, ramps, watched)
+            else:
+                begun = self._steps_watched(steps, ramps, watched, pushing)
         else:
             for k in range(steps):
                 for robot, plan in ramps:
