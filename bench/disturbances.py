@@ -58,10 +58,10 @@ COST_PROFILES = {
 }
 
 
-def engine_us_per_tick(d: Disturbances, ticks: int) -> float:
-    """µs of wall per tick of one engine driving a slow arc, with the reads publish_tick makes."""
+def engine_us_per_tick(d: Disturbances, ticks: int) -> tuple[float, float]:
+    """(wall, CPU) µs per tick of one engine driving a slow arc, with the reads publish_tick makes."""
     with SimEngine(World(Bounds(0, 0, 4, 4)), [PlanarPose(2.0, 1.0, 0.0)], disturbances=d) as e:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for k in range(ticks):
             e.receive_wheel_command(4.0, 4.5)
             e.step_tick()
@@ -71,28 +71,51 @@ def engine_us_per_tick(d: Disturbances, ticks: int) -> float:
             e.take_disturbances()
             if k % 10 == 0:
                 e.scan()
-        return 1e6 * (time.perf_counter() - t0) / ticks
+        return 1e6 * (time.perf_counter() - t0) / ticks, 1e6 * (time.process_time() - c0) / ticks
+
+
+def _interleaved(jobs: dict[str, object], repeat: int, run: object) -> dict[str, list[tuple[float, float]]]:
+    """Each job once to warm up, then ``repeat`` rounds of every job in turn (a shared machine's
+    load drifts: round-robin spreads it over the jobs alike)."""
+    out: dict[str, list[tuple[float, float]]] = {name: [] for name in jobs}
+    for job in jobs.values():
+        run(job)  # type: ignore[operator]
+    for _ in range(repeat):
+        for name, job in jobs.items():
+            out[name].append(run(job))  # type: ignore[operator]
+    return out
 
 
 def cost(args: argparse.Namespace) -> None:
     print(f"# {machine_line()}")
-    print(f"engine: {args.ticks} ticks per run, median of {args.repeat} runs")
-    print(f"{'profile':<18} {'µs / tick':>10} {'vs none':>8}")
-    base = None
-    for name, d in COST_PROFILES.items():
-        us = statistics.median(engine_us_per_tick(d, args.ticks) for _ in range(args.repeat))
-        base = us if base is None else base
-        print(f"{name:<18} {us:>10.1f} {us / base:>7.2f}x")
+    print(f"engine: {args.ticks} ticks per run, median of {args.repeat} interleaved runs after a warm-up")
+    print("| profile | wall µs / tick | CPU µs / tick | CPU vs none |\n|---|---|---|---|")
+    times = _interleaved(COST_PROFILES, args.repeat, lambda d: engine_us_per_tick(d, args.ticks))
+    base = statistics.median(c for _, c in times["none"])
+    for name, runs in times.items():
+        wall, cpu = statistics.median(w for w, _ in runs), statistics.median(c for _, c in runs)
+        print(f"| {name} | {wall:.0f} | {cpu:.0f} | {cpu / base:.2f}x |")
     fig9a = load_scenario(REPO / "scenarios" / "paper" / "fig9a.yaml")
-    print(f"simulate(fig9a): median of {args.repeat} calls, drive wall per tick")
-    print(f"{'profile':<18} {'ticks':>6} {'µs / tick':>10} {'vs none':>8}")
-    base = None
-    for name in ("none", "moderate"):
-        sc = dataclasses.replace(fig9a, disturbances=COST_PROFILES[name])
-        runs = [simulate(sc) for _ in range(args.repeat)]
-        us = statistics.median(1e6 * s.drive_wall_s / s.ticks for s in runs)
-        base = us if base is None else base
-        print(f"{name:<18} {runs[0].ticks:>6} {us:>10.1f} {us / base:>7.2f}x")
+    print(f"simulate(fig9a): median of {args.repeat} interleaved calls after a warm-up, drive per tick")
+    print(
+        "| profile | ticks | wall µs / tick | CPU µs / tick (whole call) | CPU vs none |\n"
+        "|---|---|---|---|---|"
+    )
+
+    def call(sc: Scenario) -> tuple[float, float]:
+        c0 = time.process_time()
+        s = simulate(sc)
+        return 1e6 * s.drive_wall_s / s.ticks, 1e6 * (time.process_time() - c0) / s.ticks
+
+    scenes = {
+        name: dataclasses.replace(fig9a, disturbances=COST_PROFILES[name]) for name in ("none", "moderate")
+    }
+    times = _interleaved(scenes, args.repeat, call)
+    base = statistics.median(c for _, c in times["none"])
+    for name, runs in times.items():
+        wall, cpu = statistics.median(w for w, _ in runs), statistics.median(c for _, c in runs)
+        ticks = simulate(scenes[name]).ticks
+        print(f"| {name} | {ticks} | {wall:.0f} | {cpu:.0f} | {cpu / base:.2f}x |")
 
 
 #: Each item alone, in the order a value is raised (the first failing value ends the item).

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from turnpath_hil.cli import main
 from turnpath_hil.sweep import (
+    PassRate,
     Result,
     Task,
     collect,
@@ -24,10 +25,12 @@ from turnpath_hil.sweep import (
     json_line,
     junit_xml,
     parse_shard,
+    pass_rates,
     progress_line,
     shard,
     table,
     tasks,
+    wilson_interval,
 )
 from turnpath_hil.verdict import RunSummary
 
@@ -304,6 +307,10 @@ def test_progress_line() -> None:
         (["--seeds", "1,,2"], "argument --seeds: expected comma-separated integers (e.g. 0,1,2), got '1,,2'"),
         (["--seeds", "1,-2"], "argument --seeds: must be zero or a positive integer, got '-2'"),
         (["--seeds", "1,2,1"], "argument --seeds: seed 1 is named twice in '1,2,1' (use --repeat)"),
+        (["--seeds", "5-3"], "argument --seeds: range '5-3' ends before it begins (use A-B with A <= B)"),
+        (["--seeds", "0-3,2"], "argument --seeds: seed 2 is named twice in '0-3,2' (use --repeat)"),
+        (["--seeds", "0-x"], "argument --seeds: expected an integer, got 'x'"),
+        (["--seeds", "0-100000"], "argument --seeds: more than 100000 seeds in '0-100000'"),
         (["--shard", "3/2"], "argument --shard: needs I <= N, got '3/2'"),
         (["--shard", "0/2"], "argument --shard: must be a positive integer, got '0'"),
         (["--shard", "1-2"], "argument --shard: expected I/N (e.g. 1/4), got '1-2'"),
@@ -357,3 +364,86 @@ def test_process_runs_pass_the_seed_to_the_simulator() -> None:
     fig9a = Path(__file__).resolve().parent.parent / "scenarios" / "paper" / "fig9a.yaml"
     argv = sim_argv(RunConfig(seed=3), fig9a, ["tcp/127.0.0.1:0"], Keys("p"))
     assert argv[argv.index("--seed") + 1] == "3"
+
+
+# ---- pass rates over seeds ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("passed", "runs", "low", "high"),
+    [
+        (0, 10, 0.0, 0.2775),  # the "rule of three" region: never 0 wide at 0 passes
+        (5, 10, 0.2366, 0.7634),
+        (9, 10, 0.5958, 0.9821),
+        (10, 10, 0.7225, 1.0),
+        (1, 1, 0.2065, 1.0),
+        (95, 100, 0.8882, 0.9785),
+    ],
+)
+def test_wilson_interval_known_values(passed: int, runs: int, low: float, high: float) -> None:
+    lo, hi = wilson_interval(passed, runs)
+    assert (lo, hi) == (pytest.approx(low, abs=5e-5), pytest.approx(high, abs=5e-5))
+
+
+@given(st.integers(1, 500).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
+def test_wilson_interval_holds_the_rate_within_zero_and_one(case: tuple[int, int]) -> None:
+    passed, runs = case
+    lo, hi = wilson_interval(passed, runs)
+    assert 0.0 <= lo <= passed / runs <= hi <= 1.0
+
+
+def test_wilson_interval_refuses_impossible_counts() -> None:
+    with pytest.raises(ValueError, match=re.escape("need 0 <= passed <= runs and runs >= 1, got 3 of 2")):
+        wilson_interval(3, 2)
+
+
+def seeded(file: str, seed: int, passed: bool) -> Result:
+    return Result(Task(file, "/" + file, seed), summary(passed=passed))
+
+
+def test_several_seeds_give_a_pass_rate_per_scenario_in_table_json_and_junit() -> None:
+    results = [seeded("a.yaml", k, k != 3) for k in range(10)] + [
+        seeded("b.yaml", k, True) for k in range(10)
+    ]
+    assert pass_rates(results) == [PassRate("a.yaml", 10, 9), PassRate("b.yaml", 10, 10)]
+    text = table(results, 2.0)
+    assert text.endswith(
+        "\n\nscenario  runs  passed  pass rate  95 % interval (Wilson)\n"
+        "a.yaml      10       9     90.0 %  59.6 % .. 98.2 %\n"
+        "b.yaml      10      10    100.0 %  72.2 % .. 100.0 %"
+    )
+    line = json_line(results[0], pass_rates(results)[0])
+    assert line["pass_rate"] == {
+        "runs": 10,
+        "passed": 9,
+        "rate": 0.9,
+        "wilson95": list(wilson_interval(9, 10)),
+    }
+    props = {p.get("name"): p.get("value") for p in ET.fromstring(junit_xml(results)).iter("property")}
+    assert props["a.yaml:pass_rate"] == "0.9000" and props["a.yaml:runs"] == "10"
+    assert props["a.yaml:pass_rate_wilson95_low"] == "0.5958"
+    assert props["b.yaml:pass_rate_wilson95_high"] == "1.0000"
+
+
+def test_one_run_per_scenario_reports_no_pass_rate() -> None:
+    results = [seeded("a.yaml", 0, True), seeded("b.yaml", 0, False)]
+    assert "pass rate" not in table(results)
+    assert "<properties" not in junit_xml(results)
+
+
+def test_a_seed_range_sweep_in_process_prints_the_pass_rate(tmp_path: Path, capsys) -> None:
+    scenario = tmp_path / "noisy.yaml"
+    scenario.write_text(
+        "bounds: [0, 0, 2, 2]\nsafety_radius: 0.2\nrobot:\n  start: [0.5, 1.0, 0.0]\ngoal: [1.3, 1.0]\n"
+        "disturbances:\n  command_loss: 0.1\n  odometry_loss: 0.05\n"
+    )
+    code = main(["sweep", str(scenario), "--in-process", "--seeds", "0-2", "--json"])
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert code == 0
+    assert [r["seed"] for r in rows] == [0, 1, 2]
+    assert len({r["truth_sha256"] for r in rows}) == 3  # each seed its own run
+    assert all(
+        r["pass_rate"]
+        == {"runs": 3, "passed": 3, "rate": 1.0, "wilson95": [rows[0]["pass_rate"]["wilson95"][0], 1.0]}
+        for r in rows
+    )

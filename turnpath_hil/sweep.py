@@ -189,7 +189,8 @@ def wilson_interval(passed: int, runs: int, z: float = Z_95) -> tuple[float, flo
     z2 = z * z
     centre = (p + z2 / (2 * runs)) / (1 + z2 / runs)
     half = z / (1 + z2 / runs) * math.sqrt(p * (1 - p) / runs + z2 / (4 * runs * runs))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # exact at the ends (0 or n passes: the bound is 0 or 1, not a rounding error away from it)
+    return min(max(0.0, centre - half), p), max(min(1.0, centre + half), p)
 
 
 @dataclass(frozen=True)
