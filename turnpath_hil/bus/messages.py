@@ -357,7 +357,7 @@ class TeleportRequest:
 @dataclass(frozen=True)
 class LoadRequest:
     path: str  # scenario file path on the simulator's host
-    seed: int | None = None  # the encoder noise seed of the new run; None: the simulator's --seed
+    seed: int | None = None  # the seed of the new run's random disturbances; None: the simulator's --seed
 
 
 @dataclass(frozen=True)
