@@ -45,7 +45,7 @@ from turnpath_hil.planner import PlannedPath, plan, prepare
 from turnpath_hil.planner.path import NoPath
 from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.scenario import Scenario, load_scenario
-from turnpath_hil.sim.loop import TOPIC_ENCODERS, Topic, publish_tick
+from turnpath_hil.sim.loop import TOPIC_ENCODERS, SimConfig, Topic, publish_tick, watchdog_event
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
 from turnpath_hil.verdict import (
     RobotJudge,
@@ -323,6 +323,9 @@ def _drive(
 
     scan_every, wall_clock = (_Tape.SCAN_EVERY, time.time) if tape is not None else (0, None)
     ours = [step if isinstance(step, _OurController) else None for step in steps]
+    # the simulator's watchdog, as SimLoop runs it: armed by the first command that is not lost
+    timeout_s = SimConfig().cmd_timeout_s
+    armed, last_cmd = [False] * n, [0] * n
     while True:
         odoms[:] = [None] * n  # a robot whose odometry is lost this tick gets none: it does not act
         touched = publish_tick(engine, names, publish, wall_clock, scan_every)
@@ -373,7 +376,16 @@ def _drive(
                     dt,
                 )
                 left, right = _wheels(steps[i](obs))
-            engine.receive_wheel_command(left, right, i)
+            if engine.receive_wheel_command(left, right, i) != "lost":
+                armed[i], last_cmd[i] = True, engine.tick
             if tape is not None and paths is not None:
                 tape.command(i, odo.tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
+        for i in range(n):
+            event = watchdog_event(engine, last_cmd[i], timeout_s) if armed[i] else None
+            if event is not None:
+                armed[i] = False
+                engine.apply_wheel_command(0.0, 0.0, i)
+                records[i].watchdogs.append(event)  # type: ignore[attr-defined]  # a list, as above
+                if tape is not None:
+                    tape.publish("watchdog", i, event)
         engine.step_tick()

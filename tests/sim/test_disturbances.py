@@ -371,3 +371,25 @@ def test_the_shipped_disturbed_scenarios_pass_and_are_disturbed(path: Path) -> N
     assert summary.passed, summary.checks
     assert load_scenario(path).disturbances.active
     assert any(summary.disturbances.values())
+
+
+def test_simulate_stops_a_robot_whose_commands_are_lost_like_the_simulator(tmp_path: Path) -> None:
+    """simulate runs the simulator's watchdog: lost commands do not feed it (bit-identical to run)."""
+    sc = dataclasses.replace(load_scenario(open_world(tmp_path)), disturbances=Disturbances(command_loss=0.9))
+    summary = th.simulate(sc, seed=1)
+    assert summary.watchdog_events > 0
+    assert summary.disturbances["commands_lost"] > 10 * summary.watchdog_events
+
+
+def test_several_robots_draw_their_own_streams_reproducibly() -> None:
+    sc = load_scenario(TWO)
+    d = Disturbances(command_delay_jitter_ticks=2, command_loss=0.1, odometry_loss=0.05)
+    second = sc.robots[1].name
+    pushed = dataclasses.replace(d, pushes=(Push(1, 2.0, (0.0, 3.0), 0.1),))
+    a = th.simulate(dataclasses.replace(sc, disturbances=pushed), seed=3)
+    b = th.simulate(dataclasses.replace(sc, disturbances=pushed), seed=3)
+    assert a.truth_sha256 == b.truth_sha256
+    by_robot = {r.robot: r.disturbances for r in a.robots}
+    assert by_robot[second]["pushes"] == 1 and by_robot[sc.robots[0].name]["pushes"] == 0
+    assert by_robot[second]["commands_lost"] > 0 and by_robot[sc.robots[0].name]["commands_lost"] > 0
+    assert a.disturbances["commands_lost"] == sum(r["commands_lost"] for r in by_robot.values())

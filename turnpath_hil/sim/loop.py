@@ -86,6 +86,7 @@ __all__ = [
     "Topic",
     "encode_scan",
     "publish_tick",
+    "watchdog_event",
 ]
 
 log = logging.getLogger(__name__)
@@ -207,6 +208,17 @@ def publish_tick(
             )
             publish("scan", i, msg_scan)
     return touched
+
+
+def watchdog_event(engine: SimEngine, last_cmd_tick: int, timeout_s: float) -> WatchdogEvent | None:
+    """The watchdog's stop at the engine's tick for a robot whose last valid command came at
+    ``last_cmd_tick``, or None while ``timeout_s`` of sim time has not passed (the rule of
+    :class:`SimLoop` and of :func:`turnpath_hil.simulate`, which both call it before stepping)."""
+    idle_s = (engine.tick - last_cmd_tick) / engine.control_hz
+    if idle_s + 1e-9 < timeout_s:
+        return None
+    reason = f"no valid command for {idle_s:.3f} s of sim time (timeout {timeout_s:g} s)"
+    return WatchdogEvent(tick=engine.tick, t=engine.sim_time_s, idle_s=idle_s, reason=reason)
 
 
 @dataclass(frozen=True)
@@ -632,15 +644,13 @@ class SimLoop:
         for robot in self.robots:
             if not robot.armed:
                 continue
-            idle_s = (e.tick - robot.last_cmd_tick) / cfg.control_hz
-            if idle_s + 1e-9 < cfg.cmd_timeout_s:
+            event = watchdog_event(e, robot.last_cmd_tick, cfg.cmd_timeout_s)
+            if event is None:
                 continue
             robot.armed = False  # one event per silence; the next valid command re-arms it
             e.apply_wheel_command(0.0, 0.0, robot.index)
             self._count("watchdog_events", robot.index)
-            reason = f"no valid command for {idle_s:.3f} s of sim time (timeout {cfg.cmd_timeout_s:g} s)"
-            log.warning("watchdog %s: %s; wheels commanded to zero", robot.keys.robot, reason)
-            event = WatchdogEvent(tick=e.tick, t=e.sim_time_s, idle_s=idle_s, reason=reason)
+            log.warning("watchdog %s: %s; wheels commanded to zero", robot.keys.robot, event.reason)
             self._out.publish("watchdog", robot.index, event)
 
     # -- outputs ----------------------------------------------------------------------------
