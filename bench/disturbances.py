@@ -124,8 +124,8 @@ LADDERS: dict[str, list[tuple[str, Disturbances]]] = {
     "command_delay_jitter_ticks": [
         (str(n), Disturbances(command_delay_jitter_ticks=n)) for n in (1, 4, 8, 16)
     ],
-    "command_loss": [(f"{v:g}", Disturbances(command_loss=v)) for v in (0.05, 0.2, 0.4, 0.6, 0.8)],
-    "odometry_loss": [(f"{v:g}", Disturbances(odometry_loss=v)) for v in (0.02, 0.2, 0.5, 0.8)],
+    "command_loss": [(f"{v:g}", Disturbances(command_loss=v)) for v in (0.05, 0.2, 0.4, 0.6, 0.8, 0.9, 0.95)],
+    "odometry_loss": [(f"{v:g}", Disturbances(odometry_loss=v)) for v in (0.02, 0.2, 0.5, 0.8, 0.9, 0.95)],
     "encoder_noise_rad": [
         (f"{v:g}", Disturbances(encoder_noise_rad=v)) for v in (0.0005, 0.001, 0.002, 0.005)
     ],
@@ -165,8 +165,11 @@ def breaking(args: argparse.Namespace) -> None:
         print(f"| {item} | {label} | {ok}/{n} | {100 * low:.0f}-{100 * high:.0f} % | {first} |", flush=True)
         return ok == n
 
-    row("moderate profile", "", MODERATE)
+    if not args.only:
+        row("moderate profile", "", MODERATE)
     for item, ladder in LADDERS.items():
+        if args.only and item not in args.only:
+            continue
         for label, d in ladder:
             if not row(item, label, d):
                 break
@@ -178,6 +181,7 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--ticks", type=int, default=1500)
     ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--only", nargs="*", default=[], metavar="ITEM", help="break: only these items")
     args = ap.parse_args()
     (cost if args.what == "cost" else breaking)(args)
     return 0
