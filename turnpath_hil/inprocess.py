@@ -47,7 +47,7 @@ from turnpath_hil.planner.path import NoPath
 from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import Scenario, load_scenario
-from turnpath_hil.sim.loop import TOPIC_ENCODERS, Topic, publish_tick
+from turnpath_hil.sim.loop import TOPIC_ENCODERS, SimConfig, Topic, publish_tick, watchdog_event
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
 from turnpath_hil.verdict import (
     Footprint,
@@ -197,7 +197,7 @@ def simulate(
     cruise speed and the time limit's speed; ``timeout_s`` overrides the time limit; ``record``
     writes the run as ``run --record`` would (an MCAP file ``turnpath-hil report`` judges again,
     needs the ``record`` extra); ``seed``
-    seeds the encoder noise as ``turnpath-hil sim --seed`` does.
+    seeds the scenario's disturbances (``disturbances:``) as ``turnpath-hil sim --seed`` does.
     """
     from turnpath_hil.sim.engine import SimEngine  # pybullet only when simulating
 
@@ -243,6 +243,7 @@ def simulate(
                 truth_raw=[],
                 contacts=[],
                 watchdogs=[],
+                disturbances=[],
                 planned_length_m=path.length,
                 planned_points=p.sample(0.005) if isinstance(p, PlannedPath) else None,
                 limit_s=limit,
@@ -269,6 +270,7 @@ def simulate(
                 physics_hz=PHYSICS_HZ,
                 control_hz=CONTROL_HZ,
                 rng=np.random.default_rng(seed),
+                disturbances=scenario.disturbances,
             ) as engine:
                 _drive(engine, names, planned, models, judges, records, steps, tape, paths)
     finally:
@@ -323,6 +325,8 @@ def _drive(
             truths[robot] = message
         elif topic == "contacts":
             touching[robot].append(message)
+        elif topic == "disturbance":
+            records[robot].disturbances.append(message)  # type: ignore[attr-defined]  # a list, as below
 
     publish: Callable[[Topic, int, Any], None] = collect
     if tape is not None:
@@ -333,7 +337,11 @@ def _drive(
 
     scan_every, wall_clock = (_Tape.SCAN_EVERY, time.time) if tape is not None else (0, None)
     ours = [step if isinstance(step, _OurController) else None for step in steps]
+    # the simulator's watchdog, as SimLoop runs it: armed by the first command that is not lost
+    timeout_s = SimConfig().cmd_timeout_s
+    armed, last_cmd = [False] * n, [0] * n
     while True:
+        odoms[:] = [None] * n  # a robot whose odometry is lost this tick gets none: it does not act
         touched = publish_tick(engine, names, publish, wall_clock, scan_every)
         undecided = False
         for i in range(n):
@@ -362,6 +370,8 @@ def _drive(
             return
         for i, name in enumerate(names):
             odo = odoms[i]
+            if odo is None:
+                continue  # as under run: a controller answers the odometry it gets
             our = ours[i]
             if our is not None:  # our controller: no wrappers (the same values as through them)
                 left, right = our.step(odo.x, odo.y, odo.yaw)
@@ -380,7 +390,16 @@ def _drive(
                     dt,
                 )
                 left, right = _wheels(steps[i](obs))
-            engine.apply_wheel_command(left, right, i)
+            if engine.receive_wheel_command(left, right, i) != "lost":
+                armed[i], last_cmd[i] = True, engine.tick
             if tape is not None and paths is not None:
                 tape.command(i, odo.tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
+        for i in range(n):
+            event = watchdog_event(engine, last_cmd[i], timeout_s) if armed[i] else None
+            if event is not None:
+                armed[i] = False
+                engine.apply_wheel_command(0.0, 0.0, i)
+                records[i].watchdogs.append(event)  # type: ignore[attr-defined]  # a list, as above
+                if tape is not None:
+                    tape.publish("watchdog", i, event)
         engine.step_tick()

@@ -37,13 +37,14 @@ import hashlib
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from turnpath_hil.disturbances import DISTURBANCE_COUNTS
 from turnpath_hil.geometry.clearance import ClearanceField
 from turnpath_hil.path_check import (
     PATH_START_TOLERANCE_M,
@@ -483,6 +484,7 @@ class RobotRecord:
     judged_from: JudgedFrom = "ground_truth"  # what ``truth`` is
     contacts: Sequence[Any] = ()  # (tick, other)
     watchdogs: Sequence[Any] = ()  # (tick, ...)
+    disturbances: Sequence[Any] = ()  # DisturbanceEvents (tick, one count per DISTURBANCE_COUNTS name)
     planned_length_m: float = 0.0
     planned_points: NDArray[np.float64] | None = None  # the planned path sampled every 5 mm
     controller_done: bool = False
@@ -530,6 +532,8 @@ class RobotSummary:
     path_min_clearance_m: float = math.nan  # [m] the least clearance of those paths
     path_g1: bool | None = None  # every path G1 (None: no path)
     max_path_curvature_per_m: float = math.nan  # [1/m] over those paths (0: lines only)
+    # what the scenario's disturbances applied up to the verdict (DISTURBANCE_COUNTS, 0 without)
+    disturbances: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -567,6 +571,7 @@ class RunSummary:
     judged_from: str = "ground_truth"  # odometry when any robot was judged from odometry
     path_g1: bool | None = None  # every robot's every path G1 (None: no path)
     max_path_curvature_per_m: float = math.nan  # [1/m] the largest over every robot's paths
+    disturbances: dict[str, int] = field(default_factory=dict)  # summed over the robots
 
 
 def _robot_summary(
@@ -617,8 +622,25 @@ def _robot_summary(
         path_min_clearance_m=min((f.min_clearance_m for f in facts), default=math.nan),
         path_g1=all(f.g1 for f in facts) if facts else None,
         max_path_curvature_per_m=max((f.max_curvature_per_m for f in facts), default=math.nan),
+        disturbances=disturbance_counts(rec.disturbances, last_tick),
     )
     return summary, checks
+
+
+def disturbance_counts(events: Sequence[Any], last_tick: int) -> dict[str, int]:
+    """The counts of the DisturbanceEvents up to tick ``last_tick`` (the verdict's), summed.
+
+    >>> from types import SimpleNamespace as E
+    >>> counts = dict.fromkeys(DISTURBANCE_COUNTS, 0)
+    >>> disturbance_counts([E(tick=3, **{**counts, "commands_lost": 1})] * 2, 3)["commands_lost"]
+    2
+    """
+    out = dict.fromkeys(DISTURBANCE_COUNTS, 0)
+    for event in events:
+        if event.tick <= last_tick:
+            for name in DISTURBANCE_COUNTS:
+                out[name] += getattr(event, name)
+    return out
 
 
 def summarise(
@@ -682,6 +704,7 @@ def summarise(
         max_path_curvature_per_m=max(
             (s.max_path_curvature_per_m for s in per_robot if s.paths_checked), default=math.nan
         ),
+        disturbances={name: sum(s.disturbances[name] for s in per_robot) for name in DISTURBANCE_COUNTS},
     )
 
 

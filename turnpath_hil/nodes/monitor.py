@@ -14,6 +14,7 @@ from turnpath_hil.bus import Keys, RejectCounter
 from turnpath_hil.bus.messages import (
     ContactEvent,
     ControllerStatus,
+    DisturbanceEvent,
     GroundTruth,
     Odometry,
     PathMessage,
@@ -38,6 +39,7 @@ class Monitor:
         self.odom_raw: list[bytes] = []
         self.contacts: list[ContactEvent] = []
         self.watchdogs: list[WatchdogEvent] = []
+        self.disturbances: list[DisturbanceEvent] = []
         self.status: ControllerStatus | None = None
         self.statuses_done: set[int] = set()  # path seqs the controller said "done" on
         self.path: PathMessage | None = None
@@ -73,6 +75,7 @@ class Monitor:
         decoders: dict[str, tuple[type, Callable[[Any], None]]] = {
             keys.contacts: (ContactEvent, self.contacts.append),
             keys.watchdog: (WatchdogEvent, self.watchdogs.append),
+            keys.disturbance: (DisturbanceEvent, self.disturbances.append),
             keys.controller_status: (ControllerStatus, self._on_status),
             keys.path: (PathMessage, self._on_path),
         }
@@ -92,6 +95,7 @@ class Monitor:
             if self.goal_seq is not None:
                 del self.truth[:], self.truth_raw[:], self.contacts[:], self.watchdogs[:]
                 del self.odom[:], self.odom_raw[:], self.paths[:]
+                del self.disturbances[:]
                 self.statuses_done.clear()
                 self.other_goal_paths.clear()
                 self.status = self.path = None

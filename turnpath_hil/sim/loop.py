@@ -21,6 +21,7 @@ imports no zenoh (a test checks it); see docs/simulator.md for the rules it impl
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -42,6 +43,7 @@ from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
     Clock,
     ContactEvent,
+    DisturbanceEvent,
     GroundTruth,
     LaserScan,
     LoadRequest,
@@ -59,6 +61,7 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
     WorldMessage,
 )
+from turnpath_hil.disturbances import Disturbances
 from turnpath_hil.errors import MessageError, ScenarioError, TurnpathError
 from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.scenario import Scenario, load_scenario
@@ -85,6 +88,7 @@ __all__ = [
     "Topic",
     "encode_scan",
     "publish_tick",
+    "watchdog_event",
 ]
 
 log = logging.getLogger(__name__)
@@ -109,7 +113,7 @@ INBOX_LIMIT = 32768
 REALTIME_SLACK_S = 0.5
 
 #: Where an output goes: the per-robot keys of docs/protocol.md, and ``clock`` (robot 0, one key).
-Topic = Literal["odom", "ground_truth", "clock", "contacts", "scan", "watchdog"]
+Topic = Literal["odom", "ground_truth", "clock", "contacts", "scan", "watchdog", "disturbance"]
 
 
 def encode_scan(scan: LaserScan) -> bytes:
@@ -136,6 +140,7 @@ TOPIC_ENCODERS: Mapping[Topic, Callable[[Any], bytes]] = MappingProxyType(
         "scan": encode_scan,
         "contacts": encode,
         "watchdog": encode,
+        "disturbance": flat_encoder(DisturbanceEvent),
     }
 )
 
@@ -150,8 +155,10 @@ def publish_tick(
 ) -> list[int]:
     """Everything about the engine's current tick k, in the simulator's order: every robot's
     odometry first (the controllers start on it while the rest is still being published; measured
-    no slower than odometry last), then ground truth, the clock (``wall_clock()``), each robot's
-    contacts (one event per thing touched) and, every ``scan_every`` ticks (0: never), its lidar.
+    no slower than odometry last; none for a robot whose odometry this tick is lost), then ground
+    truth, each robot's DisturbanceEvent (when its disturbances did something), the clock
+    (``wall_clock()``), each robot's contacts (one event per thing touched) and, every
+    ``scan_every`` ticks (0: never), its lidar.
     ``wall_clock`` None: no clock message. The two droppable topics, clock and scan, are skipped
     while ``listened(topic, robot)`` says nothing subscribes (no rays cast: they change nothing
     else); odometry, ground truth and contacts always go out.
@@ -161,6 +168,8 @@ def publish_tick(
     tick, t = engine.tick, engine.sim_time_s
     robots = range(len(names))
     for i in robots:
+        if engine.odometry_withheld(i):
+            continue
         odo, wheels = engine.odometry(i), engine.wheels(i)
         msg_odo = Odometry(
             tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w,
@@ -172,6 +181,10 @@ def publish_tick(
         publish(
             "ground_truth", i, GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
         )
+    for i in robots:
+        tally = engine.take_disturbances(i)
+        if tally is not None:
+            publish("disturbance", i, DisturbanceEvent(tick, t, **tally.as_dict()))
     if wall_clock is not None and (listened is None or listened("clock", 0)):  # None: simulate, no recording
         publish("clock", 0, Clock(tick, t, wall_clock()))
     scan_now = scan_every and tick % scan_every == 0
@@ -199,6 +212,17 @@ def publish_tick(
     return touched
 
 
+def watchdog_event(engine: SimEngine, last_cmd_tick: int, timeout_s: float) -> WatchdogEvent | None:
+    """The watchdog's stop at the engine's tick for a robot whose last valid command came at
+    ``last_cmd_tick``, or None while ``timeout_s`` of sim time has not passed (the rule of
+    :class:`SimLoop` and of :func:`turnpath_hil.simulate`, which both call it before stepping)."""
+    idle_s = (engine.tick - last_cmd_tick) / engine.control_hz
+    if idle_s + 1e-9 < timeout_s:
+        return None
+    reason = f"no valid command for {idle_s:.3f} s of sim time (timeout {timeout_s:g} s)"
+    return WatchdogEvent(tick=engine.tick, t=engine.sim_time_s, idle_s=idle_s, reason=reason)
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Everything the loop needs besides the scenario and the bus, validated at the edge (CLI)."""
@@ -211,7 +235,10 @@ class SimConfig:
     cmd_timeout_s: float = 0.25  # [sim s] watchdog
     rtf: float = 1.0  # realtime: sim seconds per wall second
     lidar: LidarConfig | None = field(default_factory=LidarConfig)  # None: no lidar
-    encoder: EncoderModel = field(default_factory=EncoderModel)
+    encoder: EncoderModel = field(default_factory=EncoderModel)  # quantisation only (ticks_per_rev)
+    #: Override the scenario's ``disturbances.encoder_noise_rad`` / ``wheel_slip`` (None: the scenario's).
+    encoder_noise_rad: float | None = None
+    wheel_slip: float | None = None
     seed: int = 0
     solver_iterations: int = DEFAULT_SOLVER_ITERATIONS
     max_wheel_accel_rad_s2: float = DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
@@ -219,6 +246,26 @@ class SimConfig:
     max_ticks: int | None = None
     duration_s: float | None = None  # [sim s]
     gui: bool = False
+
+    def __post_init__(self) -> None:
+        if self.encoder.noisy:
+            raise ValueError(
+                "encoder noise and slip come from the scenario's disturbances: block or from "
+                f"encoder_noise_rad / wheel_slip, not from encoder={self.encoder}"
+            )
+        for name in ("encoder_noise_rad", "wheel_slip"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be >= 0, got {value}")
+
+    def disturbances_of(self, scenario: Scenario) -> Disturbances:
+        """The scenario's disturbances with this config's overrides applied."""
+        d = scenario.disturbances
+        if self.encoder_noise_rad is not None:
+            d = dataclasses.replace(d, encoder_noise_rad=self.encoder_noise_rad)
+        if self.wheel_slip is not None:
+            d = dataclasses.replace(d, wheel_slip=self.wheel_slip)
+        return d
 
     @property
     def tick_limit(self) -> int | None:
@@ -436,6 +483,7 @@ class SimLoop:
             encoder=config.encoder,
             lidar=config.lidar or LidarConfig(),
             rng=np.random.default_rng(seed),
+            disturbances=config.disturbances_of(scenario),
             solver_iterations=config.solver_iterations,
             max_wheel_accel_rad_s2=config.max_wheel_accel_rad_s2,
             gui=config.gui,
@@ -529,8 +577,9 @@ class SimLoop:
         """Lockstep: handle the inbox until every robot's command for this tick arrived or the
         (one, shared) deadline passes; each robot still without one misses it."""
         tick = self.engine.tick
-        waiting = set(range(len(self.robots)))
-        while not self.stop.is_set():
+        # a robot whose odometry of this tick was lost has nothing to answer: not waited for
+        waiting = {i for i in range(len(self.robots)) if not self.engine.odometry_withheld(i)}
+        while waiting and not self.stop.is_set():
             left = deadline - self._clock()
             if left <= 0.0:
                 break
@@ -618,10 +667,11 @@ class SimLoop:
                 reason = "stale_tick" if tick < now else "future_tick"
                 self.rejects.add(key, reason, f"command for tick {tick} while at tick {now}")
                 return None
-        self.engine.apply_wheel_command(left, right, index)
+        fate = self.engine.receive_wheel_command(left, right, index)
         self._count("commands", index)
-        robot.armed = True
-        robot.last_cmd_tick = self.engine.tick
+        if fate != "lost":  # a lost command never reached the robot: it feeds no watchdog
+            robot.armed = True
+            robot.last_cmd_tick = self.engine.tick
         return index if lockstep_tick is not None else None
 
     def _watchdog(self) -> None:
@@ -629,15 +679,13 @@ class SimLoop:
         for robot in self.robots:
             if not robot.armed:
                 continue
-            idle_s = (e.tick - robot.last_cmd_tick) / cfg.control_hz
-            if idle_s + 1e-9 < cfg.cmd_timeout_s:
+            event = watchdog_event(e, robot.last_cmd_tick, cfg.cmd_timeout_s)
+            if event is None:
                 continue
             robot.armed = False  # one event per silence; the next valid command re-arms it
             e.apply_wheel_command(0.0, 0.0, robot.index)
             self._count("watchdog_events", robot.index)
-            reason = f"no valid command for {idle_s:.3f} s of sim time (timeout {cfg.cmd_timeout_s:g} s)"
-            log.warning("watchdog %s: %s; wheels commanded to zero", robot.keys.robot, reason)
-            event = WatchdogEvent(tick=e.tick, t=e.sim_time_s, idle_s=idle_s, reason=reason)
+            log.warning("watchdog %s: %s; wheels commanded to zero", robot.keys.robot, event.reason)
             self._out.publish("watchdog", robot.index, event)
 
     # -- outputs ----------------------------------------------------------------------------
