@@ -41,6 +41,31 @@ def xwd_pixels(data: bytes) -> tuple[int, int, list[tuple[int, int, int]]]:
     return width, height, px
 
 
+def x_accepts(display: str, timeout_s: float = 10.0) -> bool:
+    """Whether an X client can open ``display`` (libX11's XOpenDisplay, as PyBullet's window does),
+    tried until ``timeout_s``: the window's own attempt is made once, and fails the run if early."""
+    import ctypes
+    import ctypes.util
+    import time
+
+    name = ctypes.util.find_library("X11")
+    if name is None:
+        return True  # no libX11 to ask here; PyBullet loads its own and says so in its log
+    x11 = ctypes.CDLL(name)
+    x11.XOpenDisplay.restype = ctypes.c_void_p
+    x11.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    deadline = time.monotonic() + timeout_s
+    while True:
+        handle = x11.XOpenDisplay(display.encode())
+        if handle:
+            x11.XCloseDisplay(handle)
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
+
+
 def near(a: tuple[int, int, int], b: tuple[int, int, int], tol: int = 30) -> bool:
     return all(abs(a[i] - b[i]) <= tol for i in range(3))
 
@@ -63,6 +88,7 @@ def test_the_gui_frames_the_world_and_draws_danger_circles_plan_and_trail(
         display = os.read(read, 64).decode().strip()  # Xvfb writes its display number once it is up
         os.close(read)
         assert display, "Xvfb did not start"
+        assert x_accepts(f":{display}"), f"Xvfb on :{display} accepts no client"
         port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
         endpoint, bus = f"tcp/127.0.0.1:{port}", ["--prefix", prefix]
         monkeypatch.setenv("DISPLAY", f":{display}")

@@ -275,15 +275,16 @@ def _processes(todo: Sequence[Task], jobs: int, stop: threading.Event, done: Don
 
 
 def _stop_forkserver() -> None:
-    """End the forkserver process and wait for it. Left alone it ends only once it sees this
-    process gone, so for a moment the sweep would leave a process behind; multiprocessing has no
-    public call for this, and its private ``_stop`` (3.8 and later) closes the server's pipe and
-    reaps it."""
-    from multiprocessing import forkserver
+    """End the forkserver and the resource tracker processes and wait for them. Left alone each
+    ends only once it sees this process gone, so for a moment the sweep would leave processes
+    behind; multiprocessing has no public call for this, and their private ``_stop`` (3.8 and
+    later) closes each one's pipe and reaps it."""
+    from multiprocessing import forkserver, resource_tracker
 
-    server = getattr(forkserver, "_forkserver", None)
-    with contextlib.suppress(AttributeError, OSError, ChildProcessError):
-        server._stop()  # type: ignore[union-attr]
+    helpers = (getattr(forkserver, "_forkserver", None), getattr(resource_tracker, "_resource_tracker", None))
+    for helper in helpers:
+        with contextlib.suppress(AttributeError, OSError, ChildProcessError):
+            helper._stop()  # type: ignore[union-attr]
 
 
 def _terminate_workers(pool: cf.ProcessPoolExecutor) -> None:
