@@ -77,18 +77,27 @@ def test_the_gui_frames_the_world_and_draws_danger_circles_plan_and_trail(
     fb = tmp_path / "fb"
     fb.mkdir()
     read, write = os.pipe()
-    xvfb = subprocess.Popen(
-        [XVFB or "Xvfb", "-displayfd", str(write), "-screen", "0", "1024x768x24", "-fbdir", str(fb),
-         "-nolisten", "tcp"],
-        pass_fds=(write,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+    with (tmp_path / "xvfb.log").open("wb") as xvfb_log:
+        xvfb = subprocess.Popen(
+            [XVFB or "Xvfb", "-displayfd", str(write), "-screen", "0", "1024x768x24", "-fbdir", str(fb),
+             "-nolisten", "tcp"],
+            pass_fds=(write,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=xvfb_log,
+        )  # fmt: skip
     os.close(write)
     procs: list[subprocess.Popen[bytes]] = []
     try:
-        display = os.read(read, 64).decode().strip()  # Xvfb writes its display number once it is up
+        # Xvfb writes its display number once it is up, then a newline in a write of its own: the
+        # pipe stays open until that came (closed before it, Xvfb dies on "cannot write display").
+        said = b""
+        while not said.endswith(b"\n"):
+            chunk = os.read(read, 64)
+            if not chunk:
+                break
+            said += chunk
         os.close(read)
-        assert display, "Xvfb did not start"
-        assert x_accepts(f":{display}"), f"Xvfb on :{display} accepts no client"
+        display = said.decode().strip()
+        assert display, "Xvfb did not start: " + (tmp_path / "xvfb.log").read_text()[-2000:]
+        assert x_accepts(f":{display}"), (tmp_path / "xvfb.log").read_text()[-2000:]
         port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
         endpoint, bus = f"tcp/127.0.0.1:{port}", ["--prefix", prefix]
         monkeypatch.setenv("DISPLAY", f":{display}")
