@@ -61,8 +61,19 @@ def test_the_slalom_path_has_over_200_segments_and_every_part_fits(tmp_path: Pat
     assert max(len(encode(p)) for p in parts) <= PATH_PART_BYTES < CONSTRAINED_MESSAGE_BYTES
 
 
-def test_a_4_kib_client_drives_every_shipped_scenario_and_a_long_slalom(tmp_path: Path) -> None:
-    files = [SCENARIOS / "paper", SCENARIOS / "families", _slalom(tmp_path)]
+@pytest.mark.parametrize(
+    "shipped",
+    [
+        # the default command: the paper's worlds, two robots at once and the slalom
+        pytest.param(("paper", "families/two_robots.yaml"), id="paper-two-robots"),
+        # the soak command: every other shipped scenario too
+        pytest.param(("paper", "families"), id="every-shipped", marks=pytest.mark.soak),
+    ],
+)
+def test_a_4_kib_client_drives_every_shipped_scenario_and_a_long_slalom(
+    shipped: tuple[str, ...], tmp_path: Path
+) -> None:
+    files = [*(SCENARIOS / name for name in shipped), _slalom(tmp_path)]
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -144,8 +155,12 @@ def test_a_4_kib_client_drives_every_shipped_scenario_and_a_long_slalom(tmp_path
     rows = {Path(r["file"]).name: r for r in (json.loads(line) for line in "".join(out).splitlines())}
     failed = {name: (r.get("outcome"), r.get("reason")) for name, r in rows.items() if not r.get("passed")}
     assert proc.returncode == 0 and not failed, (failed, "".join(stderr[-20:]))
-    shipped = sorted(p.name for d in ("paper", "families") for p in (SCENARIOS / d).glob("*.yaml"))
-    assert sorted(rows) == sorted([*shipped, "slalom.yaml"])
+    names = [
+        p.name
+        for d in shipped
+        for p in ([SCENARIOS / d] if d.endswith(".yaml") else (SCENARIOS / d).glob("*.yaml"))
+    ]
+    assert sorted(rows) == sorted([*names, "slalom.yaml"])
     assert rows["slalom.yaml"]["outcome"] == "reached"
     assert all(r.get("missed_deadlines", 0) == 0 for r in rows.values()), rows
     # One client per robot name across the warm stack (robot and r1/r2 of two_robots.yaml).
