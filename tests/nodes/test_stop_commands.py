@@ -207,6 +207,7 @@ def test_sweep_stops_on_a_signal_and_reports_every_run(
     check_interrupted_sweep(c, code, took, junit, [f.name for f in files], processes="--jobs" in mode)
 
 
+@pytest.mark.soak  # about 20 s (a Dask cluster, a result deadline): in the soak command, which CI runs too
 def test_a_dask_sweep_gives_up_an_unreachable_worker_and_stops_on_sigint(
     tmp_path: Path, command: list[Command]
 ) -> None:

@@ -70,6 +70,7 @@ def near(a: tuple[int, int, int], b: tuple[int, int, int], tol: int = 30) -> boo
     return all(abs(a[i] - b[i]) <= tol for i in range(3))
 
 
+@pytest.mark.soak  # about 20 s (Xvfb, a software-rendered window): in the soak command, which CI runs too
 @pytest.mark.skipif(XVFB is None, reason="Debian's xvfb is not installed (apt-get install xvfb): no X server")
 def test_the_gui_frames_the_world_and_draws_danger_circles_plan_and_trail(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
