@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, SCENARIOS, child_pids, free_port
+from tests.conftest import REPO, SCENARIOS, alive, descendants, free_port
 from turnpath_hil.bus import decode
 from turnpath_hil.bus.messages import RobotDescription
 from turnpath_hil.robot_model import load_robot_model
@@ -247,23 +247,6 @@ def test_runs_with_an_outside_controller_repeat_bit_for_bit(silent_run: tuple[in
 
 
 # ---- hygiene ---------------------------------------------------------------------------------------
-
-
-def descendants(pid: int) -> list[int]:
-    found, todo = [], [pid]
-    while todo:
-        kids = child_pids(todo.pop())
-        found += kids
-        todo += kids
-    return found
-
-
-def alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def test_children_die_with_a_launcher_killed_by_sigkill() -> None:

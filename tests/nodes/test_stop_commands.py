@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, SCENARIOS, child_pids, free_port
+from tests.conftest import REPO, SCENARIOS, alive, descendants, free_port
 from tests.nodes.test_sweep import dask_cluster
 from turnpath_hil.bus import BusConfig, Keys, open_session
 from turnpath_hil.nodes.common import wait_for_liveliness
@@ -38,27 +38,6 @@ pytestmark = pytest.mark.slow
 STOP_GUARD_S = 20.0
 PAPER = sorted((SCENARIOS / "paper").glob("*.yaml"))
 CLI = [sys.executable, "-m", "turnpath_hil.cli"]
-
-
-def descendants(pid: int) -> set[int]:
-    """Every live process below ``pid`` (children, their children, ...)."""
-    found: set[int] = set()
-    todo = [pid]
-    while todo:
-        for child in child_pids(todo.pop()):
-            if child not in found:
-                found.add(child)
-                todo.append(child)
-    return found
-
-
-def alive(pid: int) -> bool:
-    """Whether ``pid`` is a process that has not ended (a zombie has)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 class Command:
