@@ -252,7 +252,7 @@ def test_view_record_ros2_and_replay_stop_on_a_signal(tmp_path: Path) -> None:
     ``view`` and ``ros2`` join it. Once each is up (the recorder's and the bridge's liveliness
     tokens, the viewer's "serving" line, the replayed clock on the bus), each gets its signal
     in turn, the replay last (still publishing): exit 0, and a complete recording."""
-    pytest.importorskip("foxglove")
+    pytest.importorskip("websockets")  # the view's server
     from turnpath_hil import simulate
     from turnpath_hil.record.mcapfile import read_recording
 
