@@ -33,7 +33,7 @@ t0 = time.perf_counter()
 from turnpath_hil.errors import ScenarioError
 from turnpath_hil.scenario import load_scenario
 try:
-    sc = load_scenario(sys.argv[1], for_bus=False)
+    sc = load_scenario(sys.argv[1])
 except ScenarioError as exc:
     print("refused", time.perf_counter() - t0, 0, str(exc).replace(" ", "_"))
     sys.exit(0)

@@ -41,7 +41,7 @@ from turnpath_hil.bus.messages import (
 )
 from turnpath_hil.bus.paging import path_parts
 from turnpath_hil.limits import CONSTRAINED_MESSAGE_BYTES, MAX_INT, MAX_NAME_CHARS, PATH_PART_BYTES
-from turnpath_hil.planner import plan
+from turnpath_hil.planner import plan_path
 from turnpath_hil.scenario import load_scenario
 from turnpath_hil.scenegen import slalom, write_scenario
 
@@ -86,7 +86,7 @@ def measured(files: list[Path]) -> dict[str, tuple[int, str]]:
                 continue
             start = (robot.start.x, robot.start.y)
             msg = path_message(
-                plan(sc.world, start, robot.goal, sc.safety_radius),
+                plan_path(sc.world, start, robot.goal, sc.safety_radius),
                 seq=SEQ,
                 goal_seq=1,
                 start=start,

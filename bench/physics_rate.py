@@ -98,7 +98,7 @@ def engine_tick_us(ticks: int = 1000) -> float:
     from turnpath_hil.sim.engine import SimEngine
 
     sc = load_scenario(REPO / "scenarios" / "paper" / "fig9a.yaml")
-    with SimEngine(sc.world, [sc.start], [sc.robot]) as sim:
+    with SimEngine(sc.world, [r.start for r in sc.robots], [r.model for r in sc.robots]) as sim:
 
         def engine_ticks() -> None:
             for _ in range(ticks):

@@ -39,7 +39,7 @@ sys.path.insert(0, str(REPO))
 
 from tests.planner._check import sampled_clearance  # noqa: E402
 from turnpath_hil.errors import TurnpathError  # noqa: E402
-from turnpath_hil.planner import NoPath, PlannedPath, plan, plan_reference  # noqa: E402
+from turnpath_hil.planner import NoPath, PlannedPath, plan_path, plan_reference  # noqa: E402
 from turnpath_hil.planner.turning_points import PreparedWorld  # noqa: E402
 from turnpath_hil.scenario import load_scenario  # noqa: E402
 from turnpath_hil.scenegen import random_triangles, random_world  # noqa: E402
@@ -93,8 +93,10 @@ def load_cases(paths: list[Path]) -> list[Case]:
     out = []
     for p in paths:
         sc = load_scenario(p)
-        assert sc.goal is not None
-        out.append(Case(p.stem, sc.world, (sc.start.x, sc.start.y), sc.goal, sc.safety_radius))
+        for robot in sc.robots:
+            assert robot.goal is not None
+            label = p.stem if len(sc.robots) == 1 else f"{p.stem}/{robot.name}"
+            out.append(Case(label, sc.world, (robot.start.x, robot.start.y), robot.goal, sc.safety_radius))
     return out
 
 
@@ -123,12 +125,12 @@ def time_tp(case: Case, repeats: int) -> tuple[PlannedPath | NoPath, float, floa
     for _ in range(max(3, repeats // 4)):
         t0 = time.perf_counter()
         pw = PreparedWorld(case.world, case.R)
-        res = plan(case.world, case.start, case.goal, case.R, prepared=pw)
+        res = plan_path(case.world, case.start, case.goal, case.R, prepared=pw)
         cold.append((time.perf_counter() - t0) * 1e3)
     warm = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        plan(case.world, case.start, case.goal, case.R, prepared=pw)
+        plan_path(case.world, case.start, case.goal, case.R, prepared=pw)
         warm.append((time.perf_counter() - t0) * 1e3)
     assert res is not None
     return res, statistics.median(cold), statistics.median(warm)
@@ -328,13 +330,13 @@ def scale_one(n: int, seed: int, exhaustive: bool, density: float = SCALE_DENSIT
     pw = PreparedWorld(case.world, case.R, exhaustive=exhaustive)
     prep = (time.perf_counter() - t0) * 1e3
     t0, c0 = time.perf_counter(), time.process_time()
-    res = plan(case.world, case.start, case.goal, case.R, prepared=pw)
+    res = plan_path(case.world, case.start, case.goal, case.R, prepared=pw)
     cold = (time.perf_counter() - t0) * 1e3
     cold_cpu = (time.process_time() - c0) * 1e3
     warm, warm_cpu = [], []
     for _ in range(5):
         t0, c0 = time.perf_counter(), time.process_time()
-        plan(case.world, case.start, case.goal, case.R, prepared=pw)
+        plan_path(case.world, case.start, case.goal, case.R, prepared=pw)
         warm.append((time.perf_counter() - t0) * 1e3)
         warm_cpu.append((time.process_time() - c0) * 1e3)
     return {
@@ -532,10 +534,11 @@ def answers(path: Path) -> list[str]:
             sc = load_scenario(f)
         except TurnpathError:  # the files that are meant to be refused
             continue
-        if sc.goal is not None:
-            cases.append(
-                (str(f.relative_to(REPO)), sc.world, (sc.start.x, sc.start.y), sc.goal, sc.safety_radius)
-            )
+        for robot in sc.robots:
+            if robot.goal is not None:
+                label = str(f.relative_to(REPO)) + ("" if len(sc.robots) == 1 else f"/{robot.name}")
+                start = (robot.start.x, robot.start.y)
+                cases.append((label, sc.world, start, robot.goal, sc.safety_radius))
 
     def key(res: PlannedPath | NoPath) -> list[object]:
         if isinstance(res, PlannedPath):
@@ -545,7 +548,7 @@ def answers(path: Path) -> list[str]:
     out = {}
     for name, world, s, g, R in cases:
         pw = PreparedWorld(world, R)
-        out[name] = [key(plan(world, s, g, R, prepared=pw)), key(plan(world, s, g, R, prepared=pw))]
+        out[name] = [key(plan_path(world, s, g, R, prepared=pw)), key(plan_path(world, s, g, R, prepared=pw))]
     path.write_text(json.dumps(out, indent=0))
     return [f"{len(out)} scenes, cold and warm, written to {path}"]
 
@@ -556,7 +559,7 @@ def free_space_split(n: int, seed: int, density: float) -> list[str]:
     case = scale_case(n, seed, density)
     pw = PreparedWorld(case.world, case.R)
     c0 = time.process_time()
-    res = plan(case.world, case.start, case.goal, case.R, prepared=pw)
+    res = plan_path(case.world, case.start, case.goal, case.R, prepared=pw)
     cold = (time.process_time() - c0) * 1e3
     fresh = PreparedWorld(case.world, case.R)
     c0 = time.process_time()

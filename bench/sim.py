@@ -110,7 +110,8 @@ def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
     sc = load_scenario(scenario_path)
     rows = []
     for iterations in (DEFAULT_SOLVER_ITERATIONS, 10):
-        with SimEngine(sc.world, [sc.start], [sc.robot], solver_iterations=iterations) as sim:
+        starts, models = [r.start for r in sc.robots], [r.model for r in sc.robots]
+        with SimEngine(sc.world, starts, models, solver_iterations=iterations) as sim:
             sim.apply_wheel_command(*CIRCLE)
             for _ in range(25):
                 sim.step_tick()

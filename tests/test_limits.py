@@ -1,4 +1,4 @@
-"""One set of limits: the loader refuses exactly what the bus would refuse, docs/scenarios.md agrees.
+"""One set of limits: loader and bus senders refuse exactly what the bus would refuse, docs agree.
 
 Each limit gets a scenario at it (it loads, and its world message decodes on the bus) and one just
 past it (the exact one-line error). Limits too large to build in a unit test (a million obstacles)
@@ -20,10 +20,10 @@ from tests.conftest import REPO
 from turnpath_hil import limits
 from turnpath_hil import scenario as scenario_module
 from turnpath_hil.bus import codec
-from turnpath_hil.bus.convert import world_message, world_payload
+from turnpath_hil.bus.convert import check_world_message, world_message, world_payload
 from turnpath_hil.bus.messages import LaserScan, PathMessage, WorldMessage
 from turnpath_hil.errors import MessageError, ScenarioError
-from turnpath_hil.planner import NoPath, plan
+from turnpath_hil.planner import NoPath, plan_path
 from turnpath_hil.scenario import load_scenario
 
 BASE: dict[str, Any] = {
@@ -49,9 +49,18 @@ def refused(f: Path, message: str, **kw: Any) -> None:
         load_scenario(f, **kw)
 
 
+def refused_on_the_bus(f: Path, message: str) -> None:
+    """The scenario loads (any world within the file limits), and the processes that send its
+    world on the bus refuse it, in one line."""
+    sc = load_scenario(f)
+    with pytest.raises(ScenarioError, match=f"^{re.escape(message)}$"):
+        check_world_message(sc)
+
+
 def on_the_bus(f: Path) -> None:
     """The scenario loads and the bus accepts its world message."""
     sc = load_scenario(f)
+    check_world_message(sc)
     assert codec.decode(WorldMessage, world_payload(sc)) == world_message(sc)
 
 
@@ -172,13 +181,13 @@ def test_world_message_bytes_at_and_past_the_bus_limit(
     on_the_bus(f)
     monkeypatch.setattr(WorldMessage, "MAX_BYTES", size - 1)
     with pytest.raises(MessageError, match="too_large"):  # the bus: refused
-        codec.decode(WorldMessage, codec.encode(world_message(load_scenario(f, for_bus=False))))
-    refused(  # the loader: refused first, in one line
+        codec.decode(WorldMessage, codec.encode(world_message(load_scenario(f))))
+    refused_on_the_bus(  # the sender: refused first, in one line
         f,
         f"lim.yaml: obstacles: the world message would be {size} bytes, over the bus's limit of "
         f"{size - 1} (turnpath-hil plan takes up to the file limits)",
     )
-    assert len(load_scenario(f, for_bus=False).world.obstacles) == 20  # plan takes it
+    assert len(load_scenario(f).world.obstacles) == 20  # plan takes it
 
 
 def test_obstacles_past_max_items_are_refused_for_the_bus_only(
@@ -190,12 +199,12 @@ def test_obstacles_past_max_items_are_refused_for_the_bus_only(
     two = [{"polygon": square(1, 2)}, {"polygon": square(2, 2)}]
     on_the_bus(write(tmp_path, {**BASE, "obstacles": two}))
     f = write(tmp_path, {**BASE, "obstacles": [*two, {"circle": [3, 1, 0.1]}]})
-    refused(
+    refused_on_the_bus(
         f,
         "lim.yaml: obstacles: the bus's world message holds at most 2 obstacles, got 3 "
         "(turnpath-hil plan takes up to the file limits)",
     )
-    assert len(load_scenario(f, for_bus=False).world.obstacles) == 3
+    assert len(load_scenario(f).world.obstacles) == 3
 
 
 # ---- names that would break a terminal ----------------------------------------------------------
@@ -241,8 +250,10 @@ def test_a_goal_exactly_r_from_an_obstacle_is_clear_for_loader_and_planner(tmp_p
         },
     )
     sc = load_scenario(f)
-    assert scenario_module.world_clearance(sc.world, *sc.goal) < sc.safety_radius  # rounding is real
-    result = plan(sc.world, (sc.start.x, sc.start.y), sc.goal, sc.safety_radius)
+    (robot,) = sc.robots
+    assert robot.goal is not None
+    assert scenario_module.world_clearance(sc.world, *robot.goal) < sc.safety_radius  # rounding is real
+    result = plan_path(sc.world, (robot.start.x, robot.start.y), robot.goal, sc.safety_radius)
     assert not isinstance(result, NoPath), result
     past = write(tmp_path, {**yaml.safe_load(f.read_text()), "goal": [178.01, 250]}, name="past.yaml")
     refused(

@@ -246,7 +246,8 @@ def test_the_loader_and_the_scenario_agree(tmp_path: Path) -> None:
         f"robot:\n  start: [0.5, 0.5, 0]\n  urdf: {COMPACT}\n"
         "  wheel_joints: [left_drive_joint, right_drive_joint]\n  max_wheel_speed: 3\n"
     )
-    model = load_scenario(f).robot
+    (robot,) = load_scenario(f).robots
+    model = robot.model
     assert (model.left_wheel_joint, model.max_wheel_speed_rad_s) == ("left_drive_joint", 3.0)
 
 

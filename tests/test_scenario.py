@@ -47,8 +47,10 @@ def test_units_are_converted_to_si(tmp_path: Path) -> None:
     assert poly.height == pytest.approx(0.3)
     assert isinstance(circle, CircleObstacle) and circle.radius == pytest.approx(0.2)
     assert s.safety_radius == pytest.approx(0.22)
-    assert (s.start.x, s.start.y, s.start.yaw) == pytest.approx((0.5, 0.5, 1.5))  # yaw is never scaled
-    assert s.goal == pytest.approx((1.5, 2.5))
+    (robot,) = s.robots
+    start = robot.start
+    assert (start.x, start.y, start.yaw) == pytest.approx((0.5, 0.5, 1.5))  # yaw is never scaled
+    assert robot.goal == pytest.approx((1.5, 2.5))
     assert s.source == f.resolve()
 
 
@@ -60,7 +62,7 @@ def test_closed_ring_and_missing_goal_are_accepted(tmp_path: Path) -> None:
     )
     s = load_scenario(f)
     assert len(s.world.obstacles[0].points) == 3  # type: ignore[union-attr]
-    assert s.goal is None and s.name == "ring"
+    assert s.robots[0].goal is None and s.name == "ring"
 
 
 def test_yaml_1_2_exponent_floats_are_numbers(tmp_path: Path) -> None:
@@ -95,10 +97,8 @@ def test_several_robots_each_with_a_namespace_and_goal(tmp_path: Path) -> None:
     assert [r.name for r in s.robots] == ["r1", "r2"]
     assert s.name == "two"  # the file's, not the last robot's
     assert s.robots[1].goal == (3.5, 3.5) and s.robots[1].start.y == 3.5
-    assert (s.start, s.goal) == (
-        s.robots[0].start,
-        s.robots[0].goal,
-    )  # the first robot stands for "the" robot
+    for removed in ("start", "goal", "urdf", "robot"):  # robots is the one source: no first-robot twins
+        assert not hasattr(s, removed), removed
 
 
 def test_single_robot_is_named_robot(tmp_path: Path) -> None:

@@ -24,6 +24,7 @@ import numpy as np
 
 from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.convert import (
+    check_world_message,
     path_message,
     planned_path,
     run_info,
@@ -42,7 +43,7 @@ from turnpath_hil.bus.messages import (
 )
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
 from turnpath_hil.path_check import clearance_field
-from turnpath_hil.planner import PlannedPath, plan, prepare
+from turnpath_hil.planner import PlannedPath, plan_path, prepare
 from turnpath_hil.planner.path import NoPath
 from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.run_config import RunConfig
@@ -204,12 +205,12 @@ def simulate(
     t_wall = time.monotonic()
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
+    check_world_message(scenario)  # what `run` takes, and a recording holds the world message
     specs = scenario.robots
-    several = len(specs) > 1
-    names = [r.name for r in specs] if several else ["robot"]
-    goals = [r.goal for r in specs] if several else [scenario.goal]
-    starts = [r.start for r in specs] if several else [scenario.start]
-    models = [r.model for r in specs] if several else [scenario.robot]
+    names = [r.name for r in specs]
+    goals = [r.goal for r in specs]
+    starts = [r.start for r in specs]
+    models = [r.model for r in specs]
     if any(g is None for g in goals):
         raise ValueError(f"{scenario.source}: goal: every robot needs a goal to simulate")
     wire = world_message(scenario)
@@ -219,7 +220,7 @@ def simulate(
     paths: list[PathMessage] = []
     for start, goal in zip(starts, goals, strict=True):
         # ignore (goal, here and below): no goal is None, checked above
-        result = plan(world, (start.x, start.y), goal, R, prepared=prepared)  # type: ignore[arg-type]
+        result = plan_path(world, (start.x, start.y), goal, R, prepared=prepared)  # type: ignore[arg-type]
         paths.append(
             path_message(result, seq=1, goal_seq=1, start=(start.x, start.y), goal=goal, safety_radius=R)  # type: ignore[arg-type]
         )

@@ -29,10 +29,12 @@ class Turnpath:
     def launch(self, scenario: str | os.PathLike[str] | Any, **options: Any) -> Any:
         """Start ``turnpath-hil run`` for ``scenario`` (options: :class:`turnpath_hil.RunConfig`
         fields); returns the :class:`turnpath_hil.Launch` once its endpoint is usable."""
+        from turnpath_hil.bus.convert import check_world_message
         from turnpath_hil.nodes.launcher import Launch, RunConfig
         from turnpath_hil.scenario import Scenario, load_scenario
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(Path(scenario))
+        check_world_message(sc)
         config = RunConfig(**options)
         handle = Launch(sc, config).start()
         self._launches.append(handle)

@@ -303,23 +303,44 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario in SI units (m, rad)."""
+    """A validated scenario in SI units (m, rad).
+
+    ``robots`` is the one source of every robot's name, start, goal and description: a ``robot:``
+    file gives one, named :data:`DEFAULT_ROBOT_NAME`; a ``robots:`` file gives its list in file
+    order. It is never empty.
+    """
 
     name: str
     world: World
     safety_radius: float  # R of the danger circles [m]
-    start: PlanarPose
-    goal: tuple[float, float] | None  # [m]; None when the file names no goal
-    source: Path | None  # the file it came from
-    urdf: Path  # robot description used for the footprint check
+    robots: tuple[RobotSpec, ...]  # every robot, in file order; at least one
+    source: Path | None = None  # the file it came from
     description: str = ""
-    robots: tuple[RobotSpec, ...] = ()  # every robot; ``start``/``goal``/``urdf`` are the first one's
     expect: Expect = dataclasses.field(default_factory=Expect)  # what a run must show (``expect:``)
     disturbances: Disturbances = dataclasses.field(default_factory=Disturbances)  # ``disturbances:``
 
+    def __post_init__(self) -> None:
+        if not self.robots:
+            raise ValueError(f"{self.name}: a scenario needs at least one robot")
+
+    def one_robot(self, name: str | None = None) -> RobotSpec:
+        """The robot called ``name``; with ``None``, the scenario's only robot. For the one-robot
+        helpers (:func:`turnpath_hil.plan`, ``turnpath-hil plan``): a :class:`ScenarioError`
+        listing the robots when ``name`` is none of them, or is ``None`` and there are several."""
+        names = ", ".join(spec.name for spec in self.robots)
+        if name is None:
+            if len(self.robots) == 1:
+                return self.robots[0]
+            raise ScenarioError(f"{self.label}: robots: {len(self.robots)} robots ({names}); name one")
+        for spec in self.robots:
+            if spec.name == name:
+                return spec
+        raise ScenarioError(f"{self.label}: robots: no robot named {name!r} (robots: {names})")
+
     @property
-    def robot(self) -> RobotModel:
-        return self.robots[0].model if self.robots else load_robot_model(self.urdf)
+    def label(self) -> str:
+        """The file name for messages (the scenario's name when it came from no file)."""
+        return self.source.name if self.source is not None else self.name
 
 
 class _Reader:
@@ -487,17 +508,13 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
 
     expect = _expect(r, top.get("expect", {}))
     disturbances = _disturbances(r, top.get("disturbances"), [rb.name for rb in robots], bounds)
-    first = robots[0]
     return Scenario(
         name=name,
         world=world,
         safety_radius=safety_radius,
-        start=first.start,
-        goal=first.goal,
-        source=None,
-        urdf=first.urdf,
-        description=description,
         robots=robots,
+        source=None,
+        description=description,
         expect=expect,
         disturbances=disturbances,
     )
@@ -973,16 +990,17 @@ def _bounds_list(b: Bounds) -> list[float]:
     return [b.xmin, b.ymin, b.xmax, b.ymax]
 
 
-def load_scenario(path: str | os.PathLike[str], *, for_bus: bool = True) -> Scenario:
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Read and validate a scenario file; raise :class:`ScenarioError` naming file, field and value.
 
     ``path`` is a file, or the name of a bundled scenario (``"paper/fig9a"``; an existing file of
     that name wins; :func:`turnpath_hil.bundled.resolve_scenario`). A relative ``urdf:`` in the
     file is read relative to the file's folder.
 
-    ``for_bus`` (the default): the world must also fit the simulator's world message on the bus
-    (``run``, ``sim``, the planner service). ``turnpath-hil plan`` passes False: it plans on this
-    host and takes any world within the file limits of :mod:`turnpath_hil.limits`.
+    The result takes any world within the file limits of :mod:`turnpath_hil.limits`. Whether its
+    world message also fits on the bus is the bus's question, asked by the processes that send it
+    (:func:`turnpath_hil.bus.convert.check_world_message`: ``run``, ``sim``, ``simulate()``, the
+    planner service); ``turnpath-hil plan`` plans on this host and does not ask it.
     """
     p = resolve_scenario(path)
     label = p.name
@@ -1009,9 +1027,4 @@ def load_scenario(path: str | os.PathLike[str], *, for_bus: bool = True) -> Scen
         raise ScenarioError(f"{label}: invalid YAML{where}: {problem}") from None
     del text
     scenario = parse_scenario(data, label=label, base_dir=p.resolve().parent)
-    scenario = dataclasses.replace(scenario, source=p.resolve())
-    if for_bus:
-        from turnpath_hil.bus.convert import check_world_message  # the bus loads zenoh: only when asked
-
-        check_world_message(scenario)
-    return scenario
+    return dataclasses.replace(scenario, source=p.resolve())

@@ -26,7 +26,7 @@ from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.convert import path_message
 from turnpath_hil.bus.paging import path_parts
 from turnpath_hil.limits import CONSTRAINED_MESSAGE_BYTES, PATH_PART_BYTES
-from turnpath_hil.planner import plan
+from turnpath_hil.planner import plan_path
 from turnpath_hil.scenario import load_scenario
 from turnpath_hil.scenegen import slalom, write_scenario
 
@@ -49,7 +49,7 @@ def test_the_slalom_path_has_over_200_segments_and_every_part_fits(tmp_path: Pat
     assert robot.goal is not None
     start = (robot.start.x, robot.start.y)
     msg = path_message(
-        plan(sc.world, start, robot.goal, sc.safety_radius),
+        plan_path(sc.world, start, robot.goal, sc.safety_radius),
         seq=2**53,
         goal_seq=2**53,
         start=start,

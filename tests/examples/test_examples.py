@@ -485,13 +485,14 @@ def test_external_controller_samples_a_planned_path_onto_its_segments() -> None:
     """The polyline the pure pursuit follows is the planner's line/arc chain (fig9a), densely sampled."""
     from turnpath_hil.bus.convert import path_message
     from turnpath_hil.bus.messages import ArcSegmentMsg
-    from turnpath_hil.planner import plan, prepare
+    from turnpath_hil.planner import plan_path, prepare
     from turnpath_hil.scenario import load_scenario
 
     sc = load_scenario(FIG9A)
-    start, goal, R = (sc.start.x, sc.start.y), sc.goal, sc.safety_radius
+    (robot,) = sc.robots
+    start, goal, R = (robot.start.x, robot.start.y), robot.goal, sc.safety_radius
     msg = path_message(
-        plan(sc.world, start, goal, R, prepared=prepare(sc.world, R)),
+        plan_path(sc.world, start, goal, R, prepared=prepare(sc.world, R)),
         seq=1,
         goal_seq=1,
         start=start,

@@ -248,8 +248,9 @@ class Loop:
         self.resume()
 
     def send_goal(self, seq: int) -> PathMessage:
-        assert self.session is not None and self.scenario.goal is not None
-        gx, gy = self.scenario.goal
+        goal = self.scenario.robots[0].goal  # the one robot of the scenarios these runs take
+        assert self.session is not None and goal is not None
+        gx, gy = goal
         deadline = time.monotonic() + WAIT_S
         while time.monotonic() < deadline:  # resent until the planner answers (it may be starting)
             self.session.put(self.keys.goal, encode(GoalRequest(gx, gy, seq=seq)))
@@ -293,8 +294,9 @@ class Loop:
         # each key has its own callback thread: the status saying "done" may come before that tick's pose
         self.wait_for(lambda r: tick in r.truth_msgs, f"the ground truth of tick {tick}")
         g = self.rec.truth_msgs[tick]
-        assert self.scenario.goal is not None
-        return math.dist((g.x, g.y), self.scenario.goal)
+        goal = self.scenario.robots[0].goal
+        assert goal is not None
+        return math.dist((g.x, g.y), goal)
 
     def _tails(self) -> str:
         return "\n".join(f"--- {p.name} (alive={p.alive()}):\n{p.tail()}" for p in self.parts.values())
@@ -323,7 +325,7 @@ def loop(tmp_path: Path, *, tick_deadline_s: float = 0.5) -> Iterator[Loop]:
 
 
 def _robot_has_moved(run: Loop, metres: float) -> Callable[[Record], bool]:
-    start = (run.scenario.start.x, run.scenario.start.y)
+    start = (run.scenario.robots[0].start.x, run.scenario.robots[0].start.y)
 
     def moved(rec: Record) -> bool:
         tick = rec.last_tick()
@@ -592,7 +594,8 @@ def test_simulator_restarted_planner_and_controller_reconnect_by_themselves(tmp_
         path = run.send_goal(seq=2)
         # The new simulator has the robot back at the start, 0.5 m or more from where the old one
         # left it; the controller may already be driving its old path for a few ticks (a few cm).
-        assert math.dist(path.start, (run.scenario.start.x, run.scenario.start.y)) < 0.25, path.start
+        start = run.scenario.robots[0].start
+        assert math.dist(path.start, (start.x, start.y)) < 0.25, path.start
 
         def arrived(r: Record) -> bool:
             return bool(r.contacts) or any(st.mode == "done" for st in r.statuses[seen_statuses:])

@@ -251,7 +251,8 @@ def test_the_rules_flag_each_exposure(sock: SocketInfo, problem: str) -> None:
 def test_no_process_of_a_run_exposes_anything_beyond_loopback(sim: str) -> None:
     """The launcher's run, with its PyBullet simulator or with examples/fake_robot.py in its place."""
     scenario = SCENARIOS / "paper" / "fig9a.yaml"
-    start = load_scenario(scenario).start
+    (robot,) = load_scenario(scenario).robots
+    start = robot.start
     port, prefix = free_port(), f"t{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{port}"
     keys = Keys(prefix)

@@ -300,7 +300,8 @@ def test_the_loop_reaches_the_goal_over_mtls_with_access_control(
     from turnpath_hil.scenario import load_scenario
 
     scenario = REPO / "scenarios" / "paper" / "fig9a.yaml"
-    goal = load_scenario(scenario).goal
+    (robot,) = load_scenario(scenario).robots
+    goal = robot.goal
     assert goal is not None
     argv = {
         "sim": ["sim", str(scenario), "--lidar-rate", "0"],

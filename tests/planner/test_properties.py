@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from tests.conftest import examples
 from tests.planner._check import arcs_ok, g1_defect, sampled_clearance
-from turnpath_hil.planner import NoPath, PlannedPath, plan, plan_reference
+from turnpath_hil.planner import NoPath, PlannedPath, plan_path, plan_reference
 from turnpath_hil.scenegen import random_world
 from turnpath_hil.world import PolygonObstacle, World
 
@@ -61,7 +61,7 @@ def _valid_endpoint(world: World, p: tuple[float, float], R: float) -> bool:
 def test_paths_are_safe_g1_exact_and_no_path_matches_the_reference(scene):
     world, start, goal, R = scene
     assume(_valid_endpoint(world, start, R) and _valid_endpoint(world, goal, R))
-    got = plan(world, start, goal, R)
+    got = plan_path(world, start, goal, R)
     ref = plan_reference(world, start, goal, R)
     assert isinstance(got, NoPath) == isinstance(ref, NoPath), (got, ref)
     event("no path" if isinstance(got, NoPath) else f"{min(len(got.turning_points), 4)}+ turning points")

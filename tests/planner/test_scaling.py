@@ -15,7 +15,7 @@ import pytest
 import shapely
 
 from turnpath_hil.geometry.visibility import BlockerIndex, covers_circle
-from turnpath_hil.planner import PlannedPath, plan, plan_reference
+from turnpath_hil.planner import PlannedPath, plan_path, plan_reference
 from turnpath_hil.planner.turning_points import PreparedWorld
 from turnpath_hil.scenegen import random_triangles, random_world
 
@@ -52,8 +52,8 @@ def test_bounded_legs_are_exactly_the_exhaustive_clear_legs(seed):
 @pytest.mark.parametrize("seed", range(3), ids=lambda s: f"seed{s}")
 def test_bounded_search_plans_the_exhaustive_length(seed):
     world, s, g = _field(100 + seed, 120, 6.0)
-    fast = plan(world, s, g, R, prepared=PreparedWorld(world, R))
-    slow = plan(world, s, g, R, prepared=PreparedWorld(world, R, exhaustive=True))
+    fast = plan_path(world, s, g, R, prepared=PreparedWorld(world, R))
+    slow = plan_path(world, s, g, R, prepared=PreparedWorld(world, R, exhaustive=True))
     assert type(fast) is type(slow)
     if isinstance(fast, PlannedPath):
         assert fast.length == pytest.approx(slow.length, rel=1e-9, abs=1e-9)
@@ -92,13 +92,13 @@ def test_straight_line_needs_no_danger_circles_and_matches_the_reference():
     s, g = (1.0, 5.0), (9.0, 6.0)
     world = random_triangles(np.random.default_rng(5), 400, 10.0, 0.05, (s, g), 0.3)
     pw = PreparedWorld(world, R)
-    res = plan(world, s, g, R, prepared=pw)
+    res = plan_path(world, s, g, R, prepared=pw)
     assert isinstance(res, PlannedPath) and len(res.segments) == 1
     assert res.length == pytest.approx(math.dist(s, g), abs=1e-12)
     assert "circles" not in pw.__dict__  # nothing per corner was built
     small = random_triangles(np.random.default_rng(5), 25, 10.0, 0.05, (s, g), 0.3)
     ref = plan_reference(small, s, g, R)
-    mine = plan(small, s, g, R)
+    mine = plan_path(small, s, g, R)
     assert isinstance(ref, PlannedPath) and isinstance(mine, PlannedPath)
     assert mine.length == pytest.approx(ref.length, abs=1e-9)
 
@@ -163,8 +163,8 @@ def test_cold_search_plans_the_exhaustive_length_on_fields_of_several_sizes(n, s
     side = math.sqrt(n / 2.5)
     world, s, g = _field(seed, n, side)
     fast_pw = PreparedWorld(world, R)
-    fast = plan(world, s, g, R, prepared=fast_pw)
-    slow = plan(world, s, g, R, prepared=PreparedWorld(world, R, exhaustive=True))
+    fast = plan_path(world, s, g, R, prepared=fast_pw)
+    slow = plan_path(world, s, g, R, prepared=PreparedWorld(world, R, exhaustive=True))
     assert type(fast) is type(slow)
     if isinstance(fast, PlannedPath):
         assert fast.length == pytest.approx(slow.length, rel=1e-9, abs=1e-9)

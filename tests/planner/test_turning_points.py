@@ -15,7 +15,7 @@ from turnpath_hil.planner import (
     NoPath,
     PlannedPath,
     path_to_json,
-    plan,
+    plan_path,
     plan_sides,
     prepare,
 )
@@ -39,7 +39,7 @@ def detour_length(d: float, r: float, edge: float) -> float:
 
 
 def test_free_line_is_one_segment_without_turning_points():
-    p = plan(BOX, (0.5, 0.5), (3.5, 0.5), R)
+    p = plan_path(BOX, (0.5, 0.5), (3.5, 0.5), R)
     assert isinstance(p, PlannedPath)
     assert p.segments == (LineSegment((0.5, 0.5), (3.5, 0.5)),)
     assert p.turning_points == ()
@@ -47,7 +47,7 @@ def test_free_line_is_one_segment_without_turning_points():
 
 
 def test_detour_around_a_box_has_the_analytic_length():
-    p = plan(BOX, (0.5, 2.0), (3.5, 2.0), R)
+    p = plan_path(BOX, (0.5, 2.0), (3.5, 2.0), R)
     assert isinstance(p, PlannedPath)
     assert p.length == pytest.approx(detour_length(math.sqrt(2.0), R, 1.0), rel=1e-12)
     kinds = [type(s).__name__ for s in p.segments]
@@ -60,7 +60,7 @@ def test_detour_around_a_box_has_the_analytic_length():
 
 def test_arcs_around_circle_obstacles_have_radius_r_plus_R():
     world = World(Bounds(0, 0, 4, 4), (CircleObstacle((2.0, 2.0), 0.5),))
-    p = plan(world, (0.5, 2.0), (3.5, 2.0), R)
+    p = plan_path(world, (0.5, 2.0), (3.5, 2.0), R)
     assert isinstance(p, PlannedPath)
     (arc,) = [s for s in p.segments if isinstance(s, ArcSegment)]
     assert arc.radius == pytest.approx(0.75)
@@ -72,10 +72,10 @@ def test_arcs_around_circle_obstacles_have_radius_r_plus_R():
 def test_walls_count_as_obstacles():
     # The only way is between the box and the wall: 0.6 m wide, R = 0.25 fits, R = 0.31 does not.
     world = World(Bounds(0, 0, 4, 4), (rect(1.5, 0.6, 2.5, 4.0),))
-    ok = plan(world, (0.5, 2.0), (3.5, 2.0), 0.25)
+    ok = plan_path(world, (0.5, 2.0), (3.5, 2.0), 0.25)
     assert isinstance(ok, PlannedPath)
     assert ok.min_clearance == pytest.approx(0.25, abs=1e-9)
-    blocked = plan(world, (0.5, 2.0), (3.5, 2.0), 0.31)
+    blocked = plan_path(world, (0.5, 2.0), (3.5, 2.0), 0.31)
     assert isinstance(blocked, NoPath) and blocked.reason == "gap_too_narrow"
 
 
@@ -89,17 +89,17 @@ def test_walls_count_as_obstacles():
     ids=["start-near-wall", "goal-in-obstacle", "start-outside"],
 )
 def test_blocked_endpoints_are_reported(start, goal, reason):
-    res = plan(BOX, start, goal, R)
+    res = plan_path(BOX, start, goal, R)
     assert isinstance(res, NoPath) and res.reason == reason
 
 
 def test_enclosed_goal_vs_gap_too_narrow():
     ring = (rect(1, 1, 3, 1.2), rect(2.8, 1.2, 3, 3), rect(1, 2.8, 2.8, 3), rect(1, 1.2, 1.2, 2.8))
-    closed = plan(World(Bounds(0, 0, 4, 4), ring), (0.5, 0.5), (2.0, 2.0), R)
+    closed = plan_path(World(Bounds(0, 0, 4, 4), ring), (0.5, 0.5), (2.0, 2.0), R)
     assert isinstance(closed, NoPath) and closed.reason == "goal_enclosed"
     # Same ring with a 0.4 m opening (< 2R = 0.5): only the inflation closes it.
     opened = (rect(1, 1, 3, 1.2), rect(2.8, 1.2, 3, 3), rect(1, 2.8, 2.8, 3), rect(1, 1.6, 1.2, 2.8))
-    narrow = plan(World(Bounds(0, 0, 4, 4), opened), (0.5, 0.5), (2.0, 2.0), R)
+    narrow = plan_path(World(Bounds(0, 0, 4, 4), opened), (0.5, 0.5), (2.0, 2.0), R)
     assert isinstance(narrow, NoPath) and narrow.reason == "gap_too_narrow"
     assert "2R" in narrow.detail
 
@@ -109,7 +109,7 @@ def test_local_minimum_cup_is_left_over_the_rim():
         ((1.2, 1.0), (1.4, 1.0), (1.4, 2.2), (2.6, 2.2), (2.6, 1.0), (2.8, 1.0), (2.8, 2.4), (1.2, 2.4))
     )
     world = World(Bounds(0, 0, 4, 4), (cup,))
-    p = plan(world, (2.0, 1.6), (2.0, 3.4), 0.22)
+    p = plan_path(world, (2.0, 1.6), (2.0, 3.4), 0.22)
     assert isinstance(p, PlannedPath)
     assert p.length > 3.0  # down out of the cup, round a leg, up again
     assert sampled_clearance(world, p) >= 0.22 - 1e-6
@@ -119,7 +119,7 @@ def test_plan_sides_are_the_two_lists_and_the_cheaper_wins():
     sides = plan_sides(BOX, (0.5, 2.0), (3.5, 1.9), R)
     assert sides is not None
     assert isinstance(sides.left, PlannedPath) and isinstance(sides.right, PlannedPath)
-    best = plan(BOX, (0.5, 2.0), (3.5, 1.9), R)
+    best = plan_path(BOX, (0.5, 2.0), (3.5, 1.9), R)
     assert best.length == pytest.approx(min(sides.left.length, sides.right.length))
     assert sides.left.length != pytest.approx(sides.right.length)
     assert plan_sides(BOX, (0.5, 0.5), (3.5, 0.5), R) is None  # P_s sees P_T: no choice
@@ -129,15 +129,15 @@ def test_prepared_world_is_cached_and_warm_plans_match_cold_ones():
     world = World(Bounds(0, 0, 4, 4), (rect(1, 1, 2, 2), rect(2.5, 2, 3, 3.5)))
     assert prepare(world, R) is prepare(world, R)
     fresh = PreparedWorld(world, R)
-    cold = plan(world, (0.5, 0.5), (3.5, 3.5), R, prepared=fresh)
-    warm = plan(world, (0.5, 0.5), (3.5, 3.5), R, prepared=fresh)
+    cold = plan_path(world, (0.5, 0.5), (3.5, 3.5), R, prepared=fresh)
+    warm = plan_path(world, (0.5, 0.5), (3.5, 3.5), R, prepared=fresh)
     assert cold.segments == warm.segments
     with pytest.raises(ValueError, match="safety_radius must be > 0"):
         PreparedWorld(world, 0.0)
 
 
 def test_path_methods_and_json_encoding():
-    p = plan(BOX, (0.5, 2.0), (3.5, 2.0), R)
+    p = plan_path(BOX, (0.5, 2.0), (3.5, 2.0), R)
     assert isinstance(p, PlannedPath)
     assert p.point_at(0.0) == pytest.approx((0.5, 2.0))
     assert p.point_at(p.length) == pytest.approx((3.5, 2.0))
@@ -169,7 +169,7 @@ def test_path_methods_and_json_encoding():
 
 def test_non_finite_points_are_rejected():
     with pytest.raises(ValueError, match="finite"):
-        plan(BOX, (math.nan, 1.0), (3.5, 2.0), R)
+        plan_path(BOX, (math.nan, 1.0), (3.5, 2.0), R)
 
 
 def test_on_expand_sees_every_expanded_node_and_changes_nothing():

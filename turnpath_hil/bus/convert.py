@@ -47,8 +47,9 @@ _FLOAT_BYTES = 24
 
 
 def world_message(scenario: Scenario) -> WorldMessage:
-    """The world service's answer for ``scenario``: bounds, obstacles, R, start and goal (with
-    several robots, the first robot's start and goal), and every robot's name, start and goal."""
+    """The world service's answer for ``scenario``: bounds, obstacles, R, every robot's name, start
+    and goal, and the message's top-level ``start`` and ``goal``, which docs/protocol.md defines as
+    the first robot's."""
     b = scenario.world.bounds
     obstacles: list[PolygonMsg | CircleMsg] = []
     for obs in scenario.world.obstacles:
@@ -56,7 +57,7 @@ def world_message(scenario: Scenario) -> WorldMessage:
             obstacles.append(CircleMsg(obs.center, obs.radius, obs.height))
         else:
             obstacles.append(PolygonMsg(obs.points, obs.height))
-    s = scenario.start
+    first = scenario.robots[0]  # the top-level start and goal of the wire message (docs/protocol.md)
     robots = tuple(
         RobotStart(r.name, PoseMsg(r.start.x, r.start.y, r.start.yaw), r.goal) for r in scenario.robots
     )
@@ -65,8 +66,8 @@ def world_message(scenario: Scenario) -> WorldMessage:
         (b.xmin, b.ymin, b.xmax, b.ymax),
         tuple(obstacles),
         scenario.safety_radius,
-        PoseMsg(s.x, s.y, s.yaw),
-        scenario.goal,
+        PoseMsg(first.start.x, first.start.y, first.start.yaw),
+        first.goal,
         robots,
     )
 
@@ -82,9 +83,14 @@ def world_payload(scenario: Scenario) -> bytes:
 def check_world_message(scenario: Scenario) -> None:
     """Raise :class:`~turnpath_hil.errors.ScenarioError` if the world message of ``scenario`` is
     larger than the bus carries (``WorldMessage.MAX_BYTES``) or has more obstacles than a list
-    on the wire holds (``MAX_ITEMS``). Encodes only a world whose upper bound is near the limit."""
+    on the wire holds (``MAX_ITEMS``). Encodes only a world whose upper bound is near the limit.
+
+    The loader takes any world within the file limits; every process that sends the world on the
+    bus (the simulator, ``run``'s launcher, ``simulate(record=...)``, the planner service with a
+    file) asks this first, so a world too big for the bus is refused up front, in one line.
+    """
     obstacles = scenario.world.obstacles
-    label = scenario.source.name if scenario.source is not None else scenario.name
+    label = scenario.label
     if len(obstacles) > MAX_ITEMS:
         raise ScenarioError(
             f"{label}: obstacles: the bus's world message holds at most {MAX_ITEMS} obstacles, "
@@ -101,9 +107,8 @@ def check_world_message(scenario: Scenario) -> None:
 
 def _check_size(scenario: Scenario, size: int) -> None:
     if size > WorldMessage.MAX_BYTES:
-        label = scenario.source.name if scenario.source is not None else scenario.name
         raise ScenarioError(
-            f"{label}: obstacles: the world message would be {size} bytes, over the bus's limit of "
+            f"{scenario.label}: obstacles: the world message would be {size} bytes, over the bus's limit of "
             f"{WorldMessage.MAX_BYTES} (turnpath-hil plan takes up to the file limits)"
         )
 
@@ -199,11 +204,10 @@ def run_info(
     seed: int = 0,
 ) -> RunInfo:
     """What ``run`` (and ``simulate(record=...)``) announce before the clock starts: the scenario's
-    ``expect:``, each robot's ``(name, goal, time limit)`` and footprint, and what the simulator
-    is to do (mode, tick deadline, miss policy, seed)."""
+    ``expect:``, each robot's ``(name, goal, time limit)`` (one per robot of the scenario, in its
+    order; the name is the bus namespace) and footprint, and what the simulator is to do (mode,
+    tick deadline, miss policy, seed)."""
     e = scenario.expect
-    specs = {r.name: r.model for r in scenario.robots}
-    first = scenario.robots[0].model if scenario.robots else scenario.robot
     return RunInfo(
         scenario=scenario.name,
         source=str(scenario.source),
@@ -215,8 +219,8 @@ def run_info(
         path_g1=e.path_g1,
         max_path_curvature_per_m=e.max_path_curvature_per_m,
         robots=tuple(
-            RobotGoal(name, goal, limit, specs.get(name, first).footprint_radius_m)
-            for name, goal, limit in robots
+            RobotGoal(name, goal, limit, spec.model.footprint_radius_m)
+            for (name, goal, limit), spec in zip(robots, scenario.robots, strict=True)
         ),
         mode=mode,
         tick_deadline_s=tick_deadline_s,

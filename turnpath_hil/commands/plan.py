@@ -35,6 +35,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--goal", nargs=2, type=finite_float, metavar=("X", "Y"), help="goal [m], overrides the file"
     )
+    p.add_argument(
+        "--robot",
+        metavar="NAME",
+        default=None,
+        help="the robot to plan for (a name from the scenario's robots:); needed when it has several",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object (SI units, radians)")
     p.add_argument("--png", metavar="FILE", help="draw the scene and the path into a PNG")
     p.set_defaults(handler=run_plan)
@@ -51,13 +57,14 @@ def _finite_pair(name: str, value: list[float] | None) -> tuple[float, float] | 
 
 def run_plan(args: argparse.Namespace) -> int:
     """Load, plan, report. Returns the exit code."""
-    from turnpath_hil.planner import NoPath, path_to_json, plan, plan_sides
+    from turnpath_hil.planner import NoPath, path_to_json, plan_path, plan_sides
     from turnpath_hil.scenario import load_scenario
 
     try:
-        scenario = load_scenario(args.scenario, for_bus=False)  # plans here: no world message to fit
-        start = _finite_pair("start", args.start) or (scenario.start.x, scenario.start.y)
-        goal = _finite_pair("goal", args.goal) or scenario.goal
+        scenario = load_scenario(args.scenario)  # plans here: no world message to fit on the bus
+        robot = scenario.one_robot(args.robot)
+        start = _finite_pair("start", args.start) or (robot.start.x, robot.start.y)
+        goal = _finite_pair("goal", args.goal) or robot.goal
         if goal is None:
             raise ScenarioError(
                 f"{scenario.source or args.scenario}: goal: the file names no goal; pass --goal X Y"
@@ -65,7 +72,7 @@ def run_plan(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"error: {printable(exc)}", file=sys.stderr)
         return 2
-    result = plan(scenario.world, start, goal, scenario.safety_radius)
+    result = plan_path(scenario.world, start, goal, scenario.safety_radius)
     if args.json:
         print(json.dumps(path_to_json(result)))
     elif isinstance(result, NoPath):

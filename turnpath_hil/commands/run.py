@@ -229,6 +229,7 @@ def run_run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart | None) -> int:
+    from turnpath_hil.bus.convert import check_world_message
     from turnpath_hil.nodes.common import install_stop_signals
     from turnpath_hil.nodes.launcher import run_closed_loop
     from turnpath_hil.scenario import load_scenario
@@ -236,6 +237,7 @@ def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart |
 
     try:
         sc = load_scenario(path)
+        check_world_message(sc)
     except (TurnpathError, ValueError) as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2
@@ -262,7 +264,7 @@ def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart |
         print(summary_text(summary))
     if args.png is not None and monitors:
         try:
-            _draw(sc, monitors[0], args.png)
+            _draw(sc, monitors[0], args.png, robot=0)
         except OSError as exc:  # checked before the run; a verdict is never changed by a drawing
             print(f"turnpath-hil run: --png {printable(str(args.png))}: {exc}", file=sys.stderr)
     if summary.outcome == "interrupted":
@@ -270,8 +272,8 @@ def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart |
     return 0 if summary.passed else 1
 
 
-def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
-    """The first robot's planned path and driven trajectory over the scene."""
+def _draw(sc: Scenario, monitor: Monitor, out: Path, *, robot: int) -> None:
+    """Robot number ``robot``'s planned path and driven trajectory over the scene (``monitor`` is its)."""
     import numpy as np
 
     from turnpath_hil import viz
@@ -280,7 +282,8 @@ def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
     with monitor.lock:
         truth, path = list(monitor.truth), monitor.path
     trajectory = np.array([(g.x, g.y) for g in truth]) if truth else None
-    start = (truth[0].x, truth[0].y) if truth else (sc.start.x, sc.start.y)
+    spec = sc.robots[robot]
+    start = (truth[0].x, truth[0].y) if truth else (spec.start.x, spec.start.y)
     viz.draw_scene(
         sc.world,
         sc.safety_radius,
@@ -288,6 +291,6 @@ def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
         path=planned_path(path),
         trajectory=trajectory,
         start=start,
-        goal=path.goal if path is not None else sc.goal,
+        goal=path.goal if path is not None else spec.goal,
         title=printable(f"{sc.name}: planned vs driven ({monitor.keys.robot})"),
     )

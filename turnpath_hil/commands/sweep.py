@@ -90,11 +90,13 @@ def run_task(
 ) -> Result:
     """Load ``task``'s scenario and run it; a file that cannot be loaded (or run) is a
     :class:`Result` with ``error``, never an exception, so the sweep goes on."""
+    from turnpath_hil.bus.convert import check_world_message
     from turnpath_hil.scenario import load_scenario
 
     t0 = time.monotonic()
     try:
         sc = load_scenario(task.path)
+        check_world_message(sc)
         if task.mode == "in-process":
             from turnpath_hil.inprocess import simulate
 
@@ -127,6 +129,7 @@ class WarmWorkers:
         self._stacks: list[Any] = []
 
     def __call__(self, task: Task, on_ready: Callable[[str, str], None] | None = None) -> Result:
+        from turnpath_hil.bus.convert import check_world_message
         from turnpath_hil.nodes.warm import WarmStack
         from turnpath_hil.run_config import RunConfig
         from turnpath_hil.scenario import load_scenario
@@ -134,6 +137,7 @@ class WarmWorkers:
         t0 = time.monotonic()
         try:
             sc = load_scenario(task.path)
+            check_world_message(sc)
             stack = getattr(self._local, "stack", None)
             if stack is not None and not stack.fits(sc):
                 self._drop(stack)

@@ -37,6 +37,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from turnpath_hil.bus import Keys
+from turnpath_hil.bus.convert import check_world_message
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
 from turnpath_hil.errors import NodeError
 from turnpath_hil.nodes.children import SimStart
@@ -180,6 +181,7 @@ def launch(scenario: Scenario | str | os.PathLike[str], **options: Any) -> Itera
     as run: ...; run.wait()``. ``options`` are :class:`RunConfig` fields; every child is stopped on
     every way out of the ``with``."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    check_world_message(sc)  # the simulator serves it on the bus: refused here, in one line
     handle = Launch(sc, RunConfig(**options)).start()
     try:
         handle.ready(RunConfig(**options).start_timeout_s + 30.0)

@@ -40,7 +40,7 @@ from turnpath_hil.bus import (
     keys_from_args,
     open_session,
 )
-from turnpath_hil.bus.convert import path_message, world_message, world_of
+from turnpath_hil.bus.convert import check_world_message, path_message, world_message, world_of
 from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
     GoalRequest,
@@ -61,7 +61,7 @@ from turnpath_hil.nodes.common import (
     declare_publisher,
     install_stop_signals,
 )
-from turnpath_hil.planner import NoPath, PlannedPath, PreparedWorld, plan
+from turnpath_hil.planner import NoPath, PlannedPath, PreparedWorld, plan_path
 
 __all__ = ["PlanWorker", "PlannerNode", "add_parser", "run_planner"]
 
@@ -171,7 +171,7 @@ class PlanWorker:
             return PlanDone(item, None)
         try:
             pw = self._prepared_for(item.world)
-            result = plan(pw.world, item.start, item.goal, pw.R, prepared=pw)
+            result = plan_path(pw.world, item.start, item.goal, pw.R, prepared=pw)
         except (TurnpathError, ValueError) as exc:
             log.error("plan %s -> %s failed: %s", item.start, item.goal, exc)
             return PlanDone(item, None, str(exc))
@@ -517,6 +517,7 @@ def run_planner(args: argparse.Namespace) -> int:
 
         try:
             sc = load_scenario(args.scenario)
+            check_world_message(sc)
         except TurnpathError as exc:
             print(f"turnpath-hil planner: {exc}", file=sys.stderr)
             return 2

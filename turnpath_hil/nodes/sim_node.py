@@ -36,6 +36,7 @@ from turnpath_hil.bus import (
     encode,
     open_session,
 )
+from turnpath_hil.bus.convert import check_world_message
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
 from turnpath_hil.bus.session import listening_endpoints
 from turnpath_hil.errors import Interrupted, NodeError, ScenarioError
@@ -366,6 +367,7 @@ def run_sim(args: argparse.Namespace) -> int:
     """``turnpath-hil sim``: 0 on a clean stop, 2 on a bad scenario, 1 when the bus cannot start."""
     try:
         scenario = load_scenario(args.scenario)
+        check_world_message(scenario)
     except ScenarioError as exc:
         print(f"turnpath-hil sim: {exc}", file=sys.stderr)
         return 2

@@ -48,7 +48,6 @@ from turnpath_hil.nodes.children import (
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
 from turnpath_hil.nodes.monitor import Monitor, Tokens
 from turnpath_hil.path_check import clearance_field
-from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import Scenario
 from turnpath_hil.verdict import (
@@ -336,9 +335,9 @@ class ScenarioRun:
         names = [r.name for r in sc.robots] if several else [stack.cfg.robot]
         if names != [r.keys.robot for r in stack.robots]:
             raise TurnpathError(f"{sc.source}: robots {names} are not the stack's")
-        one_goal = stack.cfg.goal if stack.cfg.goal is not None else sc.goal
-        goals = [r.goal for r in sc.robots] if several else [one_goal]
-        starts = [(r.start.x, r.start.y) for r in sc.robots] if several else [(sc.start.x, sc.start.y)]
+        override = stack.cfg.goal if not several else None  # --goal: a one-robot scenario's
+        goals = [override if override is not None else r.goal for r in sc.robots]
+        starts = [(r.start.x, r.start.y) for r in sc.robots]
         self.robots = []
         for part, goal, start in zip(stack.robots, goals, starts, strict=True):
             if goal is None:
@@ -409,10 +408,10 @@ class ScenarioRun:
             raise RunEnded("timeout", f"{reason}: {ignored}" if ignored else reason)
         driving = []
         field = clearance_field(sc.world)
-        for r in robots:
+        for r, spec in zip(robots, sc.robots, strict=True):  # the stack's robots are the scenario's, in order
             assert r.monitor is not None and r.monitor.path is not None
             path = r.monitor.path
-            model = _model(sc, r)
+            model = spec.model
             limit = drive_limit(sc.expect, cfg.timeout_s, path.length, cfg.speed_m_s, model.max_speed_m_s)
             r.limit_s = limit
             footprint = Footprint(sc.world, model.footprint_radius_m, field)
@@ -558,11 +557,6 @@ def drive_scenario(stack: Stack, sc: Scenario, goal_seq: int = 1) -> RunSummary:
     run = ScenarioRun(stack, sc, goal_seq)
     run.run(t0)
     return run.summary(time.monotonic() - t0)
-
-
-def _model(sc: Scenario, r: _Robot) -> RobotModel:
-    spec = next((s for s in sc.robots if s.name == r.keys.robot), sc.robots[0] if sc.robots else None)
-    return spec.model if spec is not None else sc.robot
 
 
 def _judged(m: Monitor, r: _Robot) -> tuple[list, list[bytes]]:

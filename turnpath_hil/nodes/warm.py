@@ -46,7 +46,7 @@ def _robots_key(sc: Scenario) -> tuple[object, ...]:
     """What a stack must share with a scenario to run it: the robots' names (several) and models."""
     if len(sc.robots) > 1:
         return tuple((r.name, r.model) for r in sc.robots)
-    return (None, sc.robots[0].model if sc.robots else sc.robot)
+    return tuple((None, r.model) for r in sc.robots)  # one robot: the name is the stack's (--robot)
 
 
 class WarmStack:

@@ -15,7 +15,7 @@ from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPa
 
 if TYPE_CHECKING:
     from turnpath_hil.planner.reference import plan_reference
-    from turnpath_hil.planner.turning_points import PreparedWorld, SidePlans, plan, plan_sides, prepare
+    from turnpath_hil.planner.turning_points import PreparedWorld, SidePlans, plan_path, plan_sides, prepare
 
 __all__ = [
     "ArcSegment",
@@ -26,7 +26,7 @@ __all__ = [
     "Segment",
     "SidePlans",
     "path_to_json",
-    "plan",
+    "plan_path",
     "plan_reference",
     "plan_sides",
     "prepare",
@@ -37,7 +37,7 @@ _LAZY = {
     "plan_reference": "turnpath_hil.planner.reference",
     "PreparedWorld": "turnpath_hil.planner.turning_points",
     "SidePlans": "turnpath_hil.planner.turning_points",
-    "plan": "turnpath_hil.planner.turning_points",
+    "plan_path": "turnpath_hil.planner.turning_points",
     "plan_sides": "turnpath_hil.planner.turning_points",
     "prepare": "turnpath_hil.planner.turning_points",
 }

@@ -51,7 +51,7 @@ from turnpath_hil.limits import CLEARANCE_TOL_M
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath, Segment
 from turnpath_hil.world import CircleObstacle, World
 
-__all__ = ["PreparedWorld", "SidePlans", "plan", "plan_sides", "prepare"]
+__all__ = ["PreparedWorld", "SidePlans", "plan_path", "plan_sides", "prepare"]
 
 log = logging.getLogger(__name__)
 
@@ -764,7 +764,7 @@ def _as_point(p: tuple[float, float]) -> Point:
     return (x, y)
 
 
-def plan(
+def plan_path(
     world: World,
     start: tuple[float, float],
     goal: tuple[float, float],
@@ -778,7 +778,7 @@ def plan(
 
     >>> from turnpath_hil.world import Bounds, PolygonObstacle
     >>> w = World(Bounds(0, 0, 4, 4), (PolygonObstacle(((1.5, 1.0), (2.5, 1.0), (2.5, 3.0), (1.5, 3.0))),))
-    >>> p = plan(w, (0.5, 2.0), (3.5, 2.0), 0.25)
+    >>> p = plan_path(w, (0.5, 2.0), (3.5, 2.0), 0.25)
     >>> round(p.length, 4), len(p.turning_points)
     (4.2654, 4)
     """

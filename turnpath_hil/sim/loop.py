@@ -38,7 +38,7 @@ from typing import Any, Final, Literal, Protocol
 import numpy as np
 
 from turnpath_hil.bus.codec import SCHEMA_VERSION, RejectCounter, decode, encode, flat_encoder
-from turnpath_hil.bus.convert import planned_path, world_message
+from turnpath_hil.bus.convert import check_world_message, planned_path, world_message
 from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
     Clock,
@@ -415,7 +415,7 @@ class _Service:
 
 
 def _starts(scenario: Scenario) -> list[PlanarPose]:
-    return [r.start for r in scenario.robots] or [scenario.start]
+    return [r.start for r in scenario.robots]
 
 
 class SimLoop:
@@ -477,7 +477,7 @@ class SimLoop:
         engine = SimEngine(
             scenario.world,
             _starts(scenario),
-            [r.model for r in specs] if specs else [scenario.robot],
+            [r.model for r in specs],
             physics_hz=config.physics_hz,
             control_hz=config.control_hz,
             encoder=config.encoder,
@@ -809,6 +809,7 @@ class SimLoop:
             return
         try:
             scenario = load_scenario(path)
+            check_world_message(scenario)
             world = world_message(scenario)
         except ScenarioError as exc:
             self._reply(call, ok=False, error=f"scenario: {exc}")
