@@ -30,7 +30,7 @@ from turnpath_hil.inprocess import simulate
 from turnpath_hil.kinematics import PlanarPose
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import SimEngine
-from turnpath_hil.sweep import wilson_interval
+from turnpath_hil.sweep_tasks import wilson_interval
 from turnpath_hil.world import Bounds, World
 
 REPO = Path(__file__).resolve().parent.parent

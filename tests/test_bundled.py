@@ -16,7 +16,7 @@ import turnpath_hil as th
 from turnpath_hil import bundled
 from turnpath_hil.cli import main
 from turnpath_hil.robot_model import DEFAULT_URDF
-from turnpath_hil.sweep import collect, tasks
+from turnpath_hil.sweep_tasks import collect, tasks
 
 from .conftest import REPO, SCENARIOS
 

@@ -15,7 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from turnpath_hil.cli import main
-from turnpath_hil.sweep import (
+from turnpath_hil.sweep_tasks import (
     INTERRUPTED,
     PassRate,
     Result,

@@ -4,7 +4,8 @@ Pure constants (no imports), read by the codec and the message types (:mod:`turn
 the scenario loader (:mod:`turnpath_hil.scenario`) and the planner's tolerance. The loader refuses
 whatever the bus would refuse, so a scenario that loads can always be served on the bus, except
 for its size: a world too big for one world message still loads for planning on one host
-(``turnpath-hil plan``), while ``run`` and ``sim`` refuse it (``load_scenario(..., for_bus=True)``).
+(``turnpath-hil plan``), while ``run`` and ``sim`` refuse it
+(:func:`turnpath_hil.bus.convert.check_world_message`).
 ``docs/scenarios.md`` lists these numbers and a test checks that table against this module.
 
 >>> MAX_POLYGON_VERTICES <= MAX_ITEMS  # every polygon fits one list on the wire

@@ -45,7 +45,7 @@ from turnpath_hil.argtypes import non_negative_int, output_problem, port_number,
 from turnpath_hil.errors import TurnpathError
 from turnpath_hil.nodes.common import install_stop_signals
 from turnpath_hil.run_config import RunConfig
-from turnpath_hil.sweep import (
+from turnpath_hil.sweep_tasks import (
     Mode,
     Result,
     Task,

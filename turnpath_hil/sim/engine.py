@@ -47,6 +47,7 @@ from turnpath_hil.disturbances import Disturbances
 from turnpath_hil.errors import NodeError
 from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
 from turnpath_hil.robot_model import RobotModel, load_robot_model
+from turnpath_hil.sim.bodies import FLOOR_FRICTION, Label, WorldBodies, build_world, remove_world
 from turnpath_hil.sim.disturb import CommandChannel, OdometryGate, Tally, push_steps
 from turnpath_hil.sim.lidar import Lidar, LidarConfig, Scan
 from turnpath_hil.sim.robot import (
@@ -58,7 +59,6 @@ from turnpath_hil.sim.robot import (
     SimRobot,
     WheelState,
 )
-from turnpath_hil.sim.world import FLOOR_FRICTION, Label, WorldBodies, build_world, remove_world
 from turnpath_hil.world import World
 
 __all__ = ["Contact", "OdometryState", "OtherRobot", "SimEngine", "steps_for_tick"]

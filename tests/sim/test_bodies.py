@@ -1,4 +1,4 @@
-"""The static world (sim/world.py): fixed, labelled bodies whose count does not change the physics."""
+"""The static world (sim/bodies.py): fixed, labelled bodies whose count does not change the physics."""
 
 from __future__ import annotations
 
