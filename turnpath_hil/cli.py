@@ -33,12 +33,12 @@ COMMANDS = {
     "planner": "turnpath_hil.nodes.planner_node",
     "controller": "turnpath_hil.nodes.controller_node",
     "goal": "turnpath_hil.commands.goal",
-    "record": "turnpath_hil.nodes.recorder",
+    "record": "turnpath_hil.commands.record",
     "report": "turnpath_hil.commands.report",
     "replay": "turnpath_hil.commands.replay",
-    "view": "turnpath_hil.nodes.viewer",
+    "view": "turnpath_hil.commands.view",
     "sweep": "turnpath_hil.commands.sweep",
-    "ros2": "turnpath_hil.nodes.ros2_bridge",
+    "ros2": "turnpath_hil.commands.ros2",
     "scenarios": "turnpath_hil.commands.scenarios",
 }
 

@@ -9,22 +9,24 @@ liveliness token ``P/alive/recorder`` (so ``run`` may start the clock once it se
 every message raw (its key as the topic) and as ROS 2 messages (:mod:`turnpath_hil.record.ros`),
 with sim-time log times. It finishes the file and exits 0 on ``RunEnd`` (``P/run/end``) or on
 SIGTERM/SIGINT. The Zenoh callback only enqueues; the main loop converts and writes.
+
+The process is :func:`main` with a :class:`RecorderConfig`; its flags are
+:mod:`turnpath_hil.commands.record`'s.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
 import queue
 import sys
 import threading
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import zenoh
 
-from turnpath_hil.argtypes import recording_problem
-from turnpath_hil.bus import BusConfig, Keys, add_bus_arguments, bus_config_from_args, open_session
+from turnpath_hil.bus import DEFAULT_ENDPOINT, BusConfig, Keys, open_session
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import ServiceError, call_service, install_stop_signals
 from turnpath_hil.text import printable
@@ -32,7 +34,7 @@ from turnpath_hil.text import printable
 if TYPE_CHECKING:
     from turnpath_hil.record.mcapfile import RecordingWriter
 
-__all__ = ["BusTap", "add_parser", "fetch_world", "run_record"]
+__all__ = ["BusTap", "RecorderConfig", "fetch_world", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -73,55 +75,39 @@ def fetch_world(session: zenoh.Session, keys: Keys, stop: threading.Event) -> by
     return None
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "record",
-        help="record every bus message of a running network into an MCAP file",
-        description=__doc__.splitlines()[0],
-    )
-    p.add_argument(
-        "file", type=Path, metavar="PATH", help="PATH.mcap, or any other PATH: a new rosbag2 directory"
-    )
-    add_bus_arguments(p, listen_by_default=False, robot=False)
-    p.set_defaults(handler=run_record)
-    return p
+@dataclass(frozen=True)
+class RecorderConfig:
+    """What ``turnpath-hil record`` is told (:mod:`turnpath_hil.commands.record` builds it)."""
+
+    file: Path  # PATH.mcap, or any other PATH: a new rosbag2 directory
+    keys: Keys = field(default_factory=Keys)  # the prefix it records (every robot under it)
+    bus: BusConfig = field(default_factory=lambda: BusConfig(connect=(DEFAULT_ENDPOINT,)))
 
 
-def run_record(args: argparse.Namespace) -> int:
-    """0 when the file was finished (RunEnd or a signal), 1 when the bus failed, 2 for bad input."""
-    try:
-        from turnpath_hil.record.mcapfile import RecordingWriter, open_target
-    except ModuleNotFoundError as exc:
-        print(f"turnpath-hil record: needs {exc.name}: pip install 'turnpath-hil[record]'", file=sys.stderr)
-        return 2
-    try:
-        keys = Keys(args.prefix)
-    except ValueError as exc:
-        print(f"turnpath-hil record: --prefix: {exc}", file=sys.stderr)
-        return 2
-    problem = recording_problem(args.file)
-    if problem:
-        print(f"turnpath-hil record: {printable(str(args.file))}: {problem}", file=sys.stderr)
-        return 2
-    cfg: BusConfig = bus_config_from_args(args, listen_by_default=False)
+def main(config: RecorderConfig) -> int:
+    """Record until RunEnd or a signal: 0 when the file was finished, 1 when the bus or the file
+    failed. Needs the ``record`` extra (the command says so before it gets here)."""
+    from turnpath_hil.record.mcapfile import RecordingWriter, open_target
+
+    cfg, keys = config.bus, config.keys
     stop = install_stop_signals()
     endpoint = ",".join(cfg.connect or cfg.listen)
-    log.info("recording %s/** from %s into %s", keys.prefix, endpoint or cfg.config_file, args.file)
+    log.info("recording %s/** from %s into %s", keys.prefix, endpoint or cfg.config_file, config.file)
     try:
-        with open_target(args.file) as (out, name, bag), open_session(cfg, stop=stop) as session:
+        with open_target(config.file) as (out, name, bag), open_session(cfg, stop=stop) as session:
             writer = RecordingWriter(out, name=name, prefix=keys.prefix, endpoint=endpoint, bag_dir=bag)
             try:
                 reason = _record(session, keys, stop, writer)
             finally:
                 writer.close({"ended_by": "interrupted"} if stop.is_set() else {})
-            log.info("recorded %d messages to %s (%s)", writer.count, args.file, reason)
+            log.info("recorded %d messages to %s (%s)", writer.count, config.file, reason)
     except Interrupted:
         return 0  # stopped while connecting: the file holds a header and nothing else
     except NodeError as exc:
         print(f"turnpath-hil record: {printable(str(exc))}", file=sys.stderr)
         return 1
     except OSError as exc:
-        print(f"turnpath-hil record: {printable(str(args.file))}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"turnpath-hil record: {printable(str(config.file))}: {exc.strerror or exc}", file=sys.stderr)
         return 1
     return 0
 

@@ -8,32 +8,20 @@ attachment) or into the lockstep answer. Topics, timing and what was verified: `
 
 from __future__ import annotations
 
-import argparse
 import collections
 import logging
-import os
 import queue
 import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
 import zenoh.ext
 
-from turnpath_hil.argtypes import non_negative_float, non_negative_int, positive_float
-from turnpath_hil.bus import (
-    DEFAULT_ENDPOINT,
-    BusConfig,
-    RejectCounter,
-    add_bus_arguments,
-    bus_config_from_args,
-    encode,
-    keys_from_args,
-    open_session,
-)
+from turnpath_hil.bus import DEFAULT_ENDPOINT, BusConfig, RejectCounter, encode, open_session
 from turnpath_hil.bus.convert import segments_of, world_of
 from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
@@ -51,7 +39,6 @@ from turnpath_hil.nodes.common import declare_publisher, install_stop_signals
 from turnpath_hil.ros2.attachment import Attachment, gid_of_token
 from turnpath_hil.ros2.bridge import (
     BridgeConfig,
-    CmdVelType,
     CommandSlot,
     Endpoint,
     Pacer,
@@ -61,9 +48,8 @@ from turnpath_hil.ros2.bridge import (
 from turnpath_hil.ros2.frames import Frames, Transform, map_to_odom, path_poses
 from turnpath_hil.ros2.graph import NodeInfo
 from turnpath_hil.ros2.grid import rasterise
-from turnpath_hil.ros2.hashes import DISTROS
 
-__all__ = ["Ros2Bridge", "add_parser", "config_from_args", "run_ros2"]
+__all__ = ["Ros2Bridge", "Ros2NodeConfig", "main"]
 
 log = logging.getLogger(__name__)
 WORLD_RETRY_S = 2.0  # [s] wall, between asks of the world service until it answers
@@ -279,124 +265,31 @@ class Ros2Bridge:
         self._node_token.undeclare()
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "ros2",
-        help="bridge the bus to ROS 2 topics over rmw_zenoh (/odom, /tf, /scan, /map, /cmd_vel, ...)",
-        description=__doc__.splitlines()[0],
-    )
-    add_bus_arguments(p, listen_by_default=False)
-    d = BridgeConfig()
-    g = p.add_argument_group("ROS 2 side (rmw_zenoh)")
-    g.add_argument(
-        "--ros-connect",
-        action="append",
-        metavar="ENDPOINT",
-        default=None,
-        help=f"ROS Zenoh router (rmw_zenohd) to connect to, as a client (repeatable; {DEFAULT_ENDPOINT})",
-    )
-    g.add_argument(
-        "--ros-zenoh-config",
-        type=Path,
-        metavar="FILE",
-        default=None,
-        help="Zenoh JSON5 config of the ROS session",
-    )
-    g.add_argument(
-        "--ros-distro",
-        choices=DISTROS,
-        default=d.distro,
-        help=f"type hashes of this distro (default {d.distro})",
-    )
-    g.add_argument(
-        "--ros-domain",
-        type=non_negative_int,
-        default=None,
-        help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)",
-    )
-    g.add_argument(
-        "--ros-namespace", default=d.namespace, help="namespace of the node and its topics (default /)"
-    )
-    g.add_argument("--ros-node-name", default=d.node_name, help=f"node name (default {d.node_name})")
-    g.add_argument(
-        "--cmd-vel",
-        choices=("twist", "stamped", "both"),
-        default="both",
-        help="subscribe cmd_vel as geometry_msgs/Twist, TwistStamped or both (default both)",
-    )
-    g.add_argument(
-        "--cmd-vel-timeout",
-        type=positive_float,
-        default=d.cmd_vel_timeout_s,
-        help=f"sim seconds without /cmd_vel after which the robot is stopped (default {d.cmd_vel_timeout_s})",
-    )
-    g.add_argument(
-        "--rtf",
-        type=non_negative_float,
-        default=d.rtf,
-        help="lockstep pacing: sim seconds per wall second (default 1 = real time; 0 = as fast as possible)",
-    )
-    g.add_argument(
-        "--map-resolution", type=positive_float, default=d.map_resolution_m, help="map cell size [m]"
-    )
-    g.add_argument("--map-frame", default=d.frames.map)
-    g.add_argument("--odom-frame", default=d.frames.odom)
-    g.add_argument("--base-frame", default=d.frames.base)
-    p.set_defaults(handler=run_ros2)
-    return p
+def _client_of_the_default_endpoint() -> BusConfig:
+    return BusConfig(connect=(DEFAULT_ENDPOINT,))
 
 
-def config_from_args(args: argparse.Namespace) -> BridgeConfig:
-    """The validated configuration; ``ValueError`` names the flag or variable and the value."""
-    domain = args.ros_domain
-    if domain is None:
-        raw = os.environ.get("ROS_DOMAIN_ID", "").strip()
-        try:
-            domain = int(raw) if raw else 0
-        except ValueError:
-            raise ValueError(f"ROS_DOMAIN_ID must be an integer, got {raw!r}") from None
-    frames = Frames(map=args.map_frame, odom=args.odom_frame, base=args.base_frame, scan=args.base_frame)
-    cmd_vel: tuple[CmdVelType, ...] = ("twist", "stamped") if args.cmd_vel == "both" else (args.cmd_vel,)
-    return BridgeConfig(
-        distro=args.ros_distro,
-        domain_id=domain,
-        namespace=args.ros_namespace,
-        node_name=args.ros_node_name,
-        frames=frames,
-        cmd_vel_types=cmd_vel,
-        cmd_vel_timeout_s=args.cmd_vel_timeout,
-        rtf=args.rtf,
-        map_resolution_m=args.map_resolution,
-    )
+@dataclass(frozen=True)
+class Ros2NodeConfig:
+    """What ``turnpath-hil ros2`` is told (:mod:`turnpath_hil.commands.ros2` builds it): the
+    bridge's own settings, our bus and the ROS side's Zenoh session (a client of ``rmw_zenohd``)."""
+
+    bridge: BridgeConfig = field(default_factory=BridgeConfig)
+    keys: Keys = field(default_factory=Keys)  # our prefix and the robot bridged
+    bus: BusConfig = field(default_factory=_client_of_the_default_endpoint)
+    ros: BusConfig = field(default_factory=_client_of_the_default_endpoint)
 
 
-def run_ros2(args: argparse.Namespace) -> int:
-    try:
-        config = config_from_args(args)
-        keys = keys_from_args(args)
-    except ValueError as exc:
-        print(f"turnpath-hil ros2: {exc}", file=sys.stderr)
-        return 2
-    try:
-        from turnpath_hil.ros2.codec import RosCodec
-    except ModuleNotFoundError as exc:
-        print(
-            f"turnpath-hil ros2: needs the ros2 extra ({(exc.name or 'rosbags').split('.')[0]} is missing): "
-            "pip install 'turnpath-hil[ros2]'",
-            file=sys.stderr,
-        )
-        return 2
-    codec = RosCodec(config.distro)
-    ros_cfg = BusConfig(
-        connect=tuple(args.ros_connect or (DEFAULT_ENDPOINT,)), config_file=args.ros_zenoh_config
-    )
+def main(config: Ros2NodeConfig) -> int:
+    """Bridge until a signal: 0 then, 1 when a session failed. Needs the ``ros2`` extra (the
+    command says so before it gets here)."""
+    from turnpath_hil.ros2.codec import RosCodec
+
+    codec = RosCodec(config.bridge.distro)
     stop = install_stop_signals()
     try:
-        with (
-            open_session(bus_config_from_args(args, listen_by_default=False), stop=stop) as bus,
-            open_session(ros_cfg, stop=stop) as ros,
-        ):
-            bridge = Ros2Bridge(bus, ros, keys, config, codec)
+        with open_session(config.bus, stop=stop) as bus, open_session(config.ros, stop=stop) as ros:
+            bridge = Ros2Bridge(bus, ros, config.keys, config.bridge, codec)
             try:
                 bridge.spin(stop)
             finally:

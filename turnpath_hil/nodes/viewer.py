@@ -15,27 +15,29 @@ liveliness token ``P/alive/viewer`` (``run --view`` starts the clock once it see
 recorder), so a client connected before the clock misses nothing. Runs until SIGTERM/SIGINT,
 across runs; with ``--until-run-end`` it exits 0 once RunEnd has been handed to every client.
 The Zenoh callback and the server's callbacks only enqueue; the main loop converts.
+
+The process is :func:`main` with a :class:`ViewerConfig`; its flags are
+:mod:`turnpath_hil.commands.view`'s.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import sys
 import threading
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from turnpath_hil.argtypes import port_number
-from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args, open_session
+from turnpath_hil.bus import DEFAULT_ENDPOINT, BusConfig, Keys, open_session
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import install_stop_signals
 from turnpath_hil.nodes.recorder import BusTap, fetch_world
 from turnpath_hil.text import printable
 
-__all__ = ["add_parser", "origin_arg", "run_view"]
+__all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "ViewerConfig", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -45,47 +47,16 @@ END_FLUSH_S = 20.0  # wall seconds --until-run-end waits for slow clients to tak
 _LATCHED_LEAVES = ("sim/srv/world", "run/info", "path")
 
 
-def origin_arg(text: str) -> str:
-    """An ``--allow-origin`` value: ``scheme://host[:port]``, or ``scheme://host:*`` for any port."""
-    import re
+@dataclass(frozen=True)
+class ViewerConfig:
+    """What ``turnpath-hil view`` is told (:mod:`turnpath_hil.commands.view` builds it)."""
 
-    if not re.fullmatch(r"[a-z][a-z0-9+.-]*://[^/\s?#]+", text):
-        raise argparse.ArgumentTypeError(
-            f"must be an origin such as https://app.foxglove.dev or http://robot.lan:* , got {text!r}"
-        )
-    return text
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "view",
-        help="serve the bus live to Foxglove / Lichtblick and to a page of our own",
-        description=__doc__.splitlines()[0],
-    )
-    p.add_argument("--port", type=port_number, default=DEFAULT_PORT, help=f"default {DEFAULT_PORT}")
-    p.add_argument(
-        "--host",
-        default=DEFAULT_HOST,
-        help=f"address to serve on (default {DEFAULT_HOST}: this machine only; another address exposes"
-        " the live bus to that network, unauthenticated)",
-    )
-    p.add_argument(
-        "--allow-origin",
-        type=origin_arg,
-        action="append",
-        default=[],
-        metavar="ORIGIN",
-        help="also accept WebSocket clients from this web origin (repeatable; default: loopback"
-        " origins and clients that send none), e.g. https://app.foxglove.dev",
-    )
-    p.add_argument(
-        "--until-run-end",
-        action="store_true",
-        help="exit once the run's RunEnd has been handed to every client (how run --view starts it)",
-    )
-    add_bus_arguments(p, listen_by_default=False, robot=False)
-    p.set_defaults(handler=run_view)
-    return p
+    host: str = DEFAULT_HOST  # address to serve on; loopback unless told otherwise
+    port: int = DEFAULT_PORT  # TCP port of the WebSocket server and the page; 0: any free one
+    allow_origins: tuple[str, ...] = ()  # web origins accepted beside loopback (``--allow-origin``)
+    until_run_end: bool = False  # exit once RunEnd has been handed to every client
+    keys: Keys = field(default_factory=Keys)  # the prefix it serves (every robot under it)
+    bus: BusConfig = field(default_factory=lambda: BusConfig(connect=(DEFAULT_ENDPOINT,)))
 
 
 def _page(path: str) -> tuple[str, bytes] | None:
@@ -142,40 +113,29 @@ class _Outlet:
             self.server.unlatch(ch)
 
 
-def run_view(args: argparse.Namespace) -> int:
-    """0 after a signal (or the run's end with --until-run-end), 1 when the bus or the server
-    failed, 2 for bad input."""
-    try:
-        import rosbags  # noqa: F401  (the ROS channels' CDR)
-        import websockets  # noqa: F401
+def main(config: ViewerConfig) -> int:
+    """Serve until a signal (or the run's end with ``until_run_end``): 0 then, 1 when the bus or
+    the server failed. Needs the ``view`` extra (the command says so before it gets here)."""
+    from turnpath_hil.nodes.foxglove_server import FoxgloveServer, origin_pattern
+    from turnpath_hil.record.mcapfile import SimStamper
+    from turnpath_hil.record.ros import Translator
 
-        from turnpath_hil.nodes.foxglove_server import FoxgloveServer, origin_pattern
-        from turnpath_hil.record.mcapfile import SimStamper
-        from turnpath_hil.record.ros import Translator
-    except ModuleNotFoundError as exc:
-        print(f"turnpath-hil view: needs {exc.name}: pip install 'turnpath-hil[view]'", file=sys.stderr)
-        return 2
-    try:
-        keys = Keys(args.prefix)
-    except ValueError as exc:
-        print(f"turnpath-hil view: --prefix: {exc}", file=sys.stderr)
-        return 2
+    keys = config.keys
     stop = install_stop_signals()
-    server = FoxgloveServer(
-        args.host, args.port, name="turnpath-hil", origins=[origin_pattern(o) for o in args.allow_origin],
-        http_get=_page,
-    )  # fmt: skip
+    origins = [origin_pattern(o) for o in config.allow_origins]
+    server = FoxgloveServer(config.host, config.port, name="turnpath-hil", origins=origins, http_get=_page)
     try:
         server.start()
     except OSError as exc:  # a port in use or a bad address
         print(
-            f"turnpath-hil view: cannot serve on {printable(args.host)}:{args.port}: {exc.strerror or exc}",
+            f"turnpath-hil view: cannot serve on {printable(config.host)}:{config.port}:"
+            f" {exc.strerror or exc}",
             file=sys.stderr,
         )
         return 1
     try:
-        with open_session(bus_config_from_args(args, listen_by_default=False), stop=stop) as session:
-            host = f"[{args.host}]" if ":" in args.host else args.host
+        with open_session(config.bus, stop=stop) as session:
+            host = f"[{config.host}]" if ":" in config.host else config.host
             print(
                 f"turnpath-hil view: serving prefix {keys.prefix!r} on ws://{host}:{server.port}"
                 " (Foxglove / Lichtblick: Open connection -> Foxglove WebSocket); the page:",
@@ -183,7 +143,7 @@ def run_view(args: argparse.Namespace) -> int:
             )
             print(f"http://{host}:{server.port}/", file=sys.stderr, flush=True)
             _serve(session, keys, stop, _Outlet(server, keys.prefix), server, SimStamper, Translator,
-                   args.until_run_end)  # fmt: skip
+                   config.until_run_end)  # fmt: skip
     except Interrupted:
         return 0
     except NodeError as exc:
