@@ -68,6 +68,19 @@ def test_plan_and_simulate_take_a_path_as_they_take_the_loaded_scenario() -> Non
         th.simulate(REPO / "no-such-scenario.yaml")
 
 
+def test_plan_takes_the_robot_by_name_and_needs_it_with_several() -> None:
+    two = th.load_scenario(REPO / "scenarios" / "families" / "two_robots.yaml")
+    by_name, by_index = th.plan(two, robot="r2"), th.plan(two, robot=1)
+    assert isinstance(by_name, th.PlannedPath) and isinstance(by_index, th.PlannedPath)
+    assert by_name.segments == by_index.segments
+    assert by_name.segments[0].start == pytest.approx((0.5, 3.4))  # r2's start, not r1's
+    several = "two_robots.yaml: robots: 2 robots (r1, r2); name one"
+    with pytest.raises(th.ScenarioError, match=re.escape(several)):
+        th.plan(two)
+    with pytest.raises(th.ScenarioError, match=re.escape("no robot named 'r9' (robots: r1, r2)")):
+        th.plan(two, robot="r9")
+
+
 def test_no_submodule_shadows_an_exported_name() -> None:
     """``import turnpath_hil.X`` sets the package's attribute X to the module: a module named like
     an export (a ``simulate.py`` beside ``th.simulate``) would replace ``th.X`` for everyone after the

@@ -10,8 +10,8 @@ import pytest
 
 from tests.conftest import FIXTURES
 from turnpath_hil.errors import ScenarioError
-from turnpath_hil.scenario import load_scenario
-from turnpath_hil.world import CircleObstacle, PolygonObstacle
+from turnpath_hil.scenario import Scenario, load_scenario
+from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
 
 BAD = sorted((FIXTURES / "bad_scenarios").glob("*.yaml"))
 
@@ -99,6 +99,24 @@ def test_several_robots_each_with_a_namespace_and_goal(tmp_path: Path) -> None:
     assert s.robots[1].goal == (3.5, 3.5) and s.robots[1].start.y == 3.5
     for removed in ("start", "goal", "urdf", "robot"):  # robots is the one source: no first-robot twins
         assert not hasattr(s, removed), removed
+
+
+def test_the_loader_imports_no_bus() -> None:
+    """Pure: loading a file imports neither zenoh nor anything under turnpath_hil.bus."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from turnpath_hil.scenario import load_scenario; load_scenario('paper/fig9a');"
+        " print(sorted(m for m in sys.modules if m == 'zenoh' or m.startswith('turnpath_hil.bus')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stderr
+
+
+def test_a_scenario_has_at_least_one_robot() -> None:
+    with pytest.raises(ValueError, match="empty: a scenario needs at least one robot"):
+        Scenario(name="empty", world=World(Bounds(0, 0, 1, 1)), safety_radius=0.2, robots=())
 
 
 def test_single_robot_is_named_robot(tmp_path: Path) -> None:

@@ -60,6 +60,23 @@ def test_start_and_goal_overrides_are_metres(capsys):
     assert json.loads(capsys.readouterr().out)["reason"] == "goal_blocked"
 
 
+TWO_ROBOTS = SCENARIOS / "families" / "two_robots.yaml"
+
+
+def test_robot_names_the_robot_planned_and_is_needed_with_several(capsys):
+    assert run([str(TWO_ROBOTS), "--robot", "r2", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["segments"][0]["start"] == pytest.approx([0.5, 3.4])  # r2's own start
+    assert doc["segments"][-1]["end"] == pytest.approx([5.5, 3.4])  # and goal
+    assert run([str(TWO_ROBOTS)]) == 2
+    assert capsys.readouterr().err == "error: two_robots.yaml: robots: 2 robots (r1, r2); name one\n"
+    assert run([str(TWO_ROBOTS), "--robot", "r3"]) == 2
+    assert capsys.readouterr().err == (
+        "error: two_robots.yaml: robots: no robot named 'r3' (robots: r1, r2)\n"
+    )
+    assert run([str(PAPER), "--robot", "robot", "--json"]) == 0  # a robot: file's one robot is "robot"
+
+
 def test_bad_input_exits_2_without_traceback(capsys, tmp_path):
     assert run([str(tmp_path / "missing.yaml")]) == 2
     err = capsys.readouterr().err
