@@ -115,7 +115,7 @@ def test_the_loader_imports_no_bus() -> None:
 
 
 def test_a_scenario_has_at_least_one_robot() -> None:
-    with pytest.raises(ValueError, match="empty: a scenario needs at least one robot"):
+    with pytest.raises(ScenarioError, match=r"^empty: robots: a scenario needs at least one robot$"):
         Scenario(name="empty", world=World(Bounds(0, 0, 1, 1)), safety_radius=0.2, robots=())
 
 

@@ -321,7 +321,7 @@ class Scenario:
 
     def __post_init__(self) -> None:
         if not self.robots:
-            raise ValueError(f"{self.name}: a scenario needs at least one robot")
+            raise ScenarioError(f"{self.name}: robots: a scenario needs at least one robot")
 
     def one_robot(self, name: str | None = None) -> RobotSpec:
         """The robot called ``name``; with ``None``, the scenario's only robot. For the one-robot
