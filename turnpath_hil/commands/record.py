@@ -10,12 +10,16 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from turnpath_hil.argtypes import recording_problem
 from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args
 from turnpath_hil.text import printable
 
-__all__ = ["add_parser", "run_record"]
+if TYPE_CHECKING:
+    from turnpath_hil.nodes.recorder import RecorderConfig
+
+__all__ = ["add_parser", "config_from_args", "run_record"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -34,23 +38,33 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
+def config_from_args(args: argparse.Namespace) -> RecorderConfig:
+    """The validated :class:`~turnpath_hil.nodes.recorder.RecorderConfig`; ``ValueError`` names
+    the flag or the file and what is wrong."""
+    from turnpath_hil.nodes.recorder import RecorderConfig
+
+    try:
+        keys = Keys(args.prefix)
+    except ValueError as exc:
+        raise ValueError(f"--prefix: {exc}") from None
+    problem = recording_problem(args.file)
+    if problem:
+        raise ValueError(f"{printable(str(args.file))}: {problem}")
+    return RecorderConfig(file=args.file, keys=keys, bus=bus_config_from_args(args, listen_by_default=False))
+
+
 def run_record(args: argparse.Namespace) -> int:
     """0 when the file was finished (RunEnd or a signal), 1 when the bus failed, 2 for bad input."""
-    from turnpath_hil.nodes.recorder import RecorderConfig, main
-
     try:
         import turnpath_hil.record.mcapfile  # noqa: F401  (the record extra: mcap, rosbags)
     except ModuleNotFoundError as exc:
         print(f"turnpath-hil record: needs {exc.name}: pip install 'turnpath-hil[record]'", file=sys.stderr)
         return 2
     try:
-        keys = Keys(args.prefix)
+        config = config_from_args(args)
     except ValueError as exc:
-        print(f"turnpath-hil record: --prefix: {exc}", file=sys.stderr)
+        print(f"turnpath-hil record: {exc}", file=sys.stderr)
         return 2
-    problem = recording_problem(args.file)
-    if problem:
-        print(f"turnpath-hil record: {printable(str(args.file))}: {problem}", file=sys.stderr)
-        return 2
-    bus = bus_config_from_args(args, listen_by_default=False)
-    return main(RecorderConfig(file=args.file, keys=keys, bus=bus))
+    from turnpath_hil.nodes.recorder import main
+
+    return main(config)

@@ -9,11 +9,15 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+from typing import TYPE_CHECKING
 
 from turnpath_hil.argtypes import port_number
 from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args
 
-__all__ = ["add_parser", "origin_arg", "run_view"]
+if TYPE_CHECKING:
+    from turnpath_hil.nodes.viewer import ViewerConfig
+
+__all__ = ["add_parser", "config_from_args", "origin_arg", "run_view"]
 
 
 def origin_arg(text: str) -> str:
@@ -61,6 +65,24 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
+def config_from_args(args: argparse.Namespace) -> ViewerConfig:
+    """The validated :class:`~turnpath_hil.nodes.viewer.ViewerConfig`; ``ValueError`` names the flag."""
+    from turnpath_hil.nodes.viewer import ViewerConfig
+
+    try:
+        keys = Keys(args.prefix)
+    except ValueError as exc:
+        raise ValueError(f"--prefix: {exc}") from None
+    return ViewerConfig(
+        host=args.host,
+        port=args.port,
+        allow_origins=tuple(args.allow_origin),
+        until_run_end=args.until_run_end,
+        keys=keys,
+        bus=bus_config_from_args(args, listen_by_default=False),
+    )
+
+
 def run_view(args: argparse.Namespace) -> int:
     """0 after a signal (or the run's end with --until-run-end), 1 when the bus or the server
     failed, 2 for bad input."""
@@ -74,19 +96,11 @@ def run_view(args: argparse.Namespace) -> int:
     except ModuleNotFoundError as exc:
         print(f"turnpath-hil view: needs {exc.name}: pip install 'turnpath-hil[view]'", file=sys.stderr)
         return 2
-    from turnpath_hil.nodes.viewer import ViewerConfig, main
-
     try:
-        keys = Keys(args.prefix)
+        config = config_from_args(args)
     except ValueError as exc:
-        print(f"turnpath-hil view: --prefix: {exc}", file=sys.stderr)
+        print(f"turnpath-hil view: {exc}", file=sys.stderr)
         return 2
-    config = ViewerConfig(
-        host=args.host,
-        port=args.port,
-        allow_origins=tuple(args.allow_origin),
-        until_run_end=args.until_run_end,
-        keys=keys,
-        bus=bus_config_from_args(args, listen_by_default=False),
-    )
+    from turnpath_hil.nodes.viewer import main
+
     return main(config)
