@@ -14,11 +14,12 @@ CIRCLE = (8.0, 4.0)
 
 def fastest_s(sim: Any, run: Callable[[], None], clock: Callable[[], float] = time.perf_counter) -> float:
     """Seconds (by ``clock``) of the fastest of 3 calls of ``run()``, each from ``sim.reset()``
-    with the wheels commanded to :data:`CIRCLE`."""
+    with every robot's wheels commanded to :data:`CIRCLE`."""
     best = math.inf
     for _ in range(3):
         sim.reset()
-        sim.apply_wheel_command(*CIRCLE)
+        for robot in sim.robots:
+            robot.apply_wheel_command(*CIRCLE)
         t0 = clock()
         run()
         best = min(best, clock() - t0)

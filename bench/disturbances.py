@@ -63,14 +63,14 @@ def engine_us_per_tick(d: Disturbances, ticks: int) -> tuple[float, float]:
     with SimEngine(World(Bounds(0, 0, 4, 4)), [PlanarPose(2.0, 1.0, 0.0)], disturbances=d) as e:
         t0, c0 = time.perf_counter(), time.process_time()
         for k in range(ticks):
-            e.receive_wheel_command(4.0, 4.5)
+            e.robots[0].receive_wheel_command(4.0, 4.5)
             e.step_tick()
-            if not e.odometry_withheld():
-                e.odometry()
-            e.ground_truth()
-            e.take_disturbances()
+            if not e.robots[0].odometry_withheld():
+                e.robots[0].odometry()
+            e.robots[0].ground_truth()
+            e.robots[0].take_disturbances()
             if k % 10 == 0:
-                e.scan()
+                e.robots[0].scan()
         return 1e6 * (time.perf_counter() - t0) / ticks, 1e6 * (time.process_time() - c0) / ticks
 
 

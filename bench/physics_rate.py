@@ -133,7 +133,7 @@ def spin_drift_mm() -> float:
 
     with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)]) as sim:
         spin_one_turn(sim, -4.0, 4.0, 10_000)
-        truth = sim.ground_truth()
+        truth = sim.robots[0].ground_truth()
         return math.hypot(truth.x - 0.5, truth.y + 0.5) * 1e3
 
 
@@ -148,16 +148,16 @@ def reversal() -> tuple[float, float]:
 
     least = math.inf
     with SimEngine(World(Bounds(-3.0, -3.0, 3.0, 3.0)), [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-        robot = sim._slots[0].robot  # a study: the caster link is not public
+        robot = sim.robots[0].sim  # a study: the caster link is not public
         for command, ticks in (((10.0, 10.0), 50), ((-10.0, -10.0), 50), ((0.0, 0.0), 25)):
-            sim.apply_wheel_command(*command)
+            sim.robots[0].apply_wheel_command(*command)
             for _ in range(ticks):
                 sim.step_tick()
                 points = p.getContactPoints(
                     bodyA=robot.body, linkIndexA=robot.caster_link, physicsClientId=sim.client_id
                 )
                 least = min(least, sum(c[9] for c in points))
-        error = abs(sim.odometry().x - sim.ground_truth().x) * 1e3
+        error = abs(sim.robots[0].odometry().x - sim.robots[0].ground_truth().x) * 1e3
     return least, error
 
 
@@ -169,13 +169,13 @@ def creep_mm_s(settle_ticks: int = 50, ticks: int = 500) -> float:
     from turnpath_hil.world import Bounds, World
 
     with SimEngine(World(Bounds(-3.0, -3.0, 3.0, 3.0)), [PlanarPose(0.0, 0.0, 0.3)]) as sim:
-        sim.apply_wheel_command(0.0, 0.0)
+        sim.robots[0].apply_wheel_command(0.0, 0.0)
         for _ in range(settle_ticks):
             sim.step_tick()
-        a = sim.ground_truth()
+        a = sim.robots[0].ground_truth()
         for _ in range(ticks):
             sim.step_tick()
-        b = sim.ground_truth()
+        b = sim.robots[0].ground_truth()
         return math.hypot(b.x - a.x, b.y - a.y) * 1e3 / (ticks * sim.control_dt_s)
 
 

@@ -111,7 +111,7 @@ def bare_physics(scenario_path: Path, steps: int) -> list[tuple[str, str, str]]:
     rows = []
     for iterations in (DEFAULT_SOLVER_ITERATIONS, 10):
         with SimEngine(sc.world, [sc.start], [sc.robot], solver_iterations=iterations) as sim:
-            sim.apply_wheel_command(*CIRCLE)
+            sim.robots[0].apply_wheel_command(*CIRCLE)
             for _ in range(25):
                 sim.step_tick()
             cid = sim.client_id
@@ -162,7 +162,7 @@ def obstacle_count(ticks: int = 500, repeat: int = 5) -> list[tuple[str, str, st
             for n, sim in engines.items():
                 for what in ("tick", "step"):
                     sim.reset()
-                    sim.apply_wheel_command(*CIRCLE)
+                    sim.robots[0].apply_wheel_command(*CIRCLE)
                     w0, c0 = time.perf_counter(), time.process_time()
                     if what == "tick":
                         for _ in range(ticks):

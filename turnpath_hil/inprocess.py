@@ -390,7 +390,7 @@ def _drive(
                     dt,
                 )
                 left, right = _wheels(steps[i](obs))
-            if engine.receive_wheel_command(left, right, i) != "lost":
+            if engine.robots[i].receive_wheel_command(left, right) != "lost":
                 armed[i], last_cmd[i] = True, engine.tick
             if tape is not None and paths is not None:
                 tape.command(i, odo.tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
@@ -398,7 +398,7 @@ def _drive(
             event = watchdog_event(engine, last_cmd[i], timeout_s) if armed[i] else None
             if event is not None:
                 armed[i] = False
-                engine.apply_wheel_command(0.0, 0.0, i)
+                engine.robots[i].apply_wheel_command(0.0, 0.0)
                 records[i].watchdogs.append(event)  # type: ignore[attr-defined]  # a list, as above
                 if tape is not None:
                     tape.publish("watchdog", i, event)

@@ -50,7 +50,7 @@ def test_spin_in_place_stays_on_p(name: str) -> None:
     speed = 0.4 * model.max_wheel_speed_rad_s
     with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)], [model]) as sim:
         spin_one_turn(sim, -speed, speed, 1500)
-        odo, truth = sim.odometry(), sim.ground_truth()
+        odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
         # Sphere tyres and casters: 0.01 deg and 0.01 mm measured; kept as cylinders, the kobuki
         # fixture's yaw is 26 deg off after two turns (docs/robot.md).
         assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.002
@@ -62,14 +62,14 @@ def test_straight_drive_odometry_matches_ground_truth(name: str) -> None:
     model = model_of(name)
     speed = 0.25 / model.wheel_radius_m
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.5)], [model]) as sim:
-        sim.apply_wheel_command(speed, speed)
-        while math.hypot(sim.odometry().x, sim.odometry().y) < 1.0:
+        sim.robots[0].apply_wheel_command(speed, speed)
+        while math.hypot(sim.robots[0].odometry().x, sim.robots[0].odometry().y) < 1.0:
             sim.step_tick()
             assert sim.tick < 600
-        sim.apply_wheel_command(0.0, 0.0)
+        sim.robots[0].apply_wheel_command(0.0, 0.0)
         for _ in range(25):
             sim.step_tick()
-        odo, truth = sim.odometry(), sim.ground_truth()
+        odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
         # 0.5 rad off the world's axes, where a slipping tyre shows (docs/robot.md, "Direction of travel"):
         # 0.02 mm measured; the burger's hovering box caster made it 7 mm.
         assert math.hypot(truth.x - odo.x, truth.y - odo.y) < 0.001
@@ -109,7 +109,7 @@ def test_resolved_meshes_load_into_pybullet(tmp_path: Path, monkeypatch: pytest.
     assert (model.pybullet_urdf_text or "").count(str(tmp_path)) == 4
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)], [model]) as sim:
         sim.step_tick()
-        assert abs(sim.ground_truth().x) < 1e-3
+        assert abs(sim.robots[0].ground_truth().x) < 1e-3
 
 
 CASES = [

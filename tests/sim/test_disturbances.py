@@ -204,7 +204,7 @@ def drive(d: Disturbances, ticks: int = 150, left: float = 5.0, right: float = 5
     """An engine in a 4 m open world, robot at (1, 2) heading +x, commanded each tick; left open."""
     e = SimEngine(World(Bounds(0, 0, 4, 4)), [PlanarPose(1.0, 2.0, 0.0)], disturbances=d)
     for _ in range(ticks):
-        e.receive_wheel_command(left, right)
+        e.robots[0].receive_wheel_command(left, right)
         e.step_tick()
     return e
 
@@ -214,11 +214,11 @@ def test_a_push_moves_the_robot_and_the_encoders_do_not_see_it() -> None:
         drive(Disturbances()) as calm,
         drive(Disturbances(pushes=(Push(0, 1.0, (0.0, 10.0), 0.2),))) as pushed,
     ):
-        assert abs(calm.ground_truth().y - 2.0) < 1e-3
-        g, o = pushed.ground_truth(), pushed.odometry()
-        assert math.hypot(g.x - calm.ground_truth().x, g.y - calm.ground_truth().y) > 0.05
+        assert abs(calm.robots[0].ground_truth().y - 2.0) < 1e-3
+        g, o = pushed.robots[0].ground_truth(), pushed.robots[0].odometry()
+        assert math.hypot(g.x - calm.robots[0].ground_truth().x, g.y - calm.robots[0].ground_truth().y) > 0.05
         assert abs(o.y - 2.0) < 1e-3  # odometry: straight on, as the wheels turned
-        assert pushed.disturbance_totals()["pushes"] == 1
+        assert pushed.robots[0].disturbance_totals()["pushes"] == 1
 
 
 def test_a_slippery_floor_patch_changes_the_motion_only_where_it_lies() -> None:
@@ -229,12 +229,13 @@ def test_a_slippery_floor_patch_changes_the_motion_only_where_it_lies() -> None:
         drive(Disturbances(floor=(FloorPatch(ice, 0.02),)), ticks=60, left=10.0, right=10.0) as wet,
         drive(Disturbances(floor=(FloorPatch(elsewhere, 0.02),)), ticks=60, left=10.0, right=10.0) as far,
     ):
-        dry_x, wet_x = dry.ground_truth().x - 1.0, wet.ground_truth().x - 1.0
+        dry_x, wet_x = dry.robots[0].ground_truth().x - 1.0, wet.robots[0].ground_truth().x - 1.0
         assert wet_x < 0.5 * dry_x  # the wheels spin on the ice
-        assert wet.odometry().x - 1.0 > 1.5 * wet_x  # and the encoders count the spin as travel
-        assert wet.disturbance_totals()["floor_patch_ticks"] == 60
-        assert far.ground_truth() == dry.ground_truth()  # a patch the wheels never touch changes nothing
-        assert far.disturbance_totals()["floor_patch_ticks"] == 0
+        assert wet.robots[0].odometry().x - 1.0 > 1.5 * wet_x  # and the encoders count the spin as travel
+        assert wet.robots[0].disturbance_totals()["floor_patch_ticks"] == 60
+        # a patch the wheels never touch changes nothing
+        assert far.robots[0].ground_truth() == dry.robots[0].ground_truth()
+        assert far.robots[0].disturbance_totals()["floor_patch_ticks"] == 0
 
 
 def test_a_delayed_command_takes_effect_that_many_ticks_late() -> None:
@@ -243,26 +244,26 @@ def test_a_delayed_command_takes_effect_that_many_ticks_late() -> None:
         [PlanarPose(1.0, 2.0, 0.0)],
         disturbances=Disturbances(command_delay_ticks=3),
     ) as e:
-        assert e.receive_wheel_command(5.0, 5.0) == "delayed"
+        assert e.robots[0].receive_wheel_command(5.0, 5.0) == "delayed"
         targets = []
         for _ in range(5):
             e.step_tick()
-            targets.append(e.wheel_target())
+            targets.append(e.robots[0].wheel_target())
         # tick 0's command acts from tick 3's physics steps: the target read after steps 0..4
         assert targets == [(0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (5.0, 5.0), (5.0, 5.0)]
-        assert e.disturbance_totals()["commands_delayed"] == 1
+        assert e.robots[0].disturbance_totals()["commands_delayed"] == 1
 
 
 def test_a_lost_command_is_never_applied_and_the_last_one_holds() -> None:
     with SimEngine(
         World(Bounds(0, 0, 4, 4)), [PlanarPose(1.0, 2.0, 0.0)], disturbances=Disturbances(command_loss=1.0)
     ) as e:
-        e.apply_wheel_command(2.0, 2.0)  # (held, as if applied before)
+        e.robots[0].apply_wheel_command(2.0, 2.0)  # (held, as if applied before)
         for _ in range(5):
-            assert e.receive_wheel_command(9.0, 9.0) == "lost"
+            assert e.robots[0].receive_wheel_command(9.0, 9.0) == "lost"
             e.step_tick()
-        assert e.wheel_target() == (2.0, 2.0)
-        assert e.disturbance_totals()["commands_lost"] == 5
+        assert e.robots[0].wheel_target() == (2.0, 2.0)
+        assert e.robots[0].disturbance_totals()["commands_lost"] == 5
 
 
 def test_lidar_noise_moves_returns_only(tmp_path: Path) -> None:
@@ -271,7 +272,7 @@ def test_lidar_noise_moves_returns_only(tmp_path: Path) -> None:
         SimEngine(world, [PlanarPose(1.0, 2.0, 0.0)]) as clean,
         SimEngine(world, [PlanarPose(1.0, 2.0, 0.0)], disturbances=Disturbances(lidar_noise_m=0.01)) as noisy,
     ):
-        a, b = clean.scan(), noisy.scan()
+        a, b = clean.robots[0].scan(), noisy.robots[0].scan()
         hits = np.array(a.hit)
         diff = np.array(b.ranges) - np.array(a.ranges)
         assert hits.any() and (~hits).any()
@@ -290,7 +291,7 @@ def test_lockstep_waits_for_no_command_on_a_tick_whose_odometry_was_lost(tmp_pat
     Driver(bus, left=3.0, right=3.0)
     with sim_loop(bus, scenario, max_ticks=100, tick_deadline_s=0.5) as loop:
         loop.run()
-        lost = loop.engine.disturbance_totals()["odometry_lost"]
+        lost = loop.engine.robots[0].disturbance_totals()["odometry_lost"]
         counters = loop.status().counters
     published = [m.tick for m in bus.of("odom")]
     assert 10 < lost < 60
@@ -309,7 +310,7 @@ def test_lost_commands_feed_no_watchdog(tmp_path: Path) -> None:
     Driver(bus, left=3.0, right=3.0, silent=lambda tick: tick >= 20)
     with sim_loop(bus, scenario, max_ticks=60, tick_deadline_s=0.01, cmd_timeout_s=0.1) as loop:
         loop.run()
-        totals = loop.engine.disturbance_totals()
+        totals = loop.engine.robots[0].disturbance_totals()
     assert 0 < totals["commands_lost"] < 20
     [event] = bus.of("watchdog")
     # the last command that was not lost armed the watchdog; 0.1 s = 5 ticks after it, it fired

@@ -34,13 +34,13 @@ def test_tick_schedule_is_5_5_5_5_4_and_exact_over_a_period() -> None:
 
 def test_drive_straight_one_metre_odometry_matches_ground_truth() -> None:
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-        sim.apply_wheel_command(6.0, 6.0)
-        while sim.odometry().x < 1.0:
+        sim.robots[0].apply_wheel_command(6.0, 6.0)
+        while sim.robots[0].odometry().x < 1.0:
             sim.step_tick()
             assert sim.tick < 400
-        sim.apply_wheel_command(0.0, 0.0)
+        sim.robots[0].apply_wheel_command(0.0, 0.0)
         run_ticks(sim, 25)
-        odo, truth = sim.odometry(), sim.ground_truth()
+        odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
         # Quantised encoders (4096 ticks/rev) and tyre slip: within 1 % of the distance.
         assert truth.x == pytest.approx(odo.x, abs=0.01)
         assert abs(truth.y) < 0.005 and abs(odo.y) < 0.005
@@ -51,22 +51,22 @@ def test_drive_straight_one_metre_odometry_matches_ground_truth() -> None:
 def spin_one_turn(sim: SimEngine, left: float, right: float, max_ticks: int) -> None:
     """Spin with these wheel speeds until odometry has turned a full turn, then stop and settle
     for 25 ticks (also bench/physics_rate.py's measurement)."""
-    sim.apply_wheel_command(left, right)
-    turned, prev = 0.0, sim.odometry().yaw
+    sim.robots[0].apply_wheel_command(left, right)
+    turned, prev = 0.0, sim.robots[0].odometry().yaw
     while turned < 2.0 * math.pi:
         sim.step_tick()
-        yaw = sim.odometry().yaw
+        yaw = sim.robots[0].odometry().yaw
         turned += wrap_to_pi(yaw - prev)
         prev = yaw
         assert sim.tick < max_ticks
-    sim.apply_wheel_command(0.0, 0.0)
+    sim.robots[0].apply_wheel_command(0.0, 0.0)
     run_ticks(sim, 25)
 
 
 def test_spin_360_degrees_in_place() -> None:
     with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)]) as sim:
         spin_one_turn(sim, -4.0, 4.0, 500)
-        odo, truth = sim.odometry(), sim.ground_truth()
+        odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
         assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.02  # 0.3 % of a turn
         assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.005  # turned on the spot
         assert math.hypot(odo.x - 0.5, odo.y + 0.5) < 0.005
@@ -78,13 +78,13 @@ def steady_twist(left: float, right: float) -> tuple[float, float, float, float,
     bench/physics_rate.py's measurement)."""
     v, _ = wheels_to_twist(left, right, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-        sim.apply_wheel_command(left, right)
+        sim.robots[0].apply_wheel_command(left, right)
         run_ticks(sim, 25)  # past the spin-up
         path, turned, odo_path, odo_turned = 0.0, 0.0, 0.0, 0.0
-        prev, prev_odo = sim.ground_truth(), sim.odometry()
+        prev, prev_odo = sim.robots[0].ground_truth(), sim.robots[0].odometry()
         for _ in range(50):
             sim.step_tick()
-            now, odo = sim.ground_truth(), sim.odometry()
+            now, odo = sim.robots[0].ground_truth(), sim.robots[0].odometry()
             step = math.hypot(now.x - prev.x, now.y - prev.y)
             heading = math.cos(math.atan2(now.y - prev.y, now.x - prev.x) - prev.yaw) if step > 0 else 1.0
             path += math.copysign(step, heading)
@@ -98,7 +98,7 @@ def steady_twist(left: float, right: float) -> tuple[float, float, float, float,
             turned / duration,
             odo_path / duration,
             odo_turned / duration,
-            sim.odometry().w,
+            sim.robots[0].odometry().w,
         )
 
 
@@ -132,37 +132,37 @@ def test_twist_wheel_round_trip(v: float, w: float) -> None:
 
 def test_commands_saturate_at_the_motor_limit() -> None:
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-        assert sim.apply_wheel_command(100.0, -100.0) == (
+        assert sim.robots[0].apply_wheel_command(100.0, -100.0) == (
             MODEL.max_wheel_speed_rad_s,
             -MODEL.max_wheel_speed_rad_s,
         )
         run_ticks(sim, 50)
-        wheels = sim.wheels()
+        wheels = sim.robots[0].wheels()
         assert abs(wheels.left_speed_rad_s) <= MODEL.max_wheel_speed_rad_s * 1.01
         assert abs(wheels.right_speed_rad_s) <= MODEL.max_wheel_speed_rad_s * 1.01
         with pytest.raises(ValueError, match="finite"):
-            sim.apply_wheel_command(math.nan, 0.0)
+            sim.robots[0].apply_wheel_command(math.nan, 0.0)
 
 
 def test_motors_ramp_at_their_acceleration_limit_so_tyres_do_not_slip() -> None:
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         accel = sim.max_wheel_accel_rad_s2
         assert accel == DEFAULT_MAX_WHEEL_ACCEL_RAD_S2 > 0
-        sim.apply_wheel_command(10.0, 10.0)
+        sim.robots[0].apply_wheel_command(10.0, 10.0)
         sim.step_tick()  # 5 physics steps
-        assert sim.wheels().left_speed_rad_s == pytest.approx(accel * 5 / 240, abs=0.05)
+        assert sim.robots[0].wheels().left_speed_rad_s == pytest.approx(accel * 5 / 240, abs=0.05)
         run_ticks(sim, 49)
-        sim.apply_wheel_command(-10.0, -10.0)  # full reversal
+        sim.robots[0].apply_wheel_command(-10.0, -10.0)  # full reversal
         run_ticks(sim, 50)
-        sim.apply_wheel_command(0.0, 0.0)
+        sim.robots[0].apply_wheel_command(0.0, 0.0)
         run_ticks(sim, 25)
-        assert sim.odometry().x == pytest.approx(sim.ground_truth().x, abs=5e-4)
+        assert sim.robots[0].odometry().x == pytest.approx(sim.robots[0].ground_truth().x, abs=5e-4)
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)], max_wheel_accel_rad_s2=0.0) as sim:
-        sim.apply_wheel_command(10.0, 10.0)
+        sim.robots[0].apply_wheel_command(10.0, 10.0)
         sim.step_tick()
-        assert sim.wheels().left_speed_rad_s == pytest.approx(10.0, abs=0.05)  # unlimited: at once
+        assert sim.robots[0].wheels().left_speed_rad_s == pytest.approx(10.0, abs=0.05)  # unlimited: at once
         run_ticks(sim, 49)
-        assert sim.odometry().x - sim.ground_truth().x > 3e-3  # and the tyre slipped
+        assert sim.robots[0].odometry().x - sim.robots[0].ground_truth().x > 3e-3  # and the tyre slipped
 
 
 def _drive(seed: int, encoder: EncoderModel) -> list[tuple[float, ...]]:
@@ -172,9 +172,9 @@ def _drive(seed: int, encoder: EncoderModel) -> list[tuple[float, ...]]:
         OPEN, [PlanarPose(0.0, 0.0, 0.0)], encoder=encoder, rng=np.random.default_rng(seed)
     ) as sim:
         for left, right in commands:
-            sim.apply_wheel_command(left, right)
+            sim.robots[0].apply_wheel_command(left, right)
             sim.step_tick()
-            o = sim.odometry()
+            o = sim.robots[0].odometry()
             out.append((o.x, o.y, o.yaw, o.v, o.w))
     return out
 
@@ -199,7 +199,7 @@ def test_bumping_an_obstacle_reports_one_contact_event() -> None:
         Bounds(-1.0, -1.0, 3.0, 1.0), (PolygonObstacle(((1.0, -0.5), (1.4, -0.5), (1.4, 0.5), (1.0, 0.5))),)
     )
     with SimEngine(world, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-        sim.apply_wheel_command(8.0, 8.0)
+        sim.robots[0].apply_wheel_command(8.0, 8.0)
         begun = []
         for _ in range(200):
             begun += sim.step_tick()
@@ -211,29 +211,29 @@ def test_bumping_an_obstacle_reports_one_contact_event() -> None:
         # Pushing on: still touching, but no new event.
         for _ in range(10):
             assert sim.step_tick() == ()
-        assert [c.label for c in sim.contacts()][:1] == [0]
-        assert sim.ground_truth().x < 1.0 - BASE_RADIUS_M + 0.01  # the base's front is what touches
+        assert [c.label for c in sim.robots[0].contacts()][:1] == [0]
+        assert sim.robots[0].ground_truth().x < 1.0 - BASE_RADIUS_M + 0.01  # the base's front is what touches
 
 
 def test_lidar_sees_the_walls_at_the_right_range() -> None:
     world = World(Bounds(0.0, 0.0, 3.0, 2.0))
     with SimEngine(world, [PlanarPose(1.0, 0.5, 0.0)], lidar=LidarConfig(beams=360, range_max_m=3.5)) as sim:
-        scan = sim.scan()
+        scan = sim.robots[0].scan()
         ahead = round((0.0 - scan.angle_min_rad) / scan.angle_increment_rad)
         left = round((math.pi / 2 - scan.angle_min_rad) / scan.angle_increment_rad)
         behind = 0  # angle_min = -pi
         assert scan.hit[ahead] and scan.ranges[ahead] == pytest.approx(2.0, abs=0.005)
         assert scan.ranges[left] == pytest.approx(1.5, abs=0.005)
         assert scan.ranges[behind] == pytest.approx(1.0, abs=0.005)
-        sim.teleport(PlanarPose(1.0, 0.5, math.pi / 2))
-        scan = sim.scan()
+        sim.robots[0].teleport(PlanarPose(1.0, 0.5, math.pi / 2))
+        scan = sim.robots[0].scan()
         assert scan.ranges[ahead] == pytest.approx(1.5, abs=0.005)
 
 
 def test_lidar_sees_a_cylinder_and_reports_range_max_for_no_hit() -> None:
     world = World(Bounds(-10.0, -10.0, 10.0, 10.0), (CircleObstacle((1.5, 0.0), 0.25),))
     with SimEngine(world, [PlanarPose(0.0, 0.0, 0.0)], lidar=LidarConfig(beams=4, range_max_m=3.0)) as sim:
-        scan = sim.scan()  # beams at -pi, -pi/2, 0, pi/2
+        scan = sim.robots[0].scan()  # beams at -pi, -pi/2, 0, pi/2
         assert scan.ranges[2] == pytest.approx(1.25, abs=0.005) and scan.hit[2]
         assert scan.ranges[0] == 3.0 and not scan.hit[0]
 
@@ -249,8 +249,8 @@ def test_concave_polygon_is_not_filled_in() -> None:
     with SimEngine(world, [PlanarPose(0.75, 1.1, math.pi / 2)]) as sim:
         assert len([b for b, label in sim.world_bodies.labels.items() if label == 0]) >= 2
         run_ticks(sim, 25)
-        assert sim.contacts() == ()
-        scan = sim.scan()
+        assert sim.robots[0].contacts() == ()
+        scan = sim.robots[0].scan()
         ahead = round((0.0 - scan.angle_min_rad) / scan.angle_increment_rad)
         right = round((-math.pi / 2 - scan.angle_min_rad) / scan.angle_increment_rad)
         behind = 0
@@ -258,8 +258,8 @@ def test_concave_polygon_is_not_filled_in() -> None:
         assert scan.ranges[behind] == pytest.approx(0.6, abs=0.005)  # the notch's floor at y = 0.5
         assert scan.ranges[ahead] == pytest.approx(1.4, abs=0.005)  # out of the notch to the wall
         # Driving down into the notch ends on its floor, not at its mouth.
-        sim.teleport(PlanarPose(0.75, 1.3, -math.pi / 2))
-        sim.apply_wheel_command(6.0, 6.0)
+        sim.robots[0].teleport(PlanarPose(0.75, 1.3, -math.pi / 2))
+        sim.robots[0].apply_wheel_command(6.0, 6.0)
         begun = []
         for _ in range(300):
             begun += sim.step_tick()
@@ -270,40 +270,40 @@ def test_concave_polygon_is_not_filled_in() -> None:
 
 def test_reset_restarts_time_pose_and_odometry_teleport_keeps_odometry() -> None:
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-        sim.apply_wheel_command(5.0, 5.0)
+        sim.robots[0].apply_wheel_command(5.0, 5.0)
         run_ticks(sim, 30)
-        before = sim.odometry()
-        sim.teleport(PlanarPose(-1.0, 1.0, 1.0))
-        assert sim.odometry() == before  # the encoders cannot see a teleport
-        truth = sim.ground_truth()
+        before = sim.robots[0].odometry()
+        sim.robots[0].teleport(PlanarPose(-1.0, 1.0, 1.0))
+        assert sim.robots[0].odometry() == before  # the encoders cannot see a teleport
+        truth = sim.robots[0].ground_truth()
         assert (truth.x, truth.y, truth.yaw) == pytest.approx((-1.0, 1.0, 1.0), abs=1e-6)
-        assert sim.wheel_target() == (5.0, 5.0)
+        assert sim.robots[0].wheel_target() == (5.0, 5.0)
         sim.reset()
         assert sim.tick == 0 and sim.physics_steps == 0 and sim.sim_time_s == 0.0
-        assert sim.wheel_target() == (0.0, 0.0)
-        odo = sim.odometry()
+        assert sim.robots[0].wheel_target() == (0.0, 0.0)
+        odo = sim.robots[0].odometry()
         assert (odo.x, odo.y, odo.yaw) == (0.0, 0.0, 0.0)
-        sim.reset(PlanarPose(1.0, 2.0, -0.5))
-        odo = sim.odometry()
+        sim.reset([PlanarPose(1.0, 2.0, -0.5)])
+        odo = sim.robots[0].odometry()
         assert (odo.x, odo.y, odo.yaw) == (1.0, 2.0, -0.5)
 
 
 def test_two_robots_have_their_own_motors_and_odometry_and_touch_as_other_robot() -> None:
     starts = [PlanarPose(-1.0, 0.0, 0.0), PlanarPose(0.5, 0.0, 3.0)]
     with SimEngine(OPEN, starts) as sim:
-        assert sim.robot_count == 2 and sim.start_poses == tuple(starts)
-        sim.apply_wheel_command(8.0, 8.0, robot=0)  # robot 1 is held still
+        assert len(sim.robots) == 2 and tuple(r.start for r in sim.robots) == tuple(starts)
+        sim.robots[0].apply_wheel_command(8.0, 8.0)  # robot 1 is held still
         begun = []
         for _ in range(300):
             begun += sim.step_tick()
             if begun:
                 break
-            assert math.hypot(sim.odometry(1).x - 0.5, sim.odometry(1).y) < 1e-3
-        assert sim.odometry(0).x > -0.5 and sim.wheel_target(1) == (0.0, 0.0)
+            assert math.hypot(sim.robots[1].odometry().x - 0.5, sim.robots[1].odometry().y) < 1e-3
+        assert sim.robots[0].odometry().x > -0.5 and sim.robots[1].wheel_target() == (0.0, 0.0)
         assert sorted((c.robot, c.label) for c in begun) == [(0, OtherRobot(1)), (1, OtherRobot(0))]
-        assert sim.ground_truth(0).x < sim.ground_truth(1).x
+        assert sim.robots[0].ground_truth().x < sim.robots[1].ground_truth().x
         sim.reset()
-        assert [(round(sim.ground_truth(i).x, 3), sim.contacts(i)) for i in (0, 1)] == [(-1.0, ()), (0.5, ())]
+        assert [(round(r.ground_truth().x, 3), r.contacts()) for r in sim.robots] == [(-1.0, ()), (0.5, ())]
 
 
 # -- isotropy: a flat floor must not care about the direction of travel -------------------------------
@@ -321,13 +321,13 @@ def straight_drift_m(heading_deg: float, **engine: float) -> float:
     x0, y0 = -DRIVE_M / 2 * math.cos(yaw), -DRIVE_M / 2 * math.sin(yaw)
     wheel, _ = twist_to_wheels(CRUISE_M_S, 0.0, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
     with SimEngine(World(Bounds(-10.0, -10.0, 10.0, 10.0)), [PlanarPose(x0, y0, yaw)], **engine) as sim:
-        sim.apply_wheel_command(wheel, wheel)
-        while math.hypot(sim.odometry().x - x0, sim.odometry().y - y0) < DRIVE_M:
+        sim.robots[0].apply_wheel_command(wheel, wheel)
+        while math.hypot(sim.robots[0].odometry().x - x0, sim.robots[0].odometry().y - y0) < DRIVE_M:
             sim.step_tick()
             assert sim.tick < 2 * DRIVE_M / CRUISE_M_S * sim.control_hz
-        sim.apply_wheel_command(0.0, 0.0)
+        sim.robots[0].apply_wheel_command(0.0, 0.0)
         run_ticks(sim, 25)
-        odo, truth = sim.odometry(), sim.ground_truth()
+        odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
         return math.hypot(odo.x - truth.x, odo.y - truth.y)
 
 
@@ -351,14 +351,14 @@ def _bumping_drive(engine: SimEngine, ticks: int = 400) -> list[object]:
     into the wall; everything a tick reports."""
     seen: list[object] = []
     for k in range(ticks):
-        for i in range(engine.robot_count):
+        for i, robot in enumerate(engine.robots):
             speed = (4.0, 9.0)[i] if k < 200 else -9.0
-            engine.apply_wheel_command(speed, speed + (0.3 if k > 300 else 0.0), robot=i)
+            robot.apply_wheel_command(speed, speed + (0.3 if k > 300 else 0.0))
         begun = engine.step_tick()
         seen.append([(c.label, c.x, c.y, c.z, c.normal_force_n, c.robot) for c in begun])
-        for i in range(engine.robot_count):
-            seen += [engine.ground_truth(i), engine.odometry(i), engine.wheels(i)]
-            seen.append([(c.label, c.x, c.y, c.normal_force_n) for c in engine.contacts(i)])
+        for robot in engine.robots:
+            seen += [robot.ground_truth(), robot.odometry(), robot.wheels()]
+            seen.append([(c.label, c.x, c.y, c.normal_force_n) for c in robot.contacts()])
     return seen
 
 
@@ -393,9 +393,9 @@ def test_skipping_contact_queries_far_from_everything_changes_nothing(monkeypatc
 
 def test_the_contact_gate_sees_what_is_near_and_nothing_else() -> None:
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-        slot = sim._slots[0]
+        slot = sim.robots[0]
         assert not sim._may_touch(slot, 0.02)  # 3 m from every wall
-        sim.teleport(PlanarPose(2.8, 0.0, 0.0))
+        sim.robots[0].teleport(PlanarPose(2.8, 0.0, 0.0))
         assert sim._may_touch(slot, 0.02)  # the wall is 0.2 m away
 
 
@@ -418,7 +418,7 @@ def test_a_reused_client_gives_the_same_results_as_a_fresh_one(monkeypatch) -> N
 
 def test_motor_ramp_plan_is_what_advance_does_step_by_step() -> None:
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as a, SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as b:
-        planned, stepped = a._slots[0].robot, b._slots[0].robot
+        planned, stepped = a.robots[0].sim, b.robots[0].sim
         for target in [(10.0, -3.0), (2.5, 2.5), (-10.0, 10.0), (0.0, 0.0), (0.0, 0.0)]:
             planned.command(*target)
             stepped.command(*target)

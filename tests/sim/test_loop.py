@@ -132,7 +132,7 @@ def test_stale_and_future_ticks_are_rejected_counted_and_change_nothing(box: Sce
     with sim_loop(bus, box, max_ticks=5) as loop:
         loop.run()
         counters = loop.status().counters
-        assert loop.engine.wheel_target(0) == (2.0, 3.0)
+        assert loop.engine.robots[0].wheel_target() == (2.0, 3.0)
     assert counters[f"rejected:{KEYS.cmd_wheels}:stale_tick"] == 4
     assert counters[f"rejected:{KEYS.cmd_wheels}:future_tick"] == 5
     assert (counters["rejected"], counters["commands"], counters["missed_deadlines"]) == (9, 5, 0)
@@ -147,7 +147,7 @@ def test_a_missed_deadline_holds_or_zeroes_the_last_command(
     Driver(bus, left=4.0, right=4.0, silent=lambda tick: tick == 3)
     with sim_loop(bus, box, max_ticks=6, on_miss=on_miss, tick_deadline_s=0.5) as loop:
         targets: dict[int, tuple[float, float]] = {}
-        bus.on("odom", lambda odo: targets.setdefault(odo.tick, loop.engine.wheel_target(0)))
+        bus.on("odom", lambda odo: targets.setdefault(odo.tick, loop.engine.robots[0].wheel_target()))
         loop.run()
         counters = loop.status().counters
     assert bus.when("odom") == [(0, 0.0), (1, 0.0), (2, 0.0), (3, 0.0), (4, 0.5), (5, 0.5)]
@@ -160,7 +160,7 @@ def test_the_watchdog_fires_after_exactly_cmd_timeout_of_sim_time_once_and_rearm
     Driver(bus, left=5.0, right=5.0, silent=lambda tick: 5 <= tick < 30 or tick >= 40)
     with sim_loop(bus, box, max_ticks=70, cmd_timeout_s=0.25, tick_deadline_s=0.05) as loop:
         targets: dict[int, tuple[float, float]] = {}
-        bus.on("odom", lambda odo: targets.setdefault(odo.tick, loop.engine.wheel_target(0)))
+        bus.on("odom", lambda odo: targets.setdefault(odo.tick, loop.engine.robots[0].wheel_target()))
         loop.run()
         counters = loop.status().counters
     events = bus.of("watchdog")
@@ -308,7 +308,7 @@ def test_load_swaps_the_world_and_restarts_time(box: Scenario, tmp_path: Path) -
     ]
     with sim_loop(bus, box, max_ticks=1, start_paused=True) as loop:
         loop.run_once()
-        assert loop.engine.start_poses[0].x == 0.5
+        assert loop.engine.robots[0].start.x == 0.5
     missing, wrong, two, good, world, status = (bus.answer(c).message for c in calls)
     assert missing.error == f"scenario: {tmp_path / 'none.yaml'}: no such file"
     assert wrong.error == "bad_value: scenario files end in .yaml or .yml, got '/etc/passwd'"
@@ -381,7 +381,7 @@ def test_robot_and_world_services_answer_what_the_engine_runs(box: Scenario) -> 
     robot, urdf, world = bus.call("robot"), bus.call("urdf"), bus.call("world")
     with sim_loop(bus, box, start_paused=True, max_wheel_accel_rad_s2=60.0, control_hz=40) as loop:
         loop.run_once()
-        model = loop.engine.model(0)
+        model = loop.engine.robots[0].model
     description = bus.answer(robot).message
     assert isinstance(description, RobotDescription)
     assert description == RobotDescription(
@@ -448,7 +448,7 @@ def test_realtime_paces_ticks_by_the_clock_and_takes_any_tick(box: Scenario) -> 
     with sim_loop(bus, box, mode="realtime", rtf=2.0, max_ticks=6) as loop:
         loop.run()
         counters = loop.status().counters
-        assert loop.engine.wheel_target(0) == (3.0, 3.0)
+        assert loop.engine.robots[0].wheel_target() == (3.0, 3.0)
     assert [t for _, t in bus.when("odom")] == pytest.approx([0.01 * k for k in range(6)])  # 50 Hz at 2x
     assert (counters["commands"], counters["rejected"], counters["realtime_overruns"]) == (1, 0, 0)
 
@@ -518,13 +518,14 @@ def _drive_counting_rays(box: Scenario, heard: bool) -> tuple[list[tuple[float, 
     Driver(bus)
     cast = []
     with sim_loop(bus, box, max_ticks=21, lidar=LidarConfig(rate_hz=5.0, range_max_m=3.0)) as loop:
-        real_scan = loop.engine.scan
+        (robot,) = loop.engine.robots
+        real_scan = robot.scan
 
-        def counted(i: int) -> Any:
-            cast.append(i)
-            return real_scan(i)
+        def counted() -> Any:
+            cast.append(robot.index)
+            return real_scan()
 
-        loop.engine.scan = counted  # type: ignore[method-assign]  # counting the calls
+        robot.scan = counted  # type: ignore[method-assign]  # counting the calls
         loop.run()
     truth = [(g.tick, g.x, g.y, g.yaw) for g in bus.of("ground_truth")]
     return truth, len(bus.of("scan")), len(cast), len(bus.of("clock"))

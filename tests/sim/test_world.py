@@ -21,15 +21,15 @@ def test_a_robot_driving_into_one_of_many_obstacles_reports_that_one_and_it_stay
     with SimEngine(POSTS, [PlanarPose(x, -0.5, 1.5707963267948966)]) as sim:
         body = next(b for b, label in sim.world_bodies.labels.items() if label == index)
         before = p.getBasePositionAndOrientation(body, physicsClientId=sim.client_id)
-        sim.apply_wheel_command(10.0, 10.0)
+        sim.robots[0].apply_wheel_command(10.0, 10.0)
         begun = []
         for _ in range(150):  # 3 s: the last second pushes against the post
             begun += sim.step_tick()
         assert [c.label for c in begun] == [index]
         assert begun[0].x == pytest.approx(x, abs=0.02) and begun[0].y == pytest.approx(-0.1, abs=0.01)
-        assert {c.label for c in sim.contacts()} == {index}
+        assert {c.label for c in sim.robots[0].contacts()} == {index}
         assert p.getBasePositionAndOrientation(body, physicsClientId=sim.client_id) == before
-        assert sim.ground_truth().y < -0.1
+        assert sim.robots[0].ground_truth().y < -0.1
 
 
 def test_obstacles_far_from_the_robot_do_not_change_its_ground_truth() -> None:
@@ -40,10 +40,10 @@ def test_obstacles_far_from_the_robot_do_not_change_its_ground_truth() -> None:
     truths = []
     for world in (World(bounds, (near,)), World(bounds, (near, *far))):
         with SimEngine(world, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
-            sim.apply_wheel_command(8.0, 4.0)  # a right-hand circle of R = 0.24 m
+            sim.robots[0].apply_wheel_command(8.0, 4.0)  # a right-hand circle of R = 0.24 m
             trace = []
             for _ in range(400):
                 assert sim.step_tick() == ()
-                trace.append(sim.ground_truth())
+                trace.append(sim.robots[0].ground_truth())
             truths.append(trace)
     assert truths[0] == truths[1]

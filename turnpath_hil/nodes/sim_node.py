@@ -376,10 +376,11 @@ def run_sim(args: argparse.Namespace) -> int:
     except (NodeError, ValueError) as exc:
         print(f"turnpath-hil sim: {exc}", file=sys.stderr)
         return 2
-    if len(scenario.robots) > 1 and args.robot != DEFAULT_ROBOT:
+    if args.robot != DEFAULT_ROBOT and all(r.name != DEFAULT_ROBOT for r in scenario.robots):
         log.warning(
-            "--robot %s ignored: the scenario names its robots %s",
+            "--robot %s ignored: it renames the robot named %r, and the scenario names its robots %s",
             args.robot,
+            DEFAULT_ROBOT,
             [r.name for r in scenario.robots],
         )
     inbox = Inbox()

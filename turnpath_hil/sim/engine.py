@@ -21,10 +21,12 @@ A closed engine does not disconnect a headless (DIRECT) client: it resets it
 per engine (``simulate`` builds one per call). A reset client gives the same results bit for bit
 as a new one (tests/sim/test_engine.py).
 
-Several robots share the client and the physics step; each has its own motors, encoders,
-odometer and contact state, and is addressed by its index (``robot=i``, 0 by default) in the
-order it was given. A robot touching another one reports the contact with an :class:`OtherRobot`
-label.
+Several robots share the client and the physics step. :attr:`SimEngine.robots` holds one
+:class:`EngineRobot` per start pose, in the order given (one robot is a tuple of one): each has
+its own motors, encoders, odometer, contact state, lidar noise and disturbances, and is commanded,
+read and teleported through its own methods (``engine.robots[i].odometry()``). What the engine
+does to the world as a whole (stepping, reset, load) is the engine's. A robot touching another one
+reports the contact with an :class:`OtherRobot` label.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ from turnpath_hil.sim.robot import (
 from turnpath_hil.sim.world import FLOOR_FRICTION, Label, WorldBodies, build_world, remove_world
 from turnpath_hil.world import World
 
-__all__ = ["Contact", "OdometryState", "OtherRobot", "SimEngine", "steps_for_tick"]
+__all__ = ["Contact", "EngineRobot", "OdometryState", "OtherRobot", "SimEngine", "steps_for_tick"]
 
 log = logging.getLogger(__name__)
 
@@ -140,7 +142,7 @@ class Contact:
     y: float  # [m]
     z: float  # [m]
     normal_force_n: float  # [N]
-    robot: int = 0  # index of the robot that touches
+    robot: int  # index of the robot that touches, in SimEngine.robots
 
 
 @dataclass(frozen=True)
@@ -170,19 +172,154 @@ def _planar(pose: PlanarPose) -> PlanarPose:
     return PlanarPose(x, y, wrap_to_pi(yaw))
 
 
-class _Slot:
-    """One robot of the engine: its body and motors, odometer and the state read after a tick."""
+class EngineRobot:
+    """One robot of a :class:`SimEngine`: its body and motors, odometer, disturbances and the
+    state read after each tick. Made by the engine (``engine.robots[i]``), never by hand; a
+    :meth:`SimEngine.load` replaces every robot by a new one.
 
-    __slots__ = ("contacts", "odometer", "robot", "start", "touching", "truth", "wheels")
+    Readings (:meth:`odometry`, :meth:`ground_truth`, :meth:`wheels`, :meth:`contacts`) are as of
+    the engine's last tick; commands (:meth:`apply_wheel_command`, :meth:`receive_wheel_command`)
+    act from the next one.
+    """
 
-    def __init__(self, robot: SimRobot, odometer: Odometer, start: PlanarPose) -> None:
-        self.robot = robot
+    def __init__(
+        self,
+        engine: SimEngine,
+        index: int,
+        sim: SimRobot,
+        model: RobotModel,
+        odometer: Odometer,
+        start: PlanarPose,
+        dist: _Disturbed | None,
+    ) -> None:
+        self._engine = engine
+        self.index = index  #: in ``SimEngine.robots`` and in the start poses given
+        self.sim = sim  #: the URDF in the client, with its motors
+        self.model = model  #: the robot model (URDF facts) it is built from
         self.odometer = odometer
-        self.start = start
-        self.wheels = robot.wheels()
-        self.truth: BodyState | None = None
-        self.touching: frozenset[Label | OtherRobot] = frozenset()
-        self.contacts: tuple[Contact, ...] = ()
+        self.start = start  #: where :meth:`SimEngine.reset` puts it
+        self._dist = dist
+        self._wheels = sim.wheels()
+        self._truth: BodyState | None = None
+        self._touching: frozenset[Label | OtherRobot] = frozenset()
+        self._contacts: tuple[Contact, ...] = ()
+
+    def __repr__(self) -> str:
+        return f"EngineRobot(index={self.index}, body={self.sim.body}, start={self.start})"
+
+    @property
+    def body(self) -> int:
+        """The robot's PyBullet body id."""
+        return self.sim.body
+
+    # -- commands ---------------------------------------------------------------------------
+    def apply_wheel_command(self, left_rad_s: float, right_rad_s: float) -> tuple[float, float]:
+        """Hold these wheel speed targets from now on; returns them after motor saturation."""
+        if not (math.isfinite(left_rad_s) and math.isfinite(right_rad_s)):
+            raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
+        return self.sim.command(left_rad_s, right_rad_s)
+
+    def receive_wheel_command(self, left_rad_s: float, right_rad_s: float) -> str:
+        """A wheel command from the controller, through the scenario's command delay and loss:
+        ``now`` (held from now on, as :meth:`apply_wheel_command`), ``due`` (at this tick's physics
+        steps, after earlier delayed ones), ``delayed`` (at a later tick) or ``lost`` (never)."""
+        if not (math.isfinite(left_rad_s) and math.isfinite(right_rad_s)):
+            raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
+        dist = self._dist
+        if dist is None or dist.channel is None:
+            self.sim.command(left_rad_s, right_rad_s)
+            return "now"
+        fate = dist.channel.arrive(self._engine.tick, left_rad_s, right_rad_s)
+        if fate == "now":
+            self.sim.command(left_rad_s, right_rad_s)
+        elif fate == "lost":
+            dist.count("commands_lost")
+        elif fate == "delayed":
+            dist.count("commands_delayed")
+        return fate
+
+    def wheel_target(self) -> tuple[float, float]:
+        """The (saturated) wheel speed targets [rad/s] the robot currently holds."""
+        return self.sim.target
+
+    # -- readings ---------------------------------------------------------------------------
+    def odometry(self) -> OdometryState:
+        """Encoder dead reckoning as of the last tick."""
+        o = self.odometer
+        return OdometryState(o.pose.x, o.pose.y, o.pose.yaw, o.v_m_s, o.w_rad_s)
+
+    def ground_truth(self) -> BodyState:
+        """True pose and twist of the axle midpoint as of the last tick."""
+        truth = self._truth
+        if truth is None:
+            truth = self._truth = self.sim.state()
+        return truth
+
+    def wheels(self) -> WheelState:
+        """Wheel joint angles and measured speeds as of the last tick."""
+        return self._wheels
+
+    def contacts(self) -> tuple[Contact, ...]:
+        """The robot's contacts with walls, obstacles and other robots after the last physics step."""
+        return self._contacts
+
+    def scan(self) -> Scan:
+        """A lidar sweep from the robot's current true pose (with the scenario's lidar noise)."""
+        engine = self._engine
+        scan = engine._lidar.scan(self.ground_truth().pose)
+        sigma = engine.disturbances.lidar_noise_m
+        if sigma and self._dist is not None:
+            # every beam draws (a fixed count per sweep); only returns are noisy, misses stay range_max
+            noise = self._dist.lidar_rng.normal(0.0, sigma, len(scan.ranges))
+            noisy = np.clip(np.asarray(scan.ranges) + noise, scan.range_min_m, scan.range_max_m)
+            ranges = np.where(np.asarray(scan.hit), noisy, scan.range_max_m)
+            scan = dataclasses.replace(scan, ranges=tuple(ranges.tolist()))
+        return scan
+
+    def odometry_withheld(self) -> bool:
+        """Whether this tick's odometry is lost (``odometry_loss``): not published."""
+        return self._dist is not None and self._dist.withheld
+
+    def take_disturbances(self) -> Tally | None:
+        """What the disturbances did to this robot since the last call (None: nothing)."""
+        if self._dist is None or not self._dist.tally.any():
+            return None
+        return self._dist.tally.take()
+
+    def disturbance_totals(self) -> dict[str, int]:
+        """What the disturbances did to this robot since the engine was made."""
+        return self._dist.total.as_dict() if self._dist is not None else Tally().as_dict()
+
+    # -- placing and drawing ----------------------------------------------------------------
+    def teleport(self, pose: PlanarPose, *, reset_odometry: bool = False) -> None:
+        """Move the robot to ``pose`` at rest, keeping its wheel command. The encoders do not see a
+        teleport, so odometry keeps its old estimate unless ``reset_odometry``."""
+        target = _planar(pose)
+        self._place(target)
+        if reset_odometry:
+            w = self._wheels
+            self.odometer.reset(target, (w.left_angle_rad, w.right_angle_rad))
+
+    def show_plan(self, points: Sequence[tuple[float, float]]) -> None:
+        """Draw the robot's planned path through ``points`` in the GUI in place of the one drawn
+        before (nothing without a GUI; an empty sequence clears it)."""
+        engine = self._engine
+        if engine.gui:
+            engine._plans[self.index].show(points)
+
+    def _place(self, pose: PlanarPose) -> None:
+        self.sim.place(pose)
+        self._wheels = self.sim.wheels()
+        self._truth = None
+        self._touching = frozenset()
+        self._contacts = ()
+
+    def _restart(self, pose: PlanarPose) -> None:
+        """At rest at ``pose``, wheels commanded to zero, odometry restarted there (reset)."""
+        self._place(pose)
+        self.sim.command(0.0, 0.0)
+        w = self._wheels
+        self.odometer.reset(pose, (w.left_angle_rad, w.right_angle_rad))
 
 
 class _Disturbed:
@@ -219,15 +356,16 @@ class SimEngine:
     """A world and its robots in their own PyBullet client; a context manager that disconnects it.
 
     ``start_poses`` holds one pose per robot (one element for one robot); ``models`` one model
-    per robot, or None for the bundled robot everywhere. A single robot is addressed as
-    ``robot=0``, the default of every per-robot method.
+    per robot, or None for the bundled robot everywhere. :attr:`robots` holds the robots in that
+    order, each commanded and read through its own :class:`EngineRobot`.
 
     >>> from turnpath_hil.world import Bounds
     >>> with SimEngine(World(Bounds(0, 0, 2, 2)), [PlanarPose(1, 1, 0)]) as sim:
-    ...     sim.apply_wheel_command(5.0, 5.0)
+    ...     (robot,) = sim.robots
+    ...     robot.apply_wheel_command(5.0, 5.0)
     ...     for _ in range(50):
     ...         _ = sim.step_tick()
-    ...     round(sim.sim_time_s, 3), sim.physics_steps, sim.ground_truth().x > 1.1
+    ...     round(sim.sim_time_s, 3), sim.physics_steps, robot.ground_truth().x > 1.1
     (5.0, 5.0)
     (1.0, 240, True)
     """
@@ -309,7 +447,7 @@ class SimEngine:
             self.tick = 0
             self.physics_steps = 0
             self._world_bodies: WorldBodies | None = None
-            self._slots: list[_Slot] = []
+            self.robots: tuple[EngineRobot, ...] = ()
             self._load(world, poses)
             self._lidar = Lidar(self._cid, lidar or LidarConfig())
         except BaseException:
@@ -323,14 +461,14 @@ class SimEngine:
                 f"this engine has {len(self._models)} robot(s), got {len(start_poses)} start poses"
             )
         starts = [_planar(pose) for pose in start_poses]
-        for slot in self._slots:
-            slot.robot.remove()
+        for old in self.robots:
+            old.sim.remove()
         if self._world_bodies is not None:
             remove_world(self._cid, self._world_bodies)
         self.world = world
         self._world_bodies = build_world(self._cid, world, gui=self.gui)
-        self._slots = []
-        for start, model in zip(starts, self._models, strict=True):
+        robots = []
+        for index, (start, model) in enumerate(zip(starts, self._models, strict=True)):
             robot = SimRobot(
                 self._cid,
                 model,
@@ -348,29 +486,30 @@ class SimEngine:
                 self._rng,
                 (wheels.left_angle_rad, wheels.right_angle_rad),
             )
-            self._slots.append(_Slot(robot, odometer, start))
-        self.start_pose = starts[0]
+            dist = self._dist[index] if self._dist is not None else None
+            robots.append(EngineRobot(self, index, robot, model, odometer, start, dist))
+        self.robots = tuple(robots)
         if self.gui:
             from turnpath_hil.sim import gui
 
             b = world.bounds
             gui.frame_world(self._cid, (b.xmin, b.ymin, b.xmax, b.ymax))
-            self._trails = [gui.Trail(self._cid) for _ in self._slots]
-            self._plans = [gui.Plan(self._cid) for _ in self._slots]
+            self._trails = [gui.Trail(self._cid) for _ in self.robots]
+            self._plans = [gui.Plan(self._cid) for _ in self.robots]
         if self._dist is not None and self.disturbances.floor:
-            for slot, dist in zip(self._slots, self._dist, strict=True):
-                body = slot.robot.body
+            for slot, dist in zip(self.robots, self._dist, strict=True):
+                body = slot.body
                 dist.friction = []
-                for joint in slot.robot.wheel_joints:
+                for joint in slot.sim.wheel_joints:
                     urdf_mu = p.getDynamicsInfo(body, joint, physicsClientId=self._cid)[1]
                     dist.friction.append((urdf_mu, urdf_mu))
         # One lookup for every body a robot can touch: walls, obstacles and the other robots.
         self._labels: dict[int, Label | OtherRobot] = dict(self._world_bodies.labels)
-        for index, slot in enumerate(self._slots):
-            self._labels[slot.robot.body] = OtherRobot(index)
+        for slot in self.robots:
+            self._labels[slot.body] = OtherRobot(slot.index)
         # What a robot's broadphase query may find without anything being near: itself and the ground.
         self._quiet_of = {
-            slot.robot.body: frozenset((slot.robot.body, self._world_bodies.ground)) for slot in self._slots
+            slot.body: frozenset((slot.body, self._world_bodies.ground)) for slot in self.robots
         }
 
     def close(self) -> None:
@@ -396,22 +535,6 @@ class SimEngine:
         return self._cid
 
     @property
-    def robot_count(self) -> int:
-        return len(self._slots)
-
-    def robot_body(self, robot: int = 0) -> int:
-        """PyBullet body id of robot ``robot``."""
-        return self._slots[robot].robot.body
-
-    def model(self, robot: int = 0) -> RobotModel:
-        """The robot model (URDF facts) robot ``robot`` is built from."""
-        return self._models[robot]
-
-    @property
-    def start_poses(self) -> tuple[PlanarPose, ...]:
-        return tuple(slot.start for slot in self._slots)
-
-    @property
     def world_bodies(self) -> WorldBodies:
         assert self._world_bodies is not None
         return self._world_bodies
@@ -430,54 +553,9 @@ class SimEngine:
         return 1.0 / self.control_hz
 
     # -- stepping ---------------------------------------------------------------------------
-    def apply_wheel_command(
-        self, left_rad_s: float, right_rad_s: float, robot: int = 0
-    ) -> tuple[float, float]:
-        """Hold these wheel speed targets from now on; returns them after motor saturation."""
-        if not (math.isfinite(left_rad_s) and math.isfinite(right_rad_s)):
-            raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
-        return self._slots[robot].robot.command(left_rad_s, right_rad_s)
-
-    def receive_wheel_command(self, left_rad_s: float, right_rad_s: float, robot: int = 0) -> str:
-        """A wheel command from the controller, through the scenario's command delay and loss:
-        ``now`` (held from now on, as :meth:`apply_wheel_command`), ``due`` (at this tick's physics
-        steps, after earlier delayed ones), ``delayed`` (at a later tick) or ``lost`` (never)."""
-        if not (math.isfinite(left_rad_s) and math.isfinite(right_rad_s)):
-            raise ValueError(f"wheel command must be finite, got ({left_rad_s}, {right_rad_s})")
-        channel = self._dist[robot].channel if self._dist is not None else None
-        if channel is None:
-            self._slots[robot].robot.command(left_rad_s, right_rad_s)
-            return "now"
-        fate = channel.arrive(self.tick, left_rad_s, right_rad_s)
-        if fate == "now":
-            self._slots[robot].robot.command(left_rad_s, right_rad_s)
-        elif fate == "lost":
-            self._dist[robot].count("commands_lost")  # type: ignore[index]  # not None: channel is set
-        elif fate == "delayed":
-            self._dist[robot].count("commands_delayed")  # type: ignore[index]
-        return fate
-
-    def odometry_withheld(self, robot: int = 0) -> bool:
-        """Whether this tick's odometry of robot ``robot`` is lost (``odometry_loss``): not published."""
-        return self._dist is not None and self._dist[robot].withheld
-
-    def take_disturbances(self, robot: int = 0) -> Tally | None:
-        """What the disturbances did to robot ``robot`` since the last call (None: nothing)."""
-        if self._dist is None or not self._dist[robot].tally.any():
-            return None
-        return self._dist[robot].tally.take()
-
-    def disturbance_totals(self, robot: int = 0) -> dict[str, int]:
-        """What the disturbances did to robot ``robot`` since the engine was made."""
-        return self._dist[robot].total.as_dict() if self._dist is not None else Tally().as_dict()
-
-    def wheel_target(self, robot: int = 0) -> tuple[float, float]:
-        """The (saturated) wheel speed targets [rad/s] robot ``robot`` currently holds."""
-        return self._slots[robot].robot.target
-
     def step_tick(self) -> tuple[Contact, ...]:
         """Advance exactly one control tick. Returns contacts that began during it (new labels per robot)."""
-        cid, slots = self._cid, self._slots
+        cid, slots = self._cid, self.robots
         steps = self._schedule[self.tick % len(self._schedule)]
         tick_s = steps * self._dt
         step_simulation = p.stepSimulation
@@ -486,10 +564,10 @@ class SimEngine:
         ramps = []
         watched = []  # robots that can touch something this tick: a contact query after every step
         for i, slot in enumerate(slots):
-            robot = slot.robot
+            robot = slot.sim
             if robot.setpoint != robot.target:
                 ramps.append((robot, robot.ramp(steps, self._dt)))
-            if slot.touching or self._may_touch(slot, tick_s):
+            if slot._touching or self._may_touch(slot, tick_s):
                 watched.append((i, slot))
         begun: list[Contact] = []
         if watched:
@@ -512,12 +590,12 @@ class SimEngine:
         # Speeds over the physics time that really elapsed (4 or 5 steps), not the nominal tick.
         elapsed_s = steps / self.physics_hz
         for slot in slots:
-            slot.wheels = wheels = slot.robot.wheels()
+            slot._wheels = wheels = slot.sim.wheels()
             slot.odometer.read(wheels.left_angle_rad, wheels.right_angle_rad, elapsed_s)
-            slot.truth = None
+            slot._truth = None
         if self.gui:
-            for i, trail in enumerate(self._trails):
-                truth = self.ground_truth(i)
+            for slot, trail in zip(slots, self._trails, strict=True):
+                truth = slot.ground_truth()
                 trail.add(truth.x, truth.y)
         if self._dist is not None:
             for dist in self._dist:
@@ -525,12 +603,6 @@ class SimEngine:
                 if dist.withheld:
                     dist.count("odometry_lost")
         return tuple(begun)
-
-    def show_plan(self, robot: int, points: Sequence[tuple[float, float]]) -> None:
-        """Draw robot ``robot``'s planned path through ``points`` in the GUI in place of the one
-        drawn before (nothing without a GUI; an empty sequence clears it)."""
-        if self.gui:
-            self._plans[robot].show(points)
 
     def show_danger_circles(self, circles: Sequence[tuple[float, float, float]]) -> None:
         """Draw (cx, cy, r) rings in the GUI (nothing without one): the danger circles of R, which
@@ -546,11 +618,11 @@ class SimEngine:
         assert self._dist is not None
         first = self.physics_steps
         plan: list[list[tuple[int, float, float]]] | None = None
-        for slot, dist in zip(self._slots, self._dist, strict=True):
+        for slot, dist in zip(self.robots, self._dist, strict=True):
             if dist.channel is not None:
                 due = dist.channel.due(self.tick)
                 if due is not None:
-                    slot.robot.command(*due)
+                    slot.sim.command(*due)
             if dist.friction:
                 self._floor_under(slot, dist)
             for start, end, (fx, fy) in dist.pushes:
@@ -558,7 +630,7 @@ class SimEngine:
                     if plan is None:
                         plan = [[] for _ in range(steps)]
                     for k in range(max(start - first, 0), min(end - first, steps)):
-                        plan[k].append((slot.robot.body, fx, fy))
+                        plan[k].append((slot.body, fx, fy))
                     if first <= start:
                         dist.count("pushes")
         return plan
@@ -570,11 +642,11 @@ class SimEngine:
             com = p.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
             p.applyExternalForce(body, -1, (fx, fy, 0.0), com, p.WORLD_FRAME, physicsClientId=cid)
 
-    def _floor_under(self, slot: _Slot, dist: _Disturbed) -> None:
+    def _floor_under(self, slot: EngineRobot, dist: _Disturbed) -> None:
         """Each wheel's friction: the patch's under its centre (the last listed wins), else the URDF's.
         Bullet multiplies the two bodies' coefficients, so a wheel on a patch gets mu / floor's."""
-        cid, body = self._cid, slot.robot.body
-        states = p.getLinkStates(body, slot.robot.wheel_joints, physicsClientId=cid)
+        cid, body = self._cid, slot.body
+        states = p.getLinkStates(body, slot.sim.wheel_joints, physicsClientId=cid)
         on_patch = False
         for w, (state, (urdf_mu, now)) in enumerate(zip(states, dist.friction, strict=True)):
             x, y = state[0][0], state[0][1]
@@ -585,7 +657,7 @@ class SimEngine:
                     on_patch = True
                     break
             if mu != now:
-                joint = slot.robot.wheel_joints[w]
+                joint = slot.sim.wheel_joints[w]
                 p.changeDynamics(body, joint, lateralFriction=mu, physicsClientId=cid)
                 dist.friction[w] = (urdf_mu, mu)
         if on_patch:
@@ -595,14 +667,14 @@ class SimEngine:
         self,
         steps: int,
         ramps: list[tuple[SimRobot, list[tuple[float, float] | None]]],
-        watched: list[tuple[int, _Slot]],
+        watched: list[tuple[int, EngineRobot]],
         pushing: list[list[tuple[int, float, float]]] | None = None,
     ) -> list[Contact]:
         """The physics steps of a tick in which some robots can touch something: after every
         step one ``getContactPoints(bodyA=robot)`` per watched robot; sets their contact state."""
         cid, labels = self._cid, self._labels
         get_contacts, step_simulation = p.getContactPoints, p.stepSimulation
-        touching = {i: set(slot.touching) for i, slot in watched}
+        touching = {i: set(slot._touching) for i, slot in watched}
         contacts: dict[int, list[Contact]] = {i: [] for i, _slot in watched}
         begun: list[Contact] = []
         for k in range(steps):
@@ -614,7 +686,7 @@ class SimEngine:
                 self._push(pushing[k])
             step_simulation(physicsClientId=cid)
             for i, slot in watched:
-                body = slot.robot.body
+                body = slot.body
                 now: set[Label | OtherRobot] = set()
                 found: list[Contact] = []
                 for point in get_contacts(bodyA=body, physicsClientId=cid):
@@ -631,61 +703,35 @@ class SimEngine:
                 touching[i] = now
                 contacts[i] = found
         for i, slot in watched:
-            slot.touching = frozenset(touching[i])
-            slot.contacts = tuple(contacts[i])
+            slot._touching = frozenset(touching[i])
+            slot._contacts = tuple(contacts[i])
         return begun
 
-    def _may_touch(self, slot: _Slot, tick_s: float) -> bool:
+    def _may_touch(self, slot: EngineRobot, tick_s: float) -> bool:
         """Whether a wall, an obstacle or another robot lies in the broadphase within reach of this
         robot during the next ``tick_s`` seconds (if not, no contact can arise in the tick)."""
-        truth = slot.truth
+        truth = slot._truth
         if truth is None:  # the state as of the last tick: what ground_truth() would read
-            truth = slot.truth = slot.robot.state()
+            truth = slot._truth = slot.sim.state()
         speed = math.hypot(truth.vx, truth.vy) + CONTACT_SPEED_SLACK_M_S
-        r = slot.robot.reach_m + CONTACT_SLACK_M + speed * tick_s
+        r = slot.sim.reach_m + CONTACT_SLACK_M + speed * tick_s
         near = p.getOverlappingObjects(
             (truth.x - r, truth.y - r, -1e3), (truth.x + r, truth.y + r, 1e3), physicsClientId=self._cid
         )
         # The broadphase also lists the robot's own links and the ground: anything else is near.
-        return bool(near) and any(uid not in self._quiet_of[slot.robot.body] for uid, _link in near)
-
-    # -- reading ----------------------------------------------------------------------------
-    def odometry(self, robot: int = 0) -> OdometryState:
-        """Encoder dead reckoning as of the last tick."""
-        o = self._slots[robot].odometer
-        return OdometryState(o.pose.x, o.pose.y, o.pose.yaw, o.v_m_s, o.w_rad_s)
-
-    def ground_truth(self, robot: int = 0) -> BodyState:
-        """True pose and twist of the axle midpoint as of the last tick."""
-        slot = self._slots[robot]
-        if slot.truth is None:
-            slot.truth = slot.robot.state()
-        return slot.truth
-
-    def wheels(self, robot: int = 0) -> WheelState:
-        """Wheel joint angles and measured speeds as of the last tick."""
-        return self._slots[robot].wheels
-
-    def contacts(self, robot: int = 0) -> tuple[Contact, ...]:
-        """The robot's contacts with walls, obstacles and other robots after the last physics step."""
-        return self._slots[robot].contacts
-
-    def scan(self, robot: int = 0) -> Scan:
-        """A lidar sweep from the robot's current true pose."""
-        scan = self._lidar.scan(self.ground_truth(robot).pose)
-        sigma = self.disturbances.lidar_noise_m
-        if sigma and self._dist is not None:
-            # every beam draws (a fixed count per sweep); only returns are noisy, misses stay range_max
-            noise = self._dist[robot].lidar_rng.normal(0.0, sigma, len(scan.ranges))
-            noisy = np.clip(np.asarray(scan.ranges) + noise, scan.range_min_m, scan.range_max_m)
-            ranges = np.where(np.asarray(scan.hit), noisy, scan.range_max_m)
-            scan = dataclasses.replace(scan, ranges=tuple(ranges.tolist()))
-        return scan
+        return bool(near) and any(uid not in self._quiet_of[slot.body] for uid, _link in near)
 
     # -- placing ----------------------------------------------------------------------------
-    def reset(self, pose: PlanarPose | None = None, robot: int = 0) -> None:
-        """Every robot at rest at its start pose (robot ``robot`` at ``pose`` if given), wheels
-        commanded to zero, odometry restarted there, contact state cleared, tick and time back to zero."""
+    def reset(self, poses: Sequence[PlanarPose] | None = None) -> None:
+        """Every robot at rest at its pose in ``poses`` (one per robot; None: each at its start),
+        wheels commanded to zero, odometry restarted there, contact state and disturbance tallies
+        cleared, tick and time back to zero. The robots keep their starts for the next reset."""
+        if poses is None:
+            targets = [robot.start for robot in self.robots]
+        else:
+            if len(poses) != len(self.robots):
+                raise ValueError(f"this engine has {len(self.robots)} robot(s), got {len(poses)} poses")
+            targets = [_planar(pose) for pose in poses]
         self.tick = 0
         self.physics_steps = 0
         for dist in self._dist or ():
@@ -693,30 +739,8 @@ class SimEngine:
                 dist.channel.clear()
             dist.tally.take()
             dist.withheld = False
-        for index, slot in enumerate(self._slots):
-            target = _planar(pose) if (pose is not None and index == robot) else slot.start
-            self._place(slot, target)
-            slot.robot.command(0.0, 0.0)
-            w = slot.wheels
-            slot.odometer.reset(target, (w.left_angle_rad, w.right_angle_rad))
-
-    def teleport(self, pose: PlanarPose, *, reset_odometry: bool = False, robot: int = 0) -> None:
-        """Move the robot to ``pose`` at rest, keeping its wheel command. The encoders do not see a
-        teleport, so odometry keeps its old estimate unless ``reset_odometry``."""
-        target = _planar(pose)
-        slot = self._slots[robot]
-        self._place(slot, target)
-        if reset_odometry:
-            w = slot.wheels
-            slot.odometer.reset(target, (w.left_angle_rad, w.right_angle_rad))
-
-    @staticmethod
-    def _place(slot: _Slot, pose: PlanarPose) -> None:
-        slot.robot.place(pose)
-        slot.wheels = slot.robot.wheels()
-        slot.truth = None
-        slot.touching = frozenset()
-        slot.contacts = ()
+        for robot, target in zip(self.robots, targets, strict=True):
+            robot._restart(target)
 
     def load(self, world: World, start_poses: Sequence[PlanarPose]) -> None:
         """Replace the world and start poses (one per robot) in the same client; the robots

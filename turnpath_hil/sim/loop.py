@@ -39,7 +39,7 @@ import numpy as np
 
 from turnpath_hil.bus.codec import SCHEMA_VERSION, RejectCounter, decode, encode, flat_encoder
 from turnpath_hil.bus.convert import planned_path, world_message
-from turnpath_hil.bus.keys import Keys
+from turnpath_hil.bus.keys import DEFAULT_ROBOT, Keys
 from turnpath_hil.bus.messages import (
     Clock,
     ContactEvent,
@@ -88,6 +88,7 @@ __all__ = [
     "Topic",
     "encode_scan",
     "publish_tick",
+    "robot_namespaces",
     "watchdog_event",
 ]
 
@@ -103,7 +104,7 @@ COUNTERS = (
     "contact_begins",
     "realtime_overruns",
 )
-#: With several robots each of these is also counted per robot as ``<name>:<robot>``.
+#: Counted per robot too; with several robots the status shows each as ``<name>:<robot>``.
 PER_ROBOT_COUNTERS = ("commands", "missed_deadlines", "watchdog_events", "contacts", "contact_begins")
 #: Longest block of the loop on an empty inbox while paused [wall s]; a stop also wakes it at once.
 POLL_S = 0.5
@@ -166,31 +167,31 @@ def publish_tick(
     The per-tick core of both lockstep loops: :class:`SimLoop` (``turnpath-hil sim``) and
     :func:`turnpath_hil.simulate` publish through it. Returns the robot of each contact event."""
     tick, t = engine.tick, engine.sim_time_s
-    robots = range(len(names))
-    for i in robots:
-        if engine.odometry_withheld(i):
+    robots = engine.robots
+    for i, robot in enumerate(robots):
+        if robot.odometry_withheld():
             continue
-        odo, wheels = engine.odometry(i), engine.wheels(i)
+        odo, wheels = robot.odometry(), robot.wheels()
         msg_odo = Odometry(
             tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w,
             wheels.left_speed_rad_s, wheels.right_speed_rad_s,
         )  # fmt: skip
         publish("odom", i, msg_odo)
-    for i in robots:
-        truth = engine.ground_truth(i)
+    for i, robot in enumerate(robots):
+        truth = robot.ground_truth()
         publish(
             "ground_truth", i, GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
         )
-    for i in robots:
-        tally = engine.take_disturbances(i)
+    for i, robot in enumerate(robots):
+        tally = robot.take_disturbances()
         if tally is not None:
             publish("disturbance", i, DisturbanceEvent(tick, t, **tally.as_dict()))
     if wall_clock is not None and (listened is None or listened("clock", 0)):  # None: simulate, no recording
         publish("clock", 0, Clock(tick, t, wall_clock()))
     scan_now = scan_every and tick % scan_every == 0
     touched: list[int] = []
-    for i in robots:
-        contacts = engine.contacts(i)
+    for i, robot in enumerate(robots):
+        contacts = robot.contacts()
         if contacts:
             seen = set()
             for c in contacts:
@@ -204,7 +205,7 @@ def publish_tick(
                 )
                 touched.append(i)
         if scan_now and (listened is None or listened("scan", i)):
-            scan = engine.scan(i)
+            scan = robot.scan()
             msg_scan = LaserScan(
                 tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
             )
@@ -395,13 +396,13 @@ class Outbox(Protocol):
 
 @dataclass
 class _Robot:
-    """One robot's side of the loop: its keys, watchdog state and counter suffix."""
+    """One robot's side of the loop: its keys, watchdog state and its own counters."""
 
     index: int  # in the engine and in Scenario.robots
     keys: Keys
-    suffix: str  # "" for a one-robot loop, ":<name>" with several robots (counter names)
     armed: bool = False  # the watchdog runs once a first valid command arrived
     last_cmd_tick: int = 0
+    counters: Counter[str] = field(default_factory=lambda: Counter(dict.fromkeys(PER_ROBOT_COUNTERS, 0)))
 
 
 @dataclass(frozen=True)
@@ -414,15 +415,26 @@ class _Service:
     empty_is_default: bool = False  # an empty payload means the request type's defaults
 
 
-def _starts(scenario: Scenario) -> list[PlanarPose]:
-    return [r.start for r in scenario.robots] or [scenario.start]
+def robot_namespaces(scenario: Scenario, rename: str = DEFAULT_ROBOT) -> list[str]:
+    """The bus namespace of each robot of ``scenario``, in order: its name, except that the robot
+    named ``robot`` (what a one-robot file's robot is called) is served as ``rename`` (``--robot``).
+    ValueError when two robots would share one.
+
+    >>> from turnpath_hil.scenario import load_scenario
+    >>> robot_namespaces(load_scenario("paper/fig9a"), "r7")
+    ['r7']
+    """
+    names = [rename if r.name == DEFAULT_ROBOT else r.name for r in scenario.robots]
+    if len(set(names)) != len(names):
+        raise ValueError(f"robot namespaces must differ, got {names} (--robot {rename})")
+    return names
 
 
 class SimLoop:
     """The simulator's loop over an engine, an inbox and an outbox; call :meth:`run`.
 
-    A one-robot scenario is served under ``keys.robot``; with several robots each is served under
-    its scenario name (``keys.for_robot(name)``) and ``keys.robot`` is not used. ``clock`` gives
+    Each robot is served under its namespace (:func:`robot_namespaces`: its scenario name, and
+    ``keys.robot`` for the robot named ``robot``, a one-robot file's). ``clock`` gives
     monotonic wall seconds (deadlines, realtime pacing), ``wall_clock`` the Unix time the
     ``clock`` messages carry. Use as a context manager (it closes the engine).
     """
@@ -453,15 +465,8 @@ class SimLoop:
         self._pending_step: tuple[int, ServiceCall] | None = None  # (ticks left, call to answer)
         self._restart_tick = False  # a service moved the robot or time: publish again, do not step
         self._wall_origin: tuple[float, int] | None = None  # realtime pacing: (wall, tick)
-        specs = scenario.robots
-        if len(specs) > 1:
-            self.robots = [_Robot(i, keys.for_robot(r.name), f":{r.name}") for i, r in enumerate(specs)]
-            for robot in self.robots:
-                for name in PER_ROBOT_COUNTERS:
-                    self.counters[name + robot.suffix] = 0
-        else:
-            self.robots = [_Robot(0, keys, "")]
-        self.names = [robot.keys.robot for robot in self.robots]
+        self.names = robot_namespaces(scenario, keys.robot)
+        self.robots = [_Robot(i, keys.for_robot(name)) for i, name in enumerate(self.names)]
         self._world = world_message(scenario)
         self.engine = self._build_engine(scenario, config.seed)
         self._scan_every = 0
@@ -476,8 +481,8 @@ class SimLoop:
         config, specs = self.config, scenario.robots
         engine = SimEngine(
             scenario.world,
-            _starts(scenario),
-            [r.model for r in specs] if specs else [scenario.robot],
+            [r.start for r in specs],
+            [r.model for r in specs],
             physics_hz=config.physics_hz,
             control_hz=config.control_hz,
             encoder=config.encoder,
@@ -578,7 +583,7 @@ class SimLoop:
         (one, shared) deadline passes; each robot still without one misses it."""
         tick = self.engine.tick
         # a robot whose odometry of this tick was lost has nothing to answer: not waited for
-        waiting = {i for i in range(len(self.robots)) if not self.engine.odometry_withheld(i)}
+        waiting = {r.index for r in self.engine.robots if not r.odometry_withheld()}
         while waiting and not self.stop.is_set():
             left = deadline - self._clock()
             if left <= 0.0:
@@ -598,7 +603,7 @@ class SimLoop:
         for index in sorted(waiting):
             self._count("missed_deadlines", index)
             if self.config.on_miss == "zero":
-                self.engine.apply_wheel_command(0.0, 0.0, index)
+                self.engine.robots[index].apply_wheel_command(0.0, 0.0)
 
     def _await_wall_time(self) -> None:
         """Realtime: apply commands as they come until the wall time of the next tick."""
@@ -641,7 +646,7 @@ class SimLoop:
             return
         plan = planned_path(msg)
         points = [] if plan is None else [(float(x), float(y)) for x, y in plan.sample(0.02)]
-        self.engine.show_plan(item.robot, points)
+        self.engine.robots[item.robot].show_plan(points)
 
     def _command(self, item: CommandIn, lockstep_tick: int | None) -> int | None:
         index = item.robot
@@ -653,7 +658,7 @@ class SimLoop:
                 tick, left, right = cmd_w.tick, cmd_w.left_rad_s, cmd_w.right_rad_s
             else:
                 cmd_t = decode(TwistCommand, item.payload)
-                m = self.engine.model(index)
+                m = self.engine.robots[index].model
                 tick = cmd_t.tick
                 left, right = twist_to_wheels(
                     cmd_t.v_m_s, cmd_t.w_rad_s, m.wheel_radius_m, m.wheel_separation_m
@@ -667,7 +672,7 @@ class SimLoop:
                 reason = "stale_tick" if tick < now else "future_tick"
                 self.rejects.add(key, reason, f"command for tick {tick} while at tick {now}")
                 return None
-        fate = self.engine.receive_wheel_command(left, right, index)
+        fate = self.engine.robots[index].receive_wheel_command(left, right)
         self._count("commands", index)
         if fate != "lost":  # a lost command never reached the robot: it feeds no watchdog
             robot.armed = True
@@ -683,18 +688,16 @@ class SimLoop:
             if event is None:
                 continue
             robot.armed = False  # one event per silence; the next valid command re-arms it
-            e.apply_wheel_command(0.0, 0.0, robot.index)
+            e.robots[robot.index].apply_wheel_command(0.0, 0.0)
             self._count("watchdog_events", robot.index)
             log.warning("watchdog %s: %s; wheels commanded to zero", robot.keys.robot, event.reason)
             self._out.publish("watchdog", robot.index, event)
 
     # -- outputs ----------------------------------------------------------------------------
     def _count(self, name: str, index: int) -> None:
-        """Count ``name`` in total and, with several robots, for robot ``index`` too."""
+        """Count ``name`` in total and for robot ``index``."""
         self.counters[name] += 1
-        suffix = self.robots[index].suffix
-        if suffix:
-            self.counters[name + suffix] += 1
+        self.robots[index].counters[name] += 1
 
     def _other(self, contact: Contact) -> str:
         """A contact's ``other`` on the wire: wall, obstacle:<index> or robot:<name>."""
@@ -754,7 +757,7 @@ class SimLoop:
         self._out.reply(call, self.robot_description(call.robot))
 
     def _srv_urdf(self, call: ServiceCall, _request: None) -> None:
-        m = self.engine.model(call.robot)
+        m = self.engine.robots[call.robot].model
         urdf = Path(m.urdf_path).read_text(encoding="utf-8", errors="replace")
         self._out.reply(call, RobotUrdf(name=self.robots[call.robot].keys.robot, urdf=urdf))
 
@@ -787,10 +790,14 @@ class SimLoop:
         return True
 
     def _srv_reset(self, call: ServiceCall, request: ResetRequest) -> None:
-        pose = None if request.pose is None else PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
-        if pose is not None and self._out_of_bounds(call, pose):
-            return
-        self.engine.reset(pose)
+        poses = [robot.start for robot in self.engine.robots]
+        if request.pose is not None:
+            # protocol.md: the request's pose (a sim-wide service, one pose) is the scenario's first
+            # robot's; every other robot restarts at its start, as without a pose
+            poses[0] = PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
+            if self._out_of_bounds(call, poses[0]):
+                return
+        self.engine.reset(poses)
         self._after_move()
         self._reply(call, ok=True)
 
@@ -798,7 +805,7 @@ class SimLoop:
         pose = PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
         if self._out_of_bounds(call, pose):
             return
-        self.engine.teleport(pose, robot=call.robot)
+        self.engine.robots[call.robot].teleport(pose)
         self._restart_tick = True
         self._reply(call, ok=True)
 
@@ -813,8 +820,12 @@ class SimLoop:
         except ScenarioError as exc:
             self._reply(call, ok=False, error=f"scenario: {exc}")
             return
-        names = [r.name for r in scenario.robots]
-        if len(names) != len(self.robots) or (len(names) > 1 and names != self.names):
+        try:
+            names = robot_namespaces(scenario, self.keys.robot)
+        except ValueError as exc:
+            self._reply(call, ok=False, error=f"bad_value: {exc}")
+            return
+        if names != self.names:
             self._reply(
                 call,
                 ok=False,
@@ -863,7 +874,7 @@ class SimLoop:
         """What ``P/N/srv/robot`` answers for robot ``index``: the model the engine drives."""
         cached = self._descriptions.get(index)
         if cached is None:
-            m = self.engine.model(index)
+            m = self.engine.robots[index].model
             cached = self._descriptions[index] = RobotDescription(
                 name=self.robots[index].keys.robot,
                 wheel_radius_m=m.wheel_radius_m,
@@ -879,6 +890,11 @@ class SimLoop:
     def status(self) -> SimStatus:
         """Mode, pause state, time and every counter (``rejected:<key>:<reason>`` included)."""
         counters = dict(self.counters)
+        # protocol.md: the totals, and each robot's as <counter>:<name> when there are several
+        # (one robot's own counters are the totals)
+        if len(self.robots) != 1:
+            for robot in self.robots:
+                counters.update((f"{name}:{robot.keys.robot}", n) for name, n in robot.counters.items())
         counters["rejected"] = self.rejects.total
         counters["inbox_overflow"] = self._inbox.overflow
         counters.update(self.rejects.status_counters())
