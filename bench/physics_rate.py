@@ -134,7 +134,7 @@ def spin_drift_mm() -> float:
     with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)]) as sim:
         spin_one_turn(sim, -4.0, 4.0, 10_000)
         truth = sim.robots[0].ground_truth()
-        return math.hypot(truth.x - 0.5, truth.y + 0.5) * 1e3
+        return math.hypot(truth.pose.x - 0.5, truth.pose.y + 0.5) * 1e3
 
 
 def reversal() -> tuple[float, float]:
@@ -157,7 +157,7 @@ def reversal() -> tuple[float, float]:
                     bodyA=robot.body, linkIndexA=robot.caster_link, physicsClientId=sim.client_id
                 )
                 least = min(least, sum(c[9] for c in points))
-        error = abs(sim.robots[0].odometry().x - sim.robots[0].ground_truth().x) * 1e3
+        error = abs(sim.robots[0].odometry().pose.x - sim.robots[0].ground_truth().pose.x) * 1e3
     return least, error
 
 
@@ -176,7 +176,7 @@ def creep_mm_s(settle_ticks: int = 50, ticks: int = 500) -> float:
         for _ in range(ticks):
             sim.step_tick()
         b = sim.robots[0].ground_truth()
-        return math.hypot(b.x - a.x, b.y - a.y) * 1e3 / (ticks * sim.control_dt_s)
+        return math.hypot(b.pose.x - a.pose.x, b.pose.y - a.pose.y) * 1e3 / (ticks * sim.control_dt_s)
 
 
 def drifts_mm() -> list[float]:

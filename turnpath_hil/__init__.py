@@ -13,8 +13,8 @@ The library (``import turnpath_hil as th``; docs/api.md)::
 Layout (each part its own OS process under ``run``, talking only over Zenoh):
 
 - :mod:`turnpath_hil.world`, :mod:`turnpath_hil.scenario`: the shared world model and its YAML files;
-- :mod:`turnpath_hil.kinematics`: the differential-drive kinematics of §2 (eq. 8-12) and
-  ``PlanarPose``, the one planar pose type, pure;
+- :mod:`turnpath_hil.kinematics`: the differential-drive kinematics of §2 (eq. 8-12),
+  ``PlanarPose`` and ``Twist``, the one planar pose and the one twist type, pure;
 - :mod:`turnpath_hil.run_config`: ``RunConfig``, every option of ``run``/``launch``, pure;
 - :mod:`turnpath_hil.geometry`, :mod:`turnpath_hil.planner`: the turning-point planner (pure);
 - :mod:`turnpath_hil.control`: the turning-mode controller (pure);
@@ -51,6 +51,7 @@ _EXPORTS = {
     "NoPath": "turnpath_hil.planner",
     "NodeError": "turnpath_hil.errors",
     "PathTrack": "turnpath_hil.control",
+    "PlanarPose": "turnpath_hil.kinematics",
     "PlannedPath": "turnpath_hil.planner",
     "PolygonObstacle": "turnpath_hil.world",
     "RecordingError": "turnpath_hil.errors",
@@ -64,6 +65,7 @@ _EXPORTS = {
     "ServiceError": "turnpath_hil.errors",
     "SimEngine": "turnpath_hil.sim.engine",
     "TurnpathError": "turnpath_hil.errors",
+    "Twist": "turnpath_hil.kinematics",
     "WheelSpeeds": "turnpath_hil.inprocess",
     "World": "turnpath_hil.world",
     "control_step": "turnpath_hil.control",
@@ -88,6 +90,7 @@ __all__ = [
     "NoPath",
     "NodeError",
     "PathTrack",
+    "PlanarPose",
     "PlannedPath",
     "PolygonObstacle",
     "RecordingError",
@@ -101,6 +104,7 @@ __all__ = [
     "ServiceError",
     "SimEngine",
     "TurnpathError",
+    "Twist",
     "WheelSpeeds",
     "World",
     "__version__",
@@ -141,6 +145,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerl
         TurnpathError,
     )
     from turnpath_hil.inprocess import ControllerInput, WheelSpeeds, simulate
+    from turnpath_hil.kinematics import PlanarPose, Twist
     from turnpath_hil.nodes.launcher import Launch, launch
     from turnpath_hil.planner import NoPath, PlannedPath
     from turnpath_hil.robot_model import RobotModel, load_robot_model

@@ -26,8 +26,10 @@ from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.convert import (
     path_message,
     planned_path,
+    pose_of,
     run_info,
     segments_of,
+    twist_of,
     world_message,
     world_of,
 )
@@ -41,6 +43,7 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
 )
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
+from turnpath_hil.kinematics import PlanarPose, Twist
 from turnpath_hil.path_check import clearance_field
 from turnpath_hil.planner import PlannedPath, plan, prepare
 from turnpath_hil.planner.path import NoPath
@@ -73,11 +76,8 @@ class ControllerInput:
     robot: str  # namespace
     tick: int
     t: float  # [s] sim time
-    x: float  # [m] wheel odometry, world frame
-    y: float  # [m]
-    yaw: float  # [rad]
-    v_m_s: float  # [m/s] forward speed from the encoders
-    w_rad_s: float  # [rad/s]
+    pose: PlanarPose  # wheel odometry, world frame
+    twist: Twist  # forward speed and yaw rate from the encoders
     path: PlannedPath | NoPath  # the planner's answer for this robot
     model: RobotModel  # wheel radius, separation, limits
     dt_s: float  # [s] one control tick
@@ -111,11 +111,11 @@ class _OurController:
         self.done = False
 
     def __call__(self, obs: ControllerInput) -> WheelSpeeds:
-        return WheelSpeeds(*self.step(obs.x, obs.y, obs.yaw))
+        return WheelSpeeds(*self.step(obs.pose))
 
-    def step(self, x: float, y: float, yaw: float) -> tuple[float, float]:
+    def step(self, pose: PlanarPose) -> tuple[float, float]:
         """The wheel speeds for the odometry pose (what ``__call__`` returns, without the wrappers)."""
-        out, self.state = control_step(self.state, x, y, yaw, self.track, self.params)
+        out, self.state = control_step(self.state, pose, self.track, self.params)
         if out.mode == "done":
             self.done = True
         return out.left_rad_s, out.right_rad_s
@@ -374,17 +374,14 @@ def _drive(
                 continue  # as under run: a controller answers the odometry it gets
             our = ours[i]
             if our is not None:  # our controller: no wrappers (the same values as through them)
-                left, right = our.step(odo.x, odo.y, odo.yaw)
+                left, right = our.step(pose_of(odo))
             else:
                 obs = ControllerInput(
                     name,
                     odo.tick,
                     odo.t,
-                    odo.x,
-                    odo.y,
-                    odo.yaw,
-                    odo.v_m_s,
-                    odo.w_rad_s,
+                    pose_of(odo),
+                    twist_of(odo),
                     planned[i],
                     models[i],
                     dt,

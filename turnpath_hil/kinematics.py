@@ -13,14 +13,23 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["PlanarPose", "integrate_wheel_deltas", "twist_to_wheels", "wheels_to_twist", "wrap_to_pi"]
+__all__ = [
+    "PlanarPose",
+    "Twist",
+    "integrate_wheel_deltas",
+    "twist_to_wheels",
+    "wheels_to_twist",
+    "wrap_to_pi",
+]
 
 
 @dataclass(frozen=True)
 class PlanarPose:
     """A pose in the plane: a robot's position (point P, the wheel axle midpoint) and heading, a
     scenario's start, or where a child frame sits in its parent (a rigid transform). The one pose
-    type of the pure core; the wire has its own message (:class:`turnpath_hil.bus.messages.PoseMsg`).
+    type of the pure core (the body state, odometry, the controller's input); the wire has its own
+    flat messages (:class:`turnpath_hil.bus.messages.PoseMsg`, ``Odometry``, ``GroundTruth``), which
+    only :mod:`turnpath_hil.bus.convert` maps to and from it.
     """
 
     x: float  # [m]
@@ -44,6 +53,19 @@ class PlanarPose:
         """The transform back: ``p.compose(p.inverse())`` is the identity (up to rounding)."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         return PlanarPose(-c * self.x - s * self.y, s * self.x - c * self.y, wrap_to_pi(-self.yaw))
+
+
+@dataclass(frozen=True)
+class Twist:
+    """A differential drive's body twist: forward speed along the heading and yaw rate (eq. 8 and
+    12), the one twist type of the pure core beside :class:`PlanarPose`.
+
+    >>> Twist(*wheels_to_twist(2.0, 4.0, 0.05, 0.2))
+    Twist(v=0.15000000000000002, w=0.5)
+    """
+
+    v: float  # [m/s] along the heading
+    w: float  # [rad/s] counter-clockwise
 
 
 def wrap_to_pi(angle: float) -> float:

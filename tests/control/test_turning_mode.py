@@ -32,7 +32,7 @@ def drive(track: PathTrack, pose: PlanarPose, ticks: int = 3000, lag: float = 0.
     wl = wr = 0.0
     poses, outs = [pose], []
     for _ in range(ticks):
-        out, state = control_step(state, pose.x, pose.y, pose.yaw, track, PARAMS)
+        out, state = control_step(state, pose, track, PARAMS)
         alpha = 1.0 if lag == 0 else min(1.0, PARAMS.dt_s / lag)
         wl += alpha * (out.left_rad_s - wl)
         wr += alpha * (out.right_rad_s - wr)
@@ -80,5 +80,5 @@ def test_recovers_from_an_offset_start() -> None:
 
 
 def test_no_path_means_standing_still() -> None:
-    out, _ = control_step(ControllerState(), 0.0, 0.0, 0.0, None, PARAMS)
+    out, _ = control_step(ControllerState(), PlanarPose(0.0, 0.0, 0.0), None, PARAMS)
     assert (out.left_rad_s, out.right_rad_s, out.mode) == (0.0, 0.0, "idle")

@@ -53,8 +53,8 @@ def test_spin_in_place_stays_on_p(name: str) -> None:
         odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
         # Sphere tyres and casters: 0.01 deg and 0.01 mm measured; kept as cylinders, the kobuki
         # fixture's yaw is 26 deg off after two turns (docs/robot.md).
-        assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.002
-        assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.001
+        assert abs(wrap_to_pi(truth.pose.yaw - odo.pose.yaw)) < 0.002
+        assert math.hypot(truth.pose.x - 0.5, truth.pose.y + 0.5) < 0.001
 
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))
@@ -63,7 +63,7 @@ def test_straight_drive_odometry_matches_ground_truth(name: str) -> None:
     speed = 0.25 / model.wheel_radius_m
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.5)], [model]) as sim:
         sim.robots[0].apply_wheel_command(speed, speed)
-        while math.hypot(sim.robots[0].odometry().x, sim.robots[0].odometry().y) < 1.0:
+        while math.hypot(sim.robots[0].odometry().pose.x, sim.robots[0].odometry().pose.y) < 1.0:
             sim.step_tick()
             assert sim.tick < 600
         sim.robots[0].apply_wheel_command(0.0, 0.0)
@@ -72,9 +72,9 @@ def test_straight_drive_odometry_matches_ground_truth(name: str) -> None:
         odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
         # 0.5 rad off the world's axes, where a slipping tyre shows (docs/robot.md, "Direction of travel"):
         # 0.02 mm measured; the burger's hovering box caster made it 7 mm.
-        assert math.hypot(truth.x - odo.x, truth.y - odo.y) < 0.001
-        assert abs(wrap_to_pi(truth.yaw - 0.5)) < 0.01  # drove straight
-        assert abs(truth.forward_speed_m_s) < 1e-3
+        assert math.hypot(truth.pose.x - odo.pose.x, truth.pose.y - odo.pose.y) < 0.001
+        assert abs(wrap_to_pi(truth.pose.yaw - 0.5)) < 0.01  # drove straight
+        assert abs(truth.twist.v) < 1e-3
 
 
 STL_CUBE = (
@@ -109,7 +109,7 @@ def test_resolved_meshes_load_into_pybullet(tmp_path: Path, monkeypatch: pytest.
     assert (model.pybullet_urdf_text or "").count(str(tmp_path)) == 4
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)], [model]) as sim:
         sim.step_tick()
-        assert abs(sim.robots[0].ground_truth().x) < 1e-3
+        assert abs(sim.robots[0].ground_truth().pose.x) < 1e-3
 
 
 CASES = [

@@ -214,10 +214,16 @@ def test_a_push_moves_the_robot_and_the_encoders_do_not_see_it() -> None:
         drive(Disturbances()) as calm,
         drive(Disturbances(pushes=(Push(0, 1.0, (0.0, 10.0), 0.2),))) as pushed,
     ):
-        assert abs(calm.robots[0].ground_truth().y - 2.0) < 1e-3
+        assert abs(calm.robots[0].ground_truth().pose.y - 2.0) < 1e-3
         g, o = pushed.robots[0].ground_truth(), pushed.robots[0].odometry()
-        assert math.hypot(g.x - calm.robots[0].ground_truth().x, g.y - calm.robots[0].ground_truth().y) > 0.05
-        assert abs(o.y - 2.0) < 1e-3  # odometry: straight on, as the wheels turned
+        assert (
+            math.hypot(
+                g.pose.x - calm.robots[0].ground_truth().pose.x,
+                g.pose.y - calm.robots[0].ground_truth().pose.y,
+            )
+            > 0.05
+        )
+        assert abs(o.pose.y - 2.0) < 1e-3  # odometry: straight on, as the wheels turned
         assert pushed.robots[0].disturbance_totals()["pushes"] == 1
 
 
@@ -229,9 +235,11 @@ def test_a_slippery_floor_patch_changes_the_motion_only_where_it_lies() -> None:
         drive(Disturbances(floor=(FloorPatch(ice, 0.02),)), ticks=60, left=10.0, right=10.0) as wet,
         drive(Disturbances(floor=(FloorPatch(elsewhere, 0.02),)), ticks=60, left=10.0, right=10.0) as far,
     ):
-        dry_x, wet_x = dry.robots[0].ground_truth().x - 1.0, wet.robots[0].ground_truth().x - 1.0
+        dry_x, wet_x = dry.robots[0].ground_truth().pose.x - 1.0, wet.robots[0].ground_truth().pose.x - 1.0
         assert wet_x < 0.5 * dry_x  # the wheels spin on the ice
-        assert wet.robots[0].odometry().x - 1.0 > 1.5 * wet_x  # and the encoders count the spin as travel
+        assert (
+            wet.robots[0].odometry().pose.x - 1.0 > 1.5 * wet_x
+        )  # and the encoders count the spin as travel
         assert wet.robots[0].disturbance_totals()["floor_patch_ticks"] == 60
         # a patch the wheels never touch changes nothing
         assert far.robots[0].ground_truth() == dry.robots[0].ground_truth()

@@ -35,27 +35,27 @@ def test_tick_schedule_is_5_5_5_5_4_and_exact_over_a_period() -> None:
 def test_drive_straight_one_metre_odometry_matches_ground_truth() -> None:
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)]) as sim:
         sim.robots[0].apply_wheel_command(6.0, 6.0)
-        while sim.robots[0].odometry().x < 1.0:
+        while sim.robots[0].odometry().pose.x < 1.0:
             sim.step_tick()
             assert sim.tick < 400
         sim.robots[0].apply_wheel_command(0.0, 0.0)
         run_ticks(sim, 25)
         odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
         # Quantised encoders (4096 ticks/rev) and tyre slip: within 1 % of the distance.
-        assert truth.x == pytest.approx(odo.x, abs=0.01)
-        assert abs(truth.y) < 0.005 and abs(odo.y) < 0.005
-        assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.01
-        assert abs(truth.forward_speed_m_s) < 1e-3  # stopped
+        assert truth.pose.x == pytest.approx(odo.pose.x, abs=0.01)
+        assert abs(truth.pose.y) < 0.005 and abs(odo.pose.y) < 0.005
+        assert abs(wrap_to_pi(truth.pose.yaw - odo.pose.yaw)) < 0.01
+        assert abs(truth.twist.v) < 1e-3  # stopped
 
 
 def spin_one_turn(sim: SimEngine, left: float, right: float, max_ticks: int) -> None:
     """Spin with these wheel speeds until odometry has turned a full turn, then stop and settle
     for 25 ticks (also bench/physics_rate.py's measurement)."""
     sim.robots[0].apply_wheel_command(left, right)
-    turned, prev = 0.0, sim.robots[0].odometry().yaw
+    turned, prev = 0.0, sim.robots[0].odometry().pose.yaw
     while turned < 2.0 * math.pi:
         sim.step_tick()
-        yaw = sim.robots[0].odometry().yaw
+        yaw = sim.robots[0].odometry().pose.yaw
         turned += wrap_to_pi(yaw - prev)
         prev = yaw
         assert sim.tick < max_ticks
@@ -67,9 +67,9 @@ def test_spin_360_degrees_in_place() -> None:
     with SimEngine(OPEN, [PlanarPose(0.5, -0.5, 0.3)]) as sim:
         spin_one_turn(sim, -4.0, 4.0, 500)
         odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
-        assert abs(wrap_to_pi(truth.yaw - odo.yaw)) < 0.02  # 0.3 % of a turn
-        assert math.hypot(truth.x - 0.5, truth.y + 0.5) < 0.005  # turned on the spot
-        assert math.hypot(odo.x - 0.5, odo.y + 0.5) < 0.005
+        assert abs(wrap_to_pi(truth.pose.yaw - odo.pose.yaw)) < 0.02  # 0.3 % of a turn
+        assert math.hypot(truth.pose.x - 0.5, truth.pose.y + 0.5) < 0.005  # turned on the spot
+        assert math.hypot(odo.pose.x - 0.5, odo.pose.y + 0.5) < 0.005
 
 
 def steady_twist(left: float, right: float) -> tuple[float, float, float, float, float]:
@@ -85,12 +85,18 @@ def steady_twist(left: float, right: float) -> tuple[float, float, float, float,
         for _ in range(50):
             sim.step_tick()
             now, odo = sim.robots[0].ground_truth(), sim.robots[0].odometry()
-            step = math.hypot(now.x - prev.x, now.y - prev.y)
-            heading = math.cos(math.atan2(now.y - prev.y, now.x - prev.x) - prev.yaw) if step > 0 else 1.0
+            step = math.hypot(now.pose.x - prev.pose.x, now.pose.y - prev.pose.y)
+            heading = (
+                math.cos(math.atan2(now.pose.y - prev.pose.y, now.pose.x - prev.pose.x) - prev.pose.yaw)
+                if step > 0
+                else 1.0
+            )
             path += math.copysign(step, heading)
-            turned += wrap_to_pi(now.yaw - prev.yaw)
-            odo_path += math.hypot(odo.x - prev_odo.x, odo.y - prev_odo.y) * (1 if v >= 0 else -1)
-            odo_turned += wrap_to_pi(odo.yaw - prev_odo.yaw)
+            turned += wrap_to_pi(now.pose.yaw - prev.pose.yaw)
+            odo_path += math.hypot(odo.pose.x - prev_odo.pose.x, odo.pose.y - prev_odo.pose.y) * (
+                1 if v >= 0 else -1
+            )
+            odo_turned += wrap_to_pi(odo.pose.yaw - prev_odo.pose.yaw)
             prev, prev_odo = now, odo
         duration = 50 * sim.control_dt_s
         return (
@@ -98,7 +104,7 @@ def steady_twist(left: float, right: float) -> tuple[float, float, float, float,
             turned / duration,
             odo_path / duration,
             odo_turned / duration,
-            sim.robots[0].odometry().w,
+            sim.robots[0].odometry().twist.w,
         )
 
 
@@ -156,13 +162,15 @@ def test_motors_ramp_at_their_acceleration_limit_so_tyres_do_not_slip() -> None:
         run_ticks(sim, 50)
         sim.robots[0].apply_wheel_command(0.0, 0.0)
         run_ticks(sim, 25)
-        assert sim.robots[0].odometry().x == pytest.approx(sim.robots[0].ground_truth().x, abs=5e-4)
+        assert sim.robots[0].odometry().pose.x == pytest.approx(sim.robots[0].ground_truth().pose.x, abs=5e-4)
     with SimEngine(OPEN, [PlanarPose(0.0, 0.0, 0.0)], max_wheel_accel_rad_s2=0.0) as sim:
         sim.robots[0].apply_wheel_command(10.0, 10.0)
         sim.step_tick()
         assert sim.robots[0].wheels().left_speed_rad_s == pytest.approx(10.0, abs=0.05)  # unlimited: at once
         run_ticks(sim, 49)
-        assert sim.robots[0].odometry().x - sim.robots[0].ground_truth().x > 3e-3  # and the tyre slipped
+        assert (
+            sim.robots[0].odometry().pose.x - sim.robots[0].ground_truth().pose.x > 3e-3
+        )  # and the tyre slipped
 
 
 def _drive(seed: int, encoder: EncoderModel) -> list[tuple[float, ...]]:
@@ -175,7 +183,7 @@ def _drive(seed: int, encoder: EncoderModel) -> list[tuple[float, ...]]:
             sim.robots[0].apply_wheel_command(left, right)
             sim.step_tick()
             o = sim.robots[0].odometry()
-            out.append((o.x, o.y, o.yaw, o.v, o.w))
+            out.append((o.pose.x, o.pose.y, o.pose.yaw, o.twist.v, o.twist.w))
     return out
 
 
@@ -212,7 +220,9 @@ def test_bumping_an_obstacle_reports_one_contact_event() -> None:
         for _ in range(10):
             assert sim.step_tick() == ()
         assert [c.label for c in sim.robots[0].contacts()][:1] == [0]
-        assert sim.robots[0].ground_truth().x < 1.0 - BASE_RADIUS_M + 0.01  # the base's front is what touches
+        assert (
+            sim.robots[0].ground_truth().pose.x < 1.0 - BASE_RADIUS_M + 0.01
+        )  # the base's front is what touches
 
 
 def test_lidar_sees_the_walls_at_the_right_range() -> None:
@@ -276,16 +286,16 @@ def test_reset_restarts_time_pose_and_odometry_teleport_keeps_odometry() -> None
         sim.robots[0].teleport(PlanarPose(-1.0, 1.0, 1.0))
         assert sim.robots[0].odometry() == before  # the encoders cannot see a teleport
         truth = sim.robots[0].ground_truth()
-        assert (truth.x, truth.y, truth.yaw) == pytest.approx((-1.0, 1.0, 1.0), abs=1e-6)
+        assert (truth.pose.x, truth.pose.y, truth.pose.yaw) == pytest.approx((-1.0, 1.0, 1.0), abs=1e-6)
         assert sim.robots[0].wheel_target() == (5.0, 5.0)
         sim.reset()
         assert sim.tick == 0 and sim.physics_steps == 0 and sim.sim_time_s == 0.0
         assert sim.robots[0].wheel_target() == (0.0, 0.0)
         odo = sim.robots[0].odometry()
-        assert (odo.x, odo.y, odo.yaw) == (0.0, 0.0, 0.0)
+        assert (odo.pose.x, odo.pose.y, odo.pose.yaw) == (0.0, 0.0, 0.0)
         sim.reset([PlanarPose(1.0, 2.0, -0.5)])
         odo = sim.robots[0].odometry()
-        assert (odo.x, odo.y, odo.yaw) == (1.0, 2.0, -0.5)
+        assert (odo.pose.x, odo.pose.y, odo.pose.yaw) == (1.0, 2.0, -0.5)
 
 
 def test_two_robots_have_their_own_motors_and_odometry_and_touch_as_other_robot() -> None:
@@ -298,12 +308,15 @@ def test_two_robots_have_their_own_motors_and_odometry_and_touch_as_other_robot(
             begun += sim.step_tick()
             if begun:
                 break
-            assert math.hypot(sim.robots[1].odometry().x - 0.5, sim.robots[1].odometry().y) < 1e-3
-        assert sim.robots[0].odometry().x > -0.5 and sim.robots[1].wheel_target() == (0.0, 0.0)
+            assert math.hypot(sim.robots[1].odometry().pose.x - 0.5, sim.robots[1].odometry().pose.y) < 1e-3
+        assert sim.robots[0].odometry().pose.x > -0.5 and sim.robots[1].wheel_target() == (0.0, 0.0)
         assert sorted((c.robot, c.label) for c in begun) == [(0, OtherRobot(1)), (1, OtherRobot(0))]
-        assert sim.robots[0].ground_truth().x < sim.robots[1].ground_truth().x
+        assert sim.robots[0].ground_truth().pose.x < sim.robots[1].ground_truth().pose.x
         sim.reset()
-        assert [(round(r.ground_truth().x, 3), r.contacts()) for r in sim.robots] == [(-1.0, ()), (0.5, ())]
+        assert [(round(r.ground_truth().pose.x, 3), r.contacts()) for r in sim.robots] == [
+            (-1.0, ()),
+            (0.5, ()),
+        ]
 
 
 # -- isotropy: a flat floor must not care about the direction of travel -------------------------------
@@ -322,13 +335,15 @@ def straight_drift_m(heading_deg: float, **engine: float) -> float:
     wheel, _ = twist_to_wheels(CRUISE_M_S, 0.0, MODEL.wheel_radius_m, MODEL.wheel_separation_m)
     with SimEngine(World(Bounds(-10.0, -10.0, 10.0, 10.0)), [PlanarPose(x0, y0, yaw)], **engine) as sim:
         sim.robots[0].apply_wheel_command(wheel, wheel)
-        while math.hypot(sim.robots[0].odometry().x - x0, sim.robots[0].odometry().y - y0) < DRIVE_M:
+        while (
+            math.hypot(sim.robots[0].odometry().pose.x - x0, sim.robots[0].odometry().pose.y - y0) < DRIVE_M
+        ):
             sim.step_tick()
             assert sim.tick < 2 * DRIVE_M / CRUISE_M_S * sim.control_hz
         sim.robots[0].apply_wheel_command(0.0, 0.0)
         run_ticks(sim, 25)
         odo, truth = sim.robots[0].odometry(), sim.robots[0].ground_truth()
-        return math.hypot(odo.x - truth.x, odo.y - truth.y)
+        return math.hypot(odo.pose.x - truth.pose.x, odo.pose.y - truth.pose.y)
 
 
 def test_straight_drive_drift_does_not_depend_on_the_heading() -> None:

@@ -29,7 +29,7 @@ def test_a_robot_driving_into_one_of_many_obstacles_reports_that_one_and_it_stay
         assert begun[0].x == pytest.approx(x, abs=0.02) and begun[0].y == pytest.approx(-0.1, abs=0.01)
         assert {c.label for c in sim.robots[0].contacts()} == {index}
         assert p.getBasePositionAndOrientation(body, physicsClientId=sim.client_id) == before
-        assert sim.robots[0].ground_truth().y < -0.1
+        assert sim.robots[0].ground_truth().pose.y < -0.1
 
 
 def test_obstacles_far_from_the_robot_do_not_change_its_ground_truth() -> None:

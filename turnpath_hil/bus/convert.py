@@ -1,4 +1,4 @@
-"""Between wire messages and the pure core's types (World, planner results).
+"""Between wire messages and the pure core's types (World, planner results, poses and twists).
 
 Imports neither the planners nor the scenario loader (both load shapely): the controller and the
 launcher read paths and worlds through this module, and start faster without them.
@@ -13,7 +13,9 @@ from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.messages import (
     ArcSegmentMsg,
     CircleMsg,
+    GroundTruth,
     LineSegmentMsg,
+    Odometry,
     PathMessage,
     PolygonMsg,
     PoseMsg,
@@ -23,6 +25,7 @@ from turnpath_hil.bus.messages import (
     WorldMessage,
 )
 from turnpath_hil.errors import ScenarioError
+from turnpath_hil.kinematics import PlanarPose, Twist
 from turnpath_hil.limits import MAX_ITEMS, MAX_STR
 from turnpath_hil.planner.path import ArcSegment, LineSegment, NoPath, PlannedPath
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
@@ -32,10 +35,15 @@ if TYPE_CHECKING:
 
 __all__ = [
     "check_world_message",
+    "ground_truth_message",
+    "odometry_message",
     "path_message",
     "planned_path",
+    "pose_msg",
+    "pose_of",
     "run_info",
     "segments_of",
+    "twist_of",
     "world_message",
     "world_of",
     "world_payload",
@@ -223,3 +231,37 @@ def run_info(
         on_miss=on_miss,
         seed=seed,
     )
+
+
+# -- poses and twists: the core's PlanarPose and Twist, the wire's flat fields ----------------------
+def pose_of(msg: PoseMsg | Odometry | GroundTruth) -> PlanarPose:
+    """The pose a wire message carries (a request's pose, odometry, ground truth).
+
+    >>> pose_of(PoseMsg(1.0, 2.0, 0.5))
+    PlanarPose(x=1.0, y=2.0, yaw=0.5)
+    """
+    return PlanarPose(msg.x, msg.y, msg.yaw)
+
+
+def pose_msg(pose: PlanarPose) -> PoseMsg:
+    """A pose as the wire carries it inside other messages."""
+    return PoseMsg(pose.x, pose.y, pose.yaw)
+
+
+def twist_of(msg: Odometry) -> Twist:
+    """The encoders' twist an odometry message carries."""
+    return Twist(msg.v_m_s, msg.w_rad_s)
+
+
+def odometry_message(
+    tick: int, t: float, pose: PlanarPose, twist: Twist, left_rad_s: float, right_rad_s: float
+) -> Odometry:
+    """The simulator's odometry of tick ``tick`` (sim time ``t``), with the measured wheel speeds."""
+    return Odometry(tick, t, pose.x, pose.y, pose.yaw, twist.v, twist.w, left_rad_s, right_rad_s)
+
+
+def ground_truth_message(
+    tick: int, t: float, pose: PlanarPose, vx: float, vy: float, w: float
+) -> GroundTruth:
+    """The simulator's ground truth of tick ``tick``: the pose, the world-frame velocity, the yaw rate."""
+    return GroundTruth(tick, t, pose.x, pose.y, pose.yaw, vx, vy, w)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
 from turnpath_hil.control.tracking import PathTrack, project
-from turnpath_hil.kinematics import twist_to_wheels, wrap_to_pi
+from turnpath_hil.kinematics import PlanarPose, twist_to_wheels, wrap_to_pi
 from turnpath_hil.planner.path import ArcSegment
 
 if TYPE_CHECKING:  # (the robot model loads numpy; the control law does not need it)
@@ -191,9 +191,11 @@ def _speed_limit(track: PathTrack, s: float, params: ControlParams) -> float:
 
 
 def control_step(
-    state: ControllerState, x: float, y: float, yaw: float, track: PathTrack | None, params: ControlParams
+    state: ControllerState, pose: PlanarPose, track: PathTrack | None, params: ControlParams
 ) -> tuple[ControlOutput, ControllerState]:
-    """One control tick: wheel speeds for the robot at (x, y, yaw) following ``track``."""
+    """One control tick: wheel speeds for the robot at ``pose`` (point P, the axle midpoint)
+    following ``track``; the new state to pass to the next tick."""
+    x, y, yaw = pose.x, pose.y, pose.yaw
     if track is None or not track.segments:
         return _stop(state, "idle")
     if state.mode == "done":

@@ -34,7 +34,7 @@ from turnpath_hil.bus import (
     open_session,
 )
 from turnpath_hil.bus.codec import flat_encoder
-from turnpath_hil.bus.convert import segments_of
+from turnpath_hil.bus.convert import pose_of, segments_of
 from turnpath_hil.bus.keys import Keys
 from turnpath_hil.bus.messages import (
     ControllerStatus,
@@ -182,7 +182,7 @@ class ControllerNode:
             if pose.tick != 0:
                 return None
             self._await_tick0 = False
-        out, self.state = control_step(self.state, pose.x, pose.y, pose.yaw, self.track, self.params)
+        out, self.state = control_step(self.state, pose_of(pose), self.track, self.params)
         cmd = WheelCommand(pose.tick, out.left_rad_s, out.right_rad_s)
         self._cmd(_ENCODE_COMMAND(cmd))
         self.ticks += 1

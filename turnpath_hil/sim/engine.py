@@ -47,7 +47,7 @@ import shapely
 
 from turnpath_hil.disturbances import Disturbances
 from turnpath_hil.errors import NodeError
-from turnpath_hil.kinematics import PlanarPose, wrap_to_pi
+from turnpath_hil.kinematics import PlanarPose, Twist, wrap_to_pi
 from turnpath_hil.robot_model import RobotModel, load_robot_model
 from turnpath_hil.sim.disturb import CommandChannel, OdometryGate, Tally, push_steps
 from turnpath_hil.sim.lidar import Lidar, LidarConfig, Scan
@@ -147,13 +147,10 @@ class Contact:
 
 @dataclass(frozen=True)
 class OdometryState:
-    """Dead-reckoned pose and twist from the wheel encoders."""
+    """Dead-reckoned pose and twist from the wheel encoders (over the last tick's increments)."""
 
-    x: float  # [m]
-    y: float  # [m]
-    yaw: float  # [rad]
-    v: float  # [m/s] forward
-    w: float  # [rad/s]
+    pose: PlanarPose
+    twist: Twist
 
 
 def steps_for_tick(tick: int, physics_hz: int, control_hz: int) -> int:
@@ -246,7 +243,7 @@ class EngineRobot:
     def odometry(self) -> OdometryState:
         """Encoder dead reckoning as of the last tick."""
         o = self.odometer
-        return OdometryState(o.pose.x, o.pose.y, o.pose.yaw, o.v_m_s, o.w_rad_s)
+        return OdometryState(o.pose, Twist(o.v_m_s, o.w_rad_s))
 
     def ground_truth(self) -> BodyState:
         """True pose and twist of the axle midpoint as of the last tick."""
@@ -365,7 +362,7 @@ class SimEngine:
     ...     robot.apply_wheel_command(5.0, 5.0)
     ...     for _ in range(50):
     ...         _ = sim.step_tick()
-    ...     round(sim.sim_time_s, 3), sim.physics_steps, robot.ground_truth().x > 1.1
+    ...     round(sim.sim_time_s, 3), sim.physics_steps, robot.ground_truth().pose.x > 1.1
     (5.0, 5.0)
     (1.0, 240, True)
     """
@@ -595,8 +592,8 @@ class SimEngine:
             slot._truth = None
         if self.gui:
             for slot, trail in zip(slots, self._trails, strict=True):
-                truth = slot.ground_truth()
-                trail.add(truth.x, truth.y)
+                pose = slot.ground_truth().pose
+                trail.add(pose.x, pose.y)
         if self._dist is not None:
             for dist in self._dist:
                 dist.withheld = dist.gate.withheld(self.tick)
@@ -715,9 +712,8 @@ class SimEngine:
             truth = slot._truth = slot.sim.state()
         speed = math.hypot(truth.vx, truth.vy) + CONTACT_SPEED_SLACK_M_S
         r = slot.sim.reach_m + CONTACT_SLACK_M + speed * tick_s
-        near = p.getOverlappingObjects(
-            (truth.x - r, truth.y - r, -1e3), (truth.x + r, truth.y + r, 1e3), physicsClientId=self._cid
-        )
+        x, y = truth.pose.x, truth.pose.y
+        near = p.getOverlappingObjects((x - r, y - r, -1e3), (x + r, y + r, 1e3), physicsClientId=self._cid)
         # The broadphase also lists the robot's own links and the ground: anything else is near.
         return bool(near) and any(uid not in self._quiet_of[slot.body] for uid, _link in near)
 

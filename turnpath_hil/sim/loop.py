@@ -38,7 +38,13 @@ from typing import Any, Final, Literal, Protocol
 import numpy as np
 
 from turnpath_hil.bus.codec import SCHEMA_VERSION, RejectCounter, decode, encode, flat_encoder
-from turnpath_hil.bus.convert import planned_path, world_message
+from turnpath_hil.bus.convert import (
+    ground_truth_message,
+    odometry_message,
+    planned_path,
+    pose_of,
+    world_message,
+)
 from turnpath_hil.bus.keys import DEFAULT_ROBOT, Keys
 from turnpath_hil.bus.messages import (
     Clock,
@@ -172,15 +178,14 @@ def publish_tick(
         if robot.odometry_withheld():
             continue
         odo, wheels = robot.odometry(), robot.wheels()
-        msg_odo = Odometry(
-            tick, t, odo.x, odo.y, odo.yaw, odo.v, odo.w,
-            wheels.left_speed_rad_s, wheels.right_speed_rad_s,
-        )  # fmt: skip
+        msg_odo = odometry_message(
+            tick, t, odo.pose, odo.twist, wheels.left_speed_rad_s, wheels.right_speed_rad_s
+        )
         publish("odom", i, msg_odo)
     for i, robot in enumerate(robots):
         truth = robot.ground_truth()
         publish(
-            "ground_truth", i, GroundTruth(tick, t, truth.x, truth.y, truth.yaw, truth.vx, truth.vy, truth.wz)
+            "ground_truth", i, ground_truth_message(tick, t, truth.pose, truth.vx, truth.vy, truth.twist.w)
         )
     for i, robot in enumerate(robots):
         tally = robot.take_disturbances()
@@ -794,7 +799,7 @@ class SimLoop:
         if request.pose is not None:
             # protocol.md: the request's pose (a sim-wide service, one pose) is the scenario's first
             # robot's; every other robot restarts at its start, as without a pose
-            poses[0] = PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
+            poses[0] = pose_of(request.pose)
             if self._out_of_bounds(call, poses[0]):
                 return
         self.engine.reset(poses)
@@ -802,7 +807,7 @@ class SimLoop:
         self._reply(call, ok=True)
 
     def _srv_teleport(self, call: ServiceCall, request: TeleportRequest) -> None:
-        pose = PlanarPose(request.pose.x, request.pose.y, request.pose.yaw)
+        pose = pose_of(request.pose)
         if self._out_of_bounds(call, pose):
             return
         self.engine.robots[call.robot].teleport(pose)

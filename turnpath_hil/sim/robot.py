@@ -20,7 +20,7 @@ import numpy as np
 import pybullet as p
 
 from turnpath_hil.errors import RobotModelError
-from turnpath_hil.kinematics import PlanarPose, integrate_wheel_deltas
+from turnpath_hil.kinematics import PlanarPose, Twist, integrate_wheel_deltas
 from turnpath_hil.robot_model import RobotModel, pybullet_urdf
 
 __all__ = [
@@ -82,23 +82,17 @@ class WheelState:
 
 @dataclass(frozen=True)
 class BodyState:
-    """Ground truth of point P (the axle midpoint, ``base_link`` origin) in the world frame."""
+    """Ground truth of point P (the axle midpoint, ``base_link`` origin) in the world frame.
 
-    x: float  # [m]
-    y: float  # [m]
-    yaw: float  # [rad]
+    ``twist`` is the body twist (speed along the heading, v of eq. 4, and yaw rate); ``vx``,
+    ``vy`` are P's velocity in the world frame, which also holds the sideways slip a twist leaves
+    out (what ``GroundTruth`` carries).
+    """
+
+    pose: PlanarPose
+    twist: Twist
     vx: float  # [m/s], world frame
     vy: float  # [m/s], world frame
-    wz: float  # [rad/s]
-
-    @property
-    def pose(self) -> PlanarPose:
-        return PlanarPose(self.x, self.y, self.yaw)
-
-    @property
-    def forward_speed_m_s(self) -> float:
-        """Speed along the heading (v of eq. 4)."""
-        return self.vx * math.cos(self.yaw) + self.vy * math.sin(self.yaw)
 
 
 class Odometer:
@@ -325,7 +319,8 @@ class SimRobot:
         vpy = vy + wz * rx - wx * rz
         qx, qy, qz, qw = orn
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        return BodyState(pos[0], pos[1], yaw, vpx, vpy, wz)
+        forward = vpx * math.cos(yaw) + vpy * math.sin(yaw)
+        return BodyState(PlanarPose(pos[0], pos[1], yaw), Twist(forward, wz), vpx, vpy)
 
     # -- placement --------------------------------------------------------------------------
     def place(self, pose: PlanarPose) -> None:
