@@ -29,9 +29,9 @@ __all__ = ["main"]
 COMMANDS = {
     "run": "turnpath_hil.commands.run",
     "plan": "turnpath_hil.commands.plan",
-    "sim": "turnpath_hil.nodes.sim_node",
+    "sim": "turnpath_hil.commands.sim",
     "planner": "turnpath_hil.nodes.planner_node",
-    "controller": "turnpath_hil.nodes.controller_node",
+    "controller": "turnpath_hil.commands.controller",
     "goal": "turnpath_hil.commands.goal",
     "record": "turnpath_hil.nodes.recorder",
     "report": "turnpath_hil.commands.report",

@@ -9,30 +9,24 @@ path part subscriber's callback once its last part is in; one lock keeps the two
 The controller reads only what a small client can (docs/protocol.md, "Embedded clients"): the
 robot's description without its URDF, odometry, and the path in parts (``P/N/path/part/*``,
 joined by :class:`~turnpath_hil.bus.paging.PathAssembler`), never the whole path message.
+:func:`main` is the process; its flags are in :mod:`turnpath_hil.commands.controller`.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import logging
 import math
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import zenoh
 
-from turnpath_hil.argtypes import positive_float
-from turnpath_hil.bus import (
-    RejectCounter,
-    add_bus_arguments,
-    bus_config_from_args,
-    encode,
-    keys_from_args,
-    open_session,
-)
+from turnpath_hil.bus import BusConfig, RejectCounter, encode, open_session
 from turnpath_hil.bus.codec import flat_encoder
 from turnpath_hil.bus.convert import pose_of, segments_of
 from turnpath_hil.bus.keys import Keys
@@ -57,7 +51,7 @@ from turnpath_hil.nodes.common import (
     install_stop_signals,
 )
 
-__all__ = ["ControllerNode", "add_parser", "fetch_robot", "params_from", "run_controller"]
+__all__ = ["ControllerConfig", "ControllerNode", "fetch_robot", "main", "params_from"]
 
 log = logging.getLogger(__name__)
 _ENCODE_COMMAND = flat_encoder(WheelCommand)  # every tick: byte for byte encode(), 5x faster
@@ -239,50 +233,6 @@ class ControllerNode:
             sub.undeclare()
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "controller",
-        help="the turning-mode path-following controller process",
-        description=__doc__.splitlines()[0],
-    )
-    add_bus_arguments(p, listen_by_default=False)
-    p.add_argument(
-        "--urdf",
-        type=Path,
-        default=None,
-        help="robot description; default: ask the simulator's robot service P/N/srv/robot",
-    )
-    p.add_argument(
-        "--wheel-joints",
-        nargs=2,
-        default=None,
-        metavar=("LEFT", "RIGHT"),
-        help="with --urdf: the wheel joints' names (default: found by their lateral axes)",
-    )
-    p.add_argument(
-        "--max-wheel-speed",
-        type=positive_float,
-        default=None,
-        metavar="RAD_S",
-        help="with --urdf: the wheel speed limit instead of the URDF's [rad/s]",
-    )
-    p.add_argument(
-        "--pose-source",
-        choices=("odom", "ground_truth"),
-        default="odom",
-        help="follow the wheel-odometry pose (default, like a real robot) or the simulator's ground truth",
-    )
-    p.add_argument("--speed", type=positive_float, default=0.25, help="cruise speed [m/s] (default 0.25)")
-    p.add_argument(
-        "--control-hz",
-        type=positive_float,
-        default=None,
-        help="the simulator's control rate [Hz] (default: from the robot service, 50 with --urdf)",
-    )
-    p.set_defaults(handler=run_controller)
-    return p
-
-
 #: Pause between asks for the robot while the simulator is still building its world (it listens
 #: before its services exist, and the controller declares its token only once it has the robot).
 ROBOT_RETRY_S = 0.02
@@ -319,29 +269,46 @@ def params_from(robot: RobotDescription, speed_m_s: float, control_hz: float | N
     )
 
 
-def run_controller(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller process needs besides the bus, validated at the edge (CLI)."""
+
+    speed_m_s: float = ControlParams.cruise_speed_m_s  # [m/s] cruise speed
+    pose_source: Literal["odom", "ground_truth"] = "odom"  # follow wheel odometry or ground truth
+    #: [Hz] the simulator's control rate; None: the robot service's (with ``urdf``: 1 / dt_s)
+    control_hz: float | None = None
+    #: The robot description; None: ask the simulator's robot service ``P/N/srv/robot``
+    urdf: Path | None = None
+    wheel_joints: tuple[str, str] | None = None  # with ``urdf``: (left, right); None: found
+    max_wheel_speed_rad_s: float | None = None  # with ``urdf``: in place of the URDF's limit
+
+
+def main(config: ControllerConfig, bus: BusConfig, keys: Keys) -> int:
+    """Follow the robot's paths until stopped (SIGINT/SIGTERM): 0 on a clean stop, 2 on a bad
+    robot description, 1 when the bus cannot start. The CLI is :mod:`turnpath_hil.commands.controller`."""
     params = None
-    if args.urdf is not None:
-        from turnpath_hil.robot_model import load_robot_model  # (numpy: only with --urdf)
+    if config.urdf is not None:
+        from turnpath_hil.robot_model import load_robot_model  # (numpy: only with a URDF)
 
         try:
             model = load_robot_model(
-                args.urdf, wheel_joints=args.wheel_joints, max_wheel_speed_rad_s=args.max_wheel_speed
+                config.urdf,
+                wheel_joints=config.wheel_joints,
+                max_wheel_speed_rad_s=config.max_wheel_speed_rad_s,
             )
-            hz = args.control_hz if args.control_hz is not None else 50.0
-            params = ControlParams.for_robot(model, cruise_speed_m_s=args.speed, dt_s=1.0 / hz)
+            dt_s = 1.0 / config.control_hz if config.control_hz is not None else ControlParams.dt_s
+            params = ControlParams.for_robot(model, cruise_speed_m_s=config.speed_m_s, dt_s=dt_s)
         except TurnpathError as exc:
             print(f"turnpath-hil controller: {exc}", file=sys.stderr)
             return 2
     stop = install_stop_signals()
-    keys = keys_from_args(args)
     try:
-        with open_session(bus_config_from_args(args, listen_by_default=False), stop=stop) as session:
+        with open_session(bus, stop=stop) as session:
             if params is None:
                 robot = fetch_robot(session, keys, stop)
                 if robot is None:
                     return 0  # stopped before the simulator answered
-                params = params_from(robot, args.speed, args.control_hz)
+                params = params_from(robot, config.speed_m_s, config.control_hz)
                 log.info(
                     "robot %s: r = %.4f m, 2a = %.4f m, wheels <= %.2f rad/s",
                     robot.name,
@@ -349,7 +316,7 @@ def run_controller(args: argparse.Namespace) -> int:
                     robot.wheel_separation_m,
                     robot.max_wheel_speed_rad_s,
                 )
-            node = ControllerNode(session, keys, params, pose_source=args.pose_source)
+            node = ControllerNode(session, keys, params, pose_source=config.pose_source)
             try:
                 node.fetch_latched_path()
                 node.spin(stop)

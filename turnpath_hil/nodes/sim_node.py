@@ -1,48 +1,37 @@
-"""The simulator process (``turnpath-hil sim SCENARIO``): :class:`~turnpath_hil.sim.loop.SimLoop`
-on the Zenoh bus, so that a controller cannot tell it from a robot.
+"""The simulator process: :class:`~turnpath_hil.sim.loop.SimLoop` on the Zenoh bus, so that a
+controller cannot tell it from a robot.
 
 Thin shell: it declares the keys, services and the liveliness token, and moves bytes. Zenoh
 callbacks only put raw payloads and queries on the loop's bounded :class:`~turnpath_hil.sim.loop.Inbox`;
 the loop (``turnpath_hil.sim.loop``: tick gating, deadlines, watchdog, services, decoding and
 rejection counting) runs in the main thread and hands its typed outputs back here, where they
-are encoded and published or sent as replies. This file keeps the CLI, its flags, the ready-fd
-announce and the stop signals.
+are encoded and published or sent as replies. :func:`main` is the process (stop signals, the
+session, the ready-fd announce); its flags are in :mod:`turnpath_hil.commands.sim`
+(``turnpath-hil sim SCENARIO``, or ``python -m turnpath_hil.nodes.sim_node SCENARIO``).
 
-Every robot of the scenario is served under its own namespace (``Keys(prefix, robot.name)``); a
-one-robot scenario under the ``--robot`` namespace.
+Every robot of the scenario is served under its own namespace
+(:func:`~turnpath_hil.sim.loop.robot_namespaces`).
 
 See ``docs/simulator.md`` for the time model and ``docs/protocol.md`` for keys and messages.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import os
 import sys
 import threading
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import zenoh
 
-from turnpath_hil.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
-from turnpath_hil.bus import (
-    Keys,
-    add_bus_arguments,
-    bus_config_from_args,
-    encode,
-    open_session,
-)
-from turnpath_hil.bus.keys import DEFAULT_ROBOT
+from turnpath_hil.bus import BusConfig, Keys, encode, open_session
 from turnpath_hil.bus.session import listening_endpoints
-from turnpath_hil.errors import Interrupted, NodeError, ScenarioError
+from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import install_stop_signals
-from turnpath_hil.scenario import Scenario, load_scenario
-from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS
-from turnpath_hil.sim.lidar import LidarConfig
+from turnpath_hil.scenario import Scenario
 from turnpath_hil.sim.loop import (
     ROBOT_SERVICES,
     SERVICES,
@@ -55,15 +44,8 @@ from turnpath_hil.sim.loop import (
     SimLoop,
     Topic,
 )
-from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
 
-__all__ = [
-    "SimNode",
-    "add_parser",
-    "config_from_args",
-    "main",
-    "run_sim",
-]
+__all__ = ["SimNode", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -195,194 +177,14 @@ class SimNode:
             query.drop()
 
 
-# -- process shell ----------------------------------------------------------------------------
-#: The loop's defaults are the flags' defaults.
-_DEFAULTS = SimConfig()
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``sim`` on the CLI's sub-parsers."""
-    p = subparsers.add_parser(
-        "sim",
-        help="the PyBullet simulator process on Zenoh",
-        description="Simulate the robot of SCENARIO and serve it on Zenoh like real hardware.",
-    )
-    p.add_argument(
-        "scenario", type=Path, metavar="SCENARIO", help="scenario YAML file, or a bundled one's name"
-    )
-    p.add_argument(
-        "--mode",
-        choices=("lockstep", "realtime"),
-        default=_DEFAULTS.mode,
-        help="lockstep (default): wait each tick for the command carrying it; realtime: wall clock",
-    )
-    p.add_argument("--gui", action="store_true", help="open the PyBullet window (default: headless DIRECT)")
-    d = _DEFAULTS
-    p.add_argument(
-        "--physics-hz",
-        type=positive_int,
-        default=d.physics_hz,
-        help=f"physics rate [Hz] (default {d.physics_hz})",
-    )
-    p.add_argument(
-        "--control-hz",
-        type=positive_int,
-        default=d.control_hz,
-        help=f"control tick rate [Hz] (default {d.control_hz})",
-    )
-    p.add_argument(
-        "--tick-deadline",
-        type=positive_float,
-        default=d.tick_deadline_s,
-        metavar="S",
-        help=f"lockstep: wall seconds to wait for a tick's command (default {d.tick_deadline_s:g})",
-    )
-    p.add_argument(
-        "--on-miss",
-        choices=("hold", "zero"),
-        default=d.on_miss,
-        help="lockstep: on a missed deadline hold the last command (default) or zero it",
-    )
-    p.add_argument(
-        "--cmd-timeout",
-        type=positive_float,
-        default=d.cmd_timeout_s,
-        metavar="S",
-        help="watchdog: sim seconds without a valid command before the wheels stop "
-        f"(default {d.cmd_timeout_s:g})",
-    )
-    p.add_argument(
-        "--rtf",
-        type=positive_float,
-        default=d.rtf,
-        help=f"realtime: real-time factor, sim seconds per wall second (default {d.rtf:g})",
-    )
-    p.add_argument(
-        "--lidar-beams", type=positive_int, default=360, help="lidar beams per sweep (default 360)"
-    )
-    p.add_argument(
-        "--lidar-range", type=positive_float, default=3.5, metavar="M", help="lidar range [m] (3.5)"
-    )
-    p.add_argument(
-        "--lidar-rate",
-        type=non_negative_float,
-        default=5.0,
-        metavar="HZ",
-        help="lidar sweeps per sim second, 0 = no lidar (default 5)",
-    )
-    p.add_argument(
-        "--encoder-ticks", type=non_negative_int, default=4096, help="encoder ticks per wheel turn, 0 = ideal"
-    )
-    p.add_argument(
-        "--encoder-noise",
-        type=non_negative_float,
-        default=None,
-        metavar="RAD",
-        help="std of white noise per wheel per tick on the encoder increments [rad]; overrides the "
-        "scenario's disturbances.encoder_noise_rad (default: the scenario's, 0 without)",
-    )
-    p.add_argument(
-        "--wheel-slip",
-        type=non_negative_float,
-        default=None,
-        metavar="FRAC",
-        help="std of the relative slip the encoders do not see; overrides the scenario's "
-        "disturbances.wheel_slip (default: the scenario's, 0 without)",
-    )
-    p.add_argument(
-        "--wheel-accel",
-        type=non_negative_float,
-        default=DEFAULT_MAX_WHEEL_ACCEL_RAD_S2,
-        metavar="RAD_S2",
-        help=f"motor acceleration limit [rad/s^2], 0 = unlimited ({DEFAULT_MAX_WHEEL_ACCEL_RAD_S2:g})",
-    )
-    p.add_argument(
-        "--seed",
-        type=non_negative_int,
-        default=d.seed,
-        help=f"seed of every random draw of the scenario's disturbances (default {d.seed})",
-    )
-    p.add_argument(
-        "--solver-iterations",
-        type=positive_int,
-        default=DEFAULT_SOLVER_ITERATIONS,
-        help=f"physics solver iterations per step (default {DEFAULT_SOLVER_ITERATIONS}; fewer is faster "
-        "and less exact, see docs/simulator.md)",
-    )
-    p.add_argument("--start-paused", action="store_true", help="start paused; the resume service starts time")
-    p.add_argument("--max-ticks", type=positive_int, default=None, help="exit after this many ticks")
-    p.add_argument(
-        "--duration",
-        type=positive_float,
-        default=None,
-        metavar="S",
-        help="exit after this much sim time [s]",
-    )
-    p.add_argument(
-        "--ready-fd",
-        type=non_negative_int,
-        default=None,
-        metavar="FD",
-        help='once serving, write one JSON line {"endpoints": [...]} (the endpoints really listened on,'
-        " a :0 port resolved) to this inherited file descriptor and close it (used by `run`)",
-    )
-    add_bus_arguments(p, listen_by_default=True)
-    p.set_defaults(handler=run_sim)
-    return p
-
-
-def config_from_args(args: argparse.Namespace) -> SimConfig:
-    """The loop's config from the flags; NodeError names a bad combination."""
-    if args.encoder_ticks < 0:
-        raise NodeError(f"--encoder-ticks must be >= 0, got {args.encoder_ticks}")
-    if args.control_hz > args.physics_hz:
-        raise NodeError(f"--control-hz ({args.control_hz}) must not exceed --physics-hz ({args.physics_hz})")
-    lidar = None
-    if args.lidar_rate > 0:
-        lidar = LidarConfig(beams=args.lidar_beams, range_max_m=args.lidar_range, rate_hz=args.lidar_rate)
-    return SimConfig(
-        mode=args.mode,
-        physics_hz=args.physics_hz,
-        control_hz=args.control_hz,
-        tick_deadline_s=args.tick_deadline,
-        on_miss=args.on_miss,
-        cmd_timeout_s=args.cmd_timeout,
-        rtf=args.rtf,
-        lidar=lidar,
-        encoder=EncoderModel(args.encoder_ticks),
-        encoder_noise_rad=args.encoder_noise,
-        wheel_slip=args.wheel_slip,
-        seed=args.seed,
-        solver_iterations=args.solver_iterations,
-        max_wheel_accel_rad_s2=args.wheel_accel,
-        start_paused=args.start_paused,
-        max_ticks=args.max_ticks,
-        duration_s=args.duration,
-        gui=args.gui,
-    )
-
-
-def run_sim(args: argparse.Namespace) -> int:
-    """``turnpath-hil sim``: 0 on a clean stop, 2 on a bad scenario, 1 when the bus cannot start."""
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
-        print(f"turnpath-hil sim: {exc}", file=sys.stderr)
-        return 2
-    try:
-        config = config_from_args(args)
-        bus = bus_config_from_args(args, listen_by_default=True)
-        keys = Keys(args.prefix, args.robot)
-    except (NodeError, ValueError) as exc:
-        print(f"turnpath-hil sim: {exc}", file=sys.stderr)
-        return 2
-    if args.robot != DEFAULT_ROBOT and all(r.name != DEFAULT_ROBOT for r in scenario.robots):
-        log.warning(
-            "--robot %s ignored: it renames the robot named %r, and the scenario names its robots %s",
-            args.robot,
-            DEFAULT_ROBOT,
-            [r.name for r in scenario.robots],
-        )
+# -- the process ------------------------------------------------------------------------------
+def main(
+    scenario: Scenario, config: SimConfig, bus: BusConfig, keys: Keys, *, ready_fd: int | None = None
+) -> int:
+    """Serve ``scenario`` on the bus until stopped (SIGINT/SIGTERM) or the config's tick limit:
+    0 on a clean stop, 1 when the bus cannot start. ``ready_fd``: once serving, write one JSON line
+    ``{"endpoints": [...]}`` (the endpoints really listened on) to it and close it. The CLI is
+    :mod:`turnpath_hil.commands.sim`."""
     inbox = Inbox()
     with install_stop_signals(wake=inbox.wake) as stop:
         try:
@@ -392,8 +194,8 @@ def run_sim(args: argparse.Namespace) -> int:
             ):
                 if stop.is_set():
                     return 0
-                if args.ready_fd is not None:
-                    _announce(session, args.ready_fd, bus.listen)
+                if ready_fd is not None:
+                    _announce(session, ready_fd, bus.listen)
                 log.info(
                     "sim %s: %s mode, listening %s, connecting %s",
                     scenario.name,
@@ -417,21 +219,7 @@ def _announce(session: zenoh.Session, fd: int, listen: tuple[str, ...]) -> None:
         out.write(line)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m turnpath_hil.nodes.sim_node SCENARIO ...`` (the same as ``turnpath-hil sim``)."""
-    rest = list(sys.argv[1:] if argv is None else argv)
-    level = "WARNING"
-    if "--log-level" in rest:
-        at = rest.index("--log-level")
-        level = rest[at + 1] if at + 1 < len(rest) else level
-        del rest[at : at + 2]
-    parser = argparse.ArgumentParser(prog="turnpath-hil")
-    sub = parser.add_subparsers(dest="command")
-    add_parser(sub)
-    args = parser.parse_args(["sim", *rest])
-    logging.basicConfig(level=level.upper(), format="%(asctime)s %(name)s %(levelname)s: %(message)s")
-    return run_sim(args)
+if __name__ == "__main__":  # python -m turnpath_hil.nodes.sim_node SCENARIO ...: the `sim` command
+    from turnpath_hil.commands.sim import cli
 
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli())
