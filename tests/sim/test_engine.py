@@ -445,3 +445,14 @@ def test_motor_ramp_plan_is_what_advance_does_step_by_step() -> None:
                 stepped.advance(1 / 240)
                 by_step.append(stepped.setpoint)
             assert by_plan == by_step
+
+
+def test_sweeps_cast_together_read_as_sweeps_cast_alone() -> None:
+    """``SimEngine.scans`` casts every robot's beams in one batch: each sweep is the one its robot
+    casts alone, bit for bit (and more beams than one ``rayTestBatch`` takes are split)."""
+    starts = [PlanarPose(-1.0, 0.0, 0.0), PlanarPose(0.5, 0.5, 3.0), PlanarPose(2.0, -1.5, -1.0)]
+    with SimEngine(OPEN, starts, lidar=LidarConfig(beams=7000)) as sim:
+        alone = [robot.scan() for robot in sim.robots]
+        together = sim.scans(sim.robots)
+        assert together == alone and len(together[0].ranges) == 7000
+        assert sim.scans(sim.robots[2:]) == alone[2:] and sim.scans([]) == []

@@ -518,14 +518,13 @@ def _drive_counting_rays(box: Scenario, heard: bool) -> tuple[list[tuple[float, 
     Driver(bus)
     cast = []
     with sim_loop(bus, box, max_ticks=21, lidar=LidarConfig(rate_hz=5.0, range_max_m=3.0)) as loop:
-        (robot,) = loop.engine.robots
-        real_scan = robot.scan
+        real_scans = loop.engine.scans
 
-        def counted() -> Any:
-            cast.append(robot.index)
-            return real_scan()
+        def counted(robots: Any) -> Any:
+            cast.extend(robot.index for robot in robots)
+            return real_scans(robots)
 
-        robot.scan = counted  # type: ignore[method-assign]  # counting the calls
+        loop.engine.scans = counted  # type: ignore[method-assign]  # counting the sweeps cast
         loop.run()
     truth = [(g.tick, g.x, g.y, g.yaw) for g in bus.of("ground_truth")]
     return truth, len(bus.of("scan")), len(cast), len(bus.of("clock"))

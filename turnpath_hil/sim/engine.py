@@ -261,17 +261,19 @@ class EngineRobot:
         return self._contacts
 
     def scan(self) -> Scan:
-        """A lidar sweep from the robot's current true pose (with the scenario's lidar noise)."""
-        engine = self._engine
-        scan = engine._lidar.scan(self.ground_truth().pose)
-        sigma = engine.disturbances.lidar_noise_m
-        if sigma and self._dist is not None:
-            # every beam draws (a fixed count per sweep); only returns are noisy, misses stay range_max
-            noise = self._dist.lidar_rng.normal(0.0, sigma, len(scan.ranges))
-            noisy = np.clip(np.asarray(scan.ranges) + noise, scan.range_min_m, scan.range_max_m)
-            ranges = np.where(np.asarray(scan.hit), noisy, scan.range_max_m)
-            scan = dataclasses.replace(scan, ranges=tuple(ranges.tolist()))
-        return scan
+        """A lidar sweep from the robot's current true pose (with the scenario's lidar noise);
+        :meth:`SimEngine.scans` casts several robots' at once."""
+        return self._engine.scans([self])[0]
+
+    def _noisy(self, scan: Scan, sigma: float) -> Scan:
+        """``scan`` with the scenario's lidar noise, drawn from this robot's own generator."""
+        if not sigma or self._dist is None:
+            return scan
+        # every beam draws (a fixed count per sweep); only returns are noisy, misses stay range_max
+        noise = self._dist.lidar_rng.normal(0.0, sigma, len(scan.ranges))
+        noisy = np.clip(np.asarray(scan.ranges) + noise, scan.range_min_m, scan.range_max_m)
+        ranges = np.where(np.asarray(scan.hit), noisy, scan.range_max_m)
+        return dataclasses.replace(scan, ranges=tuple(ranges.tolist()))
 
     def odometry_withheld(self) -> bool:
         """Whether this tick's odometry is lost (``odometry_loss``): not published."""
@@ -600,6 +602,14 @@ class SimEngine:
                 if dist.withheld:
                     dist.count("odometry_lost")
         return tuple(begun)
+
+    def scans(self, robots: Sequence[EngineRobot]) -> list[Scan]:
+        """A lidar sweep of each of ``robots`` from its current true pose, every beam in one
+        ``rayTestBatch`` (:meth:`Lidar.scans`): the same sweeps as one :meth:`EngineRobot.scan`
+        each, in fewer calls. The lidar noise is drawn per robot, from its own generator."""
+        raw = self._lidar.scans([robot.ground_truth().pose for robot in robots])
+        sigma = self.disturbances.lidar_noise_m
+        return [robot._noisy(scan, sigma) for robot, scan in zip(robots, raw, strict=True)]
 
     def show_danger_circles(self, circles: Sequence[tuple[float, float, float]]) -> None:
         """Draw (cx, cy, r) rings in the GUI (nothing without one): the danger circles of R, which

@@ -10,14 +10,20 @@ payloads carry no infinities); ``hit`` tells real returns apart.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pybullet as p
 
 from turnpath_hil.kinematics import PlanarPose
 
-__all__ = ["Lidar", "LidarConfig", "Scan"]
+__all__ = ["MAX_RAYS", "Lidar", "LidarConfig", "Scan"]
+
+#: Rays per ``rayTestBatch`` call. PyBullet refuses more than ``MAX_RAY_INTERSECTION_BATCH_SIZE``
+#: (16,384) and, asked for exactly that many, answers one fewer (measured with pybullet 3.2.7).
+MAX_RAYS: int = p.MAX_RAY_INTERSECTION_BATCH_SIZE - 1
 
 
 @dataclass(frozen=True)
@@ -62,20 +68,41 @@ class Lidar:
         self._cos, self._sin = np.cos(angles), np.sin(angles)
 
     def scan(self, pose: PlanarPose) -> Scan:
+        """One sweep from ``pose``."""
+        return self.scans([pose])[0]
+
+    def scans(self, poses: Sequence[PlanarPose]) -> list[Scan]:
+        """One sweep from each pose, every beam of every sweep in one ``rayTestBatch`` (in batches
+        of at most :data:`MAX_RAYS`): each ray is cast on its own, so a sweep reads the same
+        whether it was cast alone or with others; only the calls into PyBullet are fewer."""
         c = self.config
-        heading_cos, heading_sin = math.cos(pose.yaw), math.sin(pose.yaw)
-        # Beam direction in the world frame: rotate the robot-frame unit vectors by yaw.
-        dx = heading_cos * self._cos - heading_sin * self._sin
-        dy = heading_sin * self._cos + heading_cos * self._sin
         n = c.beams
-        end = np.empty((n, 3))
-        end[:, 0] = pose.x + c.range_max_m * dx
-        end[:, 1] = pose.y + c.range_max_m * dy
-        end[:, 2] = c.height_m
-        origin = [pose.x, pose.y, c.height_m]  # (one list for every beam: PyBullet only reads it)
-        results = p.rayTestBatch([origin] * n, end.tolist(), physicsClientId=self._cid)
+        origins: list[list[float]] = []
+        ends: list[list[float]] = []
+        for pose in poses:
+            heading_cos, heading_sin = math.cos(pose.yaw), math.sin(pose.yaw)
+            # Beam direction in the world frame: rotate the robot-frame unit vectors by yaw.
+            dx = heading_cos * self._cos - heading_sin * self._sin
+            dy = heading_sin * self._cos + heading_cos * self._sin
+            end = np.empty((n, 3))
+            end[:, 0] = pose.x + c.range_max_m * dx
+            end[:, 1] = pose.y + c.range_max_m * dy
+            end[:, 2] = c.height_m
+            origins += [[pose.x, pose.y, c.height_m]] * n  # (one list per sweep: PyBullet only reads it)
+            ends += end.tolist()
+        results: list[Any] = []
+        for at in range(0, len(ends), MAX_RAYS):
+            starts, stops = origins[at : at + MAX_RAYS], ends[at : at + MAX_RAYS]
+            batch = p.rayTestBatch(starts, stops, physicsClientId=self._cid)
+            if len(batch) != len(stops):
+                raise RuntimeError(f"rayTestBatch answered {len(batch)} of {len(stops)} rays")
+            results += batch
         # Each result is (body, link, fraction, position, normal); body -1 is no hit.
         rmin, rmax = c.range_min_m, c.range_max_m
-        ranges = tuple(max(rmin, r[2] * rmax) if r[0] >= 0 else rmax for r in results)
-        hits = tuple(r[0] >= 0 for r in results)
-        return Scan(c.angle_min_rad, c.angle_increment_rad, rmin, rmax, ranges, hits)
+        sweeps = []
+        for k in range(len(poses)):
+            sweep = results[k * n : (k + 1) * n]
+            ranges = tuple(max(rmin, r[2] * rmax) if r[0] >= 0 else rmax for r in sweep)
+            hits = tuple(r[0] >= 0 for r in sweep)
+            sweeps.append(Scan(c.angle_min_rad, c.angle_increment_rad, rmin, rmax, ranges, hits))
+        return sweeps

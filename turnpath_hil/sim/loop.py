@@ -72,7 +72,7 @@ from turnpath_hil.errors import MessageError, ScenarioError, TurnpathError
 from turnpath_hil.kinematics import PlanarPose, twist_to_wheels
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.engine import DEFAULT_SOLVER_ITERATIONS, Contact, SimEngine, contact_other
-from turnpath_hil.sim.lidar import LidarConfig
+from turnpath_hil.sim.lidar import LidarConfig, Scan
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2, EncoderModel
 
 __all__ = [
@@ -193,7 +193,10 @@ def publish_tick(
             publish("disturbance", i, DisturbanceEvent(tick, t, **tally.as_dict()))
     if wall_clock is not None and (listened is None or listened("clock", 0)):  # None: simulate, no recording
         publish("clock", 0, Clock(tick, t, wall_clock()))
-    scan_now = scan_every and tick % scan_every == 0
+    scans: dict[int, Scan] = {}
+    if scan_every and tick % scan_every == 0:  # every robot's sweep in one batch of rays
+        scanned = [r for i, r in enumerate(robots) if listened is None or listened("scan", i)]
+        scans = {r.index: scan for r, scan in zip(scanned, engine.scans(scanned), strict=True)}
     touched: list[int] = []
     for i, robot in enumerate(robots):
         contacts = robot.contacts()
@@ -209,8 +212,8 @@ def publish_tick(
                     ContactEvent(tick, t, c.x, c.y, contact_other(c.label, names), c.normal_force_n),
                 )
                 touched.append(i)
-        if scan_now and (listened is None or listened("scan", i)):
-            scan = robot.scan()
+        scan = scans.get(i)
+        if scan is not None:
             msg_scan = LaserScan(
                 tick, t, scan.angle_min_rad, scan.angle_increment_rad, scan.range_max_m, scan.ranges
             )
