@@ -7,6 +7,8 @@ in test_sim_node.py and tests/bus/test_conformance.py.
 
 from __future__ import annotations
 
+import dataclasses
+import re
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -36,7 +38,7 @@ from turnpath_hil.bus.messages import (
 )
 from turnpath_hil.scenario import Scenario, load_scenario
 from turnpath_hil.sim.lidar import LidarConfig
-from turnpath_hil.sim.loop import COUNTERS, SERVICES, CommandIn, SimConfig, SimLoop
+from turnpath_hil.sim.loop import COUNTERS, SERVICES, CommandIn, SimConfig, SimLoop, robot_namespaces
 
 SCENARIO = """\
 name: box
@@ -536,3 +538,16 @@ def test_no_clock_and_no_rays_for_what_nobody_subscribes_to(box: Scenario) -> No
     heard, unheard = _drive_counting_rays(box, True), _drive_counting_rays(box, False)
     assert heard[1:] == (3, 3, 21) and unheard[1:] == (0, 0, 0)
     assert heard[0] == unheard[0] and len(heard[0]) == 21
+
+
+def test_each_robot_is_served_under_its_name_and_robot_is_renamed_by_the_robot_flag(box: Scenario) -> None:
+    two = load_scenario(TWO_ROBOTS)
+    assert robot_namespaces(box) == ["robot"] and robot_namespaces(box, "r7") == ["r7"]
+    assert robot_namespaces(two) == ["r1", "r2"] == robot_namespaces(two, "r7")  # no robot named robot
+    renamed = dataclasses.replace(
+        two, robots=(dataclasses.replace(two.robots[0], name="robot"), two.robots[1])
+    )
+    assert robot_namespaces(renamed, "r3") == ["r3", "r2"]
+    clash = "robot namespaces must differ, got ['r2', 'r2'] (--robot r2)"
+    with pytest.raises(ValueError, match=re.escape(clash)):
+        robot_namespaces(renamed, "r2")
