@@ -27,8 +27,10 @@ from turnpath_hil.bus.convert import (
     check_world_message,
     path_message,
     planned_path,
+    pose_of,
     run_info,
     segments_of,
+    twist_of,
     world_message,
     world_of,
 )
@@ -42,6 +44,7 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
 )
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
+from turnpath_hil.kinematics import PlanarPose, Twist
 from turnpath_hil.path_check import clearance_field
 from turnpath_hil.planner import PlannedPath, plan_path, prepare
 from turnpath_hil.planner.path import NoPath
@@ -74,11 +77,8 @@ class ControllerInput:
     robot: str  # namespace
     tick: int
     t: float  # [s] sim time
-    x: float  # [m] wheel odometry, world frame
-    y: float  # [m]
-    yaw: float  # [rad]
-    v_m_s: float  # [m/s] forward speed from the encoders
-    w_rad_s: float  # [rad/s]
+    pose: PlanarPose  # wheel odometry, world frame
+    twist: Twist  # forward speed and yaw rate from the encoders
     path: PlannedPath | NoPath  # the planner's answer for this robot
     model: RobotModel  # wheel radius, separation, limits
     dt_s: float  # [s] one control tick
@@ -112,11 +112,11 @@ class _OurController:
         self.done = False
 
     def __call__(self, obs: ControllerInput) -> WheelSpeeds:
-        return WheelSpeeds(*self.step(obs.x, obs.y, obs.yaw))
+        return WheelSpeeds(*self.step(obs.pose))
 
-    def step(self, x: float, y: float, yaw: float) -> tuple[float, float]:
+    def step(self, pose: PlanarPose) -> tuple[float, float]:
         """The wheel speeds for the odometry pose (what ``__call__`` returns, without the wrappers)."""
-        out, self.state = control_step(self.state, x, y, yaw, self.track, self.params)
+        out, self.state = control_step(self.state, pose, self.track, self.params)
         if out.mode == "done":
             self.done = True
         return out.left_rad_s, out.right_rad_s
@@ -375,23 +375,20 @@ def _drive(
                 continue  # as under run: a controller answers the odometry it gets
             our = ours[i]
             if our is not None:  # our controller: no wrappers (the same values as through them)
-                left, right = our.step(odo.x, odo.y, odo.yaw)
+                left, right = our.step(pose_of(odo))
             else:
                 obs = ControllerInput(
                     name,
                     odo.tick,
                     odo.t,
-                    odo.x,
-                    odo.y,
-                    odo.yaw,
-                    odo.v_m_s,
-                    odo.w_rad_s,
+                    pose_of(odo),
+                    twist_of(odo),
                     planned[i],
                     models[i],
                     dt,
                 )
                 left, right = _wheels(steps[i](obs))
-            if engine.receive_wheel_command(left, right, i) != "lost":
+            if engine.robots[i].receive_wheel_command(left, right) != "lost":
                 armed[i], last_cmd[i] = True, engine.tick
             if tape is not None and paths is not None:
                 tape.command(i, odo.tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
@@ -399,7 +396,7 @@ def _drive(
             event = watchdog_event(engine, last_cmd[i], timeout_s) if armed[i] else None
             if event is not None:
                 armed[i] = False
-                engine.apply_wheel_command(0.0, 0.0, i)
+                engine.robots[i].apply_wheel_command(0.0, 0.0)
                 records[i].watchdogs.append(event)  # type: ignore[attr-defined]  # a list, as above
                 if tape is not None:
                     tape.publish("watchdog", i, event)
