@@ -30,7 +30,7 @@ COMMANDS = {
     "run": "turnpath_hil.commands.run",
     "plan": "turnpath_hil.commands.plan",
     "sim": "turnpath_hil.nodes.sim_node",
-    "planner": "turnpath_hil.nodes.planner_node",
+    "planner": "turnpath_hil.commands.planner",
     "controller": "turnpath_hil.nodes.controller_node",
     "goal": "turnpath_hil.commands.goal",
     "record": "turnpath_hil.nodes.recorder",
