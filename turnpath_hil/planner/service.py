@@ -412,8 +412,7 @@ class PlannerLoop:
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> int:
-        """Run until stopped; returns the exit code (0)."""
-        self.publish_status()
+        """Run until stopped (the first pass polls and publishes the status); the exit code (0)."""
         while not self.stop.is_set():
             item = self._inbox.get(max(self.tick() - self._clock(), 0.0))
             if item is not None:
@@ -436,7 +435,7 @@ class PlannerLoop:
                 if request == self._goal_ask:
                     self._goal_ask = None
                     self.replan()  # on the world known now
-        return min(self._next_poll, *self._asks.values())
+        return min([self._next_poll, *self._asks.values()])
 
     def handle(self, item: InboxItem) -> None:
         """Handle one inbox item (WAKE: nothing; the caller looks at its stop event)."""
@@ -478,6 +477,8 @@ class PlannerLoop:
         if goal == self.goal and in_work:
             return  # a repeat of the goal already answered or in work (a launcher's resend)
         self.goal = goal
+        self._generation += 1  # an older goal's plan still with the worker is stale from now on
+        self._goal_in_flight = False
         if self.world_from_sim:
             # Planned on the world the simulator serves now (it may have loaded another scenario
             # since the last poll): one world request per new goal, planned when it is answered.
