@@ -44,20 +44,13 @@ log = logging.getLogger(__name__)
 
 class PlannerNode:
     """A :class:`PlannerLoop` on one Zenoh session, and the loop's outbox. Use as a context
-    manager; call :meth:`run`. ``inbox`` and ``stop`` may be made first, for a signal handler."""
+    manager; call :meth:`run`. ``inbox`` and ``stop`` are made first, for the signal handler."""
 
     def __init__(
-        self,
-        session: zenoh.Session,
-        keys: Keys,
-        config: PlannerConfig,
-        world: WorldMessage | None,
-        *,
-        inbox: Inbox | None = None,
-        stop: threading.Event | None = None,
-    ) -> None:
-        self.session = session
-        self.inbox = inbox if inbox is not None else Inbox(config.query_limit)
+        self, session: zenoh.Session, keys: Keys, config: PlannerConfig, world: WorldMessage | None,
+        *, inbox: Inbox, stop: threading.Event,
+    ) -> None:  # fmt: skip
+        self.session, self.inbox = session, inbox
         self.worker = PlanWorker(self.inbox.put)
         self.loop = PlannerLoop(keys, self.inbox, self, self.worker, config=config, world=world, stop=stop)
         self._declared: list[Any] = []
@@ -120,16 +113,17 @@ class PlannerNode:
         self._parts[message.part](encode(message))
 
     def reply(self, query: QueryIn, key: str, message: Any) -> None:
-        try:
-            query.token.reply(key, encode(message))
-        except zenoh.ZError as exc:  # the querier gave up or the session is closing
-            log.debug("reply to %s failed: %s", query.key, exc)
+        self._answer(query, lambda: query.token.reply(key, encode(message)))
 
     def reject(self, query: QueryIn, text: str) -> None:
+        self._answer(query, lambda: query.token.reply_err(text.encode()))
+
+    @staticmethod
+    def _answer(query: QueryIn, send: Callable[[], None]) -> None:
         try:
-            query.token.reply_err(text.encode())
-        except zenoh.ZError as exc:
-            log.debug("error reply to %s failed: %s", query.key, exc)
+            send()
+        except zenoh.ZError as exc:  # the querier gave up or the session is closing
+            log.debug("reply to %s failed: %s", query.key, exc)
 
     def finish(self, query: QueryIn) -> None:
         query.token.drop()
