@@ -30,7 +30,7 @@ COMMANDS = {
     "run": "turnpath_hil.commands.run",
     "plan": "turnpath_hil.commands.plan",
     "sim": "turnpath_hil.commands.sim",
-    "planner": "turnpath_hil.nodes.planner_node",
+    "planner": "turnpath_hil.commands.planner",
     "controller": "turnpath_hil.commands.controller",
     "goal": "turnpath_hil.commands.goal",
     "record": "turnpath_hil.commands.record",
