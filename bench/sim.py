@@ -195,7 +195,7 @@ def obstacle_count(ticks: int = 500, repeat: int = 5) -> list[tuple[str, str, st
 
 
 STARTUP_MODULES = (
-    "turnpath_hil.nodes.launcher",
+    "turnpath_hil.launcher.drive",
     "turnpath_hil.nodes.sim_node",
     "turnpath_hil.nodes.planner_node",
     "turnpath_hil.nodes.controller_node",

@@ -362,7 +362,7 @@ def test_no_scenario_files_exit_2(tmp_path: Path, capsys) -> None:
 
 def test_process_runs_pass_the_seed_to_the_simulator() -> None:
     from turnpath_hil.bus import Keys
-    from turnpath_hil.nodes.children import sim_argv
+    from turnpath_hil.launcher.children import sim_argv
     from turnpath_hil.run_config import RunConfig
 
     fig9a = Path(__file__).resolve().parent.parent / "scenarios" / "paper" / "fig9a.yaml"

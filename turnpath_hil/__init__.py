@@ -21,8 +21,9 @@ Layout (each part its own OS process under ``run``, talking only over Zenoh):
 - :mod:`turnpath_hil.verdict`: the verdict and metrics of a run from ground truth (pure);
 - :mod:`turnpath_hil.sim`: the PyBullet world and robot, and the simulator's loop (no networking);
 - :mod:`turnpath_hil.bus`: Zenoh sessions, key names and the typed wire messages;
-- :mod:`turnpath_hil.nodes`: the thin process shells (simulator, planner, controller, launcher:
-  its child processes, bus monitor and the run as "start a stack" + "drive one scenario");
+- :mod:`turnpath_hil.nodes`: the thin process shells (simulator, planner, controller, recorder, ...);
+- :mod:`turnpath_hil.launcher`: the launcher side of ``run`` (child processes, bus monitors, the
+  stack, one scenario's drive, warm workers, the ``Launch`` handle);
 - :mod:`turnpath_hil.cli`: the ``turnpath-hil`` command.
 
 Names are imported when first used, so ``import turnpath_hil`` loads neither pybullet nor zenoh.
@@ -46,7 +47,7 @@ _EXPORTS = {
     "ControllerState": "turnpath_hil.control",
     "Expect": "turnpath_hil.verdict",
     "Interrupted": "turnpath_hil.errors",
-    "Launch": "turnpath_hil.nodes.launcher",
+    "Launch": "turnpath_hil.launcher.handle",
     "MessageError": "turnpath_hil.errors",
     "NoPath": "turnpath_hil.planner",
     "NodeError": "turnpath_hil.errors",
@@ -67,7 +68,7 @@ _EXPORTS = {
     "WheelSpeeds": "turnpath_hil.inprocess",
     "World": "turnpath_hil.world",
     "control_step": "turnpath_hil.control",
-    "launch": "turnpath_hil.nodes.launcher",
+    "launch": "turnpath_hil.launcher.handle",
     "load_robot_model": "turnpath_hil.robot_model",
     "load_scenario": "turnpath_hil.scenario",
     "parse_scenario": "turnpath_hil.scenario",
@@ -141,7 +142,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerl
         TurnpathError,
     )
     from turnpath_hil.inprocess import ControllerInput, WheelSpeeds, simulate
-    from turnpath_hil.nodes.launcher import Launch, launch
+    from turnpath_hil.launcher.handle import Launch, launch
     from turnpath_hil.planner import NoPath, PlannedPath
     from turnpath_hil.robot_model import RobotModel, load_robot_model
     from turnpath_hil.run_config import RunConfig

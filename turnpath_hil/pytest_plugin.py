@@ -29,14 +29,15 @@ class Turnpath:
     def launch(self, scenario: str | os.PathLike[str] | Any, **options: Any) -> Any:
         """Start ``turnpath-hil run`` for ``scenario`` (options: :class:`turnpath_hil.RunConfig`
         fields); returns the :class:`turnpath_hil.Launch` once its endpoint is usable."""
-        from turnpath_hil.nodes.launcher import Launch, RunConfig
+        from turnpath_hil.launcher.handle import READY_MARGIN_S, Launch
+        from turnpath_hil.run_config import RunConfig
         from turnpath_hil.scenario import Scenario, load_scenario
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(Path(scenario))
         config = RunConfig(**options)
         handle = Launch(sc, config).start()
         self._launches.append(handle)
-        if not handle.ready(config.start_timeout_s + 30.0):
+        if not handle.ready(config.start_timeout_s + READY_MARGIN_S):
             summary = handle.wait(30.0)
             pytest.fail(f"the run never became ready: {summary.outcome}: {summary.reason}")
         return handle
@@ -77,7 +78,7 @@ class Turnpath:
         for proc in self._procs:
             if proc.poll() is None:
                 proc.terminate()
-        from turnpath_hil.nodes.children import wait_exit  # light: no zenoh
+        from turnpath_hil.launcher.children import wait_exit  # light: no zenoh
 
         for proc in self._procs:
             try:
@@ -86,8 +87,7 @@ class Turnpath:
                 proc.kill()
                 proc.wait()
         for handle in self._launches:
-            if handle._thread.is_alive():
-                handle.stop()
+            handle.close()
 
 
 @pytest.fixture

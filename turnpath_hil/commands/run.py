@@ -1,9 +1,9 @@
-"""The main job: ``turnpath-hil run SCENARIO`` starts simulator, planner and controller as OS
-processes on a private loopback Zenoh network, sends the goal, and judges the run from the
-simulator's ground truth (:mod:`turnpath_hil.verdict`). Lockstep by default.
+"""``turnpath-hil run SCENARIO``: the command line of the closed loop (simulator, planner and
+controller as OS processes on a private loopback Zenoh network, judged from ground truth).
 
-This module is the command line only: its flags are :class:`~turnpath_hil.run_config.RunConfig`
-fields (defaults read from there); the run is :func:`turnpath_hil.nodes.launcher.run_closed_loop`.
+Its flags are :class:`~turnpath_hil.run_config.RunConfig` fields (defaults read from there); the
+run is :func:`turnpath_hil.launcher.drive.run_closed_loop` (the handshake and the processes are
+described in :mod:`turnpath_hil.launcher`).
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ from turnpath_hil.argtypes import (
 from turnpath_hil.bundled import resolve_scenario
 from turnpath_hil.cli import log_level
 from turnpath_hil.errors import TurnpathError
-from turnpath_hil.nodes.children import SimStart
+from turnpath_hil.launcher.children import SimStart
 from turnpath_hil.run_config import RunConfig
 from turnpath_hil.text import printable
 
 if TYPE_CHECKING:
-    from turnpath_hil.nodes.monitor import Monitor
+    from turnpath_hil.launcher.drive import RobotTrack
     from turnpath_hil.scenario import Scenario
 
 # Light on purpose: run_run starts the simulator before it imports the launcher, the scenario
@@ -229,8 +229,8 @@ def run_run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart | None) -> int:
+    from turnpath_hil.launcher.drive import run_closed_loop
     from turnpath_hil.nodes.common import install_stop_signals
-    from turnpath_hil.nodes.launcher import run_closed_loop
     from turnpath_hil.scenario import load_scenario
     from turnpath_hil.verdict import summary_json, summary_text
 
@@ -250,7 +250,7 @@ def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart |
         return 2
     try:
         with install_stop_signals() as stop:  # SIGINT/SIGTERM end the run; its summary still prints
-            summary, monitors = run_closed_loop(sc, cfg, stop, sim_start=ahead)
+            summary, tracks = run_closed_loop(sc, cfg, stop, sim_start=ahead)
     except TurnpathError as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2
@@ -260,9 +260,9 @@ def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart |
         print(summary_json(summary))
     else:
         print(summary_text(summary))
-    if args.png is not None and monitors:
+    if args.png is not None and tracks:
         try:
-            _draw(sc, monitors[0], args.png)
+            _draw(sc, tracks[0], args.png)
         except OSError as exc:  # checked before the run; a verdict is never changed by a drawing
             print(f"turnpath-hil run: --png {printable(str(args.png))}: {exc}", file=sys.stderr)
     if summary.outcome == "interrupted":
@@ -270,24 +270,18 @@ def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart |
     return 0 if summary.passed else 1
 
 
-def _draw(sc: Scenario, monitor: Monitor, out: Path) -> None:
-    """The first robot's planned path and driven trajectory over the scene."""
-    import numpy as np
-
+def _draw(sc: Scenario, track: RobotTrack, out: Path) -> None:
+    """One robot's planned path and driven trajectory over the scene."""
     from turnpath_hil import viz
     from turnpath_hil.bus.convert import planned_path
 
-    with monitor.lock:
-        truth, path = list(monitor.truth), monitor.path
-    trajectory = np.array([(g.x, g.y) for g in truth]) if truth else None
-    start = (truth[0].x, truth[0].y) if truth else (sc.start.x, sc.start.y)
     viz.draw_scene(
         sc.world,
         sc.safety_radius,
         out,
-        path=planned_path(path),
-        trajectory=trajectory,
-        start=start,
-        goal=path.goal if path is not None else sc.goal,
-        title=printable(f"{sc.name}: planned vs driven ({monitor.keys.robot})"),
+        path=planned_path(track.path),
+        trajectory=track.trajectory,
+        start=track.start,
+        goal=track.goal,
+        title=printable(f"{sc.name}: planned vs driven ({track.robot})"),
     )

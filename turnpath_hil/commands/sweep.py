@@ -3,10 +3,11 @@ JSON lines or JUnit XML; exit 0 exactly when every run met its expectations (doc
 
 Where the runs go:
 
-* default: ``--jobs N`` warm workers on threads of this process (:class:`~turnpath_hil.nodes.warm.WarmStack`):
-  each starts simulator, planner and controller once and moves them from scenario to scenario with
-  the simulator's ``load`` (the same ground truth as a fresh run of each);
-* ``--fresh``: each run is a fresh ``turnpath-hil run`` (:func:`~turnpath_hil.nodes.launcher.run_closed_loop`:
+* default: ``--jobs N`` warm workers on threads of this process
+  (:class:`~turnpath_hil.launcher.warm.WarmStack`): each starts simulator, planner and controller
+  once and moves them from scenario to scenario with the simulator's ``load`` (the same ground
+  truth as a fresh run of each);
+* ``--fresh``: each run is a fresh ``turnpath-hil run`` (:func:`~turnpath_hil.launcher.drive.run_closed_loop`:
   its own processes, port and key prefix), ``--jobs N`` of them at a time;
 * ``--in-process``: :func:`~turnpath_hil.inprocess.simulate` (no network, the same ground truth as a
   lockstep run); ``--jobs N > 1`` in N worker processes that import everything once and then take
@@ -102,7 +103,7 @@ def run_task(
 
             summary = simulate(sc, seed=task.seed)
         else:
-            from turnpath_hil.nodes.launcher import RunConfig, run_closed_loop
+            from turnpath_hil.launcher.drive import run_closed_loop
 
             cfg = RunConfig(controller=task.controller, seed=task.seed)
             summary, _ = run_closed_loop(sc, cfg, stop, on_ready)
@@ -114,7 +115,7 @@ def run_task(
 
 class WarmWorkers:
     """Process runs on kept stacks: each thread that calls it holds one
-    :class:`~turnpath_hil.nodes.warm.WarmStack` (simulator, planner, controller) and runs task after
+    :class:`~turnpath_hil.launcher.warm.WarmStack` (simulator, planner, controller) and runs task after
     task on it. A stack that cannot take the next scenario (other robots) is replaced by a new one,
     and so is one whose run ended badly (a part died, a wall timeout, a signal): the next run
     starts afresh. :meth:`close` stops every stack's processes."""
@@ -127,8 +128,7 @@ class WarmWorkers:
         self._stacks: list[Any] = []
 
     def __call__(self, task: Task, on_ready: Callable[[str, str], None] | None = None) -> Result:
-        from turnpath_hil.nodes.warm import WarmStack
-        from turnpath_hil.run_config import RunConfig
+        from turnpath_hil.launcher.warm import WarmStack
         from turnpath_hil.scenario import load_scenario
 
         t0 = time.monotonic()

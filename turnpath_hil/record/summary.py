@@ -1,6 +1,6 @@
 """The run's summary recomputed from a recording alone, the way ``run`` computes it.
 
-The launcher (:mod:`turnpath_hil.nodes.launcher`) watches the bus and hands what it saw to
+The launcher (:mod:`turnpath_hil.launcher.drive`) watches the bus and hands what it saw to
 :func:`turnpath_hil.verdict.summarise`; here the same inputs are rebuilt from the raw channels:
 
 * the world and R from the world service's reply, what is expected and each robot's goal and time

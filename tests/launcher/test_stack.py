@@ -1,4 +1,4 @@
-"""The run as two steps (turnpath_hil.nodes.stack): start a stack, drive one scenario over it.
+"""The run as two steps (turnpath_hil.launcher.stack, .drive): start a stack, drive one scenario over it.
 
 Real processes on loopback Zenoh: the stack's children outlive a drive (what a sweep that keeps
 its processes needs) and stop when the stack closes; the drive's summary is the one ``run`` gives.
@@ -21,9 +21,9 @@ from tests.conftest import REPO, SCENARIOS
 from turnpath_hil.bus import BusConfig, Keys, encode, open_session
 from turnpath_hil.bus.messages import PathMessage
 from turnpath_hil.errors import TurnpathError
-from turnpath_hil.nodes.launcher import run_closed_loop
-from turnpath_hil.nodes.monitor import Monitor
-from turnpath_hil.nodes.stack import Stack, drive_scenario, start_stack
+from turnpath_hil.launcher.drive import drive_scenario, run_closed_loop
+from turnpath_hil.launcher.monitor import Monitor
+from turnpath_hil.launcher.stack import Stack, start_stack
 from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import load_scenario
 

@@ -1,19 +1,12 @@
-"""A run as two steps that can be taken apart: **start a stack** (the processes and the
-launcher's session: steps 1-3 of the handshake in docs/protocol.md, "Under run") and **drive one
-scenario over it** (step 4-5: goal, path, every controller holding it, resume, judge, pause).
+"""One scenario driven over a started :class:`~turnpath_hil.launcher.stack.Stack` (handshake
+steps 4-5 of docs/protocol.md, "Under run": goal, path, every controller holding it, resume, judge,
+pause), and :func:`run_closed_loop`, a stack and one scenario over it in a row (``turnpath-hil run``).
 
-- :class:`Stack` / :func:`start_stack`: spawn the simulator, planner(s), controller(s) (and the
-  recorder or viewer), read the simulator's endpoint from its ready pipe, open the launcher's
-  client session, watch every robot (:class:`~turnpath_hil.nodes.monitor.Monitor`) and wait for
-  every liveliness token. :meth:`Stack.end` publishes ``run/end``; :meth:`Stack.close` stops every
-  child (also as a context manager).
-- :class:`ScenarioRun` / :func:`drive_scenario`: one scenario over a started stack, judged from
-  ground truth by :mod:`turnpath_hil.verdict` into a :class:`~turnpath_hil.verdict.RunSummary`.
-  It never raises for what happens to the drive (a dead child, a timeout, a signal): those are
-  the summary's outcome. It can be called again on the same stack (after the simulator was loaded
-  and reset, with the next ``goal_seq``) for a sweep that keeps its processes.
-
-:func:`turnpath_hil.nodes.launcher.run_closed_loop` is the two in a row, as ``turnpath-hil run``.
+:class:`ScenarioRun` judges every robot from ground truth through :mod:`turnpath_hil.verdict`
+into a :class:`~turnpath_hil.verdict.RunSummary`. It never raises for what happens to the drive
+(a dead child, a timeout, a signal): those are the summary's outcome. :func:`drive_scenario` can
+be called again on the same stack (after the simulator was loaded and reset, with the next
+``goal_seq``) for a sweep that keeps its processes.
 """
 
 from __future__ import annotations
@@ -21,32 +14,24 @@ from __future__ import annotations
 import functools
 import logging
 import math
-import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable
-from contextlib import ExitStack
 from dataclasses import dataclass
 
+import numpy as np
 import zenoh
+from numpy.typing import NDArray
 
-from turnpath_hil.bus import BusConfig, Keys, decode, encode, open_session
-from turnpath_hil.bus.convert import planned_path, run_info, segments_of, world_payload
-from turnpath_hil.bus.messages import GoalRequest, RunEnd, SimStatus
-from turnpath_hil.bus.session import listening_endpoints
+from turnpath_hil.bus import Keys, decode, encode
+from turnpath_hil.bus.convert import planned_path, run_info, segments_of
+from turnpath_hil.bus.messages import GoalRequest, PathMessage, SimStatus
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
-from turnpath_hil.nodes.children import (
-    Children,
-    RunEnded,
-    SimStart,
-    child_argv,
-    log_dir,
-    wait_exit,
-    wait_until,
-)
+from turnpath_hil.launcher.children import RunEnded, SimStart, wait_until
+from turnpath_hil.launcher.monitor import Monitor
+from turnpath_hil.launcher.stack import Stack, StackRobot
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
-from turnpath_hil.nodes.monitor import Monitor, Tokens
 from turnpath_hil.path_check import clearance_field
 from turnpath_hil.robot_model import RobotModel
 from turnpath_hil.run_config import RunConfig
@@ -65,245 +50,31 @@ from turnpath_hil.verdict import (
     summarise,
 )
 
-__all__ = ["ScenarioRun", "Stack", "drive_scenario", "start_stack"]
+__all__ = ["EarlyEnd", "RobotTrack", "ScenarioRun", "drive_scenario", "run_closed_loop"]
 
 log = logging.getLogger(__name__)
 
 GOAL_RESEND_S = 1.0  # a goal nobody answered is sent again after this much wall time
-RECORDER_FINISH_S = 60.0  # wall seconds the recorder may take to catch up and close its file
 
 
-@dataclass
-class StackRobot:
-    """One robot of a stack: its keys, whether its controller is outside code, its monitor."""
+@dataclass(frozen=True)
+class EarlyEnd:
+    """How a run ended before every robot had its verdict: the outcome of the whole run
+    (``failed``, ``interrupted`` or ``timeout``) and why."""
 
-    keys: Keys
-    external: bool
-    tag: str  # suffix of its children's names: "" for one robot, "-<name>" for several
-    monitor: Monitor | None = None
-
-
-class Stack:
-    """The processes of a run and the launcher's session to them, for ``sc``'s robots.
-
-    Nothing starts in the constructor; :meth:`start` takes handshake steps 1-3 and raises
-    :class:`~turnpath_hil.nodes.children.RunEnded` (outcome ``failed``/``interrupted``),
-    :class:`~turnpath_hil.errors.Interrupted` or :class:`~turnpath_hil.errors.NodeError` when a
-    part does not come up. :meth:`close` (or leaving the ``with``) stops every child within 2 s.
-    """
-
-    def __init__(
-        self,
-        sc: Scenario,
-        cfg: RunConfig,
-        stop: threading.Event | None = None,
-        on_ready: Callable[[str, str], None] | None = None,
-        t_start: float | None = None,
-        sim_start: SimStart | None = None,
-    ) -> None:
-        self.scenario = sc  # the simulator's (and an outside simulator's planner's) file
-        self.cfg = cfg
-        self.stop = stop or threading.Event()
-        self.on_ready = on_ready  # (endpoint, prefix) once a plain client can connect
-        # Our simulator, when it was started ahead (for sc.source, with this stack's keys); the
-        # stack takes it over: start() goes on from it, close() stops it.
-        self.sim_start = sim_start
-        if t_start is None:
-            t_start = sim_start.t_start if sim_start is not None else time.monotonic()
-        self.t_start = t_start
-        self.base = sim_start.keys if sim_start is not None else cfg.run_keys()
-        several = len(sc.robots) > 1
-        keys = [self.base.for_robot(r.name) for r in sc.robots] if several else [self.base]
-        self.robots = [
-            StackRobot(
-                k,
-                cfg.controller == "external" or k.robot in cfg.external_controllers,
-                f"-{k.robot}" if several else "",
-            )
-            for k in keys
-        ]
-        self.endpoint = ""
-        self.changed = threading.Event()  # set by every callback: something arrived
-        self.lost: list[str] = []  # children the drive went on without (a planner, once the path was out)
-        self.children: Children | None = None
-        self.session: zenoh.Session | None = None
-        self.tokens: Tokens | None = None
-        self._exit = ExitStack()
-
-    @property
-    def prefix(self) -> str:
-        return self.base.prefix
-
-    @property
-    def monitors(self) -> list[Monitor]:
-        return [r.monitor for r in self.robots if r.monitor is not None]
-
-    def start(self) -> Stack:
-        """Steps 1-3 of the handshake: the hub, the launcher's session, the other children, and
-        every liveliness token within ``start_timeout_s`` of ``t_start``."""
-        cfg, sc, base, stack = self.cfg, self.scenario, self.base, self._exit
-        deadline = self.t_start + cfg.start_timeout_s
-        if cfg.sim == "internal":
-            sim, self.sim_start = self.sim_start, None
-            if sim is None:
-                if sc.source is None:
-                    raise NodeError("the scenario has no file (Scenario.source): our simulator reads one")
-                sim = SimStart(cfg, sc.source, base)
-            stack.callback(sim.close)
-            self.children = sim.children
-            if sim.client_endpoint is not None:  # they import while the simulator starts
-                self._start_clients(sim.client_endpoint)
-            self.endpoint = sim.endpoint(deadline, self.stop)
-            ours = sim.local or self.endpoint
-            bus = BusConfig(connect=(ours,), connect_timeout_s=max(deadline - time.monotonic(), 0.1))
-            session = stack.enter_context(open_session(bus, stop=self.stop))
-            log.debug("session open on %s", ours)
-            if sim.client_endpoint is None:
-                self._start_clients(self.endpoint)
-        else:
-            self.children = Children(log_dir(cfg, stack))
-            stack.callback(self.children.stop)
-            listen = f"tcp/127.0.0.1:{cfg.port or 0}"
-            session = stack.enter_context(open_session(BusConfig(listen=(listen,)), stop=self.stop))
-            self.endpoint = (
-                listen if cfg.port else next(e for e in listening_endpoints(session) if e.startswith("tcp/"))
-            )
-            self._serve_world(session)
-            self._start_clients(self.endpoint)
-        self.session = session
-        self.announce()  # only now: a plain client session to the endpoint has just succeeded
-        for r in self.robots:
-            r.monitor = Monitor(session, r.keys, self.changed)
-            stack.callback(r.monitor.close)
-        expected = {base.alive_sim: "simulator", base.alive_planner: "planner"}
-        if cfg.record is not None:
-            expected[base.alive_recorder] = "recorder"
-        if cfg.view_port is not None:
-            expected[base.alive_viewer] = "viewer"
-        for r in self.robots:
-            expected[r.keys.alive_controller] = f"controller of {r.keys.robot!r}"
-        tokens = self.tokens = Tokens(session, list(expected), self.changed)
-        stack.callback(tokens.close)
-        children = self.children
-        if not wait_until(
-            "tokens", lambda: not tokens.missing(list(expected)), children, self.stop, deadline, self.changed
-        ):
-            missing = tokens.missing(list(expected))
-            raise RunEnded(
-                "failed",
-                "; ".join(
-                    f"no liveliness token on {k} (the {expected[k]} never declared it)" for k in missing
-                )
-                + f" within the start timeout of {cfg.start_timeout_s:g} s",
-            )
-        if cfg.view_port is not None:  # the live view's page, on a line of its own
-            print(f"http://127.0.0.1:{cfg.view_port}/", file=sys.stderr, flush=True)
-        return self
-
-    def _serve_world(self, session: zenoh.Session) -> None:
-        """With an outside simulator the launcher answers ``P/sim/srv/world`` from the scenario it
-        holds, so an outside planner needs no file either. The reply is encoded once per world;
-        answering in the callback is only a ``reply`` of ready bytes."""
-        key = self.base.sim_service("world")
-        cache: dict[int, bytes] = {}
-
-        def on_query(query: zenoh.Query) -> None:
-            sc = self.scenario
-            try:
-                payload = cache.get(id(sc)) or cache.setdefault(id(sc), world_payload(sc))
-                query.reply(key, payload)
-            except TurnpathError as exc:
-                query.reply_err(f"rejected:{key}:bad_value: {exc}")
-            finally:
-                query.drop()
-
-        queryable = session.declare_queryable(key, on_query)
-        self._exit.callback(queryable.undeclare)
-
-    def _start_clients(self, endpoint: str) -> None:
-        """The recorder, viewer, planners and our controllers, connecting to ``endpoint``."""
-        cfg, sc, children = self.cfg, self.scenario, self.children
-        assert children is not None
-        base_argv = [sys.executable, "-m", "turnpath_hil.cli", "--log-level", cfg.child_log_level]
-        bus_argv = ["--connect", endpoint, "--prefix", self.base.prefix]
-        if cfg.record is not None:  # before the clock starts: the launcher waits for its token
-            children.start("recorder", [*base_argv, "record", str(cfg.record), *bus_argv])
-        if cfg.view_port is not None:
-            view = ["view", "--port", str(cfg.view_port), "--until-run-end"]
-            children.start("viewer", [*base_argv, *view, *bus_argv])
-        for r in self.robots:
-            if cfg.planner == "internal":
-                children.start(f"planner{r.tag}", child_argv("planner", cfg, sc, endpoint, r.keys))
-            if not r.external:
-                children.start(f"controller{r.tag}", child_argv("controller", cfg, sc, endpoint, r.keys))
-
-    def announce(self, on_ready: Callable[[str, str], None] | None = None) -> None:
-        """Tell outside parts where to connect: the "waiting for external ...: connect to E, prefix
-        'P'" line on stderr (when a part is outside) and ``on_ready(endpoint, prefix)`` (the
-        stack's own, or ``on_ready`` when given). A warm worker repeats it for every run."""
-        cfg = self.cfg
-        outside = [role for role in ("sim", "planner") if getattr(cfg, role) == "external"]
-        outside += [f"controller of {r.keys.robot!r}" for r in self.robots if r.external]
-        if outside:
-            print(
-                f"waiting for external {', '.join(outside)}: connect to {self.endpoint},"
-                f" prefix {self.prefix!r} (keys in docs/protocol.md)",
-                file=sys.stderr,
-                flush=True,
-            )
-        ready = on_ready if on_ready is not None else self.on_ready
-        if ready is not None:
-            ready(self.endpoint, self.prefix)
-
-    def end(self, outcome: str, reason: str, missed_deadlines: int = 0) -> None:
-        """Publish ``run/end`` (the recorder finishes its file on it, the viewer hands it to its
-        clients) and wait for both to exit."""
-        if self.session is None:
-            return
-        ending = RunEnd.fitting(outcome, reason, tuple(self.lost), missed_deadlines)
-        try:
-            declare_publisher(self.session, self.base.run_end)(encode(ending))
-        except Exception as exc:  # the session is going down with a signal: the summary still prints
-            log.debug("run/end: %s", exc)
-        for name in ("recorder", "viewer"):  # each finishes on RunEnd (file; every client served)
-            child = self.children.procs.get(name) if self.children is not None else None
-            if child is None:
-                continue
-            try:
-                wait_exit(child, RECORDER_FINISH_S)
-            except subprocess.TimeoutExpired:
-                log.warning("the %s did not finish within %.0f s; stopping it", name, RECORDER_FINISH_S)
-
-    def close(self) -> None:
-        """Stop watching, close the session, stop every child (within 2 s)."""
-        if self.sim_start is not None:  # started ahead, never taken over by start()
-            self.sim_start.close()
-        self._exit.close()
-
-    def __enter__(self) -> Stack:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    outcome: str
+    reason: str
 
 
-def start_stack(
-    sc: Scenario,
-    cfg: RunConfig,
-    stop: threading.Event | None = None,
-    on_ready: Callable[[str, str], None] | None = None,
-) -> Stack:
-    """A started :class:`Stack` for ``sc``'s robots (close it, or use it as a context manager);
-    on a part that does not come up, everything started is stopped and the error raised."""
-    stack = Stack(sc, cfg, stop, on_ready)
-    try:
-        return stack.start()
-    except BaseException:
-        stack.close()
-        raise
+@dataclass(frozen=True)
+class RobotTrack:
+    """What a drawing of one robot's drive needs, as data: where it drove and what it was sent."""
 
-
-# ---- one scenario over a stack --------------------------------------------------------------------
+    robot: str
+    start: tuple[float, float]  # [m] its first judged position (its start before any pose)
+    goal: tuple[float, float]  # [m] the goal of its latest path (the scenario's before any)
+    trajectory: NDArray[np.float64] | None  # (N, 2) [m] ground truth as received; None: none came
+    path: PathMessage | None  # the latest path for the goal
 
 
 @dataclass
@@ -329,7 +100,7 @@ class _Robot:
 
 
 class ScenarioRun:
-    """One scenario driven over a :class:`Stack`: the per-robot judges and the outcome."""
+    """One scenario driven over a :class:`Stack`: the per-robot judges and how the run ended."""
 
     def __init__(self, stack: Stack, sc: Scenario, goal_seq: int = 1) -> None:
         several = len(sc.robots) > 1
@@ -349,8 +120,7 @@ class ScenarioRun:
         self.stack = stack
         self.scenario = sc
         self.goal_seq = goal_seq
-        self.outcome = ""  # of the whole run when it ended early: failed | interrupted | timeout
-        self.reason = ""
+        self.ended: EarlyEnd | None = None  # set when the run ended before every verdict
         self.drive: tuple[float, float] | None = None  # (wall, sim) when the drive started
         self.ended_wall = 0.0
         self.missed_deadlines = 0
@@ -358,16 +128,18 @@ class ScenarioRun:
     def end_early(self, exc: BaseException) -> None:
         """Record what ended the run early (from :meth:`Stack.start` or the drive)."""
         if isinstance(exc, RunEnded):
-            self.outcome, self.reason = exc.outcome, exc.reason
+            self.ended = EarlyEnd(exc.outcome, exc.reason)
         elif isinstance(exc, Interrupted):
-            self.outcome, self.reason = "interrupted", "stopped by a signal"
+            self.ended = EarlyEnd("interrupted", "stopped by a signal")
         else:
-            self.outcome, self.reason = "failed", str(exc)
+            self.ended = EarlyEnd("failed", str(exc))
+        if not self.ended_wall:
+            self.ended_wall = time.monotonic()
 
     def run(self, t0: float | None = None) -> None:
         """Goal, path, every controller holding it, resume, judge until every robot has its
         verdict, pause. ``wall_timeout_s`` counts from ``t0`` (default: now). Never raises for
-        what happens to the drive: it ends in :attr:`outcome`."""
+        what happens to the drive: it ends in :attr:`ended`."""
         t0 = time.monotonic() if t0 is None else t0
         try:
             self._drive(t0)
@@ -530,7 +302,7 @@ class ScenarioRun:
 
     def summary(self, wall_time_s: float) -> RunSummary:
         """The verdict and metrics (:func:`turnpath_hil.verdict.summarise`) of what the monitors saw."""
-        sc = self.scenario
+        sc, ended = self.scenario, self.ended or EarlyEnd("", "")
         return summarise(
             sc.name,
             sc.world,
@@ -538,8 +310,8 @@ class ScenarioRun:
             sc.safety_radius,
             _records(self.robots),
             RunFacts(
-                outcome=self.outcome,
-                reason=self.reason,
+                outcome=ended.outcome,
+                reason=ended.reason,
                 lost=tuple(self.stack.lost),
                 missed_deadlines=self.missed_deadlines,
                 wall_time_s=wall_time_s,
@@ -644,3 +416,61 @@ def _records(robots: list[_Robot]) -> list[RobotRecord]:
                 )
             )
     return out
+
+
+def _tracks(robots: list[_Robot]) -> list[RobotTrack]:
+    """Every robot's drive as a drawing takes it (ground truth as received, the latest path)."""
+    out = []
+    for r in robots:
+        m = r.monitor
+        truth: list = []
+        path = None
+        if m is not None:
+            with m.lock:
+                truth, path = list(m.truth), m.path
+        out.append(
+            RobotTrack(
+                robot=r.keys.robot,
+                start=(truth[0].x, truth[0].y) if truth else r.start,
+                goal=path.goal if path is not None else r.goal,
+                trajectory=np.array([(g.x, g.y) for g in truth]) if truth else None,
+                path=path,
+            )
+        )
+    return out
+
+
+def run_closed_loop(
+    sc: Scenario,
+    cfg: RunConfig,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[str, str], None] | None = None,
+    sim_start: SimStart | None = None,
+) -> tuple[RunSummary, list[RobotTrack]]:
+    """Start the parts, drive every robot to its goal, judge it, stop every child.
+
+    Never raises for what happens to the run (a part that does not come up, dies, or a signal):
+    those end as outcome ``failed``/``interrupted`` in the summary. Returns the summary and every
+    robot's :class:`RobotTrack` (what ``run --png`` draws). ``sim_start``: our simulator, started
+    ahead for ``sc.source`` (the command line does, before its heavy imports); the run takes it
+    over, and its wall time counts from it.
+    """
+    t_wall = sim_start.t_start if sim_start is not None else time.monotonic()
+    stack = Stack(sc, cfg, stop, on_ready, t_start=t_wall, sim_start=sim_start)
+    try:
+        run = ScenarioRun(stack, sc)  # a missing goal raises here, before any other process starts
+    except BaseException:
+        stack.close()
+        raise
+    with stack:
+        try:
+            stack.start()
+        except NodeError as exc:  # RunEnded, Interrupted, a part that failed
+            run.end_early(exc)
+        else:
+            run.run(t_wall)
+        ending = run.ended or EarlyEnd("", "")
+        stack.end(ending.outcome, ending.reason, run.missed_deadlines)
+        tracks = _tracks(run.robots)
+        # The children stop here (leaving the with), before the summary is computed.
+    return run.summary(time.monotonic() - t_wall), tracks

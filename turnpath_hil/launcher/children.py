@@ -1,5 +1,5 @@
 """The child processes of a run: their command lines, their logs, the simulator's ready pipe,
-and what ends a run when one dies. No zenoh here; :mod:`turnpath_hil.nodes.stack` uses it.
+and what ends a run when one dies. No zenoh here; :mod:`turnpath_hil.launcher.stack` uses it.
 
 Every child gets ``TURNPATH_HIL_PARENT_PID`` (:data:`turnpath_hil.cli.PARENT_ENV`) in its
 environment, so it asks the kernel to end it with the launcher (``PR_SET_PDEATHSIG``, see
@@ -265,7 +265,7 @@ _SUN_PATH_MAX = 107  # a unix socket's path, in bytes, on Linux (sun_path is 108
 
 class SimStart:
     """Our simulator, started ahead of the rest of its stack: the first step of
-    :meth:`~turnpath_hil.nodes.stack.Stack.start`, which the command line takes before its own
+    :meth:`~turnpath_hil.launcher.stack.Stack.start`, which the command line takes before its own
     heavy imports (``turnpath-hil run``), so the simulator imports while the launcher does.
 
     It listens on ``tcp/127.0.0.1:<port or 0>`` (for outside parts; the endpoint comes back on the

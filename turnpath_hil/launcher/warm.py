@@ -2,7 +2,7 @@
 after scenario (``turnpath-hil sweep``'s default for process runs, docs/sweeps.md).
 
 :class:`WarmStack` starts simulator, planner and controller exactly as ``run`` does for its first
-scenario (:class:`~turnpath_hil.nodes.stack.Stack`: the same children, handshake and checks) and
+scenario (:class:`~turnpath_hil.launcher.stack.Stack`: the same children, handshake and checks) and
 keeps them. For every next scenario, with the simulator paused, it calls the simulator's ``load`` with
 the file and the run's seed (a new PyBullet client built as a fresh simulator builds it, the noise
 generator reseeded, tick 0) and goes through steps 3-5 of the handshake again on the same
@@ -28,9 +28,10 @@ from dataclasses import replace
 from turnpath_hil.bus import decode, encode
 from turnpath_hil.bus.messages import LoadRequest, ServiceReply, SimStatus
 from turnpath_hil.errors import MessageError, NodeError
-from turnpath_hil.nodes.children import RunEnded
+from turnpath_hil.launcher.children import RunEnded
+from turnpath_hil.launcher.drive import EarlyEnd, ScenarioRun
+from turnpath_hil.launcher.stack import Stack
 from turnpath_hil.nodes.common import ServiceError, call_service
-from turnpath_hil.nodes.stack import ScenarioRun, Stack
 from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import Scenario
 from turnpath_hil.verdict import RunSummary
@@ -131,12 +132,13 @@ class WarmStack:
         else:
             run.run(t0)
             run.missed_deadlines = max(run.missed_deadlines - baseline, 0)
-        if not run.ended_wall:
-            run.ended_wall = time.monotonic()
-        if run.outcome or stack.lost:  # ended early, or went on without a part: start afresh next time
+        if (
+            run.ended is not None or stack.lost
+        ):  # ended early, or went on without a part: start afresh next time
             self.healthy = False
         self._pause(stack)
-        stack.end(run.outcome, run.reason, run.missed_deadlines)
+        ending = run.ended or EarlyEnd("", "")
+        stack.end(ending.outcome, ending.reason, run.missed_deadlines)
         return run.summary(time.monotonic() - t0)
 
     def _call(self, stack: Stack, name: str, payload: bytes | None, timeout_s: float) -> bytes:

@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import SCENARIOS
-from turnpath_hil.nodes.launcher import RunConfig, run_closed_loop
-from turnpath_hil.nodes.warm import WarmStack
+from turnpath_hil.launcher.drive import run_closed_loop
+from turnpath_hil.launcher.warm import WarmStack
+from turnpath_hil.run_config import RunConfig
 from turnpath_hil.scenario import load_scenario
 from turnpath_hil.verdict import RunSummary, summary_json
 

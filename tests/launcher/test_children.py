@@ -1,4 +1,4 @@
-"""Helpers of nodes/children.py: ``precompile`` (our modules get bytecode once, so the children of
+"""Helpers of launcher/children.py: ``precompile`` (our modules get bytecode once, so the children of
 a run do not each compile them from source when PYTHONDONTWRITEBYTECODE is set) and ``wait_exit``."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from turnpath_hil.nodes import children
+from turnpath_hil.launcher import children
 
 
 @pytest.fixture
