@@ -9,7 +9,10 @@
     ├── RecordingError (also ValueError)  a file is not a complete turnpath-hil recording
     └── NodeError                         a process could not start or talk to its peers
         ├── Interrupted                   SIGINT/SIGTERM arrived while a process was starting
-        └── ServiceError                  a service (a Zenoh query) answered with an error reply
+        ├── ServiceError                  a service (a Zenoh query) answered with an error reply
+        └── RunEnded                      a run ended before every robot had its verdict
+                                          (outcome failed, interrupted or timeout; the launcher
+                                          catches it and reports it as the run's outcome)
 
 Every message names where the problem is (file, field path, value) so a user can fix it
 without reading a traceback.
@@ -17,12 +20,15 @@ without reading a traceback.
 
 from __future__ import annotations
 
+from typing import Literal
+
 __all__ = [
     "Interrupted",
     "MessageError",
     "NodeError",
     "RecordingError",
     "RobotModelError",
+    "RunEnded",
     "ScenarioError",
     "ServiceError",
     "TurnpathError",
@@ -69,3 +75,13 @@ class ServiceError(NodeError):
         super().__init__(f"{key}: {text}")
         self.key = key
         self.text = text
+
+
+class RunEnded(NodeError):
+    """A run ended before every robot had its verdict: ``outcome`` is the whole run's (the
+    :class:`turnpath_hil.verdict.Outcome` of that name), ``reason`` says why."""
+
+    def __init__(self, outcome: Literal["failed", "interrupted", "timeout"], reason: str) -> None:
+        super().__init__(reason)
+        self.outcome = outcome
+        self.reason = reason

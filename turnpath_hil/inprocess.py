@@ -51,12 +51,13 @@ from turnpath_hil.sim.loop import TOPIC_ENCODERS, SimConfig, Topic, publish_tick
 from turnpath_hil.sim.robot import DEFAULT_MAX_WHEEL_ACCEL_RAD_S2
 from turnpath_hil.verdict import (
     Footprint,
+    Outcome,
+    Referee,
     RobotJudge,
     RobotRecord,
     RunFacts,
     RunSummary,
     drive_limit,
-    feed,
     summarise,
 )
 
@@ -232,7 +233,7 @@ def simulate(
         footprint = Footprint(scenario.world, model.footprint_radius_m, field)
         judge = RobotJudge(goal, scenario.expect.goal_tolerance_m, limit_s=limit, footprint=footprint)  # type: ignore[arg-type]  # not None
         if path.status == "no_path":
-            judge.decide("no_path", path.reason, 0)
+            judge.decide(Outcome.NO_PATH, path.reason, 0)
         judges.append(judge)
         p = planned[i]
         records.append(
@@ -260,9 +261,10 @@ def simulate(
             seed=seed,
         )
         tape = _Tape(Path(record), wire, names, paths, info)
+    referee = Referee(dict(zip(names, judges, strict=True)))
     drive_wall = time.monotonic()
     try:
-        if any(j.outcome is None for j in judges):
+        if not referee.done:
             with SimEngine(
                 world,
                 starts,
@@ -272,11 +274,13 @@ def simulate(
                 rng=np.random.default_rng(seed),
                 disturbances=scenario.disturbances,
             ) as engine:
-                _drive(engine, names, planned, models, judges, records, steps, tape, paths)
+                _drive(engine, names, planned, models, referee, records, steps, tape, paths)
     finally:
         if tape is not None:
             tape.close()
     for rec, step, path, start in zip(records, steps, paths, starts, strict=True):
+        n = referee.count(rec.robot)
+        rec.truth, rec.truth_raw = rec.truth[:n], rec.truth_raw[:n]
         rec.controller_done = bool(getattr(step, "done", False))
         if path.status == "ok":  # planned before the first tick: from where the drive began
             first = (rec.truth[0].x, rec.truth[0].y) if rec.truth else (start.x, start.y)
@@ -302,16 +306,18 @@ def _drive(
     names: list[str],
     planned: list[PlannedPath | NoPath],
     models: list[RobotModel],
-    judges: list[RobotJudge],
+    referee: Referee,
     records: list[RobotRecord],
     steps: list[Controller],
     tape: _Tape | None = None,
     paths: list[PathMessage] | None = None,
 ) -> None:
-    """Lockstep: publish tick k, take every robot's command for k, step to k + 1; until every
-    robot has its verdict (a sample is judged once the next tick exists, as ``run`` does)."""
+    """Lockstep: publish tick k, hand every robot's samples to the referee, take every robot's
+    command for k, step to k + 1; until every robot has its verdict (the referee judges a sample
+    once the next tick exists, as under ``run``). Every robot's ground truth goes into its record;
+    the caller cuts it at the verdict."""
     dt = engine.control_dt_s
-    hard_stop = max(j.limit_s for j in judges) + 60.0  # the judges time out long before this
+    hard_stop = max(j.limit_s for j in referee.judges.values()) + 60.0  # they time out long before
     n = len(names)
     odoms: list[Any] = [None] * n
     truths: list[Any] = [None] * n
@@ -343,30 +349,19 @@ def _drive(
     while True:
         odoms[:] = [None] * n  # a robot whose odometry is lost this tick gets none: it does not act
         touched = publish_tick(engine, names, publish, wall_clock, scan_every)
-        undecided = False
-        for i in range(n):
-            judge = judges[i]
-            if judge.outcome is None:
-                rec = records[i]
-                g = truths[i]
+        for i, name in enumerate(names):
+            rec, g = records[i], truths[i]
+            if referee.judges[name].outcome is None:
                 # ignore (attr-defined, here and below): RobotRecord types these as read-only
                 # Sequences; the records built above hold lists, which the drive loop appends to
                 rec.truth.append(g)  # type: ignore[attr-defined]
                 rec.truth_raw.append(encode_truth(g))  # type: ignore[attr-defined]
-                if touched:
-                    rec.contacts.extend(touching[i])  # type: ignore[attr-defined]
-                # judge the previous sample now that its tick is complete
-                truth_list = rec.truth
-                if len(truth_list) >= 2:
-                    feed(judge, truth_list[-2:-1], rec.contacts)
-                    if judges[i].outcome is not None:  # (judge.outcome would stay narrowed to None)
-                        del rec.truth[-1]  # type: ignore[attr-defined]
-                        del rec.truth_raw[-1]  # type: ignore[attr-defined]
-                        continue
-                undecided = True
+                rec.contacts.extend(touching[i])  # type: ignore[attr-defined]
+            referee.offer(name, [g], touching[i])
+        referee.judge()
         for i in touched:
             touching[i].clear()
-        if not undecided or engine.sim_time_s > hard_stop:
+        if referee.done or engine.sim_time_s > hard_stop:
             return
         for i, name in enumerate(names):
             odo = odoms[i]

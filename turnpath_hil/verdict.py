@@ -10,9 +10,11 @@ robot has
   sample of the last ``REST_HOLD_S`` = 0.2 s of sim time;
 * **stopped_short** when it has been at rest, away from the goal, for ``STALL_S`` = 5 s of sim
   time (after the drive started; a robot that never moved stops short too);
-* collided (**collision**) at the tick of its first contact: a contact message, or the judged
+* collided (**collision**) at the tick of its first contact: a contact message, the judged
   pose's footprint (a circle of the robot's footprint radius) within ``CONTACT_TOLERANCE_M`` of
-  an obstacle or wall of the world (:class:`Footprint`), whichever comes first;
+  an obstacle or wall of the world (:class:`Footprint`), or within ``CONTACT_TOLERANCE_M`` of
+  another robot's footprint at the same tick, whichever comes first. Two robots that touch both
+  end as *collision*, each with the other named in its reason (``robot:<name>``);
 * **timeout** when the drive's sim time passes the time limit (:func:`time_limit`);
 * **no_path** when the planner answered its goal with a typed refusal (the drive never starts).
 
@@ -22,21 +24,24 @@ the clearance R.
 
 Every sample is judged on the samples up to it only, so the tick at which the verdict falls, and
 so every metric measured up to it, is a function of the ground-truth stream: the same stream
-gives the same verdict, whatever the wall clock did.
+gives the same verdict, whatever the wall clock did. One :class:`Referee` applies these rules to
+every robot of a run, the same for ``run``, ``simulate()`` and ``report``.
 
 >>> judge = RobotJudge(goal=(1.0, 0.0), tolerance_m=0.05, limit_s=60.0)
 >>> for k in range(20):
 ...     judge.feed(k, k * 0.02, 1.0, 0.01, 0.0, 0.0, 0.0)
 >>> judge.outcome, judge.tick
-('reached', 10)
+(<Outcome.REACHED: 'reached'>, 10)
 """
 
 from __future__ import annotations
 
+import enum
 import hashlib
+import itertools
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -70,6 +75,8 @@ __all__ = [
     "Footprint",
     "JudgedFrom",
     "Metrics",
+    "Outcome",
+    "Referee",
     "RobotJudge",
     "RobotRecord",
     "RobotSummary",
@@ -83,6 +90,7 @@ __all__ = [
     "measure",
     "odometry_as_pose",
     "path_checks",
+    "robot_separation",
     "summarise",
     "summary_json",
     "summary_text",
@@ -103,7 +111,29 @@ TIME_BASE_S = 20.0
 TIME_FACTOR = 3.0
 
 JudgedFrom = Literal["ground_truth", "odometry"]
-Outcome = Literal["reached", "stopped_short", "collision", "timeout", "no_path", "failed", "interrupted"]
+
+
+class Outcome(str, enum.Enum):
+    """How a robot's drive (or a whole run) ended. A ``str``: it compares equal to its value and
+    is its value in JSON, ``str()`` and f-strings (``run --json`` prints the same text as ever).
+
+    >>> Outcome("collision") is Outcome.COLLISION, f"{Outcome.REACHED}", Outcome.NO_PATH == "no_path"
+    (True, 'reached', True)
+    """
+
+    REACHED = "reached"
+    STOPPED_SHORT = "stopped_short"
+    COLLISION = "collision"
+    TIMEOUT = "timeout"
+    NO_PATH = "no_path"
+    FAILED = "failed"  # the run ended early: a part did not come up or died
+    INTERRUPTED = "interrupted"  # the run ended early: a signal, or stop()
+
+    __str__ = str.__str__  # the value (f-strings too: Enum.__format__ uses str() from 3.12)
+
+
+#: The prefix of a ContactEvent's ``other`` (and a collision's reason) naming another robot.
+ROBOT_CONTACT = "robot:"
 
 
 @dataclass(frozen=True)
@@ -117,6 +147,7 @@ class Expect:
     max_cross_track_m: float | None = None  # [m] ground truth to the planned path
     path_g1: bool | None = None  # True: every path must be G1 (tangent continuous at its joints)
     max_path_curvature_per_m: float | None = None  # [1/m] the largest curvature a path may have
+    min_robot_separation_m: float | None = None  # [m] between any two robots' footprints
 
 
 def time_limit(planned_length_m: float, cruise_speed_m_s: float) -> float:
@@ -227,19 +258,19 @@ class RobotJudge:
                 self._near_rest_since = t
         eps = 1e-9
         if self._near_rest_since is not None and t - self._near_rest_since >= REST_HOLD_S - eps:
-            self.decide("reached", "", tick)
+            self.decide(Outcome.REACHED, "", tick)
         elif (
             self._rest_since is not None and not near and t - max(self._rest_since, self.t0) >= STALL_S - eps
         ):
             what = "stopped" if self._moved else "never moved"
             self.decide(
-                "stopped_short",
+                Outcome.STOPPED_SHORT,
                 f"{what} {error:.3f} m from the goal (tolerance {self.tolerance_m:g} m): at rest for"
                 f" {STALL_S:g} s of sim time",
                 tick,
             )
         elif t - self.t0 > self.limit_s + eps:
-            self.decide("timeout", f"goal not reached after {self.limit_s:.1f} s of sim time", tick)
+            self.decide(Outcome.TIMEOUT, f"goal not reached after {self.limit_s:.1f} s of sim time", tick)
 
 
 @dataclass(frozen=True)
@@ -311,10 +342,16 @@ def checks_for(
     contacts: int,
     paths: Sequence[PathFacts] = (),
     safety_radius_m: float = math.nan,
+    *,
+    robots_touched: Sequence[str] = (),
+    robot_separation_m: float = math.nan,
 ) -> list[Check]:
     """Every expectation of ``expect`` checked against one robot's outcome and metrics, and every
     path it was sent (``paths``, measured by :func:`turnpath_hil.path_check.path_facts`) against
-    the rules of a valid path (each check holds the worst of them).
+    the rules of a valid path (each check holds the worst of them). ``robots_touched``: the other
+    robots it collided with (a failed ``robot_contact`` check naming them);
+    ``robot_separation_m``: its closest approach to any other robot (:func:`robot_separation`),
+    checked against ``expect.min_robot_separation_m`` when that is set.
 
     >>> cs = checks_for(Expect(), "r", "reached", Metrics(1.0, 0.3, 0.01, 0.004), 9.0, 30.0, 0)
     >>> [(c.check, c.passed) for c in cs]
@@ -357,6 +394,13 @@ def checks_for(
                 )
             )
     out.append(Check("contacts", 0, contacts, contacts == 0, robot))
+    if robots_touched:
+        out.append(Check("robot_contact", "none", ", ".join(robots_touched), False, robot))
+    if expect.min_robot_separation_m is not None:
+        sep, floor = robot_separation_m, expect.min_robot_separation_m
+        out.append(
+            Check("min_robot_separation_m", floor, sep, math.isfinite(sep) and sep >= floor - 1e-12, robot)
+        )
     if paths:
         out += path_checks(expect, robot, paths, safety_radius_m)
     return out
@@ -403,11 +447,18 @@ def path_checks(
     return out
 
 
-def feed(judge: RobotJudge, samples: Sequence[Any], contacts: Sequence[Any]) -> int:
+def feed(
+    judge: RobotJudge,
+    samples: Sequence[Any],
+    contacts: Sequence[Any],
+    robots_touching: Sequence[str | None] | None = None,
+) -> int:
     """Feed ``samples`` (judged poses: ``tick, t, x, y, vx, vy, w_rad_s``) in order. A contact
     (``tick, other``) with a tick at or before a sample's decides *collision* first, then the
-    sample's own footprint touching the world (``judge.footprint``; None: contact messages only).
-    Returns how many samples were fed (it stops at the verdict)."""
+    sample's own footprint touching the world (``judge.footprint``; None: contact messages only),
+    then ``robots_touching[i]``: the other robot sample ``i``'s footprint touches at its tick
+    (``robot:<name>``, from :class:`Referee`; None: no robot). Returns how many samples were fed
+    (it stops at the verdict)."""
     if judge.outcome is not None or not samples:
         return 0
     fp = judge.footprint
@@ -418,12 +469,147 @@ def feed(judge: RobotJudge, samples: Sequence[Any], contacts: Sequence[Any]) -> 
             break
         hit = next((c for c in contacts if c.tick <= g.tick), None)
         if hit is not None:
-            judge.decide("collision", hit.other, hit.tick)
+            judge.decide(Outcome.COLLISION, hit.other, hit.tick)
         elif touching is not None and touching[i] is not None:
-            judge.decide("collision", str(touching[i]), g.tick)
+            judge.decide(Outcome.COLLISION, str(touching[i]), g.tick)
+        elif robots_touching is not None and robots_touching[i] is not None:
+            judge.decide(Outcome.COLLISION, str(robots_touching[i]), g.tick)
         judge.feed(g.tick, g.t, g.x, g.y, g.vx, g.vy, g.w_rad_s)
         fed += 1
     return fed
+
+
+class Referee:
+    """The one referee of a run: every robot's :class:`RobotJudge`, fed by one rule wherever the
+    samples come from (the launcher's drive live, ``simulate()`` tick by tick, ``report`` from a
+    recording).
+
+    Callers :meth:`offer` each robot's judged poses (ground truth, or odometry as poses) and
+    contact events as they arrive, every sample once and in tick order, and call :meth:`judge`.
+    A sample is judged once the robot's stream holds the next one: one publisher sends every
+    message of tick k (every robot's, contacts included) before any of tick k + 1, so by then
+    the tick is complete. ``judge(complete=True)`` judges the last sample too (a recording of a
+    run that ended with every verdict in). Besides each judge's own rules, a sample whose
+    footprint (``radii``, default each judge's footprint radius) is within
+    ``CONTACT_TOLERANCE_M`` of another robot's at the same tick ends it as *collision* with
+    ``robot:<that robot>``; the other robot, judged on its own sample of that tick, ends the same
+    way. A robot keeps being offered after its verdict: the others still judge against where it is.
+
+    >>> a = RobotJudge(goal=(5.0, 0.0), tolerance_m=0.05, limit_s=60.0)
+    >>> b = RobotJudge(goal=(0.0, 0.0), tolerance_m=0.05, limit_s=60.0)
+    >>> ref = Referee({"a": a, "b": b}, radii={"a": 0.35, "b": 0.35})
+    >>> from types import SimpleNamespace as P
+    >>> def at(k, x):
+    ...     return P(tick=k, t=k * 0.02, x=x, y=0.0, vx=1.0, vy=0.0, w_rad_s=0.0)
+    >>> for k in range(4):
+    ...     ref.offer("a", [at(k, 1.0 + 0.1 * k)])
+    ...     ref.offer("b", [at(k, 2.0 - 0.1 * k)])
+    ...     ref.judge()
+    >>> [(str(j.outcome), j.reason, j.tick) for j in (a, b)]
+    [('collision', 'robot:b', 2), ('collision', 'robot:a', 2)]
+    """
+
+    def __init__(self, judges: Mapping[str, RobotJudge], radii: Mapping[str, float] | None = None) -> None:
+        self.judges = dict(judges)
+        given = radii or {}
+        #: footprint radius [m] of each robot for robot-robot contact (None: not checked for it)
+        self.radii: dict[str, float | None] = {
+            name: given.get(name, j.footprint.radius_m if j.footprint is not None else None)
+            for name, j in self.judges.items()
+        }
+        self.offered = dict.fromkeys(self.judges, 0)  # samples offered per robot
+        self.judged = dict.fromkeys(self.judges, 0)  # samples fed to each judge (behind its verdict)
+        self._pending: dict[str, list[Any]] = {name: [] for name in self.judges}
+        self._contacts: dict[str, list[Any]] = {name: [] for name in self.judges}
+        self._at: dict[str, dict[int, tuple[float, float]]] = {name: {} for name in self.judges}
+
+    def offer(self, robot: str, samples: Sequence[Any] = (), contacts: Sequence[Any] = ()) -> None:
+        """The next judged poses (in tick order) and contact events of ``robot``."""
+        self.offered[robot] += len(samples)
+        self._contacts[robot].extend(contacts)
+        at = self._at[robot]
+        for g in samples:
+            at[g.tick] = (g.x, g.y)
+        if self.judges[robot].outcome is None:
+            self._pending[robot].extend(samples)
+
+    @property
+    def done(self) -> bool:
+        """Every robot has its verdict."""
+        return all(j.outcome is not None for j in self.judges.values())
+
+    def count(self, robot: str) -> int:
+        """The samples behind ``robot``'s summary: those up to its verdict, else every one offered."""
+        return self.judged[robot] if self.judges[robot].outcome is not None else self.offered[robot]
+
+    def judge(self, complete: bool = False) -> None:
+        """Judge every sample whose tick is complete (``complete``: every sample offered)."""
+        for name, judge in self.judges.items():
+            pending = self._pending[name]
+            ready = pending if complete else pending[:-1]
+            if judge.outcome is not None or not ready:
+                continue
+            fed = feed(judge, ready, self._contacts[name], self._robots_touching(name, ready))
+            self.judged[name] += fed
+            del pending[: len(pending) if judge.outcome is not None else fed]
+        self._forget()
+
+    def _robots_touching(self, name: str, samples: Sequence[Any]) -> list[str | None] | None:
+        mine = self.radii[name]
+        others = [(o, r) for o, r in self.radii.items() if o != name and r is not None]
+        if mine is None or not others:
+            return None
+        out: list[str | None] = []
+        for g in samples:
+            hit = None
+            for other, radius in others:
+                xy = self._at[other].get(g.tick)
+                if (
+                    xy is not None
+                    and math.hypot(g.x - xy[0], g.y - xy[1]) <= mine + radius + CONTACT_TOLERANCE_M
+                ):
+                    hit = f"{ROBOT_CONTACT}{other}"
+                    break
+            out.append(hit)
+        return out
+
+    def _forget(self) -> None:
+        """Drop the positions no undecided robot can be judged against any more: those before the
+        next tick each undecided robot will be judged on."""
+        needed = []
+        for name, judge in self.judges.items():
+            if judge.outcome is not None:
+                continue
+            pending, at = self._pending[name], self._at[name]
+            if pending:
+                needed.append(pending[0].tick)
+            elif at:
+                needed.append(max(at) + 1)
+            else:
+                return  # nothing of it yet: it may begin at any tick
+        oldest = min(needed, default=None)
+        for at in self._at.values():
+            for tick in [t for t in at if oldest is None or t < oldest]:
+                del at[tick]
+
+
+def robot_separation(a: Sequence[Any], b: Sequence[Any], radius_a_m: float, radius_b_m: float) -> float:
+    """The closest approach [m] of two robots' footprints over the ticks both were judged at:
+    centre distance minus both radii (0: touching, negative: overlapping); NaN without a common
+    tick. ``a`` and ``b`` are judged poses (``tick, x, y``).
+
+    >>> from types import SimpleNamespace as P
+    >>> a = [P(tick=k, x=0.1 * k, y=0.0) for k in range(5)]
+    >>> b = [P(tick=k, x=2.0 - 0.1 * k, y=0.0) for k in range(3)]
+    >>> round(robot_separation(a, b, 0.2, 0.2), 3)
+    1.2
+    """
+    where = {g.tick: (g.x, g.y) for g in b}
+    pairs = [(g.x, g.y, *where[g.tick]) for g in a if g.tick in where]
+    if not pairs:
+        return math.nan
+    d = np.asarray(pairs, dtype=float)
+    return float(np.min(np.hypot(d[:, 0] - d[:, 2], d[:, 1] - d[:, 3]))) - radius_a_m - radius_b_m
 
 
 #: Sim time [s] of odometry, with no ground truth at all, after which a robot is judged from its
@@ -498,7 +684,7 @@ class RobotRecord:
 class RunFacts:
     """What the process around the run knows: how it ended if it ended early, wall times, where."""
 
-    outcome: str = ""  # "" when every robot got a verdict; else failed | interrupted | timeout
+    outcome: Outcome | None = None  # None when every robot got a verdict; else failed | interrupted | timeout
     reason: str = ""
     lost: tuple[str, ...] = ()
     missed_deadlines: int = 0
@@ -514,7 +700,7 @@ class RobotSummary:
 
     robot: str
     reached: bool
-    outcome: str  # reached | stopped_short | no_path | collision | timeout | interrupted | failed
+    outcome: Outcome
     reason: str
     controller_done: bool  # the controller said "done" (reported, decides nothing)
     planned_length_m: float
@@ -534,6 +720,8 @@ class RobotSummary:
     max_path_curvature_per_m: float = math.nan  # [1/m] over those paths (0: lines only)
     # what the scenario's disturbances applied up to the verdict (DISTURBANCE_COUNTS, 0 without)
     disturbances: dict[str, int] = field(default_factory=dict)
+    #: [m] closest approach of its footprint to another robot's (robot_separation; None: alone)
+    min_robot_separation_m: float | None = None
 
 
 @dataclass
@@ -545,7 +733,7 @@ class RunSummary:
     scenario: str
     passed: bool
     reached: bool
-    outcome: str
+    outcome: Outcome
     reason: str
     checks: list[dict[str, Any]]
     sim_time_s: float
@@ -572,6 +760,8 @@ class RunSummary:
     path_g1: bool | None = None  # every robot's every path G1 (None: no path)
     max_path_curvature_per_m: float = math.nan  # [1/m] the largest over every robot's paths
     disturbances: dict[str, int] = field(default_factory=dict)  # summed over the robots
+    #: [m] closest approach between any two robots' footprints (None with one robot)
+    min_robot_separation_m: float | None = None
 
 
 def _robot_summary(
@@ -582,6 +772,7 @@ def _robot_summary(
     digest: Any,
     safety_radius_m: float,
     field: ClearanceField | None,
+    separation_m: float | None,
 ) -> tuple[RobotSummary, list[Check]]:
     judge, truth = rec.judge, list(rec.truth)
     last_tick = truth[-1].tick if truth else 0
@@ -590,16 +781,33 @@ def _robot_summary(
     for payload in rec.truth_raw:
         digest.update(payload + b"\n")
     if judge is not None and judge.outcome is not None:
-        outcome, reason = str(judge.outcome), judge.reason
+        outcome, reason = Outcome(judge.outcome), judge.reason
     else:
-        outcome, reason = run.outcome or "failed", run.reason
+        outcome, reason = run.outcome or Outcome.FAILED, run.reason
+    # the other robots it touched: contact messages up to the verdict, and the verdict's own reason
+    touching = [c.other for c in rec.contacts if c.tick <= last_tick]
+    if outcome == Outcome.COLLISION:
+        touching.append(reason)
+    robots_touched = list(
+        dict.fromkeys(o[len(ROBOT_CONTACT) :] for o in touching if str(o).startswith(ROBOT_CONTACT))
+    )
     xy = np.array([(g.x, g.y) for g in truth], dtype=float).reshape(-1, 2)
     metrics = measure(world, xy, rec.goal, rec.planned_points) if truth else Metrics()
     t0 = judge.t0 if judge is not None and judge.t0 is not None else (truth[0].t if truth else 0.0)
     drive_s = truth[-1].t - t0 if truth else 0.0
     facts = [path_facts(world, segs, xy0, rec.goal, field) for segs, xy0 in rec.paths] if rec.paths else []
     checks = checks_for(
-        expect, rec.robot, outcome, metrics, drive_s, rec.limit_s, n_contacts, facts, safety_radius_m
+        expect,
+        rec.robot,
+        outcome,
+        metrics,
+        drive_s,
+        rec.limit_s,
+        n_contacts,
+        facts,
+        safety_radius_m,
+        robots_touched=robots_touched,
+        robot_separation_m=math.nan if separation_m is None else separation_m,
     )
     summary = RobotSummary(
         robot=rec.robot,
@@ -623,6 +831,7 @@ def _robot_summary(
         path_g1=all(f.g1 for f in facts) if facts else None,
         max_path_curvature_per_m=max((f.max_curvature_per_m for f in facts), default=math.nan),
         disturbances=disturbance_counts(rec.disturbances, last_tick),
+        min_robot_separation_m=separation_m,
     )
     return summary, checks
 
@@ -657,15 +866,16 @@ def summarise(
     per_robot: list[RobotSummary] = []
     checks: list[Check] = []
     field = clearance_field(world) if any(rec.paths for rec in records) else None
-    for rec in records:
-        s, c = _robot_summary(world, expect, rec, facts, digest, safety_radius_m, field)
+    separation = _separations(records)
+    for rec, sep in zip(records, separation, strict=True):
+        s, c = _robot_summary(world, expect, rec, facts, digest, safety_radius_m, field, sep)
         per_robot.append(s)
         checks.extend(c)
     if facts.outcome:  # the whole run ended early
         outcome, reason = facts.outcome, facts.reason
         checks.append(Check("run", "complete", facts.outcome, False))
-    else:
-        worst = next((s for s in per_robot if s.outcome != expect.outcome), per_robot[0])
+    else:  # the first robot that missed the expected outcome (min: the first of the smallest key)
+        worst = min(per_robot, key=lambda s: s.outcome == expect.outcome)
         outcome, reason = worst.outcome, worst.reason
     if facts.lost:
         reason = (reason + "; " if reason else "") + ", ".join(facts.lost) + " exited during the drive"
@@ -705,7 +915,27 @@ def summarise(
             (s.max_path_curvature_per_m for s in per_robot if s.paths_checked), default=math.nan
         ),
         disturbances={name: sum(s.disturbances[name] for s in per_robot) for name in DISTURBANCE_COUNTS},
+        min_robot_separation_m=min((d for d in separation if d is not None), default=None),
     )
+
+
+def _footprint_radius(rec: RobotRecord) -> float:
+    """The radius [m] of a record's footprint (its judge's; 0, the centre, without one)."""
+    fp = rec.judge.footprint if rec.judge is not None else None
+    return fp.radius_m if fp is not None else 0.0
+
+
+def _separations(records: Sequence[RobotRecord]) -> list[float | None]:
+    """Each robot's closest approach to any other (:func:`robot_separation`; None: no other
+    robot judged at a tick it was)."""
+    out: list[float | None] = [None] * len(records)
+    for (i, a), (j, b) in itertools.combinations(enumerate(records), 2):
+        d = robot_separation(a.truth, b.truth, _footprint_radius(a), _footprint_radius(b))
+        if math.isfinite(d):
+            for k in (i, j):
+                known = out[k]
+                out[k] = d if known is None else min(known, d)
+    return out
 
 
 def finite_or_null(value: object) -> object:

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from turnpath_hil.cli import PARENT_ENV
-from turnpath_hil.errors import NodeError
+from turnpath_hil.errors import NodeError, RunEnded
 
 if TYPE_CHECKING:  # this module stays light: the CLI starts the simulator before its heavy imports
     from turnpath_hil.bus.keys import Keys
@@ -41,7 +41,6 @@ if TYPE_CHECKING:  # this module stays light: the CLI starts the simulator befor
 __all__ = [
     "PRECOMPILE_ENV",
     "Children",
-    "RunEnded",
     "SimStart",
     "check_alive",
     "child_argv",
@@ -123,15 +122,6 @@ def precompile(package: Path | None = None) -> int:
             break
         done += 1
     return done
-
-
-class RunEnded(NodeError):
-    """Ends a run early with an outcome of the whole run (failed, interrupted, timeout)."""
-
-    def __init__(self, outcome: str, reason: str) -> None:
-        super().__init__(reason)
-        self.outcome = outcome
-        self.reason = reason
 
 
 class Children:

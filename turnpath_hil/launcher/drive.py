@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 from turnpath_hil.bus import Keys, decode, encode
 from turnpath_hil.bus.convert import planned_path, run_info, segments_of
 from turnpath_hil.bus.messages import GoalRequest, PathMessage, SimStatus
-from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
-from turnpath_hil.launcher.children import RunEnded, SimStart, wait_until
+from turnpath_hil.errors import Interrupted, MessageError, NodeError, RunEnded, TurnpathError
+from turnpath_hil.launcher.children import SimStart, wait_until
 from turnpath_hil.launcher.monitor import Monitor
 from turnpath_hil.launcher.stack import Stack, StackRobot
 from turnpath_hil.nodes.common import ServiceError, call_service, declare_publisher
@@ -39,12 +39,13 @@ from turnpath_hil.scenario import Scenario
 from turnpath_hil.verdict import (
     Footprint,
     JudgedFrom,
+    Outcome,
+    Referee,
     RobotJudge,
     RobotRecord,
     RunFacts,
     RunSummary,
     drive_limit,
-    feed,
     judged_source,
     odometry_as_pose,
     summarise,
@@ -62,7 +63,7 @@ class EarlyEnd:
     """How a run ended before every robot had its verdict: the outcome of the whole run
     (``failed``, ``interrupted`` or ``timeout``) and why."""
 
-    outcome: str
+    outcome: Outcome
     reason: str
 
 
@@ -85,9 +86,8 @@ class _Robot:
     judge: RobotJudge | None = None
     skip: int = 0  # judged samples from before the drive (an outside simulator ticks early)
     odom_skip: int = 0  # the same for odometry (``skip`` becomes it when odometry is judged)
-    fed: int = 0  # judged samples fed to the judge (from ``skip`` on)
     source: JudgedFrom | None = None  # what is judged, once known (judged_source)
-    counted: int = 0  # samples behind the verdict (for the metrics and the hash)
+    contacts_offered: int = 0  # contact events handed to the referee
     limit_s: float = math.nan
 
     @property
@@ -121,6 +121,7 @@ class ScenarioRun:
         self.scenario = sc
         self.goal_seq = goal_seq
         self.ended: EarlyEnd | None = None  # set when the run ended before every verdict
+        self.referee: Referee | None = None  # once every path is in
         self.drive: tuple[float, float] | None = None  # (wall, sim) when the drive started
         self.ended_wall = 0.0
         self.missed_deadlines = 0
@@ -128,11 +129,11 @@ class ScenarioRun:
     def end_early(self, exc: BaseException) -> None:
         """Record what ended the run early (from :meth:`Stack.start` or the drive)."""
         if isinstance(exc, RunEnded):
-            self.ended = EarlyEnd(exc.outcome, exc.reason)
+            self.ended = EarlyEnd(Outcome(exc.outcome), exc.reason)
         elif isinstance(exc, Interrupted):
-            self.ended = EarlyEnd("interrupted", "stopped by a signal")
+            self.ended = EarlyEnd(Outcome.INTERRUPTED, "stopped by a signal")
         else:
-            self.ended = EarlyEnd("failed", str(exc))
+            self.ended = EarlyEnd(Outcome.FAILED, str(exc))
         if not self.ended_wall:
             self.ended_wall = time.monotonic()
 
@@ -143,7 +144,7 @@ class ScenarioRun:
         t0 = time.monotonic() if t0 is None else t0
         try:
             self._drive(t0)
-        except NodeError as exc:  # RunEnded, Interrupted, a part that failed
+        except NodeError as exc:  # Interrupted, a part that failed
             self.end_early(exc)
         if not self.ended_wall:
             self.ended_wall = time.monotonic()
@@ -180,6 +181,7 @@ class ScenarioRun:
             reason = f"no path within the wall timeout of {cfg.wall_timeout_s:g} s"
             raise RunEnded("timeout", f"{reason}: {ignored}" if ignored else reason)
         driving = []
+        judges: dict[str, RobotJudge] = {}
         field = clearance_field(sc.world)
         for r in robots:
             assert r.monitor is not None and r.monitor.path is not None
@@ -189,11 +191,13 @@ class ScenarioRun:
             r.limit_s = limit
             footprint = Footprint(sc.world, model.footprint_radius_m, field)
             # t0: that of the first sample
-            r.judge = RobotJudge(r.goal, sc.expect.goal_tolerance_m, limit_s=limit, footprint=footprint)
+            judge = RobotJudge(r.goal, sc.expect.goal_tolerance_m, limit_s=limit, footprint=footprint)
+            r.judge = judges[r.keys.robot] = judge
             if path.status == "no_path":
-                r.judge.decide("no_path", path.reason, 0)
+                judge.decide(Outcome.NO_PATH, path.reason, 0)
             else:
                 driving.append(r)
+        self.referee = referee = Referee(judges)
         info = run_info(
             sc,
             [(r.keys.robot, r.goal, r.limit_s) for r in robots],
@@ -245,14 +249,15 @@ class ScenarioRun:
             assert r.monitor is not None
             with r.monitor.lock:
                 outside = cfg.sim == "external"
-                r.skip = r.fed = r.counted = len(r.monitor.truth) if outside else 0
+                r.skip = len(r.monitor.truth) if outside else 0
                 r.odom_skip = len(r.monitor.odom) if outside else 0
         own_controllers = {f"controller{r.part.tag}" for r in robots}
         outside_tokens = {r.keys.alive_controller for r in robots if r.part.external}
         while True:
             changed.clear()  # before judging: a sample that comes after it ends the wait at once
-            _judge_new_samples(robots)
-            if all(r.judge is not None and r.judge.outcome is not None for r in robots):
+            _offer_new_samples(robots, referee)
+            referee.judge()
+            if referee.done:
                 break
             if stop.is_set():
                 raise RunEnded("interrupted", "stopped by a signal")
@@ -300,18 +305,24 @@ class ScenarioRun:
         except (ServiceError, MessageError) as exc:
             log.warning("simulator status at the end: %s", exc)
 
+    def publish_end(self) -> None:
+        """``run/end`` for this drive (:meth:`Stack.end`): how it ended and the missed deadlines."""
+        ended = self.ended
+        outcome, reason = (ended.outcome, ended.reason) if ended is not None else ("", "")
+        self.stack.end(outcome, reason, self.missed_deadlines)
+
     def summary(self, wall_time_s: float) -> RunSummary:
         """The verdict and metrics (:func:`turnpath_hil.verdict.summarise`) of what the monitors saw."""
-        sc, ended = self.scenario, self.ended or EarlyEnd("", "")
+        sc, ended = self.scenario, self.ended
         return summarise(
             sc.name,
             sc.world,
             sc.expect,
             sc.safety_radius,
-            _records(self.robots),
+            _records(self.robots, self.referee),
             RunFacts(
-                outcome=ended.outcome,
-                reason=ended.reason,
+                outcome=ended.outcome if ended is not None else None,
+                reason=ended.reason if ended is not None else "",
                 lost=tuple(self.stack.lost),
                 missed_deadlines=self.missed_deadlines,
                 wall_time_s=wall_time_s,
@@ -344,12 +355,12 @@ def _judged(m: Monitor, r: _Robot) -> tuple[list, list[bytes]]:
     return m.truth, m.truth_raw
 
 
-def _judge_new_samples(robots: list[_Robot]) -> None:
-    """Feed every robot's judge the samples whose tick is complete: the next one has arrived, so
-    every message of that tick (contacts included) has arrived too (one publisher, in order)."""
+def _offer_new_samples(robots: list[_Robot], referee: Referee) -> None:
+    """Hand the referee every robot's samples and contacts that arrived since the last call (it
+    judges a sample once the next one is in: :class:`~turnpath_hil.verdict.Referee`)."""
     for r in robots:
-        m, judge = r.monitor, r.judge
-        if m is None or judge is None or judge.outcome is not None:
+        m, name = r.monitor, r.keys.robot
+        if m is None:
             continue
         with m.lock:
             if r.source is None:
@@ -359,14 +370,14 @@ def _judge_new_samples(robots: list[_Robot]) -> None:
                 if r.source is None:
                     continue
                 if r.source == "odometry":
-                    r.skip = r.fed = r.counted = r.odom_skip
+                    r.skip = r.odom_skip
             stream = m.odom if r.source == "odometry" else m.truth
-            new = stream[r.fed : max(len(stream) - 1, r.fed)]
+            new = stream[r.skip + referee.offered[name] :]
             if r.source == "odometry":
                 new = [odometry_as_pose(o) for o in new]
-            contacts = list(m.contacts)
-        r.fed += feed(judge, new, contacts)
-        r.counted = r.fed
+            contacts = m.contacts[r.contacts_offered :]
+        r.contacts_offered += len(contacts)
+        referee.offer(name, new, contacts)
 
 
 def _progress(r: _Robot) -> None:
@@ -379,7 +390,7 @@ def _progress(r: _Robot) -> None:
     sys.stderr.flush()
 
 
-def _records(robots: list[_Robot]) -> list[RobotRecord]:
+def _records(robots: list[_Robot], referee: Referee | None) -> list[RobotRecord]:
     """What the monitors saw, as the pure summary takes it (truth cut at each robot's verdict)."""
     out = []
     for r in robots:
@@ -389,7 +400,8 @@ def _records(robots: list[_Robot]) -> list[RobotRecord]:
             continue
         with m.lock:
             samples, raw = _judged(m, r)
-            n = r.counted if judge is not None and judge.outcome is not None else len(samples)
+            decided = referee is not None and judge is not None and judge.outcome is not None
+            n = r.skip + referee.judged[r.keys.robot] if referee is not None and decided else len(samples)
             path = m.path
             planned = planned_path(path)
             # a path before any pose: the robot where the drive began (the clock was held till then)
@@ -465,12 +477,11 @@ def run_closed_loop(
     with stack:
         try:
             stack.start()
-        except NodeError as exc:  # RunEnded, Interrupted, a part that failed
+        except NodeError as exc:  # Interrupted, a part that failed
             run.end_early(exc)
         else:
             run.run(t_wall)
-        ending = run.ended or EarlyEnd("", "")
-        stack.end(ending.outcome, ending.reason, run.missed_deadlines)
+        run.publish_end()
         tracks = _tracks(run.robots)
         # The children stop here (leaving the with), before the summary is computed.
     return run.summary(time.monotonic() - t_wall), tracks

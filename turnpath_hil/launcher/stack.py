@@ -26,10 +26,9 @@ from turnpath_hil.bus import BusConfig, Keys, encode, open_session
 from turnpath_hil.bus.convert import world_payload
 from turnpath_hil.bus.messages import RunEnd
 from turnpath_hil.bus.session import listening_endpoints
-from turnpath_hil.errors import NodeError, TurnpathError
+from turnpath_hil.errors import NodeError, RunEnded, TurnpathError
 from turnpath_hil.launcher.children import (
     Children,
-    RunEnded,
     SimStart,
     child_argv,
     log_dir,

@@ -27,9 +27,8 @@ from dataclasses import replace
 
 from turnpath_hil.bus import decode, encode
 from turnpath_hil.bus.messages import LoadRequest, ServiceReply, SimStatus
-from turnpath_hil.errors import MessageError, NodeError
-from turnpath_hil.launcher.children import RunEnded
-from turnpath_hil.launcher.drive import EarlyEnd, ScenarioRun
+from turnpath_hil.errors import MessageError, NodeError, RunEnded
+from turnpath_hil.launcher.drive import ScenarioRun
 from turnpath_hil.launcher.stack import Stack
 from turnpath_hil.nodes.common import ServiceError, call_service
 from turnpath_hil.run_config import RunConfig
@@ -127,7 +126,7 @@ class WarmStack:
         self.runs += 1
         try:
             begin()
-        except NodeError as exc:  # RunEnded, Interrupted, a part that failed
+        except NodeError as exc:  # Interrupted, a part that failed
             run.end_early(exc)
         else:
             run.run(t0)
@@ -137,8 +136,7 @@ class WarmStack:
         ):  # ended early, or went on without a part: start afresh next time
             self.healthy = False
         self._pause(stack)
-        ending = run.ended or EarlyEnd("", "")
-        stack.end(ending.outcome, ending.reason, run.missed_deadlines)
+        run.publish_end()
         return run.summary(time.monotonic() - t0)
 
     def _call(self, stack: Stack, name: str, payload: bytes | None, timeout_s: float) -> bytes:

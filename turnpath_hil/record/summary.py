@@ -7,10 +7,10 @@ The launcher (:mod:`turnpath_hil.launcher.drive`) watches the bus and hands what
   limit from ``RunInfo``, how the run ended (early or not, parts lost, missed deadlines) from
   ``RunEnd``;
 * per robot: ground-truth samples (its odometry when the recording holds no ground truth of it)
-  fed in tick order to a fresh :class:`~turnpath_hil.verdict.RobotJudge`
-  through :func:`~turnpath_hil.verdict.feed` (a contact at or before a sample's tick decides
-  *collision* first, then the footprint of ``RunInfo`` against the world), truth cut at the
-  verdict, the raw payload bytes of those samples for the SHA-256; the path is the latest one
+  fed in tick order to a fresh :class:`~turnpath_hil.verdict.RobotJudge` through the run's
+  :class:`~turnpath_hil.verdict.Referee` (a contact at or before a sample's tick decides
+  *collision* first, then the footprint of ``RunInfo`` against the world and the other robots),
+  truth cut at the verdict, the raw payload bytes of those samples for the SHA-256; the path is the latest one
   answering goal ``seq`` 1, and every one of them is measured from the robot's position when it
   was recorded; ``controller_done`` is a
   ControllerStatus in mode ``done`` for that path's ``seq``.
@@ -47,11 +47,12 @@ from turnpath_hil.record.ros import kind_of
 from turnpath_hil.verdict import (
     Expect,
     Footprint,
+    Outcome,
+    Referee,
     RobotJudge,
     RobotRecord,
     RunFacts,
     RunSummary,
-    feed,
     odometry_as_pose,
     summarise,
 )
@@ -75,6 +76,7 @@ class _Seen:
     #: every path for goal seq 1, with the robot's latest recorded position then
     paths: list[tuple[tuple[Segment, ...], tuple[float, float] | None]] = field(default_factory=list)
     path_seqs: set[int] = field(default_factory=set)
+    from_odometry: bool = False  # judged from odometry (no ground truth of it recorded)
 
 
 _M = TypeVar("_M")
@@ -160,26 +162,33 @@ def summary_of(rec: Recording) -> RunSummary:
         path_g1=info.path_g1,
         max_path_curvature_per_m=info.max_path_curvature_per_m,
     )
-    records = []
     the_world = world_of(world)
     walls = clearance_field(the_world)
     start = (world.start.x, world.start.y)  # before any pose (several robots: the first one's)
     ended_early = end is None or bool(end.outcome)
+    judges: dict[str, RobotJudge] = {}
     for goal in info.robots:
-        s = seen.get(goal.robot, _Seen())
+        s = seen.setdefault(goal.robot, _Seen())
         footprint = Footprint(the_world, goal.footprint_radius_m, walls)
-        judge = RobotJudge(goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s, footprint=footprint)
-        from_odometry = not s.truth and bool(s.odom)
-        if from_odometry:
+        judges[goal.robot] = RobotJudge(
+            goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s, footprint=footprint
+        )
+        s.from_odometry = not s.truth and bool(s.odom)
+        if s.from_odometry:
             s.truth, s.truth_raw = [odometry_as_pose(o) for o in s.odom], s.odom_raw
-        first = (s.truth[0].x, s.truth[0].y) if s.truth else start
         if s.path is not None and s.path.status == "no_path":
-            judge.decide("no_path", s.path.reason, 0)
-        # run feeds a sample once the next one is in (its tick is complete); a run that ended
-        # early has fed every sample but the last one it saw
-        usable = s.truth[:-1] if ended_early else s.truth
-        fed = feed(judge, usable, s.contacts)
-        n = fed if judge.outcome is not None else len(s.truth)
+            judges[goal.robot].decide(Outcome.NO_PATH, s.path.reason, 0)
+    referee = Referee(judges)
+    for name in judges:
+        referee.offer(name, seen[name].truth, seen[name].contacts)
+    # run judges a sample once the next one is in (its tick is complete); a run that ended
+    # early has judged every sample but the last one it saw
+    referee.judge(complete=not ended_early)
+    records = []
+    for goal in info.robots:
+        s = seen[goal.robot]
+        n = referee.count(goal.robot)
+        first = (s.truth[0].x, s.truth[0].y) if s.truth else start
         planned = planned_path(s.path)
         records.append(
             RobotRecord(
@@ -194,15 +203,15 @@ def summary_of(rec: Recording) -> RunSummary:
                 planned_points=planned.sample(PLANNED_STEP_M) if planned is not None else None,
                 controller_done=s.path is not None and s.path.seq in s.done,
                 limit_s=goal.time_limit_s,
-                judge=judge,
-                judged_from="odometry" if from_odometry else "ground_truth",
+                judge=judges[goal.robot],
+                judged_from="odometry" if s.from_odometry else "ground_truth",
                 # a path before any pose: the robot where the drive began (paused until then)
                 paths=[(segs, xy if xy is not None else first) for segs, xy in s.paths],
             )
         )
     if end is not None:
         facts = RunFacts(
-            outcome=end.outcome,
+            outcome=_outcome(rec, end.outcome),
             reason=end.reason,
             lost=end.lost,
             missed_deadlines=end.missed_deadlines,
@@ -210,11 +219,22 @@ def summary_of(rec: Recording) -> RunSummary:
             prefix=rec.prefix,
         )
     else:
-        undecided = any(r.judge is None or r.judge.outcome is None for r in records)
+        undecided = not referee.done
         facts = RunFacts(
-            outcome="interrupted" if undecided else "",
+            outcome=Outcome.INTERRUPTED if undecided else None,
             reason="the recording ends before the run's end (no RunEnd)" if undecided else "",
             endpoint=rec.endpoint,
             prefix=rec.prefix,
         )
     return summarise(info.scenario, the_world, expect, world.safety_radius, records, facts)
+
+
+def _outcome(rec: Recording, text: str) -> Outcome | None:
+    """A RunEnd's outcome (``""``: every robot had its verdict); a :class:`RecordingError` for
+    one that is no outcome."""
+    if not text:
+        return None
+    try:
+        return Outcome(text)
+    except ValueError:
+        raise RecordingError(f"{rec.path}: run/end: outcome {text!r} is not an outcome") from None
