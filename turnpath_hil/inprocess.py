@@ -134,7 +134,7 @@ class _Tape:
         from turnpath_hil.record.pipeline import Pipeline
 
         self.keys = [Keys(DEFAULT_PREFIX, n) for n in names]
-        base = self.keys[0]
+        base = Keys(DEFAULT_PREFIX)  # the run's own keys (world, run info, run end) name no robot
         self._target = open_target(path)  # closed in close(), on every path of simulate
         self._out, name, bag = self._target.__enter__()
         self._writer = RecordingWriter(
@@ -206,11 +206,10 @@ def simulate(
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     specs = scenario.robots
-    several = len(specs) > 1
-    names = [r.name for r in specs] if several else ["robot"]
-    goals = [r.goal for r in specs] if several else [scenario.goal]
-    starts = [r.start for r in specs] if several else [scenario.start]
-    models = [r.model for r in specs] if several else [scenario.robot]
+    names = [r.name for r in specs]
+    goals = [r.goal for r in specs]
+    starts = [r.start for r in specs]
+    models = [r.model for r in specs]
     if any(g is None for g in goals):
         raise ValueError(f"{scenario.source}: goal: every robot needs a goal to simulate")
     wire = world_message(scenario)

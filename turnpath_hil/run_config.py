@@ -29,7 +29,7 @@ class RunConfig:
     on_miss: Literal["hold", "zero"] = "hold"  # a missed tick holds the last command, or zeroes it
     port: int | None = None  # hub port on 127.0.0.1; None: the OS picks one as it binds
     prefix: str | None = None  # key prefix; None: a fresh one for this run
-    robot: str = DEFAULT_ROBOT  # robot namespace of a one-robot scenario
+    robot: str = DEFAULT_ROBOT  # the namespace of the robot a scenario file does not name (bus_name)
     realtime: bool = False
     gui: bool = False
     sim: Literal["internal", "external"] = "internal"
@@ -66,6 +66,22 @@ class RunConfig:
                     f"RunConfig.{name} must be internal or external, got {getattr(self, name)!r}"
                 )
         Keys(self.prefix or "p", self.robot)  # raises ValueError for a bad prefix or robot name
+
+    def bus_name(self, name: str) -> str:
+        """The namespace on the bus of a scenario's robot called ``name``: the robot a file does
+        not name is called ``robot`` (:data:`~turnpath_hil.bus.keys.DEFAULT_ROBOT`) and runs as
+        ``self.robot`` (``--robot``); a named robot keeps its name.
+
+        >>> cfg = RunConfig(robot="r9")
+        >>> cfg.bus_name("robot"), cfg.bus_name("r2")
+        ('r9', 'r2')
+        """
+        return self.robot if name == DEFAULT_ROBOT else name
+
+    def goal_of(self, name: str, goal: tuple[float, float] | None) -> tuple[float, float] | None:
+        """The goal of the scenario's robot ``name`` (file name, before :meth:`bus_name`):
+        ``self.goal`` (``--goal``) replaces the goal of the robot the file does not name."""
+        return self.goal if self.goal is not None and name == DEFAULT_ROBOT else goal
 
     def run_keys(self) -> Keys:
         """The keys of a run with this configuration: ``prefix``, or a fresh ``turnpath-<8 hex>``."""

@@ -726,8 +726,8 @@ class RobotSummary:
 
 @dataclass
 class RunSummary:
-    """What ``run --json`` prints. With several robots the top-level metrics are the worst (or
-    the total) over the robots, and ``robots`` lists each one. ``passed`` is the exit code's
+    """What ``run --json`` prints. The top-level metrics are the worst (or the total) over the
+    robots, and ``robots`` lists each one. ``passed`` is the exit code's
     basis: every entry of ``checks`` held."""
 
     scenario: str
@@ -959,7 +959,8 @@ def summary_json(s: RunSummary) -> str:
 
 
 def summary_text(s: RunSummary) -> str:
-    """What ``run`` and ``report`` print for a person: outcome, speed, metrics, failed checks."""
+    """What ``run`` and ``report`` print for a person: the run's outcome, speed and metrics, then
+    each robot's line with the checks it failed beneath it, then the run's own failed checks."""
     rt = s.drive_sim_s / s.drive_wall_s if s.drive_wall_s > 0 else math.nan
     lines = [
         f"{printable(s.scenario)}: {s.outcome.upper()}"
@@ -972,18 +973,22 @@ def summary_text(s: RunSummary) -> str:
         f" max cross-track {s.max_cross_track_m:.4f} m",
         f"  goal error {s.goal_error_m:.4f} m, contacts {s.contacts}, watchdog events {s.watchdog_events}",
     ]
+    if s.min_robot_separation_m is not None:
+        lines.append(f"  closest approach of two robots {s.min_robot_separation_m:.3f} m (footprints)")
     if s.judged_from != "ground_truth":
         lines.append(f"  judged from {s.judged_from} (no ground truth)")
-    for c in s.checks:
-        if not c["passed"]:
-            who = f"{printable(c['robot'])}: " if c["robot"] else ""
-            lines.append(f"  check failed: {who}{c['check']} = {c['value']} (limit {c['limit']})")
-    if len(s.robots) > 1:
-        for r in s.robots:
-            lines.append(
-                f"  {printable(r.robot)}: {r.outcome}"
-                + (f" ({printable(r.reason)})" if r.reason else "")
-                + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
-                f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}"
-            )
+    failed = [c for c in s.checks if not c["passed"]]
+    for r in s.robots:
+        lines.append(
+            f"  {printable(r.robot)}: {r.outcome}"
+            + (f" ({printable(r.reason)})" if r.reason else "")
+            + f", driven {r.driven_length_m:.3f} m, cross-track {r.max_cross_track_m:.4f} m,"
+            f" goal error {r.goal_error_m:.4f} m, contacts {r.contacts}"
+        )
+        lines += [f"    {_failed_check(c)}" for c in failed if c["robot"] == r.robot]
+    lines += [f"  {_failed_check(c)}" for c in failed if c["robot"] not in {r.robot for r in s.robots}]
     return "\n".join(lines)
+
+
+def _failed_check(c: Mapping[str, Any]) -> str:
+    return printable(f"check failed: {c['check']} = {c['value']} (limit {c['limit']})")

@@ -1,9 +1,10 @@
-"""``turnpath-hil run SCENARIO``: the command line of the closed loop (simulator, planner and
-controller as OS processes on a private loopback Zenoh network, judged from ground truth).
+"""The main job: ``turnpath-hil run SCENARIO`` starts simulator, planner and controller as OS
+processes on a private loopback Zenoh network, sends the goal, and judges the run from the
+simulator's ground truth (:mod:`turnpath_hil.verdict`). Lockstep by default.
 
-Its flags are :class:`~turnpath_hil.run_config.RunConfig` fields (defaults read from there); the
-run is :func:`turnpath_hil.launcher.drive.run_closed_loop` (the handshake and the processes are
-described in :mod:`turnpath_hil.launcher`).
+This module is the command line only: its flags are :class:`~turnpath_hil.run_config.RunConfig`
+fields (defaults read from there); the run is :func:`turnpath_hil.launcher.drive.run_closed_loop`
+(the handshake and the processes are described in :mod:`turnpath_hil.launcher`).
 """
 
 from __future__ import annotations
@@ -52,18 +53,30 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "scenario", type=Path, metavar="SCENARIO", help="scenario YAML file, or a bundled one's name"
     )
     p.add_argument(
-        "--goal", nargs=2, type=finite_float, metavar=("X", "Y"), help="override the scenario's goal [m]"
+        "--goal",
+        nargs=2,
+        type=finite_float,
+        metavar=("X", "Y"),
+        help="override the goal of a one-robot scenario [m] (robots: in a scenario have theirs in the file)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     p.add_argument(
-        "--png", type=Path, metavar="FILE", help="draw the scene, planned path and driven trajectory"
+        "--png",
+        type=Path,
+        metavar="FILE",
+        help="draw the scene, planned path and driven trajectory: the robot of a one-robot scenario"
+        " into FILE, each robot the scenario names into FILE's stem + -NAME (run.png: run-r1.png, ...)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
     p.add_argument("--gui", action="store_true", help="open the PyBullet window")
     for role, what in (
         ("sim", "the simulator role to outside code (another simulator, a real robot)"),
-        ("controller", "every robot's controller to outside code (one outside controller per robot)"),
+        (
+            "controller",
+            "every robot's controller to outside code: with several robots each one needs its own"
+            " outside controller, on its own keys P/<robot>/...; --external-controller leaves only some",
+        ),
         ("planner", "the planner role to outside code"),
     ):
         p.add_argument(
@@ -74,8 +87,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         action="append",
         default=[],
         metavar="ROBOT",
-        help="leave only this robot's controller to outside code, ours drive the others (repeatable; "
-        "ROBOT is a name from the scenario's robots:, or --robot for a one-robot scenario)",
+        help="leave only this robot's controller to outside code, ours drive the others (repeatable,"
+        " one per outside robot; ROBOT is a name from the scenario's robots:, or --robot's for a"
+        " one-robot scenario; an unknown name is an error)",
     )
     p.add_argument(
         "--speed",
@@ -126,7 +140,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--port", type=port_number, default=None, help="hub port on 127.0.0.1 (default: the OS picks one)"
     )
     p.add_argument("--prefix", default=None, help="key prefix (default: a fresh turnpath-<8 hex> per run)")
-    p.add_argument("--robot", default=d["robot"], help="robot namespace")
+    p.add_argument(
+        "--robot",
+        default=d["robot"],
+        help=f"namespace of the robot of a one-robot scenario (default {d['robot']}); robots the"
+        " scenario names keep their names",
+    )
     p.add_argument(
         "--seed",
         type=non_negative_int,
@@ -239,12 +258,19 @@ def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart |
     except (TurnpathError, ValueError) as exc:
         print(f"turnpath-hil run: {printable(str(exc))}", file=sys.stderr)
         return 2
-    names = [r.name for r in sc.robots] if len(sc.robots) > 1 else [cfg.robot]
+    names = [cfg.bus_name(r.name) for r in sc.robots]
     unknown = [n for n in cfg.external_controllers if n not in names]
     if unknown:
         print(
             f"turnpath-hil run: --external-controller {printable(unknown[0])}: not a robot of"
             f" {printable(str(args.scenario))} (its robots: {', '.join(names)})",
+            file=sys.stderr,
+        )
+        return 2
+    if cfg.goal is not None and all(cfg.goal_of(r.name, None) is None for r in sc.robots):  # none takes it
+        print(
+            f"turnpath-hil run: --goal: {printable(str(args.scenario))} names its robots"
+            f" ({', '.join(names)}): their goals are in the file",
             file=sys.stderr,
         )
         return 2
@@ -260,11 +286,12 @@ def _run(args: argparse.Namespace, path: Path, cfg: RunConfig, ahead: SimStart |
         print(summary_json(summary))
     else:
         print(summary_text(summary))
-    if args.png is not None and tracks:
+    for track in tracks if args.png is not None else ():
+        out = args.png if track.robot == cfg.robot else args.png.with_stem(f"{args.png.stem}-{track.robot}")
         try:
-            _draw(sc, tracks[0], args.png)
+            _draw(sc, track, out)
         except OSError as exc:  # checked before the run; a verdict is never changed by a drawing
-            print(f"turnpath-hil run: --png {printable(str(args.png))}: {exc}", file=sys.stderr)
+            print(f"turnpath-hil run: --png {printable(str(out))}: {exc}", file=sys.stderr)
     if summary.outcome == "interrupted":
         return 130
     return 0 if summary.passed else 1

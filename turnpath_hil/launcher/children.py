@@ -226,7 +226,9 @@ def child_argv(role: str, cfg: RunConfig, sc: Scenario | None, endpoint: str, ke
     if role == "controller":
         argv = [*base, *bus, "--speed", repr(cfg.speed_m_s)]
         if cfg.sim == "external" and sc is not None:  # it may serve no robot service: the file's robot
-            spec = next((r for r in sc.robots if r.name == keys.robot), sc.robots[0])
+            spec = next((r for r in sc.robots if cfg.bus_name(r.name) == keys.robot), None)
+            if spec is None:
+                raise ValueError(f"{sc.source}: no robot {keys.robot!r} in the scenario")
             argv += ["--urdf", str(spec.urdf)]
             if spec.wheel_joints is not None:
                 argv += ["--wheel-joints", *spec.wheel_joints]

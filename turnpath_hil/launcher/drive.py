@@ -81,6 +81,7 @@ class RobotTrack:
 @dataclass
 class _Robot:
     part: StackRobot
+    model: RobotModel
     goal: tuple[float, float]
     start: tuple[float, float]  # [m] where the scenario puts it (its position before any pose)
     judge: RobotJudge | None = None
@@ -103,20 +104,19 @@ class ScenarioRun:
     """One scenario driven over a :class:`Stack`: the per-robot judges and how the run ended."""
 
     def __init__(self, stack: Stack, sc: Scenario, goal_seq: int = 1) -> None:
-        several = len(sc.robots) > 1
-        names = [r.name for r in sc.robots] if several else [stack.cfg.robot]
+        cfg = stack.cfg
+        names = [cfg.bus_name(r.name) for r in sc.robots]
         if names != [r.keys.robot for r in stack.robots]:
             raise TurnpathError(f"{sc.source}: robots {names} are not the stack's")
-        one_goal = stack.cfg.goal if stack.cfg.goal is not None else sc.goal
-        goals = [r.goal for r in sc.robots] if several else [one_goal]
-        starts = [(r.start.x, r.start.y) for r in sc.robots] if several else [(sc.start.x, sc.start.y)]
         self.robots = []
-        for part, goal, start in zip(stack.robots, goals, starts, strict=True):
+        for part, spec in zip(stack.robots, sc.robots, strict=True):
+            goal = cfg.goal_of(spec.name, spec.goal)
             if goal is None:
                 raise TurnpathError(
                     f"{sc.source}: goal: no goal for robot {part.keys.robot!r}; pass --goal X Y"
                 )
-            self.robots.append(_Robot(part, (float(goal[0]), float(goal[1])), start))
+            start = (spec.start.x, spec.start.y)
+            self.robots.append(_Robot(part, spec.model, (float(goal[0]), float(goal[1])), start))
         self.stack = stack
         self.scenario = sc
         self.goal_seq = goal_seq
@@ -186,7 +186,7 @@ class ScenarioRun:
         for r in robots:
             assert r.monitor is not None and r.monitor.path is not None
             path = r.monitor.path
-            model = _model(sc, r)
+            model = r.model
             limit = drive_limit(sc.expect, cfg.timeout_s, path.length, cfg.speed_m_s, model.max_speed_m_s)
             r.limit_s = limit
             footprint = Footprint(sc.world, model.footprint_radius_m, field)
@@ -281,7 +281,7 @@ class ScenarioRun:
                     reason += f": neither ground truth nor odometry of {', '.join(map(repr, blind))} arrived"
                 raise RunEnded("timeout", reason)
             if cfg.progress:
-                _progress(robots[0])
+                _progress(robots)
             changed.wait(0.05)
         self.ended_wall = time.monotonic()
         self._finish_sim(session)
@@ -343,11 +343,6 @@ def drive_scenario(stack: Stack, sc: Scenario, goal_seq: int = 1) -> RunSummary:
     return run.summary(time.monotonic() - t0)
 
 
-def _model(sc: Scenario, r: _Robot) -> RobotModel:
-    spec = next((s for s in sc.robots if s.name == r.keys.robot), sc.robots[0] if sc.robots else None)
-    return spec.model if spec is not None else sc.robot
-
-
 def _judged(m: Monitor, r: _Robot) -> tuple[list, list[bytes]]:
     """The samples judged for ``r`` (under ``m.lock``): ground truth, or its odometry as poses."""
     if r.source == "odometry":
@@ -380,13 +375,14 @@ def _offer_new_samples(robots: list[_Robot], referee: Referee) -> None:
         referee.offer(name, new, contacts)
 
 
-def _progress(r: _Robot) -> None:
-    m = r.monitor
-    if m is None or not m.truth:
+def _progress(robots: list[_Robot]) -> None:
+    """The progress line: sim time, and the distance to its goal of the robot farthest from one."""
+    latest = [(r, r.monitor.truth[-1]) for r in robots if r.monitor is not None and r.monitor.truth]
+    if not latest:
         return
-    g = m.truth[-1]
-    togo = math.hypot(g.x - r.goal[0], g.y - r.goal[1])
-    sys.stderr.write(f"\rsim {g.t:6.2f} s  |  {togo:5.2f} m to goal".ljust(78)[:78])
+    t = max(g.t for _, g in latest)
+    togo = max(math.hypot(g.x - r.goal[0], g.y - r.goal[1]) for r, g in latest)
+    sys.stderr.write(f"\rsim {t:6.2f} s  |  {togo:5.2f} m to goal".ljust(78)[:78])
     sys.stderr.flush()
 
 

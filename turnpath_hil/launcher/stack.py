@@ -53,7 +53,7 @@ class StackRobot:
 
     keys: Keys
     external: bool
-    tag: str  # suffix of its children's names: "" for one robot, "-<name>" for several
+    tag: str  # suffix of its children's names: "" for the run's own robot (cfg.robot), else "-<name>"
     monitor: Monitor | None = None
 
 
@@ -86,13 +86,12 @@ class Stack:
             t_start = sim_start.t_start if sim_start is not None else time.monotonic()
         self.t_start = t_start
         self.base = sim_start.keys if sim_start is not None else cfg.run_keys()
-        several = len(sc.robots) > 1
-        keys = [self.base.for_robot(r.name) for r in sc.robots] if several else [self.base]
+        keys = [self.base.for_robot(cfg.bus_name(r.name)) for r in sc.robots]
         self.robots = [
             StackRobot(
                 k,
                 cfg.controller == "external" or k.robot in cfg.external_controllers,
-                f"-{k.robot}" if several else "",
+                "" if k.robot == cfg.robot else f"-{k.robot}",
             )
             for k in keys
         ]

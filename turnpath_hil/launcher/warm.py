@@ -43,10 +43,8 @@ LOAD_TIMEOUT_S = 30.0  # [wall s] for the simulator to build the next scenario
 
 
 def _robots_key(sc: Scenario) -> tuple[object, ...]:
-    """What a stack must share with a scenario to run it: the robots' names (several) and models."""
-    if len(sc.robots) > 1:
-        return tuple((r.name, r.model) for r in sc.robots)
-    return (None, sc.robots[0].model if sc.robots else sc.robot)
+    """What a stack must share with a scenario to run it: the robots' names and models."""
+    return tuple((r.name, r.model) for r in sc.robots)
 
 
 class WarmStack:
@@ -81,7 +79,7 @@ class WarmStack:
     # -- what it can run ---------------------------------------------------------------------
     def fits(self, sc: Scenario) -> bool:
         """True when this stack can run ``sc``: anything before it started, then a scenario with the
-        same robots (names when there are several, and models)."""
+        same robots (names and models)."""
         return self._key is None or self._key == _robots_key(sc)
 
     def pids(self) -> dict[str, int | None]:

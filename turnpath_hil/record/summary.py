@@ -164,7 +164,8 @@ def summary_of(rec: Recording) -> RunSummary:
     )
     the_world = world_of(world)
     walls = clearance_field(the_world)
-    start = (world.start.x, world.start.y)  # before any pose (several robots: the first one's)
+    # where each robot starts: before any pose, a path is measured from there
+    starts = {r.name: (r.start.x, r.start.y) for r in world.robots}
     ended_early = end is None or bool(end.outcome)
     judges: dict[str, RobotJudge] = {}
     for goal in info.robots:
@@ -188,7 +189,8 @@ def summary_of(rec: Recording) -> RunSummary:
     for goal in info.robots:
         s = seen[goal.robot]
         n = referee.count(goal.robot)
-        first = (s.truth[0].x, s.truth[0].y) if s.truth else start
+        unmoved = starts.get(goal.robot, (world.start.x, world.start.y))  # a world without its robots list
+        first = (s.truth[0].x, s.truth[0].y) if s.truth else unmoved
         planned = planned_path(s.path)
         records.append(
             RobotRecord(
