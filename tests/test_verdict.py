@@ -19,6 +19,8 @@ from turnpath_hil.verdict import (
     Expect,
     Footprint,
     Metrics,
+    Outcome,
+    Referee,
     RobotJudge,
     RobotRecord,
     checks_for,
@@ -26,6 +28,7 @@ from turnpath_hil.verdict import (
     judged_source,
     measure,
     odometry_as_pose,
+    robot_separation,
     summarise,
     time_limit,
 )
@@ -257,3 +260,107 @@ def test_every_arriving_path_is_checked_and_the_worst_one_counts() -> None:
     assert failed == ["path_clearance", "path_g1", "path_goal"]  # bad ends at (3.5, 1.5)
     assert (s.robots[0].paths_checked, s.path_g1, s.max_path_curvature_per_m) == (2, False, 0.0)
     assert s.judged_from == "ground_truth" and not s.passed
+
+
+# ---- robots against robots (the Referee) -------------------------------------------------------
+
+OPEN = World(Bounds(0, 0, 4, 2), ())
+
+
+def head_on(speed_m_s: float = 0.5, ticks: int = 200) -> dict[str, list[Pose]]:
+    """r1 from x = 0.5 east, r2 from x = 3.5 west, on y = 1: they meet at x = 2."""
+    step = speed_m_s * DT
+    return {
+        "r1": [Pose(k, k * DT, 0.5 + step * k, 1.0, speed_m_s) for k in range(ticks)],
+        "r2": [Pose(k, k * DT, 3.5 - step * k, 1.0, -speed_m_s) for k in range(ticks)],
+    }
+
+
+def judges_for(goals: dict[str, tuple[float, float]]) -> dict[str, RobotJudge]:
+    return {
+        name: RobotJudge(goal=goal, tolerance_m=0.05, limit_s=60.0, footprint=Footprint(OPEN, FOOTPRINT_M))
+        for name, goal in goals.items()
+    }
+
+
+def first_touch(tracks: dict[str, list[Pose]]) -> int:
+    """The first tick at which the two footprints are within the contact tolerance (brute force)."""
+    return next(
+        a.tick
+        for a, b in zip(tracks["r1"], tracks["r2"], strict=True)
+        if math.hypot(a.x - b.x, a.y - b.y) <= 2 * FOOTPRINT_M + CONTACT_TOLERANCE_M
+    )
+
+
+def test_two_robots_whose_footprints_meet_both_end_as_collision_naming_each_other() -> None:
+    """No contact message at all (an outside simulator without bumpers): the referee sees the two
+    footprints meet in the judged poses of one tick and ends both robots there, each naming the
+    other; tick by tick as the launcher's drive and simulate() offer samples, or all at once."""
+    tracks = head_on()
+    touch = first_touch(tracks)
+    live = judges_for({"r1": (3.5, 1.0), "r2": (0.5, 1.0)})
+    ref = Referee(live)
+    for k in range(len(tracks["r1"])):
+        for name, track in tracks.items():
+            ref.offer(name, track[k : k + 1])
+        ref.judge()
+    verdicts = {n: (j.outcome, j.reason, j.tick) for n, j in live.items()}
+    assert verdicts == {
+        "r1": (Outcome.COLLISION, "robot:r2", touch),
+        "r2": (Outcome.COLLISION, "robot:r1", touch),
+    }
+    assert ref.done and ref.count("r1") == ref.count("r2") == touch + 1  # samples up to the verdict
+    whole = judges_for({"r1": (3.5, 1.0), "r2": (0.5, 1.0)})  # a recording: every sample at once
+    ref = Referee(whole)
+    for name, track in tracks.items():
+        ref.offer(name, track)
+    ref.judge(complete=True)
+    assert {n: (j.outcome, j.reason, j.tick) for n, j in whole.items()} == verdicts
+
+
+def test_robot_contact_messages_end_both_robots_and_a_decided_robot_keeps_its_verdict() -> None:
+    tracks = head_on()
+    judges = judges_for({"r1": (3.5, 1.0), "r2": (0.5, 1.0)})
+    ref = Referee(judges, radii={"r1": 0.0, "r2": 0.0})  # centres only: the messages decide
+    ref.offer("r1", tracks["r1"], [Contact(40, "robot:r2")])
+    ref.offer("r2", tracks["r2"], [Contact(40, "robot:r1")])
+    ref.judge()
+    assert [(j.outcome, j.reason, j.tick) for j in judges.values()] == [
+        ("collision", "robot:r2", 40),
+        ("collision", "robot:r1", 40),
+    ]
+    # r2 sits at its goal (reached at tick 10) when r1 drives into it: r1 collides, r2 stays reached
+    parked = [Pose(k, k * DT, 2.0, 1.0) for k in range(200)]
+    judges = judges_for({"r1": (3.5, 1.0), "r2": (2.0, 1.0)})
+    ref = Referee(judges)
+    ref.offer("r1", tracks["r1"])
+    ref.offer("r2", parked)
+    ref.judge(complete=True)
+    assert (judges["r2"].outcome, judges["r2"].tick) == ("reached", 10)
+    assert (judges["r1"].outcome, judges["r1"].reason) == ("collision", "robot:r2")
+
+
+def test_the_summary_reports_the_closest_approach_and_expect_bounds_it() -> None:
+    tracks = head_on()
+    records = []
+    judges = judges_for({"r1": (3.5, 1.0), "r2": (0.5, 1.0)})
+    ref = Referee(judges)
+    for name, track in tracks.items():
+        ref.offer(name, track)
+    ref.judge(complete=True)
+    for name, goal in (("r1", (3.5, 1.0)), ("r2", (0.5, 1.0))):
+        n = ref.count(name)
+        records.append(RobotRecord(name, goal, truth=tracks[name][:n], limit_s=60.0, judge=judges[name]))
+    s = summarise("head_on", OPEN, Expect(min_robot_separation_m=0.1), 0.22, records)
+    touch = first_touch(tracks)
+    a, b = tracks["r1"][touch], tracks["r2"][touch]
+    closest = math.hypot(a.x - b.x, a.y - b.y) - 2 * FOOTPRINT_M
+    assert s.min_robot_separation_m == pytest.approx(closest, abs=1e-12)
+    assert [r.min_robot_separation_m for r in s.robots] == [s.min_robot_separation_m] * 2
+    failed = {(c["robot"], c["check"]): c["value"] for c in s.checks if not c["passed"]}
+    assert failed[("r1", "robot_contact")] == "r2" and failed[("r2", "robot_contact")] == "r1"
+    assert failed[("r1", "min_robot_separation_m")] == pytest.approx(closest, abs=1e-12)
+    assert (s.outcome, s.reason) == ("collision", "robot:r2")
+    alone = summarise("alone", OPEN, Expect(), 0.22, records[:1])
+    assert alone.min_robot_separation_m is None and alone.robots[0].min_robot_separation_m is None
+    assert math.isnan(robot_separation(tracks["r1"][:3], tracks["r2"][5:], 0.1, 0.1))  # no common tick

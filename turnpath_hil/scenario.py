@@ -77,6 +77,7 @@ EXPECT_KEYS = (
     "max_cross_track",
     "path_g1",
     "max_path_curvature_per_m",
+    "min_robot_separation_m",
 )
 OBSTACLE_KEYS = ("polygon", "circle", "height", "name")
 ROBOT_KEYS = ("start", "urdf", "wheel_joints", "max_wheel_speed")
@@ -624,6 +625,7 @@ def _expect(r: _Reader, raw: Any) -> Expect:
         max_cross_track_m=positive("max_cross_track", length=True),
         path_g1=g1,
         max_path_curvature_per_m=positive("max_path_curvature_per_m", length=False),  # 1/m, any units
+        min_robot_separation_m=positive("min_robot_separation_m", length=False),  # m, any units
     )
 
 

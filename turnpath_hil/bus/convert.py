@@ -222,4 +222,5 @@ def run_info(
         tick_deadline_s=tick_deadline_s,
         on_miss=on_miss,
         seed=seed,
+        min_robot_separation_m=e.min_robot_separation_m,
     )

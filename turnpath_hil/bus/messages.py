@@ -412,6 +412,7 @@ class RunInfo:
     tick_deadline_s: float  # [wall s] lockstep wait for each tick's command
     on_miss: Literal["hold", "zero"]  # a missed tick holds the last command, or zeroes it
     seed: int  # the encoder-noise seed of the run
+    min_robot_separation_m: float | None = None  # [m] expect's bound on robots' closest approach
 
 
 @dataclass(frozen=True)

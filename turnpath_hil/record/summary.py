@@ -161,6 +161,7 @@ def summary_of(rec: Recording) -> RunSummary:
         max_cross_track_m=info.max_cross_track_m,
         path_g1=info.path_g1,
         max_path_curvature_per_m=info.max_path_curvature_per_m,
+        min_robot_separation_m=info.min_robot_separation_m,
     )
     the_world = world_of(world)
     walls = clearance_field(the_world)
