@@ -469,3 +469,19 @@ def test_a_seed_range_sweep_in_process_prints_the_pass_rate(tmp_path: Path, caps
         == {"runs": 3, "passed": 3, "rate": 1.0, "wilson95": [rows[0]["pass_rate"]["wilson95"][0], 1.0]}
         for r in rows
     )
+
+
+def test_a_failed_testcase_lists_each_robots_failed_checks() -> None:
+    """Two robots meeting head-on (tests/fixtures/scenarios/head_on.yaml, in one process): the
+    JUnit failure text names every robot's failed checks, each robot with the other it hit."""
+    from turnpath_hil.inprocess import simulate
+
+    head_on = Path(__file__).resolve().parent / "fixtures" / "scenarios" / "head_on.yaml"
+    result = Result(Task("head_on.yaml", str(head_on)), summary=simulate(head_on), wall_time_s=0.5)
+    failure = ET.fromstring(junit_xml([result], 1.0)).find(".//failure")
+    assert failure is not None and failure.text is not None
+    lines = failure.text.splitlines()
+    assert "r1: outcome = collision (limit reached)" in lines
+    assert "r2: outcome = collision (limit reached)" in lines
+    assert "r1: robot_contact = r2 (limit none)" in lines and "r2: robot_contact = r1 (limit none)" in lines
+    assert failure.get("message", "").startswith("collision (expected reached): robot:r2;")

@@ -30,6 +30,7 @@ from turnpath_hil.verdict import (
     odometry_as_pose,
     robot_separation,
     summarise,
+    summary_text,
     time_limit,
 )
 from turnpath_hil.world import Bounds, CircleObstacle, PolygonObstacle, World
@@ -361,6 +362,12 @@ def test_the_summary_reports_the_closest_approach_and_expect_bounds_it() -> None
     assert failed[("r1", "robot_contact")] == "r2" and failed[("r2", "robot_contact")] == "r1"
     assert failed[("r1", "min_robot_separation_m")] == pytest.approx(closest, abs=1e-12)
     assert (s.outcome, s.reason) == ("collision", "robot:r2")
+    text = summary_text(s).splitlines()  # what run and report print: each robot, its checks beneath
+    r1, r2 = (
+        next(i for i, line in enumerate(text) if line.startswith(f"  {n}: collision")) for n in ("r1", "r2")
+    )
+    assert "    check failed: robot_contact = r2 (limit none)" in text[r1 + 1 : r2]
+    assert "    check failed: robot_contact = r1 (limit none)" in text[r2 + 1 :]
     alone = summarise("alone", OPEN, Expect(), 0.22, records[:1])
     assert alone.min_robot_separation_m is None and alone.robots[0].min_robot_separation_m is None
     assert math.isnan(robot_separation(tracks["r1"][:3], tracks["r2"][5:], 0.1, 0.1))  # no common tick
