@@ -23,6 +23,8 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
+from turnpath_hil.launcher import PARENT_ENV  # the launcher's package file only: no imports
+
 __all__ = ["main"]
 
 #: sub-command -> module with ``add_parser(subparsers)``; imported lazily so ``plan`` loads no pybullet.
@@ -41,10 +43,6 @@ COMMANDS = {
     "ros2": "turnpath_hil.nodes.ros2_bridge",
     "scenarios": "turnpath_hil.commands.scenarios",
 }
-
-
-#: Set by the launcher in its children's environment: the pid the child must not outlive.
-PARENT_ENV = "TURNPATH_HIL_PARENT_PID"
 
 
 def tie_to_parent() -> None:

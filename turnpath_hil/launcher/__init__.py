@@ -17,4 +17,14 @@ Modules, each one responsibility (import the one you need; this package re-expor
 The command line (argparse) is :mod:`turnpath_hil.commands.run`; nothing here imports
 :mod:`turnpath_hil.commands`. (The package is not called ``launch``: ``import turnpath_hil.launch``
 would replace the public function ``turnpath_hil.launch`` with the module, for everyone.)
+
+:data:`PARENT_ENV` is the one thing both sides of a run share: the launcher puts its pid there in
+every child's environment, and the child's command line (:func:`turnpath_hil.cli.tie_to_parent`)
+asks the kernel to end it with that parent. This file imports nothing, so every child reads it
+for free.
 """
+
+#: Set by the launcher in its children's environment: the pid the child must not outlive.
+PARENT_ENV = "TURNPATH_HIL_PARENT_PID"
+
+__all__ = ["PARENT_ENV"]

@@ -1,7 +1,7 @@
 """The child processes of a run: their command lines, their logs, the simulator's ready pipe,
 and what ends a run when one dies. No zenoh here; :mod:`turnpath_hil.launcher.stack` uses it.
 
-Every child gets ``TURNPATH_HIL_PARENT_PID`` (:data:`turnpath_hil.cli.PARENT_ENV`) in its
+Every child gets ``TURNPATH_HIL_PARENT_PID`` (:data:`turnpath_hil.launcher.PARENT_ENV`) in its
 environment, so it asks the kernel to end it with the launcher (``PR_SET_PDEATHSIG``, see
 :func:`turnpath_hil.cli.tie_to_parent`); :meth:`Children.stop` ends them all within 2 s.
 
@@ -30,8 +30,8 @@ from contextlib import ExitStack, suppress
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from turnpath_hil.cli import PARENT_ENV
 from turnpath_hil.errors import NodeError, RunEnded
+from turnpath_hil.launcher import PARENT_ENV
 
 if TYPE_CHECKING:  # this module stays light: the CLI starts the simulator before its heavy imports
     from turnpath_hil.bus.keys import Keys

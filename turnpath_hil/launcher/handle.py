@@ -93,8 +93,11 @@ class Launch:
         return self
 
     def ready(self, timeout: float | None = None) -> bool:
-        """True once the endpoint and prefix are usable (False on a timeout or an early end)."""
+        """True once the endpoint and prefix are usable (False on a timeout, an early end, or a
+        run not started)."""
         with self._changed:
+            if self._state is RunState.NEW:
+                return False
             self._changed.wait_for(lambda: self._state in (RunState.READY, RunState.ENDED), timeout)
         return bool(self.endpoint)
 
@@ -104,8 +107,11 @@ class Launch:
         return Keys(self.prefix, robot)
 
     def wait(self, timeout: float | None = None) -> RunSummary:
-        """The summary once the run ended; ``TimeoutError`` if it has not within ``timeout``."""
+        """The summary once the run ended; ``TimeoutError`` if it has not within ``timeout``,
+        :class:`~turnpath_hil.errors.NodeError` for a run never started (enter its ``with``)."""
         with self._changed:
+            if self._state is RunState.NEW:
+                raise NodeError("the run was never started: use `with launch(...) as run:`")
             ended = self._changed.wait_for(lambda: self._state is RunState.ENDED, timeout)
         if not ended:
             raise TimeoutError(f"the run did not end within {timeout} s")
