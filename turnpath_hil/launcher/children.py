@@ -1,7 +1,7 @@
 """The child processes of a run: their command lines, their logs, the simulator's ready pipe,
-and what ends a run when one dies. No zenoh here; :mod:`turnpath_hil.nodes.stack` uses it.
+and what ends a run when one dies. No zenoh here; :mod:`turnpath_hil.launcher.stack` uses it.
 
-Every child gets ``TURNPATH_HIL_PARENT_PID`` (:data:`turnpath_hil.cli.PARENT_ENV`) in its
+Every child gets ``TURNPATH_HIL_PARENT_PID`` (:data:`turnpath_hil.launcher.PARENT_ENV`) in its
 environment, so it asks the kernel to end it with the launcher (``PR_SET_PDEATHSIG``, see
 :func:`turnpath_hil.cli.tie_to_parent`); :meth:`Children.stop` ends them all within 2 s.
 
@@ -30,8 +30,8 @@ from contextlib import ExitStack, suppress
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from turnpath_hil.cli import PARENT_ENV
-from turnpath_hil.errors import NodeError
+from turnpath_hil.errors import NodeError, RunEnded
+from turnpath_hil.launcher import PARENT_ENV
 
 if TYPE_CHECKING:  # this module stays light: the CLI starts the simulator before its heavy imports
     from turnpath_hil.bus.keys import Keys
@@ -41,7 +41,6 @@ if TYPE_CHECKING:  # this module stays light: the CLI starts the simulator befor
 __all__ = [
     "PRECOMPILE_ENV",
     "Children",
-    "RunEnded",
     "SimStart",
     "check_alive",
     "child_argv",
@@ -123,15 +122,6 @@ def precompile(package: Path | None = None) -> int:
             break
         done += 1
     return done
-
-
-class RunEnded(NodeError):
-    """Ends a run early with an outcome of the whole run (failed, interrupted, timeout)."""
-
-    def __init__(self, outcome: str, reason: str) -> None:
-        super().__init__(reason)
-        self.outcome = outcome
-        self.reason = reason
 
 
 class Children:
@@ -236,7 +226,9 @@ def child_argv(role: str, cfg: RunConfig, sc: Scenario | None, endpoint: str, ke
     if role == "controller":
         argv = [*base, *bus, "--speed", repr(cfg.speed_m_s)]
         if cfg.sim == "external" and sc is not None:  # it may serve no robot service: the file's robot
-            spec = next((r for r in sc.robots if r.name == keys.robot), sc.robots[0])
+            spec = next((r for r in sc.robots if cfg.bus_name(r.name) == keys.robot), None)
+            if spec is None:
+                raise ValueError(f"{sc.source}: no robot {keys.robot!r} in the scenario")
             argv += ["--urdf", str(spec.urdf)]
             if spec.wheel_joints is not None:
                 argv += ["--wheel-joints", *spec.wheel_joints]
@@ -265,7 +257,7 @@ _SUN_PATH_MAX = 107  # a unix socket's path, in bytes, on Linux (sun_path is 108
 
 class SimStart:
     """Our simulator, started ahead of the rest of its stack: the first step of
-    :meth:`~turnpath_hil.nodes.stack.Stack.start`, which the command line takes before its own
+    :meth:`~turnpath_hil.launcher.stack.Stack.start`, which the command line takes before its own
     heavy imports (``turnpath-hil run``), so the simulator imports while the launcher does.
 
     It listens on ``tcp/127.0.0.1:<port or 0>`` (for outside parts; the endpoint comes back on the
