@@ -295,8 +295,43 @@ def random_fields() -> None:
         write_scenario(HERE / "families" / f"{name}.yaml", data)
 
 
+# -- Fleets: n robots in one world, one lane each (0.8 m apart), every other one driving the other
+# way round a post that pushes its path off the lane's centre line: paths stay 0.74 m apart
+# (> 2R = 0.4 m), so every robot reaches without any coordination. --------------------------------
+FLEET_LANE_M = 0.8
+
+
+def fleet(n: int) -> None:
+    height = round(2 * 0.6 + FLEET_LANE_M * (n - 1), 6)
+    obstacles, robots = [], []
+    for k in range(n):
+        y = round(0.6 + FLEET_LANE_M * k, 6)
+        x_post = round(2.0 + 0.3 * (k % 3 - 1), 6)
+        obstacles.append({"circle": [x_post, round(y + 0.12, 6), 0.1], "name": f"post-{k + 1}"})
+        s, g = ((0.5, y), (3.5, y)) if k % 2 == 0 else ((3.5, y), (0.5, y))
+        robots.append({"name": f"f{k + 1:02d}", "start": [s[0], s[1], _yaw(s, g)], "goal": list(g)})
+    data = {
+        "name": f"fleet_{n}",
+        "description": f"{n} robots in one world, one lane each (every other one driving the other way), "
+        "each around a post in its lane; the paths stay 0.74 m apart (th.plan per robot)",
+        "units": "m",
+        "bounds": [0, 0, 4.0, height],
+        "obstacles": obstacles,
+        "robots": robots,
+        "safety_radius": 0.2,
+        "expect": {"outcome": "reached", "max_cross_track": 0.1},
+    }
+    write_scenario(HERE / "fleet" / f"fleet_{n}.yaml", data)
+
+
+def fleets() -> None:
+    for n in (8, 16):
+        fleet(n)
+
+
 if __name__ == "__main__":
     yaml.SafeDumper.ignore_aliases = lambda *a: True  # type: ignore[method-assign]
     paper()
     families()
     random_fields()
+    fleets()
