@@ -41,6 +41,7 @@ from turnpath_hil.bus.messages import (
     WheelCommand,
 )
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
+from turnpath_hil.control.priority import PriorityGate, hold_step, priority_gates
 from turnpath_hil.path_check import clearance_field
 from turnpath_hil.planner import PlannedPath, plan, prepare
 from turnpath_hil.planner.path import NoPath
@@ -57,6 +58,7 @@ from turnpath_hil.verdict import (
     RunSummary,
     drive_limit,
     feed,
+    stall_limit,
     summarise,
 )
 
@@ -230,7 +232,8 @@ def simulate(
         top = model.max_speed_m_s
         limit = drive_limit(scenario.expect, timeout_s, path.length, speed_m_s, top)
         footprint = Footprint(scenario.world, model.footprint_radius_m, field)
-        judge = RobotJudge(goal, scenario.expect.goal_tolerance_m, limit_s=limit, footprint=footprint)  # type: ignore[arg-type]  # not None
+        tol, stall_s = scenario.expect.goal_tolerance_m, stall_limit(scenario.coordination)
+        judge = RobotJudge(goal, tol, limit_s=limit, footprint=footprint, stall_s=stall_s)  # type: ignore[arg-type]  # not None
         if path.status == "no_path":
             judge.decide("no_path", path.reason, 0)
         judges.append(judge)
@@ -251,6 +254,9 @@ def simulate(
             )
         )
         steps.append(_OurController(model, speed_m_s, CONTROL_HZ, path) if controller is None else controller)
+    gates: list[PriorityGate | None] = [None] * len(steps)
+    if scenario.coordination == "priority":  # our controllers take part (docs/controller.md)
+        gates = priority_gates([s.track if isinstance(s, _OurController) else None for s in steps], 2 * R)
     tape = None
     if record is not None:
         info = run_info(
@@ -272,7 +278,7 @@ def simulate(
                 rng=np.random.default_rng(seed),
                 disturbances=scenario.disturbances,
             ) as engine:
-                _drive(engine, names, planned, models, judges, records, steps, tape, paths)
+                _drive(engine, names, planned, models, judges, records, steps, tape, paths, gates)
     finally:
         if tape is not None:
             tape.close()
@@ -307,6 +313,7 @@ def _drive(
     steps: list[Controller],
     tape: _Tape | None = None,
     paths: list[PathMessage] | None = None,
+    gates: list[PriorityGate | None] | None = None,
 ) -> None:
     """Lockstep: publish tick k, take every robot's command for k, step to k + 1; until every
     robot has its verdict (a sample is judged once the next tick exists, as ``run`` does)."""
@@ -340,6 +347,9 @@ def _drive(
     # the simulator's watchdog, as SimLoop runs it: armed by the first command that is not lost
     timeout_s = SimConfig().cmd_timeout_s
     armed, last_cmd = [False] * n, [0] * n
+    # coordination: each robot's latest odometry before this tick (the starts before the first)
+    seen = [(engine.odometry(i).x, engine.odometry(i).y) for i in range(n)]
+    gates = gates if gates is not None else [None] * n
     while True:
         odoms[:] = [None] * n  # a robot whose odometry is lost this tick gets none: it does not act
         touched = publish_tick(engine, names, publish, wall_clock, scan_every)
@@ -373,7 +383,16 @@ def _drive(
             if odo is None:
                 continue  # as under run: a controller answers the odometry it gets
             our = ours[i]
-            if our is not None:  # our controller: no wrappers (the same values as through them)
+            gate = gates[i]
+            if (
+                our is not None
+                and gate is not None
+                and our.state.mode != "done"
+                and gate.hold(odo.x, odo.y, our.state.segment_index, seen[:i]) is not None
+            ):
+                out, our.state = hold_step(our.state, our.params)  # as the controller node holds
+                left, right = out.left_rad_s, out.right_rad_s
+            elif our is not None:  # our controller: no wrappers (the same values as through them)
                 left, right = our.step(odo.x, odo.y, odo.yaw)
             else:
                 obs = ControllerInput(
@@ -394,6 +413,10 @@ def _drive(
                 armed[i], last_cmd[i] = True, engine.tick
             if tape is not None and paths is not None:
                 tape.command(i, odo.tick, left, right, getattr(steps[i], "done", False), paths[i].seq)
+        for i in range(n):
+            odo = odoms[i]
+            if odo is not None:
+                seen[i] = (odo.x, odo.y)
         for i in range(n):
             event = watchdog_event(engine, last_cmd[i], timeout_s) if armed[i] else None
             if event is not None:

@@ -68,7 +68,11 @@ TOP_KEYS = (
     "goal",
     "expect",
     "disturbances",
+    "coordination",
 )
+#: ``coordination:`` values: ``none`` (the default: each controller drives its own robot) or
+#: ``priority`` (robots in file order; :mod:`turnpath_hil.control.priority`).
+COORDINATION_MODES = ("none", "priority")
 EXPECT_KEYS = (
     "outcome",
     "goal_tolerance",
@@ -316,6 +320,7 @@ class Scenario:
     robots: tuple[RobotSpec, ...] = ()  # every robot; ``start``/``goal``/``urdf`` are the first one's
     expect: Expect = dataclasses.field(default_factory=Expect)  # what a run must show (``expect:``)
     disturbances: Disturbances = dataclasses.field(default_factory=Disturbances)  # ``disturbances:``
+    coordination: Literal["none", "priority"] = "none"  # ``coordination:``, one of COORDINATION_MODES
 
     @property
     def robot(self) -> RobotModel:
@@ -487,6 +492,9 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
 
     expect = _expect(r, top.get("expect", {}))
     disturbances = _disturbances(r, top.get("disturbances"), [rb.name for rb in robots], bounds)
+    coordination = top.get("coordination", "none")
+    if coordination not in COORDINATION_MODES:
+        raise r.fail("coordination", f"must be none or priority, got {_show(coordination)}")
     first = robots[0]
     return Scenario(
         name=name,
@@ -500,6 +508,7 @@ def parse_scenario(data: Any, label: str = "<scenario>", base_dir: Path | None =
         robots=robots,
         expect=expect,
         disturbances=disturbances,
+        coordination=coordination,
     )
 
 

@@ -9,7 +9,8 @@ robot has
   goal tolerance *and* it has been at rest (``|v| < 1 cm/s`` and ``|ω| < 0.05 rad/s``) for every
   sample of the last ``REST_HOLD_S`` = 0.2 s of sim time;
 * **stopped_short** when it has been at rest, away from the goal, for ``STALL_S`` = 5 s of sim
-  time (after the drive started; a robot that never moved stops short too);
+  time (after the drive started; a robot that never moved stops short too); not under
+  ``coordination: priority``, where a robot at rest may be waiting its turn (:func:`stall_limit`);
 * collided (**collision**) at the tick of its first contact: a contact message, or the judged
   pose's footprint (a circle of the robot's footprint radius) within ``CONTACT_TOLERANCE_M`` of
   an obstacle or wall of the world (:class:`Footprint`), whichever comes first;
@@ -83,6 +84,7 @@ __all__ = [
     "measure",
     "odometry_as_pose",
     "path_checks",
+    "stall_limit",
     "summarise",
     "summary_json",
     "summary_text",
@@ -94,6 +96,19 @@ REST_SPEED_M_S = 0.01  # |v| below this ...
 REST_TURN_RAD_S = 0.05  # ... and |ω| below this ...
 REST_HOLD_S = 0.2  # ... for this long of sim time: at rest
 STALL_S = 5.0  # at rest away from the goal this long: stopped short
+
+
+def stall_limit(coordination: str) -> float:
+    """[s] of rest away from the goal that end a robot's run as ``stopped_short``: ``STALL_S``,
+    or never under ``coordination: priority`` (a robot waits its turn at rest; its time limit
+    still ends a wait that lasts for ever, as ``timeout``).
+
+    >>> stall_limit("none"), stall_limit("priority")
+    (5.0, inf)
+    """
+    return math.inf if coordination == "priority" else STALL_S
+
+
 #: A footprint this near an obstacle or wall [m] is in contact: a kinematic simulator's robot
 #: that stops touching an obstacle sits at clearance 0 up to float rounding, and PyBullet's
 #: contacts begin within its collision margin of the same order.
@@ -194,6 +209,7 @@ class RobotJudge:
     limit_s: float  # [s] of sim time from t0
     t0: float | None = None  # [s] sim time the drive started; None: that of the first sample
     footprint: Footprint | None = None  # contact from geometry too (see :func:`feed`)
+    stall_s: float = STALL_S  # [s] at rest away from the goal: stopped short (:func:`stall_limit`)
     outcome: Outcome | None = None
     reason: str = ""
     tick: int = -1  # the tick the verdict fell on (-1 while undecided)
@@ -229,7 +245,9 @@ class RobotJudge:
         if self._near_rest_since is not None and t - self._near_rest_since >= REST_HOLD_S - eps:
             self.decide("reached", "", tick)
         elif (
-            self._rest_since is not None and not near and t - max(self._rest_since, self.t0) >= STALL_S - eps
+            self._rest_since is not None
+            and not near
+            and t - max(self._rest_since, self.t0) >= self.stall_s - eps
         ):
             what = "stopped" if self._moved else "never moved"
             self.decide(

@@ -36,7 +36,7 @@ EXPECTED = {
     "disturbed/fig9a_moderate.yaml": "ok",
     "disturbed/fig9a_shove_wet_floor.yaml": "ok",
     # the first robot; tests/nodes/test_fleet.py drives every robot of these
-    **{f"fleet/{name}.yaml": "ok" for name in ("four_lanes", "fleet_8", "fleet_16")},
+    **{f"fleet/{name}.yaml": "ok" for name in ("four_lanes", "fleet_8", "fleet_16", "crossing")},
 }
 #: Scenes small enough for the (slow) reference in CI.
 REFERENCE_MAX_OBSTACLES = 12

@@ -68,6 +68,7 @@ def world_message(scenario: Scenario) -> WorldMessage:
         PoseMsg(s.x, s.y, s.yaw),
         scenario.goal,
         robots,
+        scenario.coordination,
     )
 
 
@@ -91,7 +92,7 @@ def check_world_message(scenario: Scenario) -> None:
             f"got {len(obstacles)} (turnpath-hil plan takes up to the file limits)"
         )
     f = _FLOAT_BYTES
-    bound = 200 + 12 * MAX_STR + 6 * f  # version, name (escaped), bounds, R, start, goal
+    bound = 240 + 12 * MAX_STR + 6 * f  # version, name (escaped), bounds, R, start, goal, coordination
     bound += len(scenario.robots) * (60 + 12 * MAX_STR + 5 * f)  # each robot's name, start, goal
     for obs in obstacles:
         bound += 50 + 3 * f if isinstance(obs, CircleObstacle) else 45 + f + len(obs.points) * (3 + 2 * f)

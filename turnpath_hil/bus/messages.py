@@ -242,8 +242,9 @@ class RobotStart:
 
 @dataclass(frozen=True)
 class WorldMessage:
-    """Everything a planner needs, so it needs no file: bounds, obstacles, R, start and goal (the
-    first robot's), and every robot's namespace, start and goal."""
+    """Everything a planner needs, so it needs no file: bounds, obstacles, R, every robot's
+    namespace, start and goal (``robots``, in file order; ``start``/``goal`` serve one-robot
+    clients), and the scenario's coordination mode (docs/controller.md, "Coordination")."""
 
     MAX_BYTES: ClassVar[int] = WORLD_MESSAGE_BYTES
     name: str
@@ -253,6 +254,7 @@ class WorldMessage:
     start: PoseMsg
     goal: tuple[float, float] | None  # [m]
     robots: tuple[RobotStart, ...] = ()  # every robot of the scenario (may be left out)
+    coordination: Literal["none", "priority"] = "none"  # the scenario's ``coordination:`` (may be left out)
 
 
 # ---- planning ------------------------------------------------------------------------------------

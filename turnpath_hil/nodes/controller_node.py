@@ -48,6 +48,7 @@ from turnpath_hil.bus.messages import (
 )
 from turnpath_hil.bus.paging import PathAssembler
 from turnpath_hil.control import ControllerState, ControlParams, PathTrack, control_step
+from turnpath_hil.control.priority import hold_step
 from turnpath_hil.errors import Interrupted, MessageError, NodeError, TurnpathError
 from turnpath_hil.nodes.common import (
     LatestSlot,
@@ -56,6 +57,7 @@ from turnpath_hil.nodes.common import (
     declare_publisher,
     install_stop_signals,
 )
+from turnpath_hil.nodes.priority_peers import PriorityPeers, priority_peers
 
 __all__ = ["ControllerNode", "add_parser", "fetch_robot", "params_from", "run_controller"]
 
@@ -74,8 +76,10 @@ class ControllerNode:
         *,
         pose_source: str = "odom",
         status_every: int = 5,
+        peers: PriorityPeers | None = None,
     ) -> None:
         self.session = session
+        self.peers = peers  # coordination: priority (the robots before this one), else None
         self.keys = keys
         self.params = params
         self.status_every = max(1, status_every)
@@ -117,6 +121,8 @@ class ControllerNode:
                 with self._lock:
                     self._new_run = True
                     self.track, self.path_status = None, "none"
+                    if self.peers is not None:
+                        self.peers.reset()
 
         self._cmd = declare_publisher(session, keys.cmd_wheels, express=True)
         self._status = declare_publisher(session, keys.controller_status, droppable=True)
@@ -125,6 +131,8 @@ class ControllerNode:
             session.declare_subscriber(keys.path_parts, on_part),
             session.declare_subscriber(keys.run_end, on_run_end),
         ]
+        if peers is not None:  # holding its path counts once the earlier robots' paths are in too
+            peers.on_ready = self.take_path_now
         # Last: whoever sees the token can publish poses and paths at once.
         self._token = session.liveliness().declare_token(keys.alive_controller)
 
@@ -164,6 +172,8 @@ class ControllerNode:
         self.path_seq = msg.seq
         self.path_status = msg.status
         self.track = PathTrack.of(segments_of(msg)) if msg.status == "ok" and msg.segments else None
+        if self.peers is not None:
+            self.peers.set_own(self.track)
         if self._new_run:  # the first path of a new run: the state of a controller just started
             self._new_run, self._await_tick0 = False, True
             self.state, self.ticks, self.last_tick = ControllerState(), 0, -1
@@ -182,7 +192,15 @@ class ControllerNode:
             if pose.tick != 0:
                 return None
             self._await_tick0 = False
-        out, self.state = control_step(self.state, pose.x, pose.y, pose.yaw, self.track, self.params)
+        peers, state = self.peers, self.state
+        if (
+            peers is not None
+            and state.mode != "done"
+            and peers.hold(pose.tick, pose.x, pose.y, state.segment_index) is not None
+        ):
+            out, self.state = hold_step(state, self.params)  # docs/controller.md, "Coordination"
+        else:
+            out, self.state = control_step(state, pose.x, pose.y, pose.yaw, self.track, self.params)
         cmd = WheelCommand(pose.tick, out.left_rad_s, out.right_rad_s)
         self._cmd(_ENCODE_COMMAND(cmd))
         self.ticks += 1
@@ -205,7 +223,7 @@ class ControllerNode:
             cross_track_m=cross_track_m,
             heading_error_rad=heading_error_rad,
             distance_to_goal_m=distance if math.isfinite(distance) else -1.0,
-            path_seq=self.path_seq,
+            path_seq=self.path_seq if self.peers is None or self.peers.ready else -1,
             counters=self.rejects.status_counters(),
         )
         raw = encode(status)
@@ -217,7 +235,7 @@ class ControllerNode:
         """Follow a newer path at once and say so in a status (so a launcher that holds the clock
         until the controller has its path can start it)."""
         with self._lock:
-            if not self._closed and self._take_path():
+            if not self._closed and (self._take_path() or self.peers is not None):
                 self._publish_status(self.state.mode, self.state.segment_index, 0.0, 0.0, math.nan)
 
     def spin(self, stop: threading.Event) -> None:
@@ -237,6 +255,8 @@ class ControllerNode:
         self._token.undeclare()
         for sub in self._subs:
             sub.undeclare()
+        if self.peers is not None:
+            self.peers.close()
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -349,8 +369,11 @@ def run_controller(args: argparse.Namespace) -> int:
                     robot.wheel_separation_m,
                     robot.max_wheel_speed_rad_s,
                 )
-            node = ControllerNode(session, keys, params, pose_source=args.pose_source)
+            peers = priority_peers(session, keys, pose_source=args.pose_source)
+            node = ControllerNode(session, keys, params, pose_source=args.pose_source, peers=peers)
             try:
+                if peers is not None:
+                    peers.fetch_latched_paths()
                 node.fetch_latched_path()
                 node.spin(stop)
             finally:

@@ -62,6 +62,7 @@ from turnpath_hil.verdict import (
     feed,
     judged_source,
     odometry_as_pose,
+    stall_limit,
     summarise,
 )
 
@@ -417,7 +418,10 @@ class ScenarioRun:
             r.limit_s = limit
             footprint = Footprint(sc.world, model.footprint_radius_m, field)
             # t0: that of the first sample
-            r.judge = RobotJudge(r.goal, sc.expect.goal_tolerance_m, limit_s=limit, footprint=footprint)
+            r.judge = RobotJudge(
+                r.goal, sc.expect.goal_tolerance_m, limit_s=limit, footprint=footprint,
+                stall_s=stall_limit(sc.coordination),
+            )  # fmt: skip
             if path.status == "no_path":
                 r.judge.decide("no_path", path.reason, 0)
             else:

@@ -53,6 +53,7 @@ from turnpath_hil.verdict import (
     RunSummary,
     feed,
     odometry_as_pose,
+    stall_limit,
     summarise,
 )
 
@@ -168,7 +169,10 @@ def summary_of(rec: Recording) -> RunSummary:
     for goal in info.robots:
         s = seen.get(goal.robot, _Seen())
         footprint = Footprint(the_world, goal.footprint_radius_m, walls)
-        judge = RobotJudge(goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s, footprint=footprint)
+        judge = RobotJudge(
+            goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s, footprint=footprint,
+            stall_s=stall_limit(world.coordination),
+        )  # fmt: skip
         from_odometry = not s.truth and bool(s.odom)
         if from_odometry:
             s.truth, s.truth_raw = [odometry_as_pose(o) for o in s.odom], s.odom_raw

@@ -1,0 +1,82 @@
+"""``coordination: priority`` on crossing paths (scenarios/fleet/crossing.yaml): three robots reach
+the centre at about the same time. Without coordination they collide; with it every robot
+reaches, no robot touches another and the closest approach stays about 2R, through the real
+processes of ``run`` (``turnpath_hil.launch``) and in process (``th.simulate``), bit for bit alike.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+import uuid
+from collections import defaultdict
+
+import pytest
+import yaml
+
+import turnpath_hil as th
+from tests.conftest import SCENARIOS, free_port
+from turnpath_hil.bus import BusConfig, decode, open_session
+from turnpath_hil.bus.messages import GroundTruth
+
+CROSSING = SCENARIOS / "fleet" / "crossing.yaml"
+
+
+def crossing(coordination: str) -> th.Scenario:
+    data = yaml.safe_load(CROSSING.read_text())
+    assert data["coordination"] == "priority"  # the shipped file coordinates
+    data["coordination"] = coordination
+    return th.parse_scenario(data, label=CROSSING.name)
+
+
+def test_without_coordination_the_crossing_robots_collide() -> None:
+    summary = th.simulate(crossing("none"))
+    assert summary.outcome == "collision", summary
+    hit = [r for r in summary.robots if r.outcome == "collision"]
+    assert len(hit) >= 2 and all("robot:" in r.reason for r in hit), hit
+
+
+def test_with_priority_every_robot_reaches_and_the_same_seed_gives_the_same_truth() -> None:
+    sc = th.load_scenario(CROSSING)
+    assert sc.coordination == "priority"
+    first, again = th.simulate(sc), th.simulate(sc)
+    assert first.outcome == "reached" and first.passed, first
+    assert first.truth_sha256 == again.truth_sha256
+    assert all(r.reached and r.contacts == 0 for r in first.robots), first.robots
+    # r2 waited for r1, r3 for both: each later robot arrives later than its path alone takes
+    drive = {r.robot: r.drive_sim_s for r in first.robots}
+    assert drive["r1"] < drive["r2"] < drive["r3"], drive
+
+
+@pytest.mark.slow
+def test_with_priority_through_the_real_processes_the_robots_keep_2r_apart() -> None:
+    sc = th.load_scenario(CROSSING)
+    names = [r.name for r in sc.robots]
+    poses: dict[int, dict[str, tuple[float, float]]] = defaultdict(dict)
+    lock = threading.Lock()
+
+    def on_truth(key: str, payload: bytes) -> None:
+        truth = decode(GroundTruth, payload)
+        with lock:
+            poses[truth.tick][key.split("/")[-2]] = (truth.x, truth.y)
+
+    prefix = f"t{uuid.uuid4().hex[:8]}"
+    with th.launch(sc, port=free_port(), prefix=prefix, wall_timeout_s=180.0) as run:
+        assert run.ready(60.0)
+        # the simulator is paused until every path is out: no tick passes before this subscribes
+        with open_session(BusConfig(connect=(run.endpoint,), connect_timeout_s=30.0)) as session:
+            sub = session.declare_subscriber(
+                f"{prefix}/*/ground_truth", lambda s: on_truth(str(s.key_expr), s.payload.to_bytes())
+            )
+            summary = run.wait(240.0)
+            sub.undeclare()
+    assert summary.outcome == "reached" and summary.passed, summary
+    assert [r.robot for r in summary.robots] == names
+    assert all(r.reached and r.contacts == 0 for r in summary.robots), summary.robots
+    assert summary.missed_deadlines == 0
+    assert summary.truth_sha256 == th.simulate(sc).truth_sha256  # the shell decides as simulate does
+    complete = [p for p in poses.values() if len(p) == len(names)]
+    assert len(complete) > 0.9 * summary.ticks, (len(complete), summary.ticks)
+    closest = min(math.dist(p[a], p[b]) for p in complete for a, b in itertools.combinations(names, 2))
+    assert closest >= 2 * sc.safety_radius - 0.02, closest
