@@ -40,6 +40,8 @@ DEFAULT = [
     f"{FLEET / 'fleet_16.yaml'}",
     f"{FLEET / 'fleet_16.yaml'}:f01,f04,f08,f11,f16",
     f"{FLEET / 'crossing.yaml'}",
+    f"{FLEET / 'crossing.yaml'}:r1",
+    f"{FLEET / 'crossing.yaml'}:r3",
 ]
 
 

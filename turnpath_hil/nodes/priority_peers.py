@@ -48,7 +48,7 @@ def priority_peers(
         return None
     world = decode_world(raw) if raw is not None else None
     if world is None:
-        log.warning("no world from %s: no coordination", keys.sim_service("world"))
+        log.info("no world from %s: no coordination", keys.sim_service("world"))
         return None
     names = [r.name for r in world.robots]
     if world.coordination != "priority" or keys.robot not in names or names.index(keys.robot) == 0:
