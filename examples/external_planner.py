@@ -354,8 +354,11 @@ def main() -> int:
                 start = (float(latest_odom["x"]), float(latest_odom["y"]))
             elif args.start is not None:
                 start = (args.start[0], args.start[1])
-            elif world is not None:
-                start = (float(world["start"]["x"]), float(world["start"]["y"]))
+            elif world is not None:  # the robot's own entry in the world's robots (else the world's start)
+                robots = [r for r in world["robots"] if isinstance(r, dict)]
+                mine = [r["start"] for r in robots if r.get("name") == args.robot]
+                pose = mine[0] if mine else world["start"]
+                start = (float(pose["x"]), float(pose["y"]))
             else:
                 log.warning("goal %s ignored: no odometry, no --start and no world to start from", item)
                 continue
@@ -414,7 +417,9 @@ def fetch_world(session: zenoh.Session, prefix: str, timeout_s: float) -> dict |
             world = json.loads(reply.ok.payload.to_bytes(), parse_constant=lambda c: float("nan"))
             if world.get("v") != SCHEMA_VERSION:
                 raise ValueError(f"schema version {world.get('v')!r}")
+            robots = world.get("robots", [])
             world = {k: world[k] for k in ("name", "bounds", "obstacles", "safety_radius", "start")}
+            world["robots"] = robots if isinstance(robots, list) else []
             start = (float(world["start"]["x"]), float(world["start"]["y"]))
             line_clearance(world, start, start)  # every obstacle is one this planner can read
         except (ValueError, AttributeError, KeyError, TypeError, IndexError) as exc:
