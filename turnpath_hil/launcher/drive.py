@@ -48,6 +48,7 @@ from turnpath_hil.verdict import (
     drive_limit,
     judged_source,
     odometry_as_pose,
+    stall_limit,
     summarise,
 )
 
@@ -191,7 +192,13 @@ class ScenarioRun:
             r.limit_s = limit
             footprint = Footprint(sc.world, model.footprint_radius_m, field)
             # t0: that of the first sample
-            judge = RobotJudge(r.goal, sc.expect.goal_tolerance_m, limit_s=limit, footprint=footprint)
+            judge = RobotJudge(
+                r.goal,
+                sc.expect.goal_tolerance_m,
+                limit_s=limit,
+                footprint=footprint,
+                stall_s=stall_limit(sc.coordination),
+            )
             r.judge = judges[r.keys.robot] = judge
             if path.status == "no_path":
                 judge.decide(Outcome.NO_PATH, path.reason, 0)

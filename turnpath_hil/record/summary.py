@@ -54,6 +54,7 @@ from turnpath_hil.verdict import (
     RunFacts,
     RunSummary,
     odometry_as_pose,
+    stall_limit,
     summarise,
 )
 
@@ -173,7 +174,8 @@ def summary_of(rec: Recording) -> RunSummary:
         s = seen.setdefault(goal.robot, _Seen())
         footprint = Footprint(the_world, goal.footprint_radius_m, walls)
         judges[goal.robot] = RobotJudge(
-            goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s, footprint=footprint
+            goal.goal, info.goal_tolerance_m, limit_s=goal.time_limit_s, footprint=footprint,
+            stall_s=stall_limit(world.coordination),
         )
         s.from_odometry = not s.truth and bool(s.odom)
         if s.from_odometry:
