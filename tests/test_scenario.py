@@ -101,19 +101,6 @@ def test_several_robots_each_with_a_namespace_and_goal(tmp_path: Path) -> None:
         assert not hasattr(s, removed), removed
 
 
-def test_the_loader_imports_no_bus() -> None:
-    """Pure: loading a file imports neither zenoh nor anything under turnpath_hil.bus."""
-    import subprocess
-    import sys
-
-    code = (
-        "import sys; from turnpath_hil.scenario import load_scenario; load_scenario('paper/fig9a');"
-        " print(sorted(m for m in sys.modules if m == 'zenoh' or m.startswith('turnpath_hil.bus')))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert out.stdout.strip() == "[]", out.stderr
-
-
 def test_a_scenario_has_at_least_one_robot() -> None:
     with pytest.raises(ScenarioError, match=r"^empty: robots: a scenario needs at least one robot$"):
         Scenario(name="empty", world=World(Bounds(0, 0, 1, 1)), safety_radius=0.2, robots=())

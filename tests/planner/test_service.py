@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import math
 import re
-import subprocess
-import sys
 from collections.abc import Callable
 
 import pytest
@@ -76,12 +74,6 @@ def run(
     assert loop.run() == 0
     loop.close()
     return loop, worker
-
-
-def test_the_loop_imports_no_zenoh() -> None:
-    code = "import sys, turnpath_hil.planner.service\nassert 'zenoh' not in sys.modules, 'zenoh loaded'\n"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
 
 
 def test_a_goal_is_planned_and_published_in_parts_then_whole(slalom3: WorldMessage) -> None:

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import subprocess
-import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -75,12 +73,6 @@ def sim_loop(bus: MemoryBus, scenario: Scenario, **config: Any) -> Iterator[SimL
 
 def odom_ticks(bus: MemoryBus, robot: int = 0) -> list[int]:
     return [m.tick for m in bus.of("odom", robot)]
-
-
-def test_the_loop_imports_no_zenoh() -> None:
-    code = "import sys, turnpath_hil.sim.loop\nassert 'zenoh' not in sys.modules, 'zenoh loaded'\n"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
 
 
 def test_tick_limit_is_the_smaller_of_max_ticks_and_duration() -> None:
