@@ -85,7 +85,6 @@ class MemoryBus:
         self, *, horizon_s: float = 30.0, serving: bytes | None = None, world_latency_s: float = 0.0
     ) -> None:
         self.now = 0.0
-        self.overflow = 0  # the in-memory bus drops nothing
         self.horizon_s = horizon_s
         self.stop = threading.Event()
         self.serving = serving  # what the world service answers (None: nobody answers)

@@ -316,11 +316,3 @@ def test_the_config_is_validated() -> None:
         PlannerConfig(poll_s=0.0)
     with pytest.raises(ValueError, match=re.escape("service_backlog must be >= 1, got 0")):
         PlannerConfig(service_backlog=0)
-
-
-def test_payloads_dropped_by_the_inbox_show_in_the_status(fig9a: WorldMessage) -> None:
-    bus = MemoryBus()
-    bus.at(0.5, lambda: setattr(bus, "overflow", 3))  # as the shell's Inbox counts a flood
-    run(bus, world=fig9a, until=1.5)
-    first, second = bus.of("status")
-    assert (first.counters, second.counters) == ({}, {"inbox_overflow": 3})

@@ -58,7 +58,6 @@ from turnpath_hil.errors import MessageError, TurnpathError
 from turnpath_hil.planner.path import NoPath, PlannedPath
 
 __all__ = [
-    "INBOX_LIMIT",
     "WAKE",
     "GoalIn",
     "Inbox",
@@ -183,16 +182,9 @@ WAKE: Final = _Wake()
 InboxItem = GoalIn | OdomIn | RunEndIn | QueryIn | WorldReply | PlanDone | _Wake
 
 
-#: Payloads (goals, odometry, run ends, world answers) waiting for the loop at most; beyond it they
-#: are dropped and counted, so a flood faster than the loop cannot grow memory without bound.
-INBOX_LIMIT = 32768
-
-
 class InboxLike(Protocol):
     """What the loop reads from: the shell's :class:`Inbox`, or a test's in-memory bus."""
 
-    @property
-    def overflow(self) -> int: ...
     def get(self, timeout: float) -> InboxItem | None: ...
 
 
@@ -200,8 +192,7 @@ class Inbox:
     """A queue between the bus callbacks and the worker (any thread) and the loop (its owner).
 
     At most ``query_limit`` queries wait in it: :meth:`put` refuses one more (False; the shell
-    then calls :meth:`PlannerLoop.busy`). Beyond ``limit`` items waiting a payload is dropped and
-    counted in :attr:`overflow`; plans back from the worker are always queued, and :meth:`wake` is
+    then calls :meth:`PlannerLoop.busy`). Payloads and plans are always queued; :meth:`wake` is
     safe from a signal handler.
 
     >>> box = Inbox(query_limit=1)
@@ -209,31 +200,20 @@ class Inbox:
     (True, False, True)
     >>> box.get(0.0).key, box.get(0.0), box.get(0.0)
     ('p/r/path', GoalIn(payload=b'{}'), None)
-    >>> small = Inbox(limit=1)
-    >>> small.put(OdomIn(b"{}")), small.put(OdomIn(b"{}")), small.overflow
-    (True, True, 1)
     """
 
-    def __init__(self, query_limit: int = PlannerConfig.query_limit, limit: int = INBOX_LIMIT) -> None:
+    def __init__(self, query_limit: int = PlannerConfig.query_limit) -> None:
         self._queue: queue.SimpleQueue[InboxItem] = queue.SimpleQueue()
         self._query_limit = query_limit
-        self._limit = limit
         self._queries = 0
         self._lock = threading.Lock()
-        self.overflow = 0  # payloads dropped: written by the callbacks' threads, read for status
 
     def put(self, item: InboxItem) -> bool:
-        """Queue ``item``; False for a query refused (too many waiting). A payload beyond the
-        limit is dropped and counted (True: there is nothing to answer)."""
         if isinstance(item, QueryIn):
             with self._lock:
                 if self._queries >= self._query_limit:
                     return False
                 self._queries += 1
-        elif not isinstance(item, PlanDone) and self._queue.qsize() >= self._limit:
-            with self._lock:
-                self.overflow += 1
-            return True
         self._queue.put(item)
         return True
 
@@ -661,12 +641,9 @@ class PlannerLoop:
         return "planning" if self._jobs_in_flight > 0 else "ready"
 
     def status(self) -> PlannerStatus:
-        """What ``P/planner/status`` carries now: state, world, plans, last planning time, and the
-        counters: ``rejected:<key>:<reason>`` and, once payloads were dropped, ``inbox_overflow``."""
+        """What ``P/planner/status`` carries now: state, world, plans, last planning time, counters."""
         name = self.world.name if self.world is not None else ""
         counters = self.rejects.status_counters()
-        if self._inbox.overflow:
-            counters["inbox_overflow"] = self._inbox.overflow
         return PlannerStatus(self.status_state(), name, self.plans, self.last_ms, counters)
 
     def publish_status(self) -> None:
