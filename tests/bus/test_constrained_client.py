@@ -64,8 +64,11 @@ def test_the_slalom_path_has_over_200_segments_and_every_part_fits(tmp_path: Pat
 @pytest.mark.parametrize(
     "shipped",
     [
-        # the default command: the paper's worlds, two robots at once and the slalom
-        pytest.param(("paper", "families/two_robots.yaml"), id="paper-two-robots"),
+        # the default command: three of the paper's worlds, two robots at once and the slalom
+        pytest.param(
+            ("paper/fig9a.yaml", "paper/fig11b.yaml", "paper/fig12c.yaml", "families/two_robots.yaml"),
+            id="paper-two-robots",
+        ),
         # the soak command: every other shipped scenario too
         pytest.param(("paper", "families"), id="every-shipped", marks=pytest.mark.soak),
     ],

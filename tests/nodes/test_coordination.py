@@ -54,6 +54,7 @@ def test_with_priority_every_robot_reaches_and_the_same_seed_gives_the_same_trut
 
 
 @pytest.mark.slow
+@pytest.mark.soak
 def test_with_priority_through_the_real_processes_the_robots_keep_2r_apart(tmp_path: Path) -> None:
     sc = th.load_scenario(CROSSING)
     names = [r.name for r in sc.robots]
