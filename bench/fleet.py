@@ -18,6 +18,11 @@ column, the mean and the 95th percentile of the tick's wall time over ``--ticks`
 best of 3 runs per robot count (the machine is shared). ``--profile N`` prints cProfile's top
 entries of N robots' sim ticks instead.
 
+``--processes`` measures the product's tick instead: ``turnpath-hil run`` of the same lanes, each
+robot driving 2.5 m east to its goal, with the simulator, the launcher and a planner and a
+controller per robot as processes on Zenoh (lockstep); the tick is the drive's wall time over its ticks
+(``drive_wall_s / ticks`` of the summary), best of ``--repeat`` runs.
+
 Prints a table; the numbers go to ``docs/benchmarks.md`` ("Several robots in one world").
 """
 
@@ -25,10 +30,13 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import json
 import math
 import pstats
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -118,14 +126,72 @@ def p95(values: list[float]) -> float:
     return ordered[min(len(ordered) - 1, math.ceil(0.95 * len(ordered)) - 1)]
 
 
+def lanes_yaml(n: int) -> str:
+    """The lanes of :func:`world_of` as a scenario file: each robot's goal 2.5 m east of its start."""
+    world, starts = world_of(n)
+    b = world.bounds
+    lines = [
+        f"name: lanes-{n}",
+        "units: m",
+        f"bounds: [{b.xmin}, {b.ymin}, {b.xmax}, {b.ymax}]",
+        "obstacles: []",
+        "safety_radius: 0.2",
+        "robots:",
+    ]
+    for i, s in enumerate(starts):
+        goal = f"  goal: [{s.x + 2.5}, {s.y}]"
+        lines += [f"- name: f{i + 1:02d}", f"  start: [{s.x}, {s.y}, {s.yaw}]", goal]
+    return "\n".join(lines) + "\n"
+
+
+def process_tick(n: int) -> tuple[float, int]:
+    """``turnpath-hil run`` of :func:`lanes_yaml`: (wall seconds per tick of the drive, ticks)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"lanes_{n}.yaml"
+        path.write_text(lanes_yaml(n))
+        proc = subprocess.run(
+            [sys.executable, "-m", "turnpath_hil.cli", "run", str(path), "--json"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    if proc.returncode != 0:
+        tail = proc.stdout[-500:] + proc.stderr[-2000:]
+        raise SystemExit(f"run of {n} robots failed ({proc.returncode}): {tail}")
+    summary = json.loads(proc.stdout)
+    return summary["drive_wall_s"] / summary["ticks"], summary["ticks"]
+
+
+def processes_table(counts: list[int], repeat: int) -> None:
+    best: dict[int, tuple[float, int]] = {}
+    for _ in range(repeat):
+        for n in counts:
+            tick, ticks = process_tick(n)
+            if n not in best or tick < best[n][0]:
+                best[n] = (tick, ticks)
+    one = counts[0]
+    print(f"| robots | processes | ticks | tick (run) | per robot | x {one} |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    for n in counts:
+        tick, ticks = best[n]
+        print(
+            f"| {n} | {2 * n + 2} | {ticks} | {tick * 1e3:.2f} ms | {tick * 1e3 / n:.2f} ms"
+            f" | {tick / best[one][0]:.2f} |"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=500)
     parser.add_argument("--counts", type=int, nargs="+", default=[1, 2, 4, 8, 16])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--profile", type=int, default=None, metavar="N")
+    parser.add_argument("--processes", action="store_true", help="the tick of `turnpath-hil run` instead")
     args = parser.parse_args(argv)
     print(machine_line())
+    if args.processes:
+        processes_table(args.counts, args.repeat)
+        return 0
     if args.profile is not None:
         profiler = cProfile.Profile()
         profiler.enable()

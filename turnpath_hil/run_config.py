@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from turnpath_hil.bus.keys import DEFAULT_ROBOT, Keys
+from turnpath_hil.bus.keys import DEFAULT_ROBOT, Keys, bus_namespace
 
 __all__ = ["RunConfig"]
 
@@ -76,7 +76,7 @@ class RunConfig:
         >>> cfg.bus_name("robot"), cfg.bus_name("r2")
         ('r9', 'r2')
         """
-        return self.robot if name == DEFAULT_ROBOT else name
+        return bus_namespace(name, self.robot)
 
     def goal_of(self, name: str, goal: tuple[float, float] | None) -> tuple[float, float] | None:
         """The goal of the scenario's robot ``name`` (file name, before :meth:`bus_name`):

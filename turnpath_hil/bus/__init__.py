@@ -17,10 +17,7 @@ if TYPE_CHECKING:
     from turnpath_hil.bus.session import (
         DEFAULT_ENDPOINT,
         BusConfig,
-        add_bus_arguments,
-        bus_config_from_args,
         close_bounded,
-        keys_from_args,
         open_session,
     )
 
@@ -30,12 +27,9 @@ __all__ = [
     "BusConfig",
     "Keys",
     "RejectCounter",
-    "add_bus_arguments",
-    "bus_config_from_args",
     "close_bounded",
     "decode",
     "encode",
-    "keys_from_args",
     "messages",
     "open_session",
 ]
@@ -48,10 +42,7 @@ _HOME = {
     "Keys": "keys",
     "DEFAULT_ENDPOINT": "session",
     "BusConfig": "session",
-    "add_bus_arguments": "session",
-    "bus_config_from_args": "session",
     "close_bounded": "session",
-    "keys_from_args": "session",
     "open_session": "session",
 }
 

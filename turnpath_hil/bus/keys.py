@@ -14,11 +14,22 @@ from dataclasses import dataclass
 
 from turnpath_hil.limits import MAX_NAME_CHARS
 
-__all__ = ["DEFAULT_PREFIX", "DEFAULT_ROBOT", "Keys"]
+__all__ = ["DEFAULT_PREFIX", "DEFAULT_ROBOT", "Keys", "bus_namespace"]
 
 DEFAULT_PREFIX = "turnpath"
 DEFAULT_ROBOT = "robot"
 _CHUNK = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+
+
+def bus_namespace(name: str, rename: str = DEFAULT_ROBOT) -> str:
+    """The bus namespace ``N`` of a scenario's robot called ``name``: its name, except that the
+    robot a file does not name (called ``robot``, :data:`DEFAULT_ROBOT`) is served as ``rename``
+    (``--robot``). The one rule of the simulator, the launcher and ``run``.
+
+    >>> bus_namespace("robot", "r9"), bus_namespace("r2", "r9")
+    ('r9', 'r2')
+    """
+    return rename if name == DEFAULT_ROBOT else name
 
 
 @dataclass(frozen=True)

@@ -8,11 +8,10 @@ replaces all of this with Zenoh's own JSON5 configuration, for TLS, access contr
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,16 +19,12 @@ from typing import Any
 
 import zenoh
 
-from turnpath_hil.bus.keys import DEFAULT_PREFIX, DEFAULT_ROBOT, Keys
 from turnpath_hil.errors import Interrupted, NodeError
 
 __all__ = [
     "DEFAULT_ENDPOINT",
     "BusConfig",
-    "add_bus_arguments",
-    "bus_config_from_args",
     "close_bounded",
-    "keys_from_args",
     "listening_endpoints",
     "open_session",
     "zenoh_config",
@@ -176,48 +171,3 @@ def open_session(
         yield session
     finally:
         close_bounded(session, close_timeout_s)
-
-
-def add_bus_arguments(
-    parser: argparse.ArgumentParser, *, listen_by_default: bool, robot: bool = True
-) -> None:
-    """The flags every node shares: endpoints, config file, key prefix and (unless ``robot`` is
-    False: the tools that take every robot, such as ``record``) the robot namespace."""
-    g = parser.add_argument_group("bus (Eclipse Zenoh)")
-    default = "listens on" if listen_by_default else "connects to"
-    g.add_argument(
-        "--listen",
-        action="append",
-        metavar="ENDPOINT",
-        default=None,
-        help=f"endpoint to listen on (repeatable); by default this process {default} {DEFAULT_ENDPOINT}",
-    )
-    g.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        default=None,
-        help="endpoint to connect to (repeatable)",
-    )
-    g.add_argument(
-        "--zenoh-config",
-        type=Path,
-        metavar="FILE",
-        default=None,
-        help="Zenoh JSON5 config file; replaces --listen/--connect and the loopback defaults",
-    )
-    g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
-    if robot:
-        g.add_argument("--robot", default=DEFAULT_ROBOT, help=f"robot namespace (default {DEFAULT_ROBOT})")
-
-
-def bus_config_from_args(args: argparse.Namespace, *, listen_by_default: bool) -> BusConfig:
-    listen: Sequence[str] = args.listen or ()
-    connect: Sequence[str] = args.connect or ()
-    if not listen and not connect:
-        listen, connect = ((DEFAULT_ENDPOINT,), ()) if listen_by_default else ((), (DEFAULT_ENDPOINT,))
-    return BusConfig(listen=tuple(listen), connect=tuple(connect), config_file=args.zenoh_config)
-
-
-def keys_from_args(args: argparse.Namespace) -> Keys:
-    return Keys(args.prefix, args.robot)

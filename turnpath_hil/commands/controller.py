@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from turnpath_hil.argtypes import positive_float
-from turnpath_hil.bus import add_bus_arguments, bus_config_from_args, keys_from_args
+from turnpath_hil.commands.bus_flags import add_bus_arguments, bus_config_from_args, keys_from_args
 from turnpath_hil.control import ControlParams
 from turnpath_hil.nodes.controller_node import ControllerConfig, main
 

@@ -14,15 +14,9 @@ import threading
 import time
 
 from turnpath_hil.argtypes import finite_float, positive_float
-from turnpath_hil.bus import (
-    RejectCounter,
-    add_bus_arguments,
-    bus_config_from_args,
-    encode,
-    keys_from_args,
-    open_session,
-)
+from turnpath_hil.bus import RejectCounter, encode, open_session
 from turnpath_hil.bus.messages import GoalRequest, PathMessage
+from turnpath_hil.commands.bus_flags import add_bus_arguments, bus_config_from_args, keys_from_args
 from turnpath_hil.errors import TurnpathError
 from turnpath_hil.nodes.common import declare_publisher
 

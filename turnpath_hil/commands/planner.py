@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from turnpath_hil.argtypes import positive_float
-from turnpath_hil.bus import add_bus_arguments, bus_config_from_args, keys_from_args
+from turnpath_hil.commands.bus_flags import add_bus_arguments, bus_config_from_args, keys_from_args
 
 __all__ = ["add_parser", "run_planner"]
 

@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from turnpath_hil.argtypes import recording_problem
-from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args
+from turnpath_hil.bus import Keys
+from turnpath_hil.commands.bus_flags import add_bus_arguments, bus_config_from_args
 from turnpath_hil.text import printable
 
 if TYPE_CHECKING:

@@ -24,7 +24,8 @@ from pathlib import Path
 import zenoh
 
 from turnpath_hil.argtypes import positive_float
-from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args, open_session
+from turnpath_hil.bus import Keys, open_session
+from turnpath_hil.commands.bus_flags import add_bus_arguments, bus_config_from_args
 from turnpath_hil.errors import Interrupted, NodeError
 from turnpath_hil.nodes.common import install_stop_signals, wait_for_liveliness
 from turnpath_hil.text import printable

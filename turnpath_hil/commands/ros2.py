@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from turnpath_hil.argtypes import non_negative_float, non_negative_int, positive_float
-from turnpath_hil.bus import BusConfig, add_bus_arguments, bus_config_from_args, keys_from_args
+from turnpath_hil.bus import BusConfig
+from turnpath_hil.commands.bus_flags import add_bus_arguments, bus_config_from_args, keys_from_args
 
 if TYPE_CHECKING:
     from turnpath_hil.nodes.ros2_bridge import Ros2NodeConfig

@@ -17,9 +17,10 @@ from pathlib import Path
 from typing import Any
 
 from turnpath_hil.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
-from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args
+from turnpath_hil.bus import Keys
 from turnpath_hil.bus.convert import check_world_message
 from turnpath_hil.bus.keys import DEFAULT_ROBOT
+from turnpath_hil.commands.bus_flags import add_bus_arguments, bus_config_from_args
 from turnpath_hil.errors import NodeError, ScenarioError
 from turnpath_hil.scenario import load_scenario
 from turnpath_hil.sim.lidar import LidarConfig

@@ -12,7 +12,8 @@ import sys
 from typing import TYPE_CHECKING
 
 from turnpath_hil.argtypes import port_number
-from turnpath_hil.bus import Keys, add_bus_arguments, bus_config_from_args
+from turnpath_hil.bus import Keys
+from turnpath_hil.commands.bus_flags import add_bus_arguments, bus_config_from_args
 
 if TYPE_CHECKING:
     from turnpath_hil.nodes.viewer import ViewerConfig

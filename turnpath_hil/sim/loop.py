@@ -46,7 +46,7 @@ from turnpath_hil.bus.convert import (
     pose_of,
     world_message,
 )
-from turnpath_hil.bus.keys import DEFAULT_ROBOT, Keys
+from turnpath_hil.bus.keys import DEFAULT_ROBOT, Keys, bus_namespace
 from turnpath_hil.bus.messages import (
     Clock,
     ContactEvent,
@@ -433,7 +433,7 @@ def robot_namespaces(scenario: Scenario, rename: str = DEFAULT_ROBOT) -> list[st
     >>> robot_namespaces(load_scenario("paper/fig9a"), "r7")
     ['r7']
     """
-    names = [rename if r.name == DEFAULT_ROBOT else r.name for r in scenario.robots]
+    names = [bus_namespace(r.name, rename) for r in scenario.robots]
     if len(set(names)) != len(names):
         raise ValueError(f"robot namespaces must differ, got {names} (--robot {rename})")
     return names
