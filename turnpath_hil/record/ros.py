@@ -336,8 +336,10 @@ class Translator:
         return [RosMessage("/world", MARKER_ARRAY, world_markers(msg), latched=True)]
 
     def _every_robot(self, t: float) -> list[RosMessage]:
-        """``/world`` again with every robot's start and goal, once RunInfo named several robots
-        and each has its first ground truth (the world service knows the first robot's only)."""
+        """``/world`` again with every robot's start and goal as the run has them (its first ground
+        truth, RunInfo's goal), once RunInfo named several robots and each has its first ground
+        truth. With one robot the world message's own start and goal are that robot's, and
+        ``/world`` stays one latched message (a late viewer gets it once)."""
         if self._drawn or self._world is None or not self._goals:
             return []
         starts = {name: self._robots[name].start for name in self._goals if name in self._robots}
