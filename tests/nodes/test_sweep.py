@@ -304,6 +304,7 @@ def dask_cluster(workers: int = 2, unreachable: int = 0) -> Iterator[Any]:
                 p.wait()
 
 
+@pytest.mark.soak  # a scheduler and two workers: 20-27 s of both cores
 def test_a_dask_cluster_gives_the_local_results(suite: Path, tmp_path: Path) -> None:
     local_xml, dask_xml = tmp_path / "local.xml", tmp_path / "dask.xml"
     local = sweep(str(suite), "--in-process", "--json", "--junit", str(local_xml))
