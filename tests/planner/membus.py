@@ -12,14 +12,12 @@ a test can assert the exact time of every path and status, and two runs are iden
 from __future__ import annotations
 
 import dataclasses
-import heapq
-import itertools
-import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from tests.virtual_time import VirtualInbox
 from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.messages import GoalRequest, Odometry, PathMessage, PathPart, PlannerStatus, RunEnd
 from turnpath_hil.planner.service import (
@@ -78,49 +76,26 @@ class Answer:
     error: str | None = None
 
 
-class MemoryBus:
+class MemoryBus(VirtualInbox):
     """Inbox + outbox + virtual clock + world service. Past ``horizon_s`` the bus sets ``stop``."""
 
     def __init__(
         self, *, horizon_s: float = 30.0, serving: bytes | None = None, world_latency_s: float = 0.0
     ) -> None:
-        self.now = 0.0
-        self.horizon_s = horizon_s
-        self.stop = threading.Event()
+        super().__init__(horizon_s=horizon_s)
         self.serving = serving  # what the world service answers (None: nobody answers)
         self.world_latency_s = world_latency_s
         self.published: list[Published] = []
         self.answers: list[Answer] = []
         self.finished: list[tuple[float, QueryIn]] = []
         self.asks: list[tuple[float, int]] = []  # (virtual time, request) of each world request
-        self._ready: deque[InboxItem] = deque()
-        self._scheduled: list[tuple[float, int, InboxItem | Callable[[], None]]] = []
-        self._seq = itertools.count()
 
-    # -- the loop's clock, inbox and outbox ----------------------------------------------------
-    def clock(self) -> float:
-        return self.now
-
-    def _release(self) -> None:
-        while self._scheduled and self._scheduled[0][0] <= self.now:
-            item = heapq.heappop(self._scheduled)[2]
-            if callable(item):
-                item()  # a worker's step: it delivers with deliver_now() and schedules the next one
-            else:
-                self._ready.append(item)
-
-    def get(self, timeout: float) -> InboxItem | None:
-        self._release()
-        if not self._ready:
-            until = self.now + timeout
-            if self._scheduled and self._scheduled[0][0] <= until:
-                self.now = max(self.now, self._scheduled[0][0])
-                self._release()
-            else:
-                self.now = until
-                if self.now > self.horizon_s:
-                    self.stop.set()
-        return self._ready.popleft() if self._ready else None
+    # -- the loop's inbox and outbox -------------------------------------------------------------
+    def _arrive(self, item: InboxItem | Callable[[], None]) -> None:
+        if callable(item):
+            item()  # a worker's step: it delivers with deliver_now() and schedules the next one
+        else:
+            self._ready.append(item)
 
     def publish(self, topic: Topic, message: Any) -> None:
         self.published.append(Published(self.now, topic, message))
@@ -139,15 +114,7 @@ class MemoryBus:
         if self.serving is not None:
             self.send(WorldReply(request, self.serving), self.world_latency_s)
 
-    # -- what a test sends ----------------------------------------------------------------------
-    def send(self, item: InboxItem, delay_s: float = 0.0) -> None:
-        """Deliver ``item`` ``delay_s`` virtual seconds from now."""
-        self.at(self.now + delay_s, item)
-
-    def at(self, when: float, item: InboxItem | Callable[[], None]) -> None:
-        """Deliver ``item`` (or run it, a callable) at virtual time ``when``."""
-        heapq.heappush(self._scheduled, (when, next(self._seq), item))
-
+    # -- what a test sends (also send() and at(), a callable being run when due) ---------------
     def deliver_now(self, item: InboxItem) -> None:
         self._ready.append(item)
 

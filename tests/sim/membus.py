@@ -1,8 +1,7 @@
 """An in-memory bus with a virtual clock for unit tests of :class:`~turnpath_hil.sim.loop.SimLoop`.
 
-It is the loop's inbox, outbox and wall clock at once. Time moves only when the loop waits on an
-empty inbox: a wait of ``timeout`` seconds jumps the clock to the next scheduled delivery or by
-``timeout``, whichever comes first; handling and physics take no time at all. So a deadline or
+It is the loop's inbox, outbox and wall clock at once, on the virtual time of
+``tests/virtual_time.py``: handling and physics take no time at all. So a deadline or
 a realtime pacing target is met to the last bit, and a test can assert exact ticks and times
 without sleeping. Reactions (a scripted controller) see every output as it is published and can
 schedule inputs, also with a delay.
@@ -10,14 +9,11 @@ schedule inputs, also with a delay.
 
 from __future__ import annotations
 
-import heapq
-import itertools
-import threading
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from tests.virtual_time import VirtualInbox
 from turnpath_hil.bus.codec import encode
 from turnpath_hil.bus.messages import Odometry, ServiceReply, TwistCommand, WheelCommand
 from turnpath_hil.sim.loop import WAKE, CommandIn, InboxItem, ServiceCall, Topic
@@ -47,58 +43,27 @@ class _Signal:
     """Scheduled in place of an item: a stop signal (sets ``stop``, then delivers WAKE)."""
 
 
-class MemoryBus:
+class MemoryBus(VirtualInbox):
     """Inbox + outbox + virtual clock. ``horizon_s``: past this virtual time the bus sets ``stop``."""
 
     def __init__(self, *, horizon_s: float = 120.0, limit: int | None = None) -> None:
-        self.now = 0.0
-        self.horizon_s = horizon_s
-        self.stop = threading.Event()
+        super().__init__(horizon_s=horizon_s)
         self.published: list[Published] = []
         self.answers: list[Answer] = []
         self.reactions: list[Callable[[Published], None]] = []
         self.unheard: set[Topic] = set()  # topics nobody subscribes to (listened() says so)
         self.overflow = 0
         self._limit = limit
-        self._ready: deque[InboxItem] = deque()
-        self._scheduled: list[tuple[float, int, InboxItem | _Signal]] = []
-        self._seq = itertools.count()
 
-    # -- the loop's clock, inbox and outbox ----------------------------------------------------
-    def clock(self) -> float:
-        return self.now
-
-    def _release(self) -> None:
-        while self._scheduled and self._scheduled[0][0] <= self.now:
-            item = heapq.heappop(self._scheduled)[2]
-            if isinstance(item, _Signal):
-                self.stop.set()  # what the shell's signal handler does: stop, then wake the loop
-                item = WAKE
-            if self._limit is not None and len(self._ready) >= self._limit:
-                self.overflow += 1
-            else:
-                self._ready.append(item)
-
-    def get(self, timeout: float) -> InboxItem | None:
-        self._release()
-        if not self._ready:
-            until = self.now + timeout
-            if self._scheduled and self._scheduled[0][0] <= until:
-                self.now = max(self.now, self._scheduled[0][0])
-                self._release()
-            else:
-                self.now = until
-                if self.now > self.horizon_s:
-                    self.stop.set()
-        return self._ready.popleft() if self._ready else None
-
-    def get_nowait(self) -> InboxItem | None:
-        self._release()
-        return self._ready.popleft() if self._ready else None
-
-    def pending(self) -> int:
-        self._release()
-        return len(self._ready)
+    # -- the loop's inbox and outbox -------------------------------------------------------------
+    def _arrive(self, item: InboxItem | _Signal) -> None:
+        if isinstance(item, _Signal):
+            self.stop.set()  # what the shell's signal handler does: stop, then wake the loop
+            item = WAKE
+        if self._limit is not None and len(self._ready) >= self._limit:
+            self.overflow += 1
+        else:
+            self._ready.append(item)
 
     def publish(self, topic: Topic, robot: int, message: Any) -> None:
         out = Published(self.now, topic, robot, message)
@@ -115,14 +80,10 @@ class MemoryBus:
     def listened(self, topic: Topic, robot: int) -> bool:
         return topic not in self.unheard
 
-    # -- what a test sends ----------------------------------------------------------------------
-    def send(self, item: InboxItem, delay_s: float = 0.0) -> None:
-        """Deliver ``item`` ``delay_s`` virtual seconds from now."""
-        heapq.heappush(self._scheduled, (self.now + delay_s, next(self._seq), item))
-
+    # -- what a test sends (also send()) --------------------------------------------------------
     def signal(self, delay_s: float = 0.0) -> None:
         """A stop signal ``delay_s`` virtual seconds from now (``stop`` set, then WAKE delivered)."""
-        heapq.heappush(self._scheduled, (self.now + delay_s, next(self._seq), _Signal()))
+        self.send(_Signal(), delay_s)
 
     def wheels(self, tick: int, left: float, right: float, *, robot: int = 0, delay_s: float = 0.0) -> None:
         self.send(CommandIn("wheels", encode(WheelCommand(tick, left, right)), robot), delay_s)
